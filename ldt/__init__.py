@@ -1,0 +1,14 @@
+"""ldt: offline driving policies with a Decision Transformer in the latent space of a VAE-GAN."""
+
+import gymnasium as gym
+
+__version__ = "0.1.0"
+
+# `import ldt` registers the pixel-identical fast CarRacing (see ldt/fast_carracing.py).
+if "ldt/CarRacing-v3" not in gym.registry:
+    gym.register(
+        id="ldt/CarRacing-v3",
+        entry_point="ldt.fast_carracing:FastCarRacing",
+        max_episode_steps=1000,
+        reward_threshold=900,
+    )

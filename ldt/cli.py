@@ -1,0 +1,74 @@
+"""The `ldt` command line: one verb per pipeline stage, each implemented in its own module."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help).
+# Modules are imported only for the verb being run, so `ldt --help` stays fast.
+VERBS: dict[str, tuple[str, str]] = {
+    "collect": ("ldt.collect", "roll out behaviour policies into a raw LeRobotDataset v3.0"),
+    "train-policy": ("ldt.train_policy", "train an online behaviour policy (PPO, PPO-LSTM) with SB3"),
+    "train-vae": ("ldt.train_vae", "train the VAE-GAN on a raw dataset's frames"),
+    "encode": ("ldt.encode", "encode a raw dataset into a latent derivative dataset"),
+    "train": ("ldt.train_offline", "train a Decision Transformer or BC policy on a latent dataset"),
+    "eval": ("ldt.evaluate", "evaluate any policy in CarRacing: mean ± std return"),
+    "push": ("ldt.hub", "push a dataset or checkpoint folder to the Hub"),
+    "pull": ("ldt.hub", "pull a dataset or checkpoint from the Hub into a folder"),
+    "reproduce": ("ldt.reproduce", "run the whole pipeline at a preset scale and write results.md"),
+}
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ldt",
+        description="Offline driving policies: a Decision Transformer in the latent space of a VAE-GAN.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="pipeline: collect -> train-vae -> encode -> train dt|bc -> eval  (push/pull at every step)",
+    )
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+    for verb, (_, help_) in VERBS.items():
+        sub.add_parser(verb, help=help_, add_help=False)
+    return parser
+
+
+def build_verb_parser(verb: str) -> tuple[argparse.ArgumentParser, object]:
+    module_name, help_ = VERBS[verb]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"ldt {verb}", description=help_)
+    # a module serving several verbs (push/pull) takes the verb name
+    try:
+        module.add_arguments(parser, verb)  # type: ignore[attr-defined]
+    except TypeError:
+        module.add_arguments(parser)  # type: ignore[attr-defined]
+    return parser, module
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in VERBS:
+        parser = _top_parser()
+        if argv and argv[0] not in ("-h", "--help"):
+            parser.error(f"unknown verb {argv[0]!r}; choose from {', '.join(VERBS)}")
+        parser.print_help()
+        return 0
+    verb = argv[0]
+    parser, module = build_verb_parser(verb)
+    args = parser.parse_args(argv[1:])
+    args.verb = verb
+    try:
+        result = module.run(args)  # type: ignore[attr-defined]
+    except CliError as err:
+        print(f"ldt {verb}: error: {err}", file=sys.stderr)
+        return 2
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""The dataset contracts of DESIGN.md: raw and latent features, `meta/ldt.json`, and their checks."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+
+import ldt
+from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE
+
+LDT_META = "meta/ldt.json"
+TASK = "drive a lap of CarRacing"  # lerobot wants a task string per frame; ours is always the same
+ROBOT_TYPE = "carracing"
+
+# Columns shared by the raw and latent datasets, besides the observation.
+COMMON_FEATURES: dict[str, dict] = {
+    "action": {"dtype": "float32", "shape": (3,), "names": list(ACTION_NAMES)},
+    "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+    "next.done": {"dtype": "bool", "shape": (1,), "names": None},
+    "next.truncated": {"dtype": "bool", "shape": (1,), "names": None},
+    "return_to_go": {"dtype": "float32", "shape": (1,), "names": None},
+    "seed": {"dtype": "int64", "shape": (1,), "names": None},
+    "policy_index": {"dtype": "int64", "shape": (1,), "names": None},
+}
+RAW_IMAGE_KEY = "observation.image"
+LATENT_KEY = "observation.latent"
+
+RAW_FEATURES: dict[str, dict] = {
+    RAW_IMAGE_KEY: {"dtype": "video", "shape": FRAME_SHAPE, "names": ["height", "width", "channels"]},
+    **COMMON_FEATURES,
+}
+
+
+def latent_features(dim: int) -> dict[str, dict]:
+    return {LATENT_KEY: {"dtype": "float32", "shape": (int(dim),), "names": None}, **COMMON_FEATURES}
+
+
+class ContractError(ValueError):
+    """A dataset or checkpoint that does not satisfy ldt's contract; the message names the problem."""
+
+
+def _norm_shape(shape) -> tuple:
+    return tuple(int(s) for s in shape)
+
+
+def check_features(actual: dict, expected: dict, where: str) -> None:
+    """Raise ContractError naming the first missing or mismatched feature."""
+    for key, spec in expected.items():
+        if key not in actual:
+            raise ContractError(f"{where}: missing feature {key!r} (has: {', '.join(sorted(actual))})")
+        got = actual[key]
+        if got["dtype"] != spec["dtype"]:
+            raise ContractError(f"{where}: feature {key!r} has dtype {got['dtype']}, expected {spec['dtype']}")
+        if spec["dtype"] != "float32" or key != LATENT_KEY:
+            if _norm_shape(got["shape"]) != _norm_shape(spec["shape"]):
+                raise ContractError(f"{where}: feature {key!r} has shape {tuple(got['shape'])}, "
+                                    f"expected {tuple(spec['shape'])}")
+
+
+def check_raw_features(features: dict, where: str) -> None:
+    check_features(features, RAW_FEATURES, where)
+
+
+def check_latent_features(features: dict, where: str) -> None:
+    if LATENT_KEY not in features:
+        raise ContractError(f"{where}: missing feature {LATENT_KEY!r}: not a latent dataset "
+                            f"(has: {', '.join(sorted(features))})")
+    if len(features[LATENT_KEY]["shape"]) != 1:
+        raise ContractError(f"{where}: {LATENT_KEY!r} must be flat (D,), got {tuple(features[LATENT_KEY]['shape'])}")
+    check_features(features, latent_features(features[LATENT_KEY]["shape"][0]), where)
+
+
+def read_ldt_meta(root: str | Path) -> dict:
+    path = Path(root) / LDT_META
+    if not path.exists():
+        raise ContractError(f"{root}: no {LDT_META}; not a dataset written by ldt")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ContractError(f"{path}: corrupt JSON ({err})") from err
+
+
+def write_ldt_meta(root: str | Path, meta: dict) -> None:
+    path = Path(root) / LDT_META
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(meta, indent=2, sort_keys=False) + "\n")
+    tmp.replace(path)  # atomic: a crash never leaves half a file
+
+
+def base_meta(kind: str, fast_env: bool | None = None) -> dict:
+    """Fields every ldt.json carries: what wrote it and against which env."""
+    meta = {
+        "kind": kind,
+        "ldt_version": ldt.__version__,
+        "env_id": "CarRacing-v3",
+        "gymnasium_version": gymnasium.__version__,
+        "fps": FPS,
+    }
+    if fast_env is not None:
+        meta["fast_env"] = bool(fast_env)
+    return meta
+
+
+def return_to_go(rewards: np.ndarray) -> np.ndarray:
+    """Undiscounted sum of rewards from t to the episode's end: a reversed cumulative sum."""
+    # accumulate in float64 so long episodes do not drift, then store float32
+    r = np.asarray(rewards, dtype=np.float64).reshape(-1)
+    return np.cumsum(r[::-1])[::-1].astype(np.float32)
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def folder_hash(root: str | Path, patterns: tuple[str, ...] = ("*.safetensors", "*.zip", "config.json")) -> str:
+    """Content hash of a checkpoint folder's weight and config files, to pin an encoder or policy."""
+    root = Path(root)
+    h = hashlib.sha256()
+    files = sorted({p for pat in patterns for p in root.glob(pat) if p.is_file()})
+    if not files:
+        raise ContractError(f"{root}: no checkpoint files ({', '.join(patterns)}) to hash")
+    for p in files:
+        h.update(p.name.encode())
+        h.update(sha256_file(p).encode())
+    return h.hexdigest()

@@ -1,0 +1,81 @@
+"""The one place that makes CarRacing and defines the model's observation transform."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+STOCK_ENV_ID = "CarRacing-v3"
+FAST_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical to STOCK_ENV_ID
+FPS = 50  # CarRacing's own metadata["render_fps"]
+ACTION_NAMES = ["steer", "gas", "brake"]
+FRAME_SHAPE = (96, 96, 3)
+
+
+def make_env(fast: bool = True, render_mode: str | None = None, max_episode_steps: int | None = None,
+             **kwargs) -> gym.Env:
+    """CarRacing with continuous actions. `fast` picks ldt's pixel-identical faster env."""
+    env_id = FAST_ENV_ID if fast else STOCK_ENV_ID
+    return gym.make(env_id, render_mode=render_mode, max_episode_steps=max_episode_steps,
+                    continuous=True, **kwargs)
+
+
+def env_id(fast: bool) -> str:
+    return FAST_ENV_ID if fast else STOCK_ENV_ID
+
+
+@dataclass(frozen=True)
+class ObsTransform:
+    """Frame (96, 96, 3) uint8 RGB -> model input (size, size) uint8; the paper's 64x64 grayscale.
+
+    Every stage (PPO, VAE training, encoding, online evaluation) calls this one definition, and
+    checkpoints record it with `to_dict` so a consumer can refuse a mismatch.
+    """
+
+    size: int = 64
+    grayscale: bool = True
+
+    @property
+    def channels(self) -> int:
+        return 1 if self.grayscale else 3
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(H, W, C) of the transformed frame."""
+        return (self.size, self.size, self.channels)
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray:
+        """(96, 96, 3) or (N, 96, 96, 3) uint8 -> (size, size, C) or (N, size, size, C) uint8."""
+        if frame.ndim == 4:
+            return np.stack([self(f) for f in frame])
+        if frame.shape[-1] != 3 or frame.ndim != 3:
+            raise ValueError(f"ObsTransform expects (H, W, 3) RGB frames, got shape {frame.shape}")
+        out = frame
+        if out.shape[0] != self.size or out.shape[1] != self.size:
+            # INTER_AREA: the standard anti-aliased downscale
+            out = cv2.resize(out, (self.size, self.size), interpolation=cv2.INTER_AREA)
+        if self.grayscale:
+            out = cv2.cvtColor(out, cv2.COLOR_RGB2GRAY)[..., None]
+        return np.ascontiguousarray(out, dtype=np.uint8)
+
+    def to_dict(self) -> dict:
+        return {"name": "resize_gray" if self.grayscale else "resize", **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ObsTransform":
+        return cls(size=int(d["size"]), grayscale=bool(d["grayscale"]))
+
+
+class TransformObservation(gym.ObservationWrapper):
+    """Applies an ObsTransform inside the env, for SB3 policies (CnnPolicy wants (H, W, C) uint8)."""
+
+    def __init__(self, env: gym.Env, transform: ObsTransform = ObsTransform()):
+        super().__init__(env)
+        self.transform = transform
+        self.observation_space = gym.spaces.Box(0, 255, transform.shape, dtype=np.uint8)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return self.transform(observation)

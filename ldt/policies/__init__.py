@@ -1,0 +1,79 @@
+"""Behaviour policies by spec string: `random`, `pursuit:skill=S`, `ppo:PATH`, `ppo-lstm:PATH`, dt/bc checkpoints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ldt.policies.base import BehaviourPolicy, clip_action
+
+SPEC_HELP = ("valid policy specs: 'random', 'pursuit:skill=S' (S in [0, 1]), 'ppo:PATH_OR_ID', "
+             "'ppo-lstm:PATH_OR_ID', or a dt/bc checkpoint folder or Hub id")
+
+
+class PolicySpecError(ValueError):
+    pass
+
+
+def _parse_params(text: str, spec: str) -> dict[str, float]:
+    params = {}
+    for item in filter(None, text.split(",")):
+        if "=" not in item:
+            raise PolicySpecError(f"bad parameter {item!r} in policy spec {spec!r}: expected key=value")
+        key, value = item.split("=", 1)
+        try:
+            params[key.strip()] = float(value)
+        except ValueError:
+            raise PolicySpecError(f"bad value {value!r} for {key!r} in policy spec {spec!r}") from None
+    return params
+
+
+def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
+    """Build a behaviour policy from its spec string; an unknown spec lists the valid ones."""
+    scheme, _, rest = spec.partition(":")
+    if spec == "random":
+        from ldt.policies.random_policy import RandomPolicy
+
+        return RandomPolicy()
+    if scheme == "pursuit":
+        from ldt.policies.pursuit import PursuitPolicy
+
+        params = _parse_params(rest, spec)
+        unknown = set(params) - {"skill"}
+        if unknown:
+            raise PolicySpecError(f"unknown pursuit parameter(s) {sorted(unknown)} in {spec!r}; {SPEC_HELP}")
+        return PursuitPolicy(skill=params.get("skill", 1.0))
+    if scheme in ("ppo", "ppo-lstm"):
+        if not rest:
+            raise PolicySpecError(f"policy spec {spec!r} needs a checkpoint: '{scheme}:PATH_OR_ID'")
+        from ldt.policies.sb3_policy import SB3Policy
+
+        return SB3Policy.load(scheme, rest, **kwargs)
+    if ":" not in spec or Path(spec).exists():
+        # a dt/bc checkpoint folder or Hub id
+        from ldt.policies.latent_policy import load_latent_policy
+
+        return load_latent_policy(spec, **kwargs)
+    raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
+
+
+def validate_spec(spec: str) -> None:
+    """Cheap syntax check before any work starts (files are checked when the policy loads)."""
+    scheme, _, rest = spec.partition(":")
+    if spec == "random":
+        return
+    if scheme == "pursuit":
+        params = _parse_params(rest, spec)
+        if set(params) - {"skill"}:
+            raise PolicySpecError(f"unknown pursuit parameter(s) in {spec!r}; {SPEC_HELP}")
+        s = params.get("skill", 1.0)
+        if not 0.0 <= s <= 1.0:
+            raise PolicySpecError(f"pursuit skill must be in [0, 1], got {s} in {spec!r}")
+        return
+    if scheme in ("ppo", "ppo-lstm") and rest:
+        return
+    if ":" not in spec and spec:
+        return  # a checkpoint path or Hub id; resolved when loaded
+    raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
+
+
+__all__ = ["BehaviourPolicy", "clip_action", "make_policy", "validate_spec", "PolicySpecError", "SPEC_HELP"]
