@@ -1,0 +1,51 @@
+"""Shared pytest fixtures for ldt's tests (each block names the issue that owns it)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+# ---- issue 7 (hub): a loopback Hub and a client pointed at it -------------------------------------
+sys.path.insert(0, str(Path(__file__).parent))  # so tests can `import hub_server`
+
+from hub_server import WRITE_TOKEN, LoopbackHub  # noqa: E402
+
+
+@pytest.fixture
+def loopback_hub(tmp_path, monkeypatch):
+    """A fresh in-memory Hub on 127.0.0.1, with this process's huggingface_hub and lerobot pointed at it.
+
+    huggingface_hub and lerobot read HF_ENDPOINT, HF_HUB_OFFLINE and their cache paths once, at import,
+    which happened at collection: so the module constants are patched here, and the environment is set
+    for subprocesses (`hub.env`). Caches and the token file live in tmp_path, never in $HOME.
+    """
+    import huggingface_hub.hf_api
+    import lerobot.datasets.dataset_metadata as lerobot_meta
+    import lerobot.datasets.lerobot_dataset as lerobot_dataset
+    from huggingface_hub import constants
+
+    home = tmp_path / "hf_home"
+    with LoopbackHub() as hub:
+        monkeypatch.setattr(constants, "ENDPOINT", hub.endpoint)
+        monkeypatch.setattr(constants, "HUGGINGFACE_CO_URL_TEMPLATE",
+                            hub.endpoint + "/{repo_id}/resolve/{revision}/{filename}")
+        monkeypatch.setattr(constants, "HF_HUB_CACHE", str(home / "hub"))
+        monkeypatch.setattr(constants, "HF_TOKEN_PATH", str(home / "token"))
+        monkeypatch.setattr(constants, "HF_STORED_TOKENS_PATH", str(home / "stored_tokens"))
+        monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
+        # module-level helpers such as `upload_file` (used by RepoCard.push_to_hub) share this instance
+        monkeypatch.setattr(huggingface_hub.hf_api.api, "endpoint", hub.endpoint)
+        monkeypatch.setattr(lerobot_meta, "HF_LEROBOT_HOME", tmp_path / "lerobot_home")
+        monkeypatch.setattr(lerobot_meta, "HF_LEROBOT_HUB_CACHE", tmp_path / "lerobot_home" / "hub")
+        monkeypatch.setattr(lerobot_dataset, "HF_LEROBOT_HUB_CACHE", tmp_path / "lerobot_home" / "hub")
+        env = {"HF_ENDPOINT": hub.endpoint, "HF_HOME": str(home), "HF_HUB_CACHE": str(home / "hub"),
+               "HF_TOKEN": WRITE_TOKEN, "HF_HUB_OFFLINE": "0", "HF_HUB_DISABLE_TELEMETRY": "1",
+               "HF_LEROBOT_HOME": str(tmp_path / "lerobot_home")}
+        for key, value in env.items():
+            monkeypatch.setenv(key, value)
+        hub.env = {**os.environ, **env}
+        yield hub
+# ---- end issue 7 --------------------------------------------------------------------------------
