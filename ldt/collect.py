@@ -1,0 +1,439 @@
+"""`ldt collect`: roll out a mixture of behaviour policies into a raw LeRobotDataset v3.0.
+
+Crash safety. lerobot cannot read a dataset before `finalize()`, so nothing is ever appended to the
+published dataset in place. Each episode is written as its own small finalized dataset under
+`OUT.parts/ep-NNNNNN` (to a temporary name first, then renamed: it exists whole or not at all).
+Every few episodes the published `OUT` and the finished parts are merged with lerobot's
+`aggregate_datasets` into a new folder that then replaces `OUT` by rename. A `kill -9` at any point
+leaves `OUT` as the last merged dataset (whole episodes only) and the newer episodes in `OUT.parts`;
+`--resume` merges those and collects the rest. Episode i always gets seed `seeds[i]` and policy
+`i % P`, so a resumed run draws exactly the episodes an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import shutil
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ldt.cli import CliError
+from ldt.contracts import (
+    RAW_FEATURES,
+    RAW_IMAGE_KEY,
+    ROBOT_TYPE,
+    TASK,
+    ContractError,
+    base_meta,
+    read_ldt_meta,
+    return_to_go,
+    write_ldt_meta,
+)
+from ldt.env import FPS, make_env
+
+# Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
+# ~49 dB (lerobot's default AV1 4:2:0 crf 30 gives ~41.5 dB there, 31.8 dB at 96x96 RGB) in fewer bytes.
+VIDEO_CODEC = {"vcodec": "h264", "pix_fmt": "yuv444p", "crf": 10, "g": 2, "preset": "medium"}
+SEED_HIGH = 2**31 - 1
+
+
+def video_encoder():
+    from lerobot.configs.video import RGBEncoderConfig
+
+    return RGBEncoderConfig(**VIDEO_CODEC)
+
+
+def draw_seeds(seed: int, n: int) -> list[int]:
+    """n distinct env seeds drawn from `seed`; a longer list extends a shorter one (resume)."""
+    rng = np.random.default_rng(seed)
+    out: list[int] = []
+    seen: set[int] = set()
+    while len(out) < n:
+        s = int(rng.integers(0, SEED_HIGH))
+        if s not in seen:
+            seen.add(s)
+            out.append(s)
+    return out
+
+
+@dataclass
+class EpisodeResult:
+    index: int  # position in the collection plan
+    seed: int
+    policy_index: int
+    ret: float
+    frames: int
+    seconds: float
+
+
+def run_episode(env, policy, seed: int) -> dict[str, np.ndarray]:
+    """One episode; returns the frame at every step and what followed it, in contract dtypes."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env, seed)
+    frames, actions, rewards = [], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = policy.act(obs, env)  # float32 (3,): stored exactly as the env receives it
+        frames.append(obs)
+        actions.append(action)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        policy.observe(float(reward))
+        rewards.append(reward)
+    n = len(rewards)
+    done = np.zeros((n, 1), dtype=bool)
+    done[-1] = True
+    trunc = np.zeros((n, 1), dtype=bool)
+    trunc[-1] = bool(truncated and not terminated)
+    rewards_arr = np.asarray(rewards, dtype=np.float32).reshape(n, 1)
+    return {
+        RAW_IMAGE_KEY: np.stack(frames),
+        "action": np.stack(actions).astype(np.float32),
+        "next.reward": rewards_arr,
+        "next.done": done,
+        "next.truncated": trunc,
+        "return_to_go": return_to_go(np.asarray(rewards, dtype=np.float64)).reshape(n, 1),
+        "return": float(np.sum(np.asarray(rewards, dtype=np.float64))),
+    }
+
+
+def quiet_writers() -> None:
+    """Silence per-episode encoder statistics and per-row progress bars: the collect bar says it all."""
+    import av
+    import datasets
+
+    av.logging.set_level(av.logging.ERROR)
+    datasets.disable_progress_bars()
+
+
+def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int, policy_index: int) -> None:
+    """One episode as a finalized LeRobotDataset at `root` (which must not exist)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    quiet_writers()
+    ds = LeRobotDataset.create(
+        repo_id=f"ldt/{root.name}", fps=FPS, features=RAW_FEATURES, root=root, robot_type=ROBOT_TYPE,
+        use_videos=True, rgb_encoder=video_encoder(), streaming_encoding=True, encoder_threads=1,
+    )
+    seed_arr = np.array([seed], dtype=np.int64)
+    pol_arr = np.array([policy_index], dtype=np.int64)
+    for t in range(len(episode["action"])):
+        ds.add_frame({
+            RAW_IMAGE_KEY: episode[RAW_IMAGE_KEY][t],
+            "action": episode["action"][t],
+            "next.reward": episode["next.reward"][t],
+            "next.done": episode["next.done"][t],
+            "next.truncated": episode["next.truncated"][t],
+            "return_to_go": episode["return_to_go"][t],
+            "seed": seed_arr,
+            "policy_index": pol_arr,
+            "task": TASK,
+        })
+    ds.save_episode()
+    ds.finalize()
+
+
+class _Worker:
+    """Per-process state: the env and the policies, built once and reused across episodes."""
+
+    env = None
+    policies: list = []
+    parts: Path | None = None
+
+
+def _worker_init(specs: list[str], max_steps: int | None, fast_env: bool, parts: str) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # W processes share the cores; one thread each avoids oversubscription
+    from ldt.policies import make_policy
+
+    _Worker.env = make_env(fast=fast_env, max_episode_steps=max_steps)
+    _Worker.policies = [make_policy(s) for s in specs]
+    _Worker.parts = Path(parts)
+
+
+def _collect_one(task: tuple[int, int, int]) -> EpisodeResult:
+    index, seed, policy_index = task
+    t0 = time.perf_counter()
+    episode = run_episode(_Worker.env, _Worker.policies[policy_index], seed)
+    final = _Worker.parts / f"ep-{index:06d}"
+    tmp = _Worker.parts / f".tmp-ep-{index:06d}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    write_episode_dataset(tmp, episode, seed, policy_index)
+    tmp.rename(final)  # atomic: the part exists whole or not at all
+    return EpisodeResult(index, seed, policy_index, episode["return"], len(episode["action"]),
+                         time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------- published dataset bookkeeping
+
+
+def read_columns(root: Path, columns: list[str]) -> dict[str, np.ndarray]:
+    """Columns of a finalized dataset's parquet files, in `index` order (no video decoding)."""
+    import pyarrow.dataset as pads
+
+    files = sorted((root / "data").rglob("*.parquet"))
+    if not files:
+        return {c: np.zeros((0,)) for c in columns}
+    table = pads.dataset([str(f) for f in files], format="parquet").to_table(columns=["index", *columns])
+    order = np.argsort(table.column("index").to_numpy())
+    out = {}
+    for c in columns:
+        col = table.column(c).to_numpy(zero_copy_only=False)
+        col = np.stack(col) if col.dtype == object else col
+        out[c] = col[order].reshape(len(order), -1).squeeze(-1) if col.ndim > 1 and col.shape[-1] == 1 else col[order]
+    return out
+
+
+def episode_summary(root: Path) -> list[dict]:
+    """Per episode: index, seed, policy_index, frames, return (from return_to_go at its first frame)."""
+    cols = read_columns(root, ["episode_index", "frame_index", "seed", "policy_index", "return_to_go"])
+    first = cols["frame_index"] == 0
+    counts = np.bincount(cols["episode_index"]) if len(cols["episode_index"]) else np.zeros(0, int)
+    return [
+        {"episode_index": int(e), "seed": int(s), "policy_index": int(p), "frames": int(counts[e]),
+         "return": float(r)}
+        for e, s, p, r in zip(cols["episode_index"][first], cols["seed"][first],
+                              cols["policy_index"][first], cols["return_to_go"][first])
+    ]
+
+
+def _features_of(root: Path) -> dict:
+    info = json.loads((root / "meta" / "info.json").read_text())
+    return info["features"]
+
+
+def _is_dataset(root: Path) -> bool:
+    return (root / "meta" / "info.json").exists()
+
+
+def check_same_features(root: Path) -> None:
+    """A resumed dataset must have been written with exactly ldt's raw features."""
+    feats = _features_of(root)
+    for key, spec in RAW_FEATURES.items():
+        if key not in feats:
+            raise ContractError(f"{root} was written with other features: missing {key!r}")
+        if feats[key]["dtype"] != spec["dtype"] or tuple(feats[key]["shape"]) != tuple(spec["shape"]):
+            raise ContractError(f"{root} was written with other features: {key!r} is "
+                                f"{feats[key]['dtype']}{tuple(feats[key]['shape'])}, ldt writes "
+                                f"{spec['dtype']}{tuple(spec['shape'])}")
+    extra = set(feats) - set(RAW_FEATURES) - {"timestamp", "frame_index", "episode_index", "index", "task_index"}
+    if extra:
+        raise ContractError(f"{root} was written with other features: unexpected {sorted(extra)}")
+
+
+def recover_swap(out: Path) -> None:
+    """Finish or undo a publish that a crash interrupted between its two renames."""
+    old = out.with_name(out.name + ".old")
+    if old.exists():
+        if out.exists():
+            shutil.rmtree(old)
+        else:
+            old.rename(out)
+    for stale in out.parent.glob(out.name + ".publish-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def publish(out: Path, parts: Path, meta: dict, repo_id: str) -> int:
+    """Merge OUT and the finished parts into a new dataset and swap it in; returns episodes published."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    from ldt.cards import write_raw_card
+
+    part_dirs = sorted(p for p in parts.glob("ep-*") if p.is_dir())
+    if not part_dirs:
+        return 0
+    sources = ([out] if _is_dataset(out) else []) + part_dirs
+    staging = out.with_name(f"{out.name}.publish-{os.getpid()}")
+    if staging.exists():
+        shutil.rmtree(staging)
+    aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
+                       roots=sources, aggr_root=staging)
+    write_ldt_meta(staging, meta)
+    write_raw_card(staging, repo_id, meta, episode_summary(staging))
+    old = out.with_name(out.name + ".old")
+    if out.exists():
+        out.rename(old)
+    staging.rename(out)
+    if old.exists():
+        shutil.rmtree(old)
+    for p in part_dirs:  # only now: until the swap, the parts were the only copy
+        shutil.rmtree(p)
+    return len(part_dirs)
+
+
+# ---------------------------------------------------------------- the verb
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", action="append", default=[], metavar="SPEC",
+                        help="behaviour policy (repeatable): random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH")
+    parser.add_argument("--episodes", type=int, required=True, help="total episodes, shared among the policies")
+    parser.add_argument("--out", type=Path, required=True, help="dataset folder to write")
+    parser.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
+    parser.add_argument("--seed", type=int, default=0, help="draws the distinct env seed of every episode")
+    parser.add_argument("--max-steps", type=int, default=None, help="cut episodes at T steps (next.truncated)")
+    parser.add_argument("--resume", action="store_true", help="complete an interrupted or shorter collection")
+    parser.add_argument("--stock-env", action="store_true", help="use gymnasium's CarRacing-v3, not ldt's fast one")
+    parser.add_argument("--repo-id", default=None, help="dataset repo id written in the metadata and card")
+    parser.add_argument("--publish-every", type=int, default=5,
+                        help="merge finished episodes into OUT after this many (a crash loses none either way)")
+
+
+def _check_args(args) -> None:
+    from ldt.policies import PolicySpecError, validate_spec
+
+    if args.episodes <= 0:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    if args.workers <= 0:
+        raise CliError(f"--workers must be positive, got {args.workers}")
+    if args.max_steps is not None and args.max_steps <= 0:
+        raise CliError(f"--max-steps must be positive, got {args.max_steps}")
+    if args.publish_every <= 0:
+        raise CliError(f"--publish-every must be positive, got {args.publish_every}")
+    for spec in args.policy:
+        try:
+            validate_spec(spec)
+        except PolicySpecError as err:
+            raise CliError(str(err)) from None
+
+
+def run(args) -> int:
+    _check_args(args)
+    out: Path = args.out.resolve()
+    parts = out.with_name(out.name + ".parts")
+    recover_swap(out)
+    existing = _is_dataset(out)
+    if out.exists() and not args.resume and (existing or any(out.iterdir())):
+        raise CliError(f"--out {out} already exists; pass --resume to complete it, or choose another folder")
+    if args.resume and out.exists() and not existing and any(out.iterdir()):
+        raise CliError(f"--out {out} exists but is not a dataset; nothing to resume")
+    prior = None
+    if args.resume and (existing or parts.exists()):
+        try:
+            if existing:
+                check_same_features(out)
+                prior = read_ldt_meta(out)
+            elif (parts / "plan.json").exists():
+                prior = json.loads((parts / "plan.json").read_text())
+        except ContractError as err:
+            raise CliError(str(err)) from None
+    specs = list(args.policy)
+    if prior is not None:
+        prior_specs = [p["spec"] for p in prior["policies"]]
+        if specs and specs != prior_specs:
+            raise CliError(f"--policy {specs} differs from the dataset's policies {prior_specs}; "
+                           "resume with the same policies (or none, to reuse them)")
+        specs = prior_specs
+        if prior.get("collection", {}).get("seed", args.seed) != args.seed:
+            raise CliError(f"--seed {args.seed} differs from the dataset's seed {prior['collection']['seed']}")
+        if prior.get("collection", {}).get("max_steps") != args.max_steps:
+            raise CliError(f"--max-steps {args.max_steps} differs from the dataset's "
+                           f"{prior['collection'].get('max_steps')}")
+    if not specs:
+        raise CliError("give at least one --policy SPEC")
+
+    from ldt.policies import PolicySpecError, make_policy
+
+    try:  # load every policy once here, so a bad checkpoint fails before any episode runs
+        described = [make_policy(s).describe() for s in specs]
+    except (PolicySpecError, FileNotFoundError, ValueError) as err:
+        raise CliError(str(err)) from None
+    repo_id = args.repo_id or (prior or {}).get("repo_id") or f"local/{out.name}"
+    meta = base_meta("raw", fast_env=not args.stock_env)
+    meta.update({
+        "repo_id": repo_id,
+        "policies": [{"index": i, **d} for i, d in enumerate(described)],
+        "collection": {"seed": args.seed, "episodes": args.episodes, "max_steps": args.max_steps},
+        "video": dict(VIDEO_CODEC),
+    })
+
+    seeds = draw_seeds(args.seed, args.episodes)
+    parts.mkdir(parents=True, exist_ok=True)
+    (parts / "plan.json").write_text(json.dumps(meta, indent=2))
+    for stale in parts.glob(".tmp-ep-*"):  # an episode a crash cut short: redone below
+        shutil.rmtree(stale, ignore_errors=True)
+    published = {e["seed"] for e in episode_summary(out)} if _is_dataset(out) else set()
+    done_parts = set()
+    for p in parts.glob("ep-*"):
+        i = int(p.name.split("-")[1])
+        if i >= len(seeds) or seeds[i] in published:  # merged before a crash, or beyond a shrunk plan
+            shutil.rmtree(p)
+        else:
+            done_parts.add(i)
+    if published - set(seeds):
+        raise CliError(f"{out} holds episodes whose seeds are not in this plan (--seed {args.seed}); "
+                       "was it collected with another --seed?")
+    todo = [(i, seeds[i], i % len(specs)) for i in range(args.episodes)
+            if seeds[i] not in published and i not in done_parts]
+    if not todo and not done_parts:
+        print(f"{out}: already holds all {args.episodes} episodes")
+        shutil.rmtree(parts, ignore_errors=True)
+        return 0
+
+    _collect(todo, specs, args, out, parts, meta, repo_id, n_before=len(published) + len(done_parts))
+    publish(out, parts, meta, repo_id)
+    shutil.rmtree(parts, ignore_errors=True)
+    summary = episode_summary(out)
+    print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
+    for row in policy_table(summary, meta["policies"]):
+        print(f"  [{row['index']}] {row['spec']}: {row['episodes']} episodes, "
+              f"return {row['mean']:.1f} ± {row['std']:.1f}")
+    return 0
+
+
+def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str, n_before: int) -> None:
+    from tqdm import tqdm
+
+    fast = not args.stock_env
+    returns: dict[int, list[float]] = defaultdict(list)
+    frames = 0
+    t0 = time.perf_counter()
+    since_publish = 0
+    bar = tqdm(total=args.episodes, initial=n_before, desc="collect", unit="ep", dynamic_ncols=True)
+
+    def on_result(res: EpisodeResult) -> None:
+        nonlocal frames, since_publish
+        returns[res.policy_index].append(res.ret)
+        frames += res.frames
+        since_publish += 1
+        bar.update(1)
+        fps = frames / max(time.perf_counter() - t0, 1e-9)
+        per_policy = " ".join(f"p{k}={np.mean(v):.0f}" for k, v in sorted(returns.items()))
+        bar.set_postfix_str(f"{fps:.0f} frames/s | mean return {per_policy}")
+        # the first episode is published at once, so a crash never leaves OUT without a dataset
+        if since_publish >= args.publish_every or not _is_dataset(out):
+            publish(out, parts, meta, repo_id)
+            since_publish = 0
+
+    if args.workers == 1:
+        _worker_init(specs, args.max_steps, fast, str(parts))
+        for task in todo:
+            on_result(_collect_one(task))
+    else:
+        ctx = mp.get_context("spawn")  # no forked torch / pygame state in the workers
+        with ctx.Pool(args.workers, initializer=_worker_init,
+                      initargs=(specs, args.max_steps, fast, str(parts))) as pool:
+            for res in pool.imap_unordered(_collect_one, todo):
+                on_result(res)
+    bar.close()
+
+
+def policy_table(summary: list[dict], policies: list[dict]) -> list[dict]:
+    """Episodes, frames and return mean ± std per behaviour policy (the card's table)."""
+    rows = []
+    for p in policies:
+        eps = [e for e in summary if e["policy_index"] == p["index"]]
+        rets = np.array([e["return"] for e in eps], dtype=np.float64)
+        rows.append({"index": p["index"], "spec": p["spec"], "episodes": len(eps),
+                     "frames": int(sum(e["frames"] for e in eps)),
+                     "mean": float(rets.mean()) if len(rets) else float("nan"),
+                     "std": float(rets.std()) if len(rets) else float("nan")})
+    return rows
