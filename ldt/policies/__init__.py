@@ -27,6 +27,14 @@ def _parse_params(text: str, spec: str) -> dict[str, float]:
     return params
 
 
+def _is_checkpoint_ref(spec: str) -> bool:
+    """A folder that exists, or something shaped like a Hub id (namespace/name[@rev])."""
+    if Path(spec).exists():
+        return True
+    name = spec.split("@", 1)[0]
+    return ":" not in spec and name.count("/") == 1 and all(name.split("/"))
+
+
 def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
     """Build a behaviour policy from its spec string; an unknown spec lists the valid ones."""
     scheme, _, rest = spec.partition(":")
@@ -48,7 +56,7 @@ def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
         from ldt.policies.sb3_policy import SB3Policy
 
         return SB3Policy.load(scheme, rest, **kwargs)
-    if ":" not in spec or Path(spec).exists():
+    if _is_checkpoint_ref(spec):
         # a dt/bc checkpoint folder or Hub id
         from ldt.policies.latent_policy import load_latent_policy
 
@@ -71,7 +79,7 @@ def validate_spec(spec: str) -> None:
         return
     if scheme in ("ppo", "ppo-lstm") and rest:
         return
-    if ":" not in spec and spec:
+    if _is_checkpoint_ref(spec):
         return  # a checkpoint path or Hub id; resolved when loaded
     raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
 

@@ -1,0 +1,193 @@
+"""`ldt collect`: the raw dataset contract, read back only through lerobot's LeRobotDataset."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from ldt.cli import main
+from ldt.collect import draw_seeds
+from ldt.contracts import RAW_FEATURES
+from ldt.env import ObsTransform
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def load(root: Path) -> LeRobotDataset:
+    return LeRobotDataset("local/test", root=root)
+
+
+def columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
+    hf = ds.hf_dataset.with_format("numpy")
+    return {k: np.asarray(hf[k]) for k in ["episode_index", "frame_index", "action", "next.reward",
+                                          "next.done", "next.truncated", "return_to_go", "seed",
+                                          "policy_index"]}
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
+    return 10 * np.log10(255.0**2 / max(mse, 1e-12))
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("collect") / "raw"
+    rc = main(["collect", "--policy", "random", "--policy", "pursuit:skill=1", "--episodes", "4",
+               "--max-steps", "40", "--seed", "3", "--workers", "2", "--out", str(out)])
+    assert rc == 0
+    return out
+
+
+def test_features_dtypes_and_shapes(mixed):
+    ds = load(mixed)
+    assert ds.meta.total_episodes == 4 and ds.meta.total_frames == 160
+    assert ds.fps == 50
+    for key, spec in RAW_FEATURES.items():
+        assert ds.features[key]["dtype"] == spec["dtype"], key
+        assert tuple(ds.features[key]["shape"]) == spec["shape"], key
+    assert ds.features["action"]["names"] == ["steer", "gas", "brake"]
+    item = ds[0]
+    assert tuple(item["observation.image"].shape) == (3, 96, 96)
+    cols = columns(ds)
+    assert cols["action"].dtype == np.float32 and cols["return_to_go"].dtype == np.float32
+    assert cols["seed"].dtype == np.int64 and cols["policy_index"].dtype == np.int64
+
+
+def test_return_to_go_done_truncated_and_plan(mixed):
+    cols = columns(load(mixed))
+    seeds = draw_seeds(3, 4)
+    got = {}
+    for ep in np.unique(cols["episode_index"]):
+        m = cols["episode_index"] == ep
+        r = cols["next.reward"][m].reshape(-1).astype(np.float64)
+        rtg = cols["return_to_go"][m].reshape(-1)
+        np.testing.assert_allclose(rtg, np.cumsum(r[::-1])[::-1], rtol=1e-5, atol=1e-3)
+        done = cols["next.done"][m].reshape(-1)
+        assert done[-1] and not done[:-1].any()
+        trunc = cols["next.truncated"][m].reshape(-1)
+        assert trunc[-1] and not trunc[:-1].any()  # cut by --max-steps 40
+        assert np.array_equal(cols["frame_index"][m], np.arange(m.sum()))
+        seed = int(cols["seed"][m][0])
+        assert (cols["seed"][m] == seed).all()
+        got[seed] = int(cols["policy_index"][m][0])
+    # every planned episode once, policy i % 2 for episode i
+    assert got == {s: i % 2 for i, s in enumerate(seeds)}
+
+
+def test_replaying_actions_in_stock_gymnasium_gives_stored_rewards(mixed):
+    cols = columns(load(mixed))
+    env = gym.make("CarRacing-v3")  # gymnasium's own env, not ldt's fast one
+    for ep in np.unique(cols["episode_index"]):
+        m = cols["episode_index"] == ep
+        env.reset(seed=int(cols["seed"][m][0]))
+        replayed = [env.step(a)[1] for a in cols["action"][m]]
+        np.testing.assert_array_equal(np.asarray(replayed, np.float32), cols["next.reward"][m].reshape(-1))
+
+
+def test_frames_match_the_env_within_measured_psnr(mixed):
+    ds = load(mixed)
+    cols = columns(ds)
+    env = gym.make("CarRacing-v3")
+    tf = ObsTransform()
+    m = np.flatnonzero(cols["episode_index"] == 1)
+    obs, _ = env.reset(seed=int(cols["seed"][m[0]]))
+    rgb, gray = [], []
+    for row in m:
+        stored = (ds[int(row)]["observation.image"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        rgb.append(psnr(obs, stored))
+        gray.append(psnr(tf(obs), tf(stored)))
+        obs, *_ = env.step(cols["action"][row])
+    # README: H.264 4:4:4 crf 10 measured ~43.7 dB RGB / ~48.9 dB at the 64x64 gray input
+    assert np.median(rgb) > 38.0
+    assert np.median(gray) > 40.0
+
+
+def test_card_and_metadata(mixed):
+    meta = json.loads((mixed / "meta" / "ldt.json").read_text())
+    assert [p["spec"] for p in meta["policies"]] == ["random", "pursuit:skill=1"]
+    assert meta["policies"][1]["params"] == {"skill": 1.0}
+    assert meta["env_id"] == "CarRacing-v3" and meta["gymnasium_version"] == gym.__version__
+    card = (mixed / "README.md").read_text()
+    assert card.startswith("---\n") and "- LeRobot" in card and "license: apache-2.0" in card
+    cols = columns(load(mixed))
+    for p in (0, 1):
+        first = (cols["policy_index"] == p) & (cols["frame_index"] == 0)
+        rets = cols["return_to_go"][first].reshape(-1).astype(np.float64)
+        spec = meta["policies"][p]["spec"]
+        row = f"| {p} | `{spec}` | 2 | 80 | {rets.mean():.1f} ± {rets.std():.1f} |"
+        assert row in card, (row, card)
+
+
+def test_kill_9_mid_episode_then_resume(tmp_path):
+    out = tmp_path / "raw"
+    cmd = [sys.executable, "-m", "ldt", "collect", "--policy", "pursuit:skill=0.5", "--episodes", "4",
+           "--max-steps", "150", "--seed", "11", "--publish-every", "1", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    info = out / "meta" / "info.json"
+    deadline = time.time() + 300
+    while time.time() < deadline:  # wait for the first published episode, then kill during the next
+        if info.exists() and json.loads(info.read_text())["total_episodes"] >= 1:
+            break
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ds = load(out)
+    n = ds.meta.total_episodes
+    assert 1 <= n < 4
+    cols = columns(ds)
+    for ep in range(n):  # whole episodes only: each ends on a done frame
+        m = cols["episode_index"] == ep
+        assert cols["next.done"][m].reshape(-1)[-1]
+    rc = main(["collect", "--episodes", "4", "--max-steps", "150", "--seed", "11", "--out", str(out), "--resume"])
+    assert rc == 0
+    cols = columns(load(out))
+    first = cols["frame_index"] == 0
+    assert sorted(cols["seed"][first].tolist()) == sorted(draw_seeds(11, 4))  # none lost, none repeated
+    assert not (out.parent / "raw.parts").exists()
+
+
+def _snapshot(root: Path) -> dict[str, float]:
+    return {str(p): p.stat().st_mtime for p in root.rglob("*")}
+
+
+def test_refusals_touch_nothing(mixed, tmp_path, capsys):
+    before = _snapshot(mixed)
+    assert main(["collect", "--policy", "pursuit:skill=1", "--episodes", "1", "--out", str(mixed)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["collect", "--policy", "ppo-best", "--episodes", "1", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown policy spec 'ppo-best'" in err and "pursuit:skill=S" in err and len(err.strip().splitlines()) == 1
+    for flag in ("--episodes", "--workers", "--max-steps"):
+        argv = ["collect", "--policy", "random", "--episodes", "1", "--out", str(tmp_path / "y"), flag, "0"]
+        assert main(argv) == 2
+        assert f"{flag} must be positive" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+    # resume with other policies than the dataset was collected with
+    assert main(["collect", "--policy", "random", "--episodes", "5", "--max-steps", "40", "--seed", "3",
+                 "--out", str(mixed), "--resume"]) == 2
+    assert "differs from the dataset's policies" in capsys.readouterr().err
+    assert _snapshot(mixed) == before
+
+    # a dataset written with other features
+    other = tmp_path / "other"
+    ds = LeRobotDataset.create("local/other", fps=50, root=other, use_videos=False,
+                               features={"action": {"dtype": "float32", "shape": (2,), "names": None}})
+    ds.add_frame({"action": np.zeros(2, np.float32), "task": "t"})
+    ds.save_episode()
+    ds.finalize()
+    before = _snapshot(other)
+    assert main(["collect", "--policy", "random", "--episodes", "2", "--out", str(other), "--resume"]) == 2
+    assert "written with other features" in capsys.readouterr().err
+    assert _snapshot(other) == before
