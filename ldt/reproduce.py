@@ -1,0 +1,224 @@
+"""`ldt reproduce`: the whole chain at a preset scale, writing results.md shaped like the paper's Table 3.
+
+collect -> train-vae -> encode -> train dt, bc, bc-mlp -> eval (each behaviour policy and each offline
+policy). Every stage runs through the same CLI verb a user would call, reads and writes only the
+dataset and checkpoint contracts, and is skipped when a previous run finished it, so an interrupted
+reproduction continues where it stopped (stages that can resume mid-way are given `--resume`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ldt.cli import CliError
+
+
+@dataclass
+class Preset:
+    behaviour: list[str]          # behaviour policy specs for the dataset
+    episodes: int                 # collected episodes, shared among them
+    max_steps: int | None         # None: the env's 1000-step limit
+    offline: list[str] = field(default_factory=lambda: ["dt", "bc", "bc-mlp"])
+    eval_episodes: int = 20
+    eval_max_steps: int | None = None
+    train_policies: list[str] = field(default_factory=list)  # PPO variants trained first (paper)
+    stage_preset: str = "cpu"     # the preset name passed to train-vae / train / train-policy
+    vae_steps: int | None = None  # None: the verb's preset decides
+    offline_steps: int | None = None
+
+
+# The behaviour mixture of `cpu` spans the paper's range with scripted drivers (cheap on 2 cores): the
+# best near the paper's best PPO-LSTM (~550), down to poor. Skill -> return is measured in the README.
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.3", "random"], episodes=6, max_steps=60,
+                   eval_episodes=2, eval_max_steps=60, stage_preset="tiny"),
+    "cpu": Preset(behaviour=["pursuit:skill=0.6", "pursuit:skill=0.4", "pursuit:skill=0.2", "random"],
+                  episodes=60, max_steps=None, eval_episodes=20, stage_preset="cpu"),
+    "paper": Preset(behaviour=[], episodes=303, max_steps=None, eval_episodes=50,
+                    train_policies=["ppo-lstm", "ppo-lstm", "ppo", "ppo"], stage_preset="paper"),
+}
+EVAL_SEED = 777_000_001  # eval seeds are drawn from here and checked disjoint from the dataset's
+
+
+class Stages:
+    """OUT/reproduce.json: which stages finished, so a rerun skips them."""
+
+    def __init__(self, out: Path, preset: str):
+        self.path = out / "reproduce.json"
+        self.state = json.loads(self.path.read_text()) if self.path.exists() else {"preset": preset, "done": {}}
+        if self.state["preset"] != preset:
+            raise CliError(f"{out} holds a '{self.state['preset']}' reproduction; use another --out for '{preset}'")
+
+    def done(self, name: str) -> bool:
+        return name in self.state["done"]
+
+    def mark(self, name: str, seconds: float) -> None:
+        self.state["done"][name] = {"seconds": round(seconds, 1)}
+        self.path.write_text(json.dumps(self.state, indent=2) + "\n")
+
+
+def _run_stage(stages: Stages, name: str, argv: list[str]) -> None:
+    from ldt.cli import main
+
+    if stages.done(name):
+        print(f"[reproduce] {name}: done in an earlier run, skipped")
+        return
+    print(f"[reproduce] {name}: ldt {' '.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    rc = main(argv)
+    if rc != 0:
+        raise CliError(f"stage {name} failed (exit {rc}): ldt {' '.join(argv)}")
+    stages.mark(name, time.perf_counter() - t0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
+    parser.add_argument("--out", type=Path, required=True, help="folder for every dataset, checkpoint and result")
+    parser.add_argument("--workers", type=int, default=2, help="parallel episodes in collect and eval")
+    parser.add_argument("--behaviour", action="append", default=None, metavar="SPEC",
+                        help="replace the preset's behaviour policies (repeatable), e.g. ppo:runs/ppo")
+    parser.add_argument("--episodes", type=int, default=None, help="override the preset's collected episodes")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="override the preset's eval episodes")
+
+
+def run(args) -> int:
+    preset = PRESETS[args.preset]
+    out: Path = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    stages = Stages(out, args.preset)
+    behaviour = list(args.behaviour or preset.behaviour)
+    episodes = args.episodes or preset.episodes
+    eval_episodes = args.eval_episodes or preset.eval_episodes
+    w = str(args.workers)
+    sp = preset.stage_preset
+    t_start = time.perf_counter()
+
+    for k, algo in enumerate(preset.train_policies):  # the paper's online behaviour policies
+        ckpt = out / f"{algo}-{k}"
+        argv = ["train-policy", algo, "--out", str(ckpt), "--preset", sp, "--seed", str(k)]
+        _run_stage(stages, f"train-policy-{k}", argv + (["--resume"] if ckpt.exists() else []))
+        behaviour.append(f"{algo}:{ckpt}")
+    if not behaviour:
+        raise CliError("no behaviour policies: give --behaviour SPEC")
+
+    raw, vae, latent = out / "raw", out / "vae", out / "latent"
+    argv = ["collect", *sum((["--policy", s] for s in behaviour), []), "--episodes", str(episodes),
+            "--out", str(raw), "--workers", w, "--seed", "0", "--repo-id", f"local/ldt-{args.preset}-raw"]
+    if preset.max_steps:
+        argv += ["--max-steps", str(preset.max_steps)]
+    _run_stage(stages, "collect", argv + (["--resume"] if raw.exists() else []))
+
+    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp]
+    if preset.vae_steps:
+        argv += ["--steps", str(preset.vae_steps)]
+    _run_stage(stages, "train-vae", argv + (["--resume"] if vae.exists() else []))
+
+    if not stages.done("encode") and latent.exists():
+        stages.mark("encode", 0.0)  # encode renames a finished dataset into place: it exists only whole
+    _run_stage(stages, "encode", ["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent),
+                                  "--repo-id", f"local/ldt-{args.preset}-latent"])
+
+    for model in preset.offline:
+        ckpt = out / model
+        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp]
+        if preset.offline_steps:
+            argv += ["--steps", str(preset.offline_steps)]
+        _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))
+
+    from ldt.collect import episode_summary
+
+    (out / "eval").mkdir(exist_ok=True)
+    rows = [(spec, "online" if spec.split(":")[0] in ("ppo", "ppo-lstm") else "scripted", spec)
+            for spec in behaviour] + [(str(out / m), "offline", m) for m in preset.offline]
+    dataset_seeds = {e["seed"] for e in episode_summary(raw)}
+    for spec, kind, name in rows:
+        res_path = out / "eval" / f"{_slug(name)}.json"
+        if res_path.exists():
+            continue
+        _eval_row(spec, res_path, eval_episodes, preset.eval_max_steps, args.workers, dataset_seeds)
+
+    write_results(out, rows, behaviour, args.preset, time.perf_counter() - t_start)
+    print(f"[reproduce] results: {out / 'results.md'}")
+    return 0
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("_")
+
+
+def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, workers: int,
+              dataset_seeds: set[int]) -> None:
+    from ldt.evaluate import EvalConfig, evaluate, plot_returns
+
+    print(f"[reproduce] eval {spec}", flush=True)
+    res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=EVAL_SEED, workers=workers,
+                              max_steps=max_steps, exclude_seeds=dataset_seeds))
+    tmp = res_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res, indent=2) + "\n")
+    tmp.replace(res_path)
+    plot_returns(res_path.with_suffix(".png"), res["returns"], f"{Path(spec).name} ({episodes} episodes)")
+
+
+def _dataset_table(out: Path) -> list[dict]:
+    from ldt.collect import episode_summary, policy_table
+    from ldt.contracts import read_ldt_meta
+
+    return policy_table(episode_summary(out / "raw"), read_ldt_meta(out / "raw")["policies"])
+
+
+def plot_all_returns(out: Path, results: list[tuple[str, dict]]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.45 * len(results)))
+    labels = [name for name, _ in results]
+    ax.boxplot([r["returns"] for _, r in results], vert=False, tick_labels=labels)
+    ax.set_xlabel("episode return")
+    ax.set_title("evaluation returns per policy")
+    fig.tight_layout()
+    path = out / "returns.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def write_results(out: Path, rows, behaviour: list[str], preset: str, seconds: float) -> None:
+    results = []
+    for spec, kind, name in rows:
+        res = json.loads((out / "eval" / f"{_slug(name)}.json").read_text())
+        results.append((name, kind, res))
+    plot_all_returns(out, [(n, r) for n, _, r in results])
+    lines = [f"# ldt reproduction, preset `{preset}`", "",
+             "Evaluation in CarRacing-v3 over seeds disjoint from every seed of the training data "
+             "(the paper's Table 3):", "",
+             "| policy | kind | episode return (mean ± std) | episodes |", "|---|---|---|---|"]
+    for name, kind, res in results:
+        extra = f" (target return {res['target_return']:.0f})" if "target_return" in res else ""
+        lines.append(f"| {name}{extra} | {kind} | {res['mean']:.2f} ± {res['std']:.2f} | {res['episodes']} |")
+    lines += ["", "Behaviour data the offline policies learned from (`raw/`):", "",
+              "| index | policy | episodes | frames | return (mean ± std) |", "|---|---|---|---|---|"]
+    for r in _dataset_table(out):
+        lines.append(f"| {r['index']} | `{r['spec']}` | {r['episodes']} | {r['frames']} | "
+                     f"{r['mean']:.1f} ± {r['std']:.1f} |")
+    figs = [("returns.png", "evaluation returns")]
+    for rel, what in [("vae/fig4_reconstructions.png", "VAE-GAN reconstructions of holdout frames"),
+                      ("vae/fig5_prior_samples.png", "samples from the VAE-GAN prior"),
+                      ("dt/learning_curve.png", "DT learning curve"), ("bc/learning_curve.png", "BC learning curve"),
+                      ("bc-mlp/learning_curve.png", "BC-MLP learning curve")]:
+        if (out / rel).exists():
+            figs.append((rel, what))
+    vae_metrics = out / "vae" / "metrics.json"
+    if vae_metrics.exists():
+        m = json.loads(vae_metrics.read_text()).get("holdout", {})
+        psnr, ssim = m.get("psnr"), m.get("ssim")
+        if psnr is not None:
+            lines += ["", f"VAE-GAN holdout PSNR {psnr:.2f} dB, SSIM {ssim:.3f} on the 64×64 grayscale input."]
+    lines += ["", "## Figures", ""] + [f"![{what}]({rel})" for rel, what in figs]
+    lines += ["", f"Total time: {seconds / 60:.1f} min (this run; stages done earlier not counted)."]
+    (out / "results.md").write_text("\n".join(lines) + "\n")
