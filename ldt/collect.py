@@ -105,10 +105,16 @@ def run_episode(env, policy, seed: int) -> dict[str, np.ndarray]:
 
 def quiet_writers() -> None:
     """Silence per-episode encoder statistics and per-row progress bars: the collect bar says it all."""
+    import ctypes
+
     import av
     import datasets
 
-    av.logging.set_level(av.logging.ERROR)
+    av.logging.set_level(None)
+    # lerobot restores FFmpeg's own log callback around encoding, which prints libx264's statistics
+    # at INFO; FFmpeg's global level (not exposed by PyAV) is what that callback obeys.
+    for lib in Path(av.__file__).parent.parent.glob("av.libs/libavutil*.so*"):
+        ctypes.CDLL(str(lib)).av_log_set_level(16)  # AV_LOG_ERROR
     datasets.disable_progress_bars()
 
 
@@ -120,6 +126,9 @@ def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int,
     ds = LeRobotDataset.create(
         repo_id=f"ldt/{root.name}", fps=FPS, features=RAW_FEATURES, root=root, robot_type=ROBOT_TYPE,
         use_videos=True, rgb_encoder=video_encoder(), streaming_encoding=True, encoder_threads=1,
+        # the episode is already in memory: a queue that holds all of it never drops a frame
+        # (lerobot's streaming encoder drops frames when its queue is full)
+        encoder_queue_maxsize=len(episode["action"]) + 1,
     )
     seed_arr = np.array([seed], dtype=np.int64)
     pol_arr = np.array([policy_index], dtype=np.int64)

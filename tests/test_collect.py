@@ -58,6 +58,10 @@ def test_features_dtypes_and_shapes(mixed):
     assert ds.features["action"]["names"] == ["steer", "gas", "brake"]
     item = ds[0]
     assert tuple(item["observation.image"].shape) == (3, 96, 96)
+    # every episode's video holds every frame (the last frame of each decodes)
+    ends = np.flatnonzero(np.asarray(ds.hf_dataset.with_format("numpy")["next.done"]).reshape(-1))
+    for row in ends:
+        assert tuple(ds[int(row)]["observation.image"].shape) == (3, 96, 96)
     cols = columns(ds)
     assert cols["action"].dtype == np.float32 and cols["return_to_go"].dtype == np.float32
     assert cols["seed"].dtype == np.int64 and cols["policy_index"].dtype == np.int64

@@ -1,0 +1,79 @@
+"""`ldt reproduce --preset tiny` end to end, and `ldt eval` on what it produced."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from ldt.cli import main
+from ldt.collect import draw_seeds
+from ldt.reproduce import PRESETS
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce") / "tiny"
+    assert main(["reproduce", "--preset", "tiny", "--out", str(out)]) == 0
+    return out
+
+
+def test_tiny_reproduction_writes_table3(tiny):
+    preset = PRESETS["tiny"]
+    text = (tiny / "results.md").read_text()
+    assert "| policy | kind | episode return (mean ± std) | episodes |" in text
+    for spec in preset.behaviour:
+        res = json.loads((tiny / "eval" / f"{spec.replace(':', '_').replace('=', '_')}.json").read_text())
+        assert res["episodes"] == preset.eval_episodes and len(res["returns"]) == preset.eval_episodes
+        assert res["mean"] == pytest.approx(np.mean(res["returns"]))
+        assert f"| {spec} | scripted | {res['mean']:.2f} ± {res['std']:.2f} | {preset.eval_episodes} |" in text
+    for model in preset.offline:
+        res = json.loads((tiny / "eval" / f"{model}.json").read_text())
+        assert f"{res['mean']:.2f} ± {res['std']:.2f}" in text
+        assert all(0 < n <= preset.eval_max_steps for n in res["lengths"])
+    dt = json.loads((tiny / "eval" / "dt.json").read_text())
+    assert "target_return" in dt
+    assert (tiny / "returns.png").stat().st_size > 1000
+
+
+def test_eval_seeds_are_disjoint_from_the_data(tiny):
+    ds = LeRobotDataset("local/raw", root=tiny / "raw")
+    data_seeds = set(np.asarray(ds.hf_dataset.with_format("numpy")["seed"]).reshape(-1).tolist())
+    assert len(data_seeds) == PRESETS["tiny"].episodes
+    for path in (tiny / "eval").glob("*.json"):
+        assert not data_seeds & set(json.loads(path.read_text())["seeds"]), path.name
+    # the DT's checkpoint records its training seeds: evaluating on them is refused
+    cfg = json.loads((tiny / "dt" / "config.json").read_text())
+    assert set(cfg["train_seeds"]) == data_seeds
+
+
+def test_eval_refuses_training_seeds(tiny, capsys):
+    # reproduce collected with --seed 0: eval seeds drawn from 0 are the dataset's own
+    assert draw_seeds(0, 2)[0] in set(json.loads((tiny / "dt" / "config.json").read_text())["train_seeds"])
+    rc = main(["eval", "--policy", str(tiny / "dt"), "--episodes", "2", "--seed", "0", "--max-steps", "20"])
+    assert rc == 2
+    assert "evaluation seed(s) are in the training data" in capsys.readouterr().err
+
+
+def test_eval_cli_writes_json_plot_and_video(tiny, tmp_path):
+    out = tmp_path / "bc.json"
+    rc = main(["eval", "--policy", str(tiny / "bc"), "--episodes", "2", "--max-steps", "25",
+               "--out", str(out), "--video", str(tmp_path / "videos"), "--video-episodes", "1"])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert {"policy", "episodes", "returns", "mean", "std", "seeds"} <= set(res)
+    assert res["episodes"] == 2 and res["lengths"] == [25, 25]
+    assert res["std"] == pytest.approx(np.std(res["returns"]))
+    assert out.with_suffix(".png").exists()
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+
+def test_rerun_skips_finished_stages(tiny, capsys):
+    assert main(["reproduce", "--preset", "tiny", "--out", str(tiny)]) == 0
+    printed = capsys.readouterr().out
+    for stage in ("collect", "train-vae", "encode", "train-dt", "train-bc"):
+        assert f"[reproduce] {stage}: done in an earlier run, skipped" in printed
