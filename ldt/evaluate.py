@@ -162,7 +162,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "env_id": env_id(cfg.fast_env),
         "max_steps": cfg.max_steps,
     }
-    if getattr(policy, "target_return", None) is not None:  # a DT: the return it was conditioned on
+    if getattr(getattr(policy, "config", None), "model_type", None) == "dt":  # the return it was conditioned on
         out["target_return"] = float(policy.target_return)
     return out
 

@@ -25,7 +25,8 @@ class Preset:
     offline: list[str] = field(default_factory=lambda: ["dt", "bc", "bc-mlp"])
     eval_episodes: int = 20
     eval_max_steps: int | None = None
-    train_policies: list[str] = field(default_factory=list)  # PPO variants trained first (paper)
+    train_policies: list[str] = field(default_factory=list)  # online policies trained first, as in the paper
+    policy_args: list[str] = field(default_factory=list)     # `ldt train-policy` arguments for them
     stage_preset: str = "cpu"     # the preset name passed to train-vae / train / train-policy
     vae_steps: int | None = None  # None: the verb's preset decides
     offline_steps: int | None = None
@@ -34,12 +35,16 @@ class Preset:
 # The behaviour mixture of `cpu` spans the paper's range with scripted drivers (cheap on 2 cores): the
 # best near the paper's best PPO-LSTM (~550), down to poor. Skill -> return is measured in the README.
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.3", "random"], episodes=6, max_steps=60,
-                   eval_episodes=2, eval_max_steps=60, stage_preset="tiny"),
-    "cpu": Preset(behaviour=["pursuit:skill=0.6", "pursuit:skill=0.4", "pursuit:skill=0.2", "random"],
-                  episodes=60, max_steps=None, eval_episodes=20, stage_preset="cpu"),
+    "tiny": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.3", "random"], episodes=8, max_steps=60,
+                   eval_episodes=2, eval_max_steps=60, stage_preset="tiny", train_policies=["ppo"],
+                   policy_args=["--preset", "quick", "--timesteps", "128", "--n-envs", "1", "--n-steps", "64",
+                                "--batch-size", "32", "--eval-episodes", "0", "--episode-steps", "100"]),
+    "cpu": Preset(behaviour=["pursuit:skill=0.7", "pursuit:skill=0.5", "pursuit:skill=0.3", "random"],
+                  episodes=60, max_steps=None, eval_episodes=20, stage_preset="cpu", train_policies=["ppo"],
+                  policy_args=["--preset", "quick", "--time-limit-min", "8", "--eval-episodes", "0"]),
     "paper": Preset(behaviour=[], episodes=303, max_steps=None, eval_episodes=50,
-                    train_policies=["ppo-lstm", "ppo-lstm", "ppo", "ppo"], stage_preset="paper"),
+                    train_policies=["ppo-lstm", "ppo-lstm", "ppo", "ppo"], stage_preset="paper",
+                    policy_args=["--preset", "paper"]),
 }
 EVAL_SEED = 777_000_001  # eval seeds are drawn from here and checked disjoint from the dataset's
 
@@ -99,7 +104,7 @@ def run(args) -> int:
 
     for k, algo in enumerate(preset.train_policies):  # the paper's online behaviour policies
         ckpt = out / f"{algo}-{k}"
-        argv = ["train-policy", algo, "--out", str(ckpt), "--preset", sp, "--seed", str(k)]
+        argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k)]
         _run_stage(stages, f"train-policy-{k}", argv + (["--resume"] if ckpt.exists() else []))
         behaviour.append(f"{algo}:{ckpt}")
     if not behaviour:

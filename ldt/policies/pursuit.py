@@ -30,10 +30,10 @@ class PursuitPolicy(BehaviourPolicy):
         self.bend_window = 6
         self.min_speed = 25.0
         self.steer_gain = 1.6 + 0.8 * s
-        self.noise_std = 0.6 * (1.0 - s) ** 1.5  # Gaussian noise on every action
+        self.noise_std = 0.5 * (1.0 - s) ** 2    # Gaussian noise on every action
         # chance per step of starting a stretch of random actions (an inattentive driver)
-        self.lapse_rate = 0.08 * (1.0 - s) ** 2
-        self.lapse_len = 25
+        self.lapse_rate = 0.04 * (1.0 - s) ** 2
+        self.lapse_len = 20
 
     def describe(self) -> dict:
         return {"spec": self.spec, "type": "pursuit", "params": {"skill": self.skill}}
