@@ -1,0 +1,102 @@
+"""Hyperparameters of the VAE-GAN (model, losses, training) in one dataclass, and the size presets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+from ldt.env import ObsTransform
+
+
+@dataclass
+class VAEGANConfig:
+    """Every knob of the VAE-GAN; `config.json` of a checkpoint is this dataclass as JSON."""
+
+    model_type: str = "vaegan"
+    # observation transform the model sees (ObsTransform.to_dict()); 64x64 grayscale as in the paper
+    transform: dict = field(default_factory=lambda: ObsTransform().to_dict())
+
+    # --- architecture: z has shape (latent_channels, size / 2**num_down, size / 2**num_down) ---
+    channels: tuple[int, ...] = (32, 64, 128)  # encoder width after each stride-2 conv (num_down = len)
+    res_blocks: int = 1  # residual blocks at each resolution
+    latent_channels: int = 4  # 8x8x4 = 256: spatial latents reconstruct far better than a 1x1 bottleneck
+    disc_channels: int = 32  # PatchGAN width
+    disc_layers: int = 3  # PatchGAN depth: 3 layers -> 70x70-style receptive field, here ~ 22 px patches
+
+    # --- losses (LDM's LPIPSWithDiscriminator, with Larsen's disc-feature loss as the perceptual term) ---
+    rec_loss: str = "l1"  # "l1" | "l2", per-pixel mean on [-1, 1]
+    kl_weight: float = 1e-4  # on KL summed over z / number of pixels (LDM's normalisation)
+    perceptual: str = "disc"  # "disc" (Larsen et al.), "lpips" (local weights only), "none"
+    perceptual_weight: float = 0.1
+    lpips_weights: str | None = None  # path to a local LPIPS state dict when perceptual == "lpips"
+    disc_loss: str = "hinge"  # "hinge" | "bce"
+    disc_weight: float = 0.5  # scales the adaptive weight (grad-norm ratio at the decoder's last layer)
+    disc_start: int = 2000  # steps of pure autoencoder training before the adversarial terms switch on
+    max_adaptive_weight: float = 1e4
+
+    # --- optimisation ---
+    lr: float = 4.5e-4
+    disc_lr: float = 4.5e-4
+    betas: tuple[float, float] = (0.5, 0.9)
+    batch_size: int = 64
+    steps: int = 20000
+    holdout_fraction: float = 0.1  # of episodes, whole episodes held out for PSNR / SSIM
+    eval_every: int = 1000
+    eval_frames: int = 1024  # holdout frames (evenly spaced) scored at each eval; 4x that at the end
+    save_every: int = 1000
+    log_every: int = 50
+    seed: int = 0
+    max_train_frames: int | None = None  # cap on cached training frames (evenly strided), for memory
+
+    # --- provenance (filled by train-vae) ---
+    dataset: dict | None = None  # {"repo_id", "revision"} of the training data
+    latent_shape: list[int] | None = None  # [c, h, w]; derived, written for consumers of config.json
+
+    def __post_init__(self):
+        self.channels = tuple(int(c) for c in self.channels)
+        self.betas = tuple(float(b) for b in self.betas)
+        size = int(self.transform["size"])
+        down = 2 ** len(self.channels)
+        if size % down:
+            raise ValueError(f"transform size {size} is not divisible by 2**{len(self.channels)}")
+        shape = [int(self.latent_channels), size // down, size // down]
+        if self.latent_shape is not None and list(self.latent_shape) != shape:
+            raise ValueError(f"config latent_shape {self.latent_shape} disagrees with the architecture {shape}")
+        self.latent_shape = shape
+        for name, allowed in (("rec_loss", ("l1", "l2")), ("perceptual", ("disc", "lpips", "none")),
+                              ("disc_loss", ("hinge", "bce"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+
+    @property
+    def obs_transform(self) -> ObsTransform:
+        return ObsTransform.from_dict(self.transform)
+
+    @property
+    def latent_dim(self) -> int:
+        c, h, w = self.latent_shape
+        return c * h * w
+
+    def with_overrides(self, **overrides) -> "VAEGANConfig":
+        known = {f.name for f in fields(self)}
+        bad = set(overrides) - known
+        if bad:
+            raise ValueError(f"unknown VAEGANConfig field(s): {sorted(bad)}")
+        return replace(self, latent_shape=None, **overrides)
+
+
+# Presets change numbers only. `cpu`: the reference run on 2 cores (~10-15 min of VAE training);
+# `paper`: the paper's batch 64, trained for a day on a GPU.
+PRESETS: dict[str, dict] = {
+    "tiny": {"channels": (8, 16, 32), "res_blocks": 0, "disc_channels": 8, "disc_layers": 2, "batch_size": 8,
+             "steps": 40, "disc_start": 20, "eval_every": 20, "save_every": 20, "log_every": 5, "eval_frames": 64},
+    "cpu": {"channels": (16, 32, 64), "res_blocks": 1, "disc_channels": 32, "batch_size": 32,
+            "steps": 2000, "disc_start": 1000, "eval_every": 250, "save_every": 250},
+    "paper": {"channels": (64, 128, 256), "res_blocks": 2, "disc_channels": 64, "batch_size": 64,
+              "steps": 200000, "disc_start": 50000, "eval_every": 5000, "save_every": 5000},
+}
+
+
+def preset_config(name: str, **overrides) -> VAEGANConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown VAE preset {name!r}; choose from {', '.join(PRESETS)}")
+    return VAEGANConfig().with_overrides(**{**PRESETS[name], **overrides})

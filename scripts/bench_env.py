@@ -1,0 +1,267 @@
+"""Steps/s of gymnasium's CarRacing-v3 vs ldt's pixel-identical ldt/CarRacing-v3, on one core.
+
+    python scripts/bench_env.py                 # stock vs fast, median of alternating repeats
+    python scripts/bench_env.py --profile       # + where the fast env's time goes (cProfile)
+    python scripts/bench_env.py --collect       # + `ldt collect` frames/s vs the stock raw rate
+
+Both envs replay the same recorded actions (a centre-line follower with noise: on-road driving,
+the regime collection and training run in), so both render exactly the same frames. Each repeat
+times every seed's full episode, reset included; the order of the two envs alternates per repeat.
+"""
+
+from __future__ import annotations
+
+import os
+
+# one core, one thread: set before numpy (and its BLAS) is imported
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import cProfile  # noqa: E402
+import importlib.util  # noqa: E402
+import math  # noqa: E402
+import pstats  # noqa: E402
+import shutil  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import ldt  # noqa: E402, F401  (registers ldt/CarRacing-v3)
+from ldt.env import env_id, make_env  # noqa: E402
+
+
+ALL_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
+
+def pin_to_one_core() -> str:
+    """Run on the first core this process may use; returns a description for the report."""
+    if ALL_CORES is not None:
+        os.sched_setaffinity(0, {ALL_CORES[0]})
+        return f"pinned to core {ALL_CORES[0]}"
+    return "not pinned (no sched_setaffinity here); BLAS limited to 1 thread"
+
+
+def _all_cores() -> None:
+    """In a collection subprocess: undo the pinning, so that --workers 2 can use two cores."""
+    if ALL_CORES is not None:
+        os.sched_setaffinity(0, set(ALL_CORES))
+
+
+def record_actions(seed: int, steps: int) -> list[np.ndarray]:
+    """A noisy centre-line follower's actions for one episode (replayed open loop by both envs)."""
+    env = make_env(fast=True)
+    env.reset(seed=seed)
+    u, rng, actions = env.unwrapped, np.random.default_rng(seed), []
+    track = np.asarray([t[2:4] for t in u.track])
+    for _ in range(steps):
+        x, y = u.car.hull.position
+        i = int(np.argmin(np.square(track[:, 0] - x) + np.square(track[:, 1] - y)))
+        tx, ty = track[(i + 6) % len(track)]
+        err = (math.atan2(ty - y, tx - x) - u.car.hull.angle - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+        speed = math.hypot(*u.car.hull.linearVelocity)
+        a = np.array([np.clip(-2.0 * err + rng.normal(0, 0.2), -1, 1), 0.5 if speed < 50 else 0.0, 0.0],
+                     dtype=np.float32)
+        actions.append(a)
+        if any(env.step(a)[2:4]):
+            break
+    env.close()
+    return actions
+
+
+def run_episodes(fast: bool, episodes: list[tuple[int, list[np.ndarray]]]) -> tuple[int, float, float]:
+    """(steps, wall seconds, CPU seconds of this process) for resetting and replaying every episode."""
+    env = make_env(fast=fast)
+    steps, wall, cpu = 0, time.perf_counter(), time.process_time()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            steps += 1
+            if any(env.step(a)[2:4]):
+                break
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    env.close()
+    return steps, wall, cpu
+
+
+def bench_step_rate(episodes, repeats: int) -> dict[str, dict[str, float]]:
+    """Median steps/s per env, by wall clock and by this process's CPU time (the steadier of the
+    two on a shared machine: other processes on the core stretch wall time, not CPU time)."""
+    rates = {clock: {False: [], True: []} for clock in ("wall", "cpu")}
+    for r in range(repeats):
+        for fast in ((False, True) if r % 2 == 0 else (True, False)):
+            steps, wall, cpu = run_episodes(fast, episodes)
+            rates["wall"][fast].append(steps / wall)
+            rates["cpu"][fast].append(steps / cpu)
+        w, c = rates["wall"], rates["cpu"]
+        print(f"  repeat {r + 1}/{repeats}: stock {w[False][-1]:6.1f} steps/s ({c[False][-1]:6.1f} per CPU s)"
+              f"   fast {w[True][-1]:6.1f} steps/s ({c[True][-1]:6.1f} per CPU s)"
+              f"   ratio {w[True][-1] / w[False][-1]:.2f} ({c[True][-1] / c[False][-1]:.2f})")
+    result = {}
+    for clock, by_env in rates.items():
+        stock, fast = statistics.median(by_env[False]), statistics.median(by_env[True])
+        pair = statistics.median(f / s for s, f in zip(by_env[False], by_env[True]))
+        result[clock] = {"stock": stock, "fast": fast, "ratio": fast / stock, "pair_ratio": pair}
+    return result
+
+
+def profile_fast(episodes, top: int) -> None:
+    """Where a fast step's time goes: this thread's CPU time inside each stage (wrappers cost ~1 us
+    a call), then the cProfile top functions."""
+    import pygame
+    from gymnasium.envs.box2d.car_dynamics import Car
+
+    from ldt import fast_carracing as fc
+
+    env = make_env(fast=True)
+    spent: dict[str, float] = {}
+    patched: list[tuple[object, str, object]] = []
+
+    def timed(obj, attr: str, stage: str) -> None:
+        inner = getattr(obj, attr)
+
+        def wrapper(*a, **k):
+            t = time.thread_time()
+            try:
+                return inner(*a, **k)
+            finally:
+                spent[stage] = spent.get(stage, 0.0) + time.thread_time() - t
+        patched.append((obj, attr, inner))
+        setattr(obj, attr, wrapper)
+
+    stages = [
+        (Car, "step", "physics: car.step (Python)"),
+        (fc.FastCarRacing, "_render", "render: all"),
+        (fc.FastCarRacing, "_render_road", "render: road (numpy culling + draw loop)"),
+        (fc.gfxdraw, "filled_polygon", "render: road gfxdraw.filled_polygon"),
+        (fc.gfxdraw, "aapolygon", "render: road gfxdraw.aapolygon"),
+        (pygame.Surface, "fill", "render: background fill"),
+        (fc.FastCarRacing, "_draw_car", "render: car"),
+        (fc.FastCarRacing, "_render_indicators", "render: indicators (stock code)"),
+        (pygame.transform, "smoothscale", "render: smoothscale passes"),
+        (pygame.transform, "flip", "render: flip (96 wide)"),
+    ]
+    steps, total = 0, 0.0
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        world = env.unwrapped.world
+        for obj, attr, stage in stages + [(world, "Step", "physics: Box2D world.Step (C)")]:
+            try:
+                timed(obj, attr, stage)
+            except (AttributeError, TypeError):  # a C type that refuses the wrapper
+                pass
+        t = time.thread_time()
+        for a in actions:
+            steps += 1
+            if any(env.step(a)[2:4]):
+                break
+        total += time.thread_time() - t
+        for obj, attr, inner in reversed(patched):
+            setattr(obj, attr, inner)
+        patched.clear()
+    nested = {"render: all": ["render: road (numpy culling + draw loop)", "render: car",
+                              "render: indicators (stock code)", "render: smoothscale passes",
+                              "render: flip (96 wide)"],
+              "render: road (numpy culling + draw loop)": ["render: road gfxdraw.filled_polygon",
+                                                           "render: road gfxdraw.aapolygon",
+                                                           "render: background fill"]}
+    own = dict(spent)
+    for outer, inners in nested.items():
+        own[outer] = spent.get(outer, 0.0) - sum(spent.get(i, 0.0) for i in inners)
+    own["render: all"], own["render: other (_render glue, text, read-back)"] = 0.0, own["render: all"]
+    own["step: other (gymnasium wrappers, rewards)"] = total - sum(own.values())
+    print(f"\nwhere a fast step's CPU time goes ({steps} steps, {1e3 * total / steps:.2f} ms a step):")
+    for stage, t in sorted(own.items(), key=lambda kv: -kv[1]):
+        if t > 0:
+            print(f"  {100 * t / total:5.1f}%  {1e3 * t / steps:6.3f} ms  {stage}")
+    env.close()
+
+    prof = cProfile.Profile()
+    env = make_env(fast=True)
+    prof.enable()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            if any(env.step(a)[2:4]):
+                break
+    prof.disable()
+    env.close()
+    print()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(top)
+
+
+def bench_collect(stock_rate: float, episodes: int, steps: int) -> None:
+    """End-to-end `ldt collect` rate (frames/s into a finished dataset) vs the stock raw step rate."""
+    if importlib.util.find_spec("ldt.collect") is None:
+        print("\ncollect: ldt/collect.py does not exist yet; skipped")
+        return
+    ldt_exe = shutil.which("ldt")
+    ldt_cmd = [ldt_exe] if ldt_exe else [sys.executable, "-m", "ldt"]
+    cores = len(ALL_CORES) if ALL_CORES is not None else os.cpu_count()
+    print(f"\nend-to-end `ldt collect` ({episodes} episodes x <= {steps} steps, policy pursuit, "
+          f"{cores} cores available), as a ratio to the stock env's raw {stock_rate:.1f} steps/s:")
+    for workers, stock_env in ((1, False), (2, False), (1, True)):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "raw"
+            cmd = [*ldt_cmd, "collect", "--policy", "pursuit", "--episodes", str(episodes),
+                   "--max-steps", str(steps), "--workers", str(workers), "--out", str(out)]
+            cmd += ["--stock-env"] if stock_env else []
+            start = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=_all_cores)
+            seconds = time.perf_counter() - start
+            label = f"--workers {workers}{' --stock-env' if stock_env else ''}"
+            if proc.returncode != 0:
+                print(f"  {label}: `{' '.join(cmd)}` failed:\n{proc.stderr[-1500:]}")
+                continue
+            frames = count_frames(out)
+            rate = frames / seconds
+            print(f"  {label:>22}: {frames} frames in {seconds:6.1f} s = {rate:6.1f} frames/s "
+                  f"= {rate / stock_rate:.2f}x")
+
+
+def count_frames(root: Path) -> int:
+    import json
+
+    info = json.loads((root / "meta" / "info.json").read_text())
+    return int(info["total_frames"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=1000, help="steps per episode at most")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--profile", action="store_true")
+    parser.add_argument("--top", type=int, default=15, help="functions listed by --profile")
+    parser.add_argument("--collect", action="store_true", help="also time `ldt collect` (workers 1 and 2)")
+    parser.add_argument("--collect-episodes", type=int, default=4)
+    args = parser.parse_args()
+
+    pinned = pin_to_one_core()
+    import gymnasium
+    import pygame
+
+    print(f"envs: {env_id(False)} (gymnasium {gymnasium.__version__}, pygame-ce {pygame.version.ver}) "
+          f"vs {env_id(True)}; {pinned}")
+    episodes = [(seed, record_actions(seed, args.steps)) for seed in args.seeds]
+    print(f"episodes: seeds {args.seeds}, {sum(len(a) for _, a in episodes)} steps per repeat")
+    run_episodes(True, episodes[:1])  # warm-up: imports, fonts, caches
+    result = bench_step_rate(episodes, args.repeats)
+    print()
+    for clock, what in (("wall", "steps/s"), ("cpu", "steps per CPU second")):
+        r = result[clock]
+        print(f"{what:>20}: stock {r['stock']:6.1f}, fast {r['fast']:6.1f} (medians of {args.repeats}): "
+              f"ratio {r['ratio']:.2f}x (median of per-repeat ratios {r['pair_ratio']:.2f}x)")
+    if args.profile:
+        profile_fast(episodes, args.top)
+    if args.collect:
+        bench_collect(result["wall"]["stock"], args.collect_episodes, args.steps)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""Issue 5: the VAE-GAN, `ldt train-vae` and its checkpoint contract."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from raw_data import write_raw_dataset
+
+from ldt.cli import main
+from ldt.env import ObsTransform
+from ldt.frames import EpisodeFrames
+from ldt.vae import VAEGAN, VAEGANConfig, preset_config
+from ldt.vae.metrics import psnr, ssim
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory):
+    return write_raw_dataset(tmp_path_factory.mktemp("raw") / "raw", episodes=3, steps=30)
+
+
+@pytest.fixture(scope="module")
+def trained(raw, tmp_path_factory):
+    """The tiny preset, trained 20 steps, then resumed to 40 (the resume path is part of the contract)."""
+    out = tmp_path_factory.mktemp("vae") / "vae"
+    args = ["train-vae", "--dataset", str(raw), "--out", str(out), "--threads", "1"]
+    assert main([*args, "--preset", "tiny", "--steps", "20"]) == 0
+    first = json.loads((out / "metrics.json").read_text())
+    assert main([*args, "--resume", "--steps", "40"]) == 0
+    return out, first
+
+
+def test_episode_frames_match_lerobot_reader(raw):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    frames = EpisodeFrames(raw)
+    ds = LeRobotDataset("local/raw", root=raw)
+    ep1 = frames.episode(1)
+    assert ep1.shape == (30, 96, 96, 3) and ep1.dtype == np.uint8
+    for t in (0, 17, 29):
+        ref = (ds[30 + t]["observation.image"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+        assert np.array_equal(ep1[t], ref)
+
+
+def test_training_lowers_reconstruction_loss_and_resumes(trained):
+    out, first = trained
+    metrics = json.loads((out / "metrics.json").read_text())
+    hist = metrics["history"]
+    assert first["steps"] == 20 and metrics["steps"] == 40
+    # resume continued the same history instead of starting over
+    assert [h["step"] for h in hist][:len(first["history"])] == [h["step"] for h in first["history"]]
+    start, end = hist[0]["loss/rec"], np.mean([h["loss/rec"] for h in hist[-2:]])
+    assert end < 0.5 * start, (start, end)
+    assert "loss/g_adv" in hist[-1] and "loss/disc" in hist[-1]  # the adversarial game ran after disc_start
+    h = metrics["holdout"]
+    assert metrics["holdout_episodes"] and h["frames"] == 30  # one whole episode of 3 held out
+    assert 12.0 < h["psnr"] < 60.0 and 0.0 < h["ssim"] <= 1.0
+
+
+def test_checkpoint_contract(trained, raw):
+    out, _ = trained
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["model_type"] == "vaegan" and cfg["latent_shape"] == [4, 8, 8]
+    assert cfg["transform"] == ObsTransform().to_dict() and cfg["dataset"]["repo_id"] == str(raw)
+    card = (out / "README.md").read_text()
+    assert str(raw) in card and "PSNR" in card and "SSIM" in card
+    for fig in ("fig4_reconstructions.png", "fig5_prior_samples.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert list((out / "logs").glob("events.out.tfevents.*"))
+    assert (out / "training_state" / "state.pt").exists()
+
+
+def test_from_pretrained_round_trip_identical(trained, raw, tmp_path):
+    out, _ = trained
+    model = VAEGAN.from_pretrained(str(out))
+    assert model.latent_dim == 256 and model.transform == ObsTransform()
+    frames = EpisodeFrames(raw).episode(0)
+    z = model.encode_frames(frames, batch_size=7)
+    assert z.shape == (30, 256) and z.dtype == np.float32
+    assert np.array_equal(z, model.encode_frames(frames, batch_size=7))  # posterior mean: deterministic
+    # one frame at a time (as online evaluation encodes) agrees up to float rounding of batched convs
+    assert np.allclose(model.encode_frames(frames[:3], batch_size=1), z[:3], atol=1e-5)
+    model.save_pretrained(tmp_path / "copy")
+    again = VAEGAN.from_pretrained(str(tmp_path / "copy"))
+    assert again.config == model.config
+    assert np.array_equal(again.encode_frames(frames, batch_size=7), z)
+    assert np.array_equal(again.decode_latents(z[:4]), model.decode_latents(z[:4]))
+    for (k, a), (_, b) in zip(model.state_dict().items(), again.state_dict().items()):
+        assert torch.equal(a, b), k
+
+
+def test_train_vae_without_image_names_it(tmp_path, capsys):
+    raw = write_raw_dataset(tmp_path / "noimg", episodes=1, steps=3, image=False)
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v"), "--preset", "tiny"]) == 2
+    assert "'observation.image'" in capsys.readouterr().err
+    assert not (tmp_path / "v").exists()
+
+
+def test_train_vae_refuses_existing_out(raw, tmp_path, capsys):
+    (tmp_path / "v").mkdir()
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v")]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_config_shapes_and_presets():
+    cfg = VAEGANConfig(latent_channels=16, channels=(32, 64, 128, 128))
+    assert cfg.latent_shape == [16, 4, 4] and cfg.latent_dim == 256
+    model = VAEGAN(preset_config("tiny", latent_channels=2))
+    assert model.latent_dim == 128 and model.sample_prior(3).shape == (3, 64, 64, 1)
+    with pytest.raises(ValueError, match="rec_loss"):
+        VAEGANConfig(rec_loss="l3")
+    with pytest.raises(ValueError, match="unknown VAE preset"):
+        preset_config("huge")
+
+
+def test_psnr_and_ssim_values():
+    x = torch.rand(2, 1, 32, 32, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(ssim(x, x), torch.ones(2))
+    assert torch.allclose(psnr(torch.zeros(1, 1, 8, 8), torch.full((1, 1, 8, 8), 0.1)), torch.tensor([20.0]))
+    # constant images: SSIM reduces to the luminance term (2ab + c1) / (a^2 + b^2 + c1)
+    a, b, c1 = 0.2, 0.6, 0.01 ** 2
+    s = ssim(torch.full((1, 1, 16, 16), a), torch.full((1, 1, 16, 16), b))
+    assert s.item() == pytest.approx((2 * a * b + c1) / (a * a + b * b + c1), rel=1e-4)
+    noisy = (x + 0.2 * torch.randn(x.shape, generator=torch.Generator().manual_seed(1))).clamp(0, 1)
+    assert (ssim(x, noisy) < 0.9).all() and (ssim(x, noisy) > ssim(x, torch.rand_like(x))).all()
