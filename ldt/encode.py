@@ -27,16 +27,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repo-id", default=None,
                         help="repo id recorded in the new dataset (default: local/<out name>)")
     parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from ldt.cli import CliError
 
+    threads = torch.get_num_threads()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     try:
         info = encode_dataset(args.dataset, args.vae, args.out, batch_size=args.batch_size,
                               repo_id=args.repo_id, device=args.device)
     except (ContractError, FileNotFoundError, FileExistsError, ValueError) as err:
         raise CliError(str(err)) from None
+    finally:
+        torch.set_num_threads(threads)
     print(f"encoded {info['frames']} frames of {info['episodes']} episodes to D={info['latent_dim']} latents "
           f"in {info['seconds']:.1f} s ({info['frames'] / max(info['seconds'], 1e-9):.0f} frames/s) -> {args.out}")
     return 0
@@ -117,15 +126,15 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
     from lerobot.datasets.dataset_tools import modify_features, recompute_stats
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from ldt.frames import dataset_features
     from ldt.hub import resolve_dataset
-    from ldt.train_vae import _features
 
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"--out {out} already exists; choose a new folder")
     src = resolve_dataset(dataset)
     where = f"dataset {src.repo_id}"
-    check_raw_features(_features(src.root), where=where)
+    check_raw_features(dataset_features(src.root), where=where)
     src_meta = read_ldt_meta(src.root)
     if src_meta.get("kind") != "raw":
         raise ContractError(f"{where}: meta/ldt.json kind is {src_meta.get('kind')!r}, expected 'raw'")

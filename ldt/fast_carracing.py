@@ -1,18 +1,24 @@
 """A CarRacing-v3 whose frames are bit-identical to gymnasium's and that steps several times faster.
 
 Physics, rewards, terminations, info, spaces and seeding are gymnasium's own code, inherited unchanged.
-Only the rendering hot paths are overridden, and each override draws the very same pixels:
+Only rendering is overridden, and every override writes the very same bytes:
 
-- `_render_road` transforms and culls all ~800 polygons at once with numpy (same IEEE operations, in
-  the same order, as pygame's `Vector2.rotate_rad` and the stock arithmetic), then skips polygons
-  that provably touch no pixel that can reach an image: those outside the surface, and those only in
-  the strip that the black indicator bar later paints over.
-- When the playfield background polygon covers the whole surface, it is painted with one `fill`
-  of the exact pixel value gfxdraw would write, instead of a scanline polygon fill.
-- The font is loaded once and the score text surface is re-rendered only when the text changes.
+- `_render_road` transforms all ~800 grass and road polygons at once with numpy (the same IEEE
+  operations, in the same order, as pygame's `Vector2.rotate_rad` and the stock arithmetic), keeps
+  what the stock culling keeps, and of that skips the polygons that provably change no pixel that
+  reaches an image: those outside the window, and those only in the strip that the black indicator
+  bar paints over. When the playfield square covers the window, it is one `fill` of the pixel value
+  gfxdraw would write, instead of a scanline polygon fill.
+- `_draw_car` (state frames; frames with skid marks use the stock `Car.draw`) does Box2D's float32
+  `transform * vertex` in numpy float32 and the screen transform in one go.
+- A 96x96 state frame skips the 1000x800 flip: smoothscale's horizontal pass commutes with a
+  vertical flip, so the road is shrunk to 96 columns first and only that is flipped
+  (`_state_pixels`). The font is loaded once, the score text rendered only when it changes, and
+  surfaces are reused.
 
-`tests/test_fast_env.py` steps this env and gymnasium's side by side and asserts `np.array_equal`
-on every frame; it was verified against gymnasium 1.4.0 / pygame-ce 2.5.8.
+`rgb_array` and `human` frames go through the same code except the last point (stock flip and
+`Car.draw` with skid marks). `tests/test_fast_env.py` steps this env and gymnasium's side by side
+and asserts `np.array_equal` on every frame; verified against gymnasium 1.4.0 with pygame-ce 2.5.8.
 """
 
 from __future__ import annotations

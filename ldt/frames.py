@@ -13,6 +13,16 @@ from ldt.contracts import RAW_IMAGE_KEY, ContractError
 from ldt.env import ObsTransform
 
 
+def dataset_features(root: str | Path) -> dict:
+    """The `features` of a LeRobotDataset folder's meta/info.json, without opening the dataset."""
+    import json
+
+    path = Path(root) / "meta" / "info.json"
+    if not path.exists():
+        raise ContractError(f"{root}: no meta/info.json; not a LeRobotDataset")
+    return json.loads(path.read_text())["features"]
+
+
 def _meta(root: str | Path):
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 

@@ -116,10 +116,10 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from ldt.frames import EpisodeFrames, load_transformed
+    from ldt.frames import EpisodeFrames, dataset_features, load_transformed
     from ldt.vae.losses import VAEGANLoss
 
-    check_raw_features(_features(resolved.root), where=f"dataset {resolved.repo_id}")
+    check_raw_features(dataset_features(resolved.root), where=f"dataset {resolved.repo_id}")
     source = EpisodeFrames(resolved.root)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision}
@@ -207,13 +207,6 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     write_model_card(out, config, metrics)
     return metrics
-
-
-def _features(root: Path) -> dict:
-    path = Path(root) / "meta" / "info.json"
-    if not path.exists():
-        raise ContractError(f"{root}: no meta/info.json; not a LeRobotDataset")
-    return json.loads(path.read_text())["features"]
 
 
 def _save(model, opt_g, opt_d, out: Path, step, history, train_eps, hold_eps, rng, metrics) -> None:

@@ -131,8 +131,8 @@ def profile_fast(episodes, top: int) -> None:
                 return inner(*a, **k)
             finally:
                 spent[stage] = spent.get(stage, 0.0) + time.thread_time() - t
+        setattr(obj, attr, wrapper)  # raises for C types that refuse it
         patched.append((obj, attr, inner))
-        setattr(obj, attr, wrapper)
 
     stages = [
         (Car, "step", "physics: car.step (Python)"),
@@ -140,7 +140,6 @@ def profile_fast(episodes, top: int) -> None:
         (fc.FastCarRacing, "_render_road", "render: road (numpy culling + draw loop)"),
         (fc.gfxdraw, "filled_polygon", "render: road gfxdraw.filled_polygon"),
         (fc.gfxdraw, "aapolygon", "render: road gfxdraw.aapolygon"),
-        (pygame.Surface, "fill", "render: background fill"),
         (fc.FastCarRacing, "_draw_car", "render: car"),
         (fc.FastCarRacing, "_render_indicators", "render: indicators (stock code)"),
         (pygame.transform, "smoothscale", "render: smoothscale passes"),
@@ -168,8 +167,7 @@ def profile_fast(episodes, top: int) -> None:
                               "render: indicators (stock code)", "render: smoothscale passes",
                               "render: flip (96 wide)"],
               "render: road (numpy culling + draw loop)": ["render: road gfxdraw.filled_polygon",
-                                                           "render: road gfxdraw.aapolygon",
-                                                           "render: background fill"]}
+                                                           "render: road gfxdraw.aapolygon"]}
     own = dict(spent)
     for outer, inners in nested.items():
         own[outer] = spent.get(outer, 0.0) - sum(spent.get(i, 0.0) for i in inners)

@@ -43,7 +43,7 @@ def test_registered_on_import_with_stock_spec():
     assert env.action_space == make_env(fast=False).action_space
 
 
-# ---- the driver: a seeded mix of closed-loop driving, random actions, sweeps and straight runs ---
+# ---- the driver: a seeded mix of closed-loop driving, random actions, sweeps, skids and exits ----
 
 def _follow_track(u, lookahead: int = 6, speed: float = 45.0) -> np.ndarray:
     """Steer towards a point `lookahead` tiles ahead on the centre line, holding `speed`."""
@@ -78,10 +78,11 @@ def _segments(seed: int, rng: np.random.Generator):
 
 
 def _actions(seed: int):
-    """Yields (state-reading action function) per step: call with the stock env's unwrapped env."""
+    """One function per step, (unwrapped env) -> action; both envs get the action it returns for
+    the stock env (their states are equal, as the test asserts frame by frame)."""
     rng = np.random.default_rng(1000 + seed)
     for kind, length in _segments(seed, rng):
-        phase = rng.uniform(0, 2 * np.pi)
+        phase, side = rng.uniform(0, 2 * np.pi), rng.choice([-1.0, 1.0])
         for k in range(length):
             if kind == "follow":
                 yield lambda u: _follow_track(u)
@@ -95,13 +96,13 @@ def _actions(seed: int):
             elif kind == "brake":
                 yield lambda u, b=0.8 if k % 20 < 10 else 1.0: np.array([0.0, 0.0, b])
             elif kind == "grass":  # veer off the road and skid on the grass
-                yield lambda u, s=rng.choice([-1.0, 1.0]): np.array([s * 0.7, 1.0, 0.0])
+                yield lambda u: np.array([side * 0.7, 1.0, 0.0])
             else:  # out of the playfield
                 yield _drive_out
 
 
 def _episode_pair(seed: int, max_steps: int = 1000, **kwargs):
-    """Steps stock and fast side by side; yields (step, stock_result, fast_result)."""
+    """Steps stock and fast side by side; yields (step, stock result, fast result, stock, fast)."""
     stock, fast = make_env(fast=False, **kwargs), make_env(fast=True, **kwargs)
     obs_s, info_s = stock.reset(seed=seed)
     obs_f, info_f = fast.reset(seed=seed)

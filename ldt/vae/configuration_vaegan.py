@@ -84,13 +84,15 @@ class VAEGANConfig:
         return replace(self, latent_shape=None, **overrides)
 
 
-# Presets change numbers only. `cpu`: the reference run on 2 cores (~10-15 min of VAE training);
+# Presets change numbers only. `cpu`: the reference run on 2 cores, ~13 min of VAE training at the
+# measured 0.67 s/step (AE phase) and 1.35 s/step (adversarial phase) with one torch thread; 732 steps
+# of it reached 31.6 dB holdout PSNR on 50 mixed episodes (45k training frames).
 # `paper`: the paper's batch 64, trained for a day on a GPU.
 PRESETS: dict[str, dict] = {
     "tiny": {"channels": (8, 16, 32), "res_blocks": 0, "disc_channels": 8, "disc_layers": 2, "batch_size": 8,
              "steps": 40, "disc_start": 20, "eval_every": 20, "save_every": 20, "log_every": 5, "eval_frames": 64},
     "cpu": {"channels": (16, 32, 64), "res_blocks": 1, "disc_channels": 32, "batch_size": 32,
-            "steps": 2000, "disc_start": 1000, "eval_every": 250, "save_every": 250},
+            "steps": 900, "disc_start": 600, "eval_every": 150, "save_every": 150},
     "paper": {"channels": (64, 128, 256), "res_blocks": 2, "disc_channels": 64, "batch_size": 64,
               "steps": 200000, "disc_start": 50000, "eval_every": 5000, "save_every": 5000},
 }
