@@ -19,6 +19,7 @@ import os
 import shutil
 import time
 from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -427,11 +428,12 @@ def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str
         for task in todo:
             on_result(_collect_one(task))
     else:
-        ctx = mp.get_context("spawn")  # no forked torch / pygame state in the workers
-        with ctx.Pool(args.workers, initializer=_worker_init,
-                      initargs=(specs, args.max_steps, fast, str(parts))) as pool:
-            for res in pool.imap_unordered(_collect_one, todo):
-                on_result(res)
+        # spawn: no forked torch / pygame state in the workers; an executor (unlike mp.Pool) raises
+        # BrokenProcessPool when a worker dies instead of waiting forever for its episode
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                 initargs=(specs, args.max_steps, fast, str(parts))) as pool:
+            for fut in as_completed([pool.submit(_collect_one, t) for t in todo]):
+                on_result(fut.result())
     bar.close()
 
 

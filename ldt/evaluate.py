@@ -6,6 +6,7 @@ import argparse
 import json
 import multiprocessing as mp
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -137,9 +138,10 @@ def evaluate(cfg: EvalConfig) -> dict:
         it = map(_eval_one, jobs)
         pool = None
     else:
-        pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init,
-                                            initargs=(cfg.policy, cfg.target_return, cfg.fast_env, cfg.max_steps))
-        it = pool.imap(_eval_one, jobs)
+        # an executor raises BrokenProcessPool if a worker dies, where mp.Pool would wait forever
+        pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                   initargs=(cfg.policy, cfg.target_return, cfg.fast_env, cfg.max_steps))
+        it = pool.map(_eval_one, jobs)
     try:
         for res in it:
             results.append(res)
@@ -148,8 +150,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     finally:
         bar.close()
         if pool is not None:
-            pool.close()
-            pool.join()
+            pool.shutdown(cancel_futures=True)
     returns = [float(r["return"]) for r in results]
     out = {
         "policy": cfg.policy,

@@ -88,6 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace the preset's behaviour policies (repeatable), e.g. ppo:runs/ppo")
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's collected episodes")
     parser.add_argument("--eval-episodes", type=int, default=None, help="override the preset's eval episodes")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads of the training and encoding stages (on a shared 2-core machine one "
+                             "thread measured up to 5x faster than two for the VAE's convolutions)")
 
 
 def run(args) -> int:
@@ -104,8 +107,13 @@ def run(args) -> int:
 
     for k, algo in enumerate(preset.train_policies):  # the paper's online behaviour policies
         ckpt = out / f"{algo}-{k}"
-        argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k)]
-        _run_stage(stages, f"train-policy-{k}", argv + (["--resume"] if ckpt.exists() else []))
+        if ckpt.exists():  # a resumed run keeps its saved settings; only the time budget is given again
+            pa = preset.policy_args
+            budget = pa[pa.index("--time-limit-min"):][:2] if "--time-limit-min" in pa else []
+            argv = ["train-policy", algo, "--out", str(ckpt), "--resume", *budget]
+        else:
+            argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k)]
+        _run_stage(stages, f"train-policy-{k}", argv)
         behaviour.append(f"{algo}:{ckpt}")
     if not behaviour:
         raise CliError("no behaviour policies: give --behaviour SPEC")
@@ -117,7 +125,8 @@ def run(args) -> int:
         argv += ["--max-steps", str(preset.max_steps)]
     _run_stage(stages, "collect", argv + (["--resume"] if raw.exists() else []))
 
-    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp]
+    threads = ["--threads", str(args.threads)]
+    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp, *threads]
     if preset.vae_steps:
         argv += ["--steps", str(preset.vae_steps)]
     _run_stage(stages, "train-vae", argv + (["--resume"] if vae.exists() else []))
@@ -125,11 +134,11 @@ def run(args) -> int:
     if not stages.done("encode") and latent.exists():
         stages.mark("encode", 0.0)  # encode renames a finished dataset into place: it exists only whole
     _run_stage(stages, "encode", ["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent),
-                                  "--repo-id", f"local/ldt-{args.preset}-latent"])
+                                  "--repo-id", f"local/ldt-{args.preset}-latent", *threads])
 
     for model in preset.offline:
         ckpt = out / model
-        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp]
+        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp, *threads]
         if preset.offline_steps:
             argv += ["--steps", str(preset.offline_steps)]
         _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))

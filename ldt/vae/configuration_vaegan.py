@@ -84,9 +84,10 @@ class VAEGANConfig:
         return replace(self, latent_shape=None, **overrides)
 
 
-# Presets change numbers only. `cpu`: the reference run on 2 cores, ~13 min of VAE training at the
-# measured 0.67 s/step (AE phase) and 1.35 s/step (adversarial phase) with one torch thread; 732 steps
-# of it reached 31.6 dB holdout PSNR on 50 mixed episodes (45k training frames).
+# Presets change numbers only. `cpu`: the reference run on 2 cores (one torch thread: 0.67 s/step in
+# the AE phase, 1.35 s/step adversarial, measured). On 50 mixed full episodes (45k training frames) it
+# took 15:52 wall on a shared machine and scored 29.9 dB / SSIM 0.923 on 5 held-out episodes (32.8 dB
+# at step 600, before the adversarial phase starts: the first GAN steps cost PSNR).
 # `paper`: the paper's batch 64, trained for a day on a GPU.
 PRESETS: dict[str, dict] = {
     "tiny": {"channels": (8, 16, 32), "res_blocks": 0, "disc_channels": 8, "disc_layers": 2, "batch_size": 8,
