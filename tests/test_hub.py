@@ -314,6 +314,14 @@ def test_vae_encode_dt_from_ids_alone(loopback_hub, tmp_path):
     assert action.shape == (3,) and action.dtype == np.float32
     env.close()
 
+    # `ldt eval --policy ID` from the id alone
+    res_path = tmp_path / "eval.json"
+    assert cli.main(["eval", "--policy", f"{USER}/dt", "--episodes", "1", "--max-steps", "8",
+                     "--out", str(res_path)]) == 0
+    res = json.loads(res_path.read_text())
+    assert res["policy"] == f"{USER}/dt" and res["episodes"] == 1 and res["lengths"] == [8]
+    assert not set(res["seeds"]) & set(config["train_seeds"])
+
 
 def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
     from dataclasses import replace
