@@ -192,7 +192,7 @@ def plot_all_returns(out: Path, results: list[tuple[str, dict]]) -> Path:
 
     fig, ax = plt.subplots(figsize=(7, 0.5 + 0.45 * len(results)))
     labels = [name for name, _ in results]
-    ax.boxplot([r["returns"] for _, r in results], vert=False, tick_labels=labels)
+    ax.boxplot([r["returns"] for _, r in results], orientation="horizontal", tick_labels=labels)
     ax.set_xlabel("episode return")
     ax.set_title("evaluation returns per policy")
     fig.tight_layout()

@@ -51,10 +51,10 @@ PRESETS: dict[str, dict] = {
     # seconds, for tests
     "tiny": {"steps": 200, "batch_size": 16, "warmup_steps": 20, "hidden_size": 32, "n_layer": 1,
              "context": 8, "log_every": 20, "save_every": 100},
-    # ~10 minutes for DT on 2 quiet cores at the paper's model size (~420 samples/s = ~6.5 steps/s
-    # at batch 64; BC's transformer is ~1.4x faster, bc-mlp ~18x); a short run, so a larger
-    # learning rate than the paper's 1e-4 and 10% warm-up
-    "cpu": {"steps": 4_000, "batch_size": 64, "warmup_steps": 400, "lr": 3e-4, "log_every": 50,
-            "save_every": 1_000},
+    # the paper's model size on one CPU thread (~200 samples/s = ~3 steps/s at batch 64: ~13 min for DT;
+    # BC's transformer is ~1.4x faster, bc-mlp ~18x); a short run, so a larger learning rate than the
+    # paper's 1e-4 and 10% warm-up
+    "cpu": {"steps": 2_500, "batch_size": 64, "warmup_steps": 250, "lr": 3e-4, "log_every": 50,
+            "save_every": 500},
     "paper": {},
 }
