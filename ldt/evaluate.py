@@ -133,6 +133,11 @@ def evaluate(cfg: EvalConfig) -> dict:
     results = []
     bar = tqdm(total=len(jobs), desc=f"eval {cfg.policy}", unit="ep", dynamic_ncols=True)
     if cfg.workers == 1:
+        import torch
+
+        # batch-1 inference each step: extra threads only add synchronisation (measured ~7x slower
+        # with two busy processes of 2 threads on 2 cores)
+        torch.set_num_threads(1)
         _Worker.env = make_env(fast=cfg.fast_env, max_episode_steps=cfg.max_steps)
         _Worker.policy = policy
         it = map(_eval_one, jobs)
