@@ -33,6 +33,8 @@ from ldt.contracts import (
     TASK,
     ContractError,
     base_meta,
+    check_raw_features,
+    read_columns,
     read_ldt_meta,
     return_to_go,
     write_ldt_meta,
@@ -185,23 +187,6 @@ def _collect_one(task: tuple[int, int, int]) -> EpisodeResult:
 # ---------------------------------------------------------------- published dataset bookkeeping
 
 
-def read_columns(root: Path, columns: list[str]) -> dict[str, np.ndarray]:
-    """Columns of a finalized dataset's parquet files, in `index` order (no video decoding)."""
-    import pyarrow.dataset as pads
-
-    files = sorted((root / "data").rglob("*.parquet"))
-    if not files:
-        return {c: np.zeros((0,)) for c in columns}
-    table = pads.dataset([str(f) for f in files], format="parquet").to_table(columns=["index", *columns])
-    order = np.argsort(table.column("index").to_numpy())
-    out = {}
-    for c in columns:
-        col = table.column(c).to_numpy(zero_copy_only=False)
-        col = np.stack(col) if col.dtype == object else col
-        out[c] = col[order].reshape(len(order), -1).squeeze(-1) if col.ndim > 1 and col.shape[-1] == 1 else col[order]
-    return out
-
-
 def episode_summary(root: Path) -> list[dict]:
     """Per episode: index, seed, policy_index, frames, return (from return_to_go at its first frame)."""
     cols = read_columns(root, ["episode_index", "frame_index", "seed", "policy_index", "return_to_go"])
@@ -227,13 +212,10 @@ def _is_dataset(root: Path) -> bool:
 def check_same_features(root: Path) -> None:
     """A resumed dataset must have been written with exactly ldt's raw features."""
     feats = _features_of(root)
-    for key, spec in RAW_FEATURES.items():
-        if key not in feats:
-            raise ContractError(f"{root} was written with other features: missing {key!r}")
-        if feats[key]["dtype"] != spec["dtype"] or tuple(feats[key]["shape"]) != tuple(spec["shape"]):
-            raise ContractError(f"{root} was written with other features: {key!r} is "
-                                f"{feats[key]['dtype']}{tuple(feats[key]['shape'])}, ldt writes "
-                                f"{spec['dtype']}{tuple(spec['shape'])}")
+    try:
+        check_raw_features(feats, str(root))
+    except ContractError as err:
+        raise ContractError(f"{root} was written with other features: {str(err).split(': ', 1)[1]}") from None
     extra = set(feats) - set(RAW_FEATURES) - {"timestamp", "frame_index", "episode_index", "index", "task_index"}
     if extra:
         raise ContractError(f"{root} was written with other features: unexpected {sorted(extra)}")

@@ -55,10 +55,9 @@ def check_features(actual: dict, expected: dict, where: str) -> None:
         got = actual[key]
         if got["dtype"] != spec["dtype"]:
             raise ContractError(f"{where}: feature {key!r} has dtype {got['dtype']}, expected {spec['dtype']}")
-        if spec["dtype"] != "float32" or key != LATENT_KEY:
-            if _norm_shape(got["shape"]) != _norm_shape(spec["shape"]):
-                raise ContractError(f"{where}: feature {key!r} has shape {tuple(got['shape'])}, "
-                                    f"expected {tuple(spec['shape'])}")
+        if _norm_shape(got["shape"]) != _norm_shape(spec["shape"]):
+            raise ContractError(f"{where}: feature {key!r} has shape {tuple(got['shape'])}, "
+                                f"expected {tuple(spec['shape'])}")
 
 
 def check_raw_features(features: dict, where: str) -> None:
@@ -111,6 +110,33 @@ def return_to_go(rewards: np.ndarray) -> np.ndarray:
     # accumulate in float64 so long episodes do not drift, then store float32
     r = np.asarray(rewards, dtype=np.float64).reshape(-1)
     return np.cumsum(r[::-1])[::-1].astype(np.float32)
+
+
+def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
+    """Columns of a finalized dataset's parquet files (no video decoding), rows in `index` order.
+
+    Scalars and shape-(1,) features come back (N,), wider features (N, width).
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "data").glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise ContractError(f"{root}: no parquet files under data/")
+    names = list(dict.fromkeys(["index", *columns]))
+    table = pa.concat_tables([pq.read_table(f, columns=names) for f in files])
+    out = {}
+    for name in names:
+        col = table.column(name).combine_chunks()
+        if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
+            arr = col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)  # (N, width)
+            out[name] = arr[:, 0] if arr.shape[1] == 1 else arr
+        else:
+            out[name] = col.to_numpy(zero_copy_only=False)
+    if np.any(np.diff(out["index"]) < 0):
+        order = np.argsort(out["index"], kind="stable")
+        out = {k: v[order] for k, v in out.items()}
+    return {k: out[k] for k in columns}
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:

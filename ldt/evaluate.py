@@ -33,7 +33,7 @@ class EvalConfig:
     exclude_seeds: set[int] = field(default_factory=set)  # e.g. a dataset's seeds (reproduce)
 
 
-def _policy_kwargs(spec: str, target_return: float | None) -> dict:
+def _policy_kwargs(target_return: float | None) -> dict:
     return {} if target_return is None else {"target_return": target_return}
 
 
@@ -63,7 +63,7 @@ def _worker_init(spec: str, target_return: float | None, fast_env: bool, max_ste
     from ldt.policies import make_policy
 
     _Worker.env = make_env(fast=fast_env, max_episode_steps=max_steps)
-    _Worker.policy = make_policy(spec, **_policy_kwargs(spec, target_return))
+    _Worker.policy = make_policy(spec, **_policy_kwargs(target_return))
 
 
 def _eval_one(job: tuple[int, str | None]) -> dict:
@@ -123,7 +123,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         raise CliError(f"--workers must be positive, got {cfg.workers}")
     seeds = draw_seeds(cfg.seed, cfg.episodes)
     try:  # load once here: a bad spec or checkpoint fails before any worker starts
-        policy = make_policy(cfg.policy, **_policy_kwargs(cfg.policy, cfg.target_return))
+        policy = make_policy(cfg.policy, **_policy_kwargs(cfg.target_return))
     except (PolicySpecError, FileNotFoundError, ValueError) as err:
         raise CliError(str(err)) from None
     check_disjoint(seeds, training_seeds(policy), f"the training data of {cfg.policy}")

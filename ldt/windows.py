@@ -39,23 +39,12 @@ import numpy as np
 import torch
 from torch.utils.data import IterableDataset
 
-from ldt.contracts import LATENT_KEY, ContractError, check_latent_features, read_ldt_meta
+from ldt.contracts import LATENT_KEY, ContractError, check_latent_features, read_columns, read_ldt_meta
 from ldt.hub import resolve_dataset
 
 # what the loader needs from the parquet files; the rest (reward, done, task) is not read
 _COLUMNS = (LATENT_KEY, "action", "return_to_go", "frame_index", "episode_index", "policy_index", "seed", "index")
 BATCH_KEYS = ("states", "actions", "returns_to_go", "timesteps", "mask")
-
-
-def _column_to_numpy(table, name: str, width: int | None) -> np.ndarray:
-    """One Arrow column -> a numpy array, (N,) for scalars or (N, width) for fixed-size lists."""
-    import pyarrow as pa
-
-    col = table.column(name).combine_chunks()
-    if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
-        flat = col.flatten().to_numpy(zero_copy_only=False)
-        return flat.reshape(len(col), -1 if width is None else width)  # (N, width)
-    return col.to_numpy(zero_copy_only=False)
 
 
 @dataclass
@@ -97,9 +86,6 @@ class LatentEpisodes:
         """Read a latent dataset (Hub id or folder) once; `policies` keeps only those behaviour policies."""
         import json
 
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
         resolved = resolve_dataset(id_or_dir)
         root = Path(resolved.root)
         info_path = root / "meta" / "info.json"
@@ -111,23 +97,16 @@ class LatentEpisodes:
         if meta.get("kind") != "latent":
             raise ContractError(f"{id_or_dir}: meta/ldt.json has kind {meta.get('kind')!r}, expected 'latent'")
         dim = int(info["features"][LATENT_KEY]["shape"][0])
-        files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
-        if not files:
-            raise ContractError(f"{id_or_dir}: no parquet files under data/")
-        table = pa.concat_tables([pq.read_table(f, columns=list(_COLUMNS)) for f in files])
+        raw = read_columns(root, list(_COLUMNS))
         cols = {
-            "states": _column_to_numpy(table, LATENT_KEY, dim).astype(np.float32, copy=False),
-            "actions": _column_to_numpy(table, "action", 3).astype(np.float32, copy=False),
-            "returns_to_go": _column_to_numpy(table, "return_to_go", None).reshape(-1).astype(np.float32, copy=False),
-            "timesteps": _column_to_numpy(table, "frame_index", None).reshape(-1).astype(np.int64, copy=False),
-            "episode_index": _column_to_numpy(table, "episode_index", None).reshape(-1).astype(np.int64, copy=False),
-            "policy_index": _column_to_numpy(table, "policy_index", None).reshape(-1).astype(np.int64, copy=False),
-            "seeds": _column_to_numpy(table, "seed", None).reshape(-1).astype(np.int64, copy=False),
+            "states": raw[LATENT_KEY].reshape(-1, dim).astype(np.float32, copy=False),        # (N, D)
+            "actions": raw["action"].reshape(-1, 3).astype(np.float32, copy=False),         # (N, 3)
+            "returns_to_go": raw["return_to_go"].astype(np.float32, copy=False),
+            "timesteps": raw["frame_index"].astype(np.int64, copy=False),
+            "episode_index": raw["episode_index"].astype(np.int64, copy=False),
+            "policy_index": raw["policy_index"].astype(np.int64, copy=False),
+            "seeds": raw["seed"].astype(np.int64, copy=False),
         }
-        index = _column_to_numpy(table, "index", None).reshape(-1)
-        if np.any(np.diff(index) < 0):
-            order = np.argsort(index, kind="stable")
-            cols = {k: v[order] for k, v in cols.items()}
         all_seeds = sorted(int(x) for x in np.unique(cols["seeds"]))
         if policies is not None:
             known = set(np.unique(cols["policy_index"]).tolist())

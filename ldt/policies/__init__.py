@@ -27,6 +27,17 @@ def _parse_params(text: str, spec: str) -> dict[str, float]:
     return params
 
 
+def _pursuit_skill(params_text: str, spec: str) -> float:
+    params = _parse_params(params_text, spec)
+    unknown = set(params) - {"skill"}
+    if unknown:
+        raise PolicySpecError(f"unknown pursuit parameter(s) {sorted(unknown)} in {spec!r}; {SPEC_HELP}")
+    skill = params.get("skill", 1.0)
+    if not 0.0 <= skill <= 1.0:
+        raise PolicySpecError(f"pursuit skill must be in [0, 1], got {skill} in {spec!r}")
+    return skill
+
+
 def _is_checkpoint_ref(spec: str) -> bool:
     """A folder that exists, or something shaped like a Hub id (namespace/name[@rev])."""
     if Path(spec).exists():
@@ -45,11 +56,7 @@ def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
     if scheme == "pursuit":
         from ldt.policies.pursuit import PursuitPolicy
 
-        params = _parse_params(rest, spec)
-        unknown = set(params) - {"skill"}
-        if unknown:
-            raise PolicySpecError(f"unknown pursuit parameter(s) {sorted(unknown)} in {spec!r}; {SPEC_HELP}")
-        return PursuitPolicy(skill=params.get("skill", 1.0))
+        return PursuitPolicy(skill=_pursuit_skill(rest, spec))
     if scheme in ("ppo", "ppo-lstm"):
         if not rest:
             raise PolicySpecError(f"policy spec {spec!r} needs a checkpoint: '{scheme}:PATH_OR_ID'")
@@ -70,12 +77,7 @@ def validate_spec(spec: str) -> None:
     if spec == "random":
         return
     if scheme == "pursuit":
-        params = _parse_params(rest, spec)
-        if set(params) - {"skill"}:
-            raise PolicySpecError(f"unknown pursuit parameter(s) in {spec!r}; {SPEC_HELP}")
-        s = params.get("skill", 1.0)
-        if not 0.0 <= s <= 1.0:
-            raise PolicySpecError(f"pursuit skill must be in [0, 1], got {s} in {spec!r}")
+        _pursuit_skill(rest, spec)
         return
     if scheme in ("ppo", "ppo-lstm") and rest:
         return
