@@ -6,6 +6,8 @@ import argparse
 import importlib
 import sys
 
+from ldt.errors import LdtError, UsageError
+
 # verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help).
 # Modules are imported only for the verb being run, so `ldt --help` stays fast.
 VERBS: dict[str, tuple[str, str]] = {
@@ -21,8 +23,8 @@ VERBS: dict[str, tuple[str, str]] = {
 }
 
 
-class CliError(Exception):
-    """A user error: printed as one line, exit status 2."""
+# kept as an alias: older code raises CliError; new code raises the ldt.errors family directly
+CliError = UsageError
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -64,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     args.verb = verb
     try:
         result = module.run(args)  # type: ignore[attr-defined]
-    except CliError as err:
+    except LdtError as err:
         print(f"ldt {verb}: error: {err}", file=sys.stderr)
         return 2
     return int(result or 0)

@@ -39,8 +39,7 @@ def latent_features(dim: int) -> dict[str, dict]:
     return {LATENT_KEY: {"dtype": "float32", "shape": (int(dim),), "names": None}, **COMMON_FEATURES}
 
 
-class ContractError(ValueError):
-    """A dataset or checkpoint that does not satisfy ldt's contract; the message names the problem."""
+from ldt.errors import ContractError  # noqa: E402  (re-exported: the contract checks below raise it)
 
 
 def _norm_shape(shape) -> tuple:
