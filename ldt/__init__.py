@@ -12,3 +12,12 @@ if "ldt/CarRacing-v3" not in gym.registry:
         max_episode_steps=1000,
         reward_threshold=900,
     )
+
+
+def __getattr__(name: str):
+    # `ldt.load_policy` imports torch and the models only when first used: `import ldt` stays light
+    if name in ("load_policy", "Policy"):
+        from ldt import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'ldt' has no attribute {name!r}")

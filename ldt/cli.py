@@ -8,18 +8,23 @@ import sys
 
 from ldt.errors import LdtError, UsageError
 
-# verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help).
-# Modules are imported only for the verb being run, so `ldt --help` stays fast.
+# verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help): one module per verb,
+# all with the same two functions. Modules are imported only for the verb being run, so `ldt --help` stays fast.
 VERBS: dict[str, tuple[str, str]] = {
     "collect": ("ldt.collect", "roll out behaviour policies into a raw LeRobotDataset v3.0"),
     "train-policy": ("ldt.train_policy", "train an online behaviour policy (PPO, PPO-LSTM) with SB3"),
     "train-vae": ("ldt.train_vae", "train the VAE-GAN on a raw dataset's frames"),
     "encode": ("ldt.encode", "encode a raw dataset into a latent derivative dataset"),
+    "probe": ("ldt.probe", "linear probes from a latent dataset to speed, steering and pose: R² on holdout"),
+    "relabel": ("ldt.relabel", "QDT-style: a latent dataset with a value-relabelled return-to-go column"),
     "train": ("ldt.train_offline", "train a Decision Transformer or BC policy on a latent dataset"),
     "eval": ("ldt.evaluate", "evaluate any policy in CarRacing: mean ± std return"),
-    "push": ("ldt.hub", "push a dataset or checkpoint folder to the Hub"),
-    "pull": ("ldt.hub", "pull a dataset or checkpoint from the Hub into a folder"),
+    "merge": ("ldt.merge", "merge raw ldt datasets: one policy table, reused seeds refused"),
+    "split": ("ldt.split", "split an ldt dataset by episodes, keeping meta/ldt.json and the card"),
+    "push": ("ldt.hub.pushing", "push a dataset or checkpoint folder to the Hub"),
+    "pull": ("ldt.hub.pulling", "pull a dataset or checkpoint from the Hub into a folder"),
     "reproduce": ("ldt.reproduce", "run the whole pipeline at a preset scale and write results.md"),
+    "benchmark": ("ldt.benchmark", "every offline method x training seeds on one dataset: the multi-seed results.md"),
 }
 
 
@@ -44,11 +49,7 @@ def build_verb_parser(verb: str) -> tuple[argparse.ArgumentParser, object]:
     module_name, help_ = VERBS[verb]
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"ldt {verb}", description=help_)
-    # a module serving several verbs (push/pull) takes the verb name
-    try:
-        module.add_arguments(parser, verb)  # type: ignore[attr-defined]
-    except TypeError:
-        module.add_arguments(parser)  # type: ignore[attr-defined]
+    module.add_arguments(parser)  # type: ignore[attr-defined]
     return parser, module
 
 
@@ -62,7 +63,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     verb = argv[0]
     parser, module = build_verb_parser(verb)
-    args = parser.parse_args(argv[1:])
+    try:
+        args = parser.parse_args(argv[1:])
+    except SystemExit as exit_:  # argparse printed its one-line error (or --help): in-process callers get the code
+        return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
     args.verb = verb
     try:
         result = module.run(args)  # type: ignore[attr-defined]

@@ -25,21 +25,25 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.cli import CliError
+from ldt.argtypes import nonneg_int, positive_int
+from ldt.errors import UsageError as CliError  # library code does not import the CLI
 from ldt.contracts import (
-    RAW_FEATURES,
+    COLLECT_FEATURES,
+    LDT_META,
     RAW_IMAGE_KEY,
+    STATE_KEY,
     ROBOT_TYPE,
     TASK,
     ContractError,
     base_meta,
-    check_raw_features,
+    check_features,
+    check_ldt_dataset,
     read_columns,
-    read_ldt_meta,
     return_to_go,
     write_ldt_meta,
 )
-from ldt.env import FPS, make_env
+from ldt.env import FPS, car_telemetry, make_env
+from ldt.runs import claim, write_marker
 
 # Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
 # ~49 dB (lerobot's default AV1 4:2:0 crf 30 gives ~41.5 dB there, 31.8 dB at 96x96 RGB) in fewer bytes.
@@ -80,9 +84,10 @@ def run_episode(env, policy, seed: int) -> dict[str, np.ndarray]:
     """One episode; returns the frame at every step and what followed it, in contract dtypes."""
     obs, _ = env.reset(seed=seed)
     policy.reset(env, seed)
-    frames, actions, rewards = [], [], []
+    frames, states, actions, rewards = [], [], [], []
     terminated = truncated = False
     while not (terminated or truncated):
+        states.append(car_telemetry(env))  # the car at t, as frame t shows it
         action = policy.act(obs, env)  # float32 (3,): stored exactly as the env receives it
         frames.append(obs)
         actions.append(action)
@@ -97,6 +102,7 @@ def run_episode(env, policy, seed: int) -> dict[str, np.ndarray]:
     rewards_arr = np.asarray(rewards, dtype=np.float32).reshape(n, 1)
     return {
         RAW_IMAGE_KEY: np.stack(frames),
+        STATE_KEY: np.stack(states),
         "action": np.stack(actions).astype(np.float32),
         "next.reward": rewards_arr,
         "next.done": done,
@@ -127,7 +133,7 @@ def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int,
 
     quiet_writers()
     ds = LeRobotDataset.create(
-        repo_id=f"ldt/{root.name}", fps=FPS, features=RAW_FEATURES, root=root, robot_type=ROBOT_TYPE,
+        repo_id=f"ldt/{root.name}", fps=FPS, features=COLLECT_FEATURES, root=root, robot_type=ROBOT_TYPE,
         use_videos=True, rgb_encoder=video_encoder(), streaming_encoding=True, encoder_threads=1,
         # the episode is already in memory: a queue that holds all of it never drops a frame
         # (lerobot's streaming encoder drops frames when its queue is full)
@@ -138,6 +144,7 @@ def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int,
     for t in range(len(episode["action"])):
         ds.add_frame({
             RAW_IMAGE_KEY: episode[RAW_IMAGE_KEY][t],
+            STATE_KEY: episode[STATE_KEY][t],
             "action": episode["action"][t],
             "next.reward": episode["next.reward"][t],
             "next.done": episode["next.done"][t],
@@ -188,16 +195,10 @@ def _collect_one(task: tuple[int, int, int]) -> EpisodeResult:
 
 
 def episode_summary(root: Path) -> list[dict]:
-    """Per episode: index, seed, policy_index, frames, return (from return_to_go at its first frame)."""
-    cols = read_columns(root, ["episode_index", "frame_index", "seed", "policy_index", "return_to_go"])
-    first = cols["frame_index"] == 0
-    counts = np.bincount(cols["episode_index"]) if len(cols["episode_index"]) else np.zeros(0, int)
-    return [
-        {"episode_index": int(e), "seed": int(s), "policy_index": int(p), "frames": int(counts[e]),
-         "return": float(r)}
-        for e, s, p, r in zip(cols["episode_index"][first], cols["seed"][first],
-                              cols["policy_index"][first], cols["return_to_go"][first])
-    ]
+    """Per episode: index, seed, policy_index, frames, return (ldt.cards reads them for the card too)."""
+    from ldt.cards import episode_summary as summary
+
+    return summary(root)
 
 
 def _features_of(root: Path) -> dict:
@@ -209,14 +210,34 @@ def _is_dataset(root: Path) -> bool:
     return (root / "meta" / "info.json").exists()
 
 
+def _collected_by_ldt(root: Path) -> bool:
+    """A dataset `ldt collect` wrote before run markers existed (its meta/ldt.json records the plan)."""
+    try:
+        return _is_dataset(root) and "collection" in json.loads((root / LDT_META).read_text())
+    except (OSError, ValueError, TypeError):
+        return False
+
+
+def _planned_episodes(out: Path, parts: Path) -> int:
+    """The largest --episodes any run of this collection planned (published metadata or the pending plan)."""
+    planned = 0
+    for path in (out / LDT_META, parts / "plan.json"):
+        try:
+            planned = max(planned, int(json.loads(path.read_text())["collection"]["episodes"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return planned
+
+
 def check_same_features(root: Path) -> None:
-    """A resumed dataset must have been written with exactly ldt's raw features."""
+    """A resumed dataset must have been written with exactly the features collect writes now."""
     feats = _features_of(root)
     try:
-        check_raw_features(feats, str(root))
+        # no optional features here: episodes with and without observation.state cannot be merged
+        check_features(feats, COLLECT_FEATURES, str(root))
     except ContractError as err:
         raise ContractError(f"{root} was written with other features: {str(err).split(': ', 1)[1]}") from None
-    extra = set(feats) - set(RAW_FEATURES) - {"timestamp", "frame_index", "episode_index", "index", "task_index"}
+    extra = set(feats) - set(COLLECT_FEATURES) - {"timestamp", "frame_index", "episode_index", "index", "task_index"}
     if extra:
         raise ContractError(f"{root} was written with other features: unexpected {sorted(extra)}")
 
@@ -249,6 +270,7 @@ def publish(out: Path, parts: Path, meta: dict, repo_id: str) -> int:
     aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
                        roots=sources, aggr_root=staging)
     write_ldt_meta(staging, meta)
+    write_marker(staging, "collect")  # the published folder stays owned by collect (ldt.runs)
     write_raw_card(staging, repo_id, meta, episode_summary(staging))
     old = out.with_name(out.name + ".old")
     if out.exists():
@@ -267,15 +289,15 @@ def publish(out: Path, parts: Path, meta: dict, repo_id: str) -> int:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", action="append", default=[], metavar="SPEC",
                         help="behaviour policy (repeatable): random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH")
-    parser.add_argument("--episodes", type=int, required=True, help="total episodes, shared among the policies")
+    parser.add_argument("--episodes", type=positive_int, required=True, help="total episodes, shared among the policies")
     parser.add_argument("--out", type=Path, required=True, help="dataset folder to write")
-    parser.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
-    parser.add_argument("--seed", type=int, default=0, help="draws the distinct env seed of every episode")
-    parser.add_argument("--max-steps", type=int, default=None, help="cut episodes at T steps (next.truncated)")
+    parser.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes")
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="draws the distinct env seed of every episode")
+    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut episodes at T steps (next.truncated)")
     parser.add_argument("--resume", action="store_true", help="complete an interrupted or shorter collection")
     parser.add_argument("--stock-env", action="store_true", help="use gymnasium's CarRacing-v3, not ldt's fast one")
     parser.add_argument("--repo-id", default=None, help="dataset repo id written in the metadata and card")
-    parser.add_argument("--publish-every", type=int, default=5,
+    parser.add_argument("--publish-every", type=positive_int, default=5,
                         help="merge finished episodes into OUT after this many (a crash loses none either way)")
 
 
@@ -302,17 +324,19 @@ def run(args) -> int:
     out: Path = args.out.resolve()
     parts = out.with_name(out.name + ".parts")
     recover_swap(out)
+    if not args.resume and any(parts.glob("ep-*")):
+        raise CliError(f"{parts} holds finished episodes of an interrupted collection; pass --resume to "
+                       "complete it (or choose another --out)")
+    # --out is owned (ldt.runs): a folder collect did not make is refused before anything is touched
+    claim(out, "collect", args.resume, resumable=lambda d: _is_dataset(d) or (parts / "plan.json").is_file(),
+          legacy=_collected_by_ldt)
     existing = _is_dataset(out)
-    if out.exists() and not args.resume and (existing or any(out.iterdir())):
-        raise CliError(f"--out {out} already exists; pass --resume to complete it, or choose another folder")
-    if args.resume and out.exists() and not existing and any(out.iterdir()):
-        raise CliError(f"--out {out} exists but is not a dataset; nothing to resume")
     prior = None
     if args.resume and (existing or parts.exists()):
         try:
             if existing:
                 check_same_features(out)
-                prior = read_ldt_meta(out)
+                prior = check_ldt_dataset(out, "raw")
             elif (parts / "plan.json").exists():
                 prior = json.loads((parts / "plan.json").read_text())
         except ContractError as err:
@@ -329,6 +353,10 @@ def run(args) -> int:
         if prior.get("collection", {}).get("max_steps") != args.max_steps:
             raise CliError(f"--max-steps {args.max_steps} differs from the dataset's "
                            f"{prior['collection'].get('max_steps')}")
+        planned = _planned_episodes(out, parts)
+        if args.episodes < planned:  # a shrunk plan would drop finished episodes: refused before any is touched
+            raise CliError(f"--episodes {args.episodes} is fewer than the {planned} this collection planned; "
+                           f"--resume never deletes an episode (give --episodes {planned} or more)")
     if not specs:
         raise CliError("give at least one --policy SPEC")
 
@@ -420,13 +448,7 @@ def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str
 
 
 def policy_table(summary: list[dict], policies: list[dict]) -> list[dict]:
-    """Episodes, frames and return mean ± std per behaviour policy (the card's table)."""
-    rows = []
-    for p in policies:
-        eps = [e for e in summary if e["policy_index"] == p["index"]]
-        rets = np.array([e["return"] for e in eps], dtype=np.float64)
-        rows.append({"index": p["index"], "spec": p["spec"], "episodes": len(eps),
-                     "frames": int(sum(e["frames"] for e in eps)),
-                     "mean": float(rets.mean()) if len(rets) else float("nan"),
-                     "std": float(rets.std()) if len(rets) else float("nan")})
-    return rows
+    """Episodes, frames and return mean ± std per behaviour policy: ldt.cards owns the card's table."""
+    from ldt.cards import policy_rows
+
+    return policy_rows(summary, policies)

@@ -10,7 +10,7 @@ import gymnasium
 import numpy as np
 
 import ldt
-from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE
+from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES
 
 LDT_META = "meta/ldt.json"
 TASK = "drive a lap of CarRacing"  # lerobot wants a task string per frame; ours is always the same
@@ -28,6 +28,15 @@ COMMON_FEATURES: dict[str, dict] = {
 }
 RAW_IMAGE_KEY = "observation.image"
 LATENT_KEY = "observation.latent"
+STATE_KEY = "observation.state"
+
+# The car's telemetry (env.car_telemetry). `ldt collect` writes it and `ldt encode` carries it over, so
+# lerobot's own policies (which index batch["observation.state"]) train on ldt's datasets. It is optional
+# on read: datasets written before it existed stay valid for every ldt stage, which never needs it by
+# default; where present it must match this spec.
+STATE_FEATURES: dict[str, dict] = {
+    STATE_KEY: {"dtype": "float32", "shape": (len(TELEMETRY_NAMES),), "names": list(TELEMETRY_NAMES)},
+}
 
 RAW_FEATURES: dict[str, dict] = {
     RAW_IMAGE_KEY: {"dtype": "video", "shape": FRAME_SHAPE, "names": ["height", "width", "channels"]},
@@ -35,8 +44,14 @@ RAW_FEATURES: dict[str, dict] = {
 }
 
 
-def latent_features(dim: int) -> dict[str, dict]:
-    return {LATENT_KEY: {"dtype": "float32", "shape": (int(dim),), "names": None}, **COMMON_FEATURES}
+# What `ldt collect` writes: the required raw features and the telemetry.
+COLLECT_FEATURES: dict[str, dict] = {**RAW_FEATURES, **STATE_FEATURES}
+
+
+def latent_features(dim: int, state: bool = False) -> dict[str, dict]:
+    """The latent dataset's features; `state=True` adds observation.state (carried over from the source)."""
+    return {LATENT_KEY: {"dtype": "float32", "shape": (int(dim),), "names": None}, **COMMON_FEATURES,
+            **(STATE_FEATURES if state else {})}
 
 
 from ldt.errors import ContractError  # noqa: E402  (re-exported: the contract checks below raise it)
@@ -46,9 +61,10 @@ def _norm_shape(shape) -> tuple:
     return tuple(int(s) for s in shape)
 
 
-def check_features(actual: dict, expected: dict, where: str) -> None:
-    """Raise ContractError naming the first missing or mismatched feature."""
-    for key, spec in expected.items():
+def check_features(actual: dict, expected: dict, where: str, optional: dict | None = None) -> None:
+    """Raise ContractError naming the first missing or mismatched feature; `optional` ones may be absent."""
+    optional = optional or {}
+    for key, spec in {**expected, **{k: v for k, v in optional.items() if k in actual}}.items():
         if key not in actual:
             raise ContractError(f"{where}: missing feature {key!r} (has: {', '.join(sorted(actual))})")
         got = actual[key]
@@ -60,7 +76,7 @@ def check_features(actual: dict, expected: dict, where: str) -> None:
 
 
 def check_raw_features(features: dict, where: str) -> None:
-    check_features(features, RAW_FEATURES, where)
+    check_features(features, RAW_FEATURES, where, optional=STATE_FEATURES)
 
 
 def check_latent_features(features: dict, where: str) -> None:
@@ -69,7 +85,7 @@ def check_latent_features(features: dict, where: str) -> None:
                             f"(has: {', '.join(sorted(features))})")
     if len(features[LATENT_KEY]["shape"]) != 1:
         raise ContractError(f"{where}: {LATENT_KEY!r} must be flat (D,), got {tuple(features[LATENT_KEY]['shape'])}")
-    check_features(features, latent_features(features[LATENT_KEY]["shape"][0]), where)
+    check_features(features, latent_features(features[LATENT_KEY]["shape"][0]), where, optional=STATE_FEATURES)
 
 
 def read_ldt_meta(root: str | Path) -> dict:
@@ -80,6 +96,51 @@ def read_ldt_meta(root: str | Path) -> dict:
         return json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ContractError(f"{path}: corrupt JSON ({err})") from err
+
+
+def check_ldt_dataset(root: str | Path, kind: str, where: str | None = None) -> dict:
+    """The one check every verb that reads an ldt dataset runs; returns its meta/ldt.json.
+
+    The folder's features must meet the `kind` ("raw" or "latent") contract, and meta/ldt.json must
+    exist, be of that kind, and hold a policy table `[{"index": 0, "spec": ...}, ...]` that names every
+    `policy_index` in the data. lerobot's own editing tools (dataset_tools, lerobot-edit-dataset) drop
+    meta/ldt.json: the message says so and names the ldt verbs that keep it.
+    """
+    root = Path(root)
+    where = where or str(root)
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
+        raise ContractError(f"{where}: no meta/info.json; not a LeRobotDataset")
+    try:
+        features = json.loads(info_path.read_text()).get("features")
+    except (json.JSONDecodeError, AttributeError) as err:
+        raise ContractError(f"{info_path}: not a LeRobotDataset's info.json ({err})") from None
+    if not isinstance(features, dict):
+        raise ContractError(f"{info_path}: no `features` object; not a LeRobotDataset's info.json")
+    if kind == "raw":
+        check_raw_features(features, where)
+    elif kind == "latent":
+        check_latent_features(features, where)
+    else:
+        raise ValueError(f"unknown dataset kind {kind!r}")
+    if not (root / LDT_META).is_file():
+        raise ContractError(f"{where}: no {LDT_META} (ldt's policy table and provenance): not written by ldt, "
+                            "or edited by a lerobot tool that drops it (use `ldt merge` / `ldt split`)")
+    meta = read_ldt_meta(root)
+    if not isinstance(meta, dict):
+        raise ContractError(f"{root / LDT_META}: expected a JSON object, got {type(meta).__name__}")
+    if meta.get("kind") != kind:
+        raise ContractError(f"{where}: {LDT_META} has kind {meta.get('kind')!r}, expected {kind!r}")
+    policies = meta.get("policies")
+    if not isinstance(policies, list) or any(not isinstance(p, dict) or p.get("index") != i or "spec" not in p
+                                             for i, p in enumerate(policies)):
+        raise ContractError(f"{root / LDT_META}: `policies` must be a list of {{index: i, spec: ...}} "
+                            "in index order")
+    used = np.unique(read_columns(root, ["policy_index"])["policy_index"])
+    unknown = sorted(int(i) for i in used if not 0 <= i < len(policies))
+    if unknown:
+        raise ContractError(f"{where}: policy_index {unknown} not in the {len(policies)} policies of {LDT_META}")
+    return meta
 
 
 def write_ldt_meta(root: str | Path, meta: dict) -> None:
@@ -123,7 +184,15 @@ def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
     if not files:
         raise ContractError(f"{root}: no parquet files under data/")
     names = list(dict.fromkeys(["index", *columns]))
-    table = pa.concat_tables([pq.read_table(f, columns=names) for f in files])
+    tables = []
+    for f in files:
+        try:
+            tables.append(pq.read_table(f, columns=names))
+        except (pa.ArrowInvalid, OSError) as err:  # truncated / not parquet: name the file, not '<Buffer>'
+            from ldt.errors import DataError
+
+            raise DataError(f"{f}: unreadable parquet file ({str(err).splitlines()[0]})") from None
+    table = pa.concat_tables(tables)
     out = {}
     for name in names:
         col = table.column(name).combine_chunks()

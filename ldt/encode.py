@@ -5,17 +5,18 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import string
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_raw_features, folder_hash,
-                           latent_features, read_ldt_meta, write_ldt_meta)
+from ldt.argtypes import positive_int
+from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, folder_hash,
+                           latent_features, write_ldt_meta)
+from ldt.precision import add_precision_argument, resolve_precision
+from ldt.runs import claim, write_marker
 
-CARD_TEMPLATE = Path(__file__).resolve().parent.parent / "datasets_cards" / "latent_dataset_card.md"
 SOURCE_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet", "videos/*/*/*.mp4")
 
 
@@ -23,25 +24,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", required=True, help="raw dataset: Hub id or local folder")
     parser.add_argument("--vae", required=True, help="VAE-GAN checkpoint: Hub id or local folder")
     parser.add_argument("--out", required=True, type=Path, help="latent dataset folder to write (must not exist)")
-    parser.add_argument("--batch-size", type=int, default=256, help="frames per encoder forward pass")
+    parser.add_argument("--batch-size", type=positive_int, default=256, help="frames per encoder forward pass")
     parser.add_argument("--repo-id", default=None,
                         help="repo id recorded in the new dataset (default: local/<out name>)")
     parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
+    # fp32 by default: bf16 autocast measured 0.80x the frames/s of fp32 for the cpu-preset encoder here
+    # (small convolutions, not matmul-bound; scripts/bench_vae.py), so it does not pay on its own
+    add_precision_argument(parser, default="fp32")
 
 
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from ldt.cli import CliError
+    from ldt.errors import UsageError as CliError  # library code does not import the CLI
 
     threads = torch.get_num_threads()
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
         info = encode_dataset(args.dataset, args.vae, args.out, batch_size=args.batch_size,
-                              repo_id=args.repo_id, device=args.device)
+                              repo_id=args.repo_id, device=args.device, precision=args.precision)
     except (ContractError, FileNotFoundError, FileExistsError, ValueError) as err:
         raise CliError(str(err)) from None
     finally:
@@ -52,29 +56,20 @@ def run(args: argparse.Namespace) -> int:
 
 
 def load_vae(vae: str, device: str | None = None):
-    """Resolve and load a VAE-GAN checkpoint; returns (model, Resolved, folder hash)."""
-    import json
+    """Resolve and load an encoder checkpoint; returns (model, Resolved, folder hash). Alias of ldt.encoders."""
+    from ldt.encoders import load_encoder
 
-    import torch
-
-    from ldt.hub import resolve_checkpoint
-    from ldt.vae import VAEGAN
-
-    resolved = resolve_checkpoint(vae)
-    cfg_path = resolved.root / "config.json"
-    if not cfg_path.exists():
-        raise ContractError(f"VAE checkpoint {vae}: no config.json")
-    model_type = json.loads(cfg_path.read_text()).get("model_type")
-    if model_type != "vaegan":
-        raise ContractError(f"VAE checkpoint {vae}: model_type is {model_type!r}, expected 'vaegan'")
-    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-    model = VAEGAN.from_pretrained(str(resolved.root), strict=True).to(device).eval()
-    return model, resolved, folder_hash(resolved.root)
+    return load_encoder(vae, device)
 
 
-def encode_latents(source_root: Path, model, batch_size: int = 256, progress: bool = True) -> np.ndarray:
-    """Posterior means of every frame, (N, D) float32, row i = the frame with global `index` i."""
+def encode_latents(source_root: Path, model, batch_size: int = 256, progress: bool = True,
+                   precision: str = "fp32") -> np.ndarray:
+    """Posterior means of every frame, (N, D) float32, row i = the frame with global `index` i.
+
+    `precision` bf16 runs the encoder's convolutions under bf16 autocast; the latents are stored float32.
+    """
     from ldt.frames import EpisodeFrames
+    from ldt.precision import autocast
 
     frames = EpisodeFrames(source_root)
     n = int(frames.meta.total_frames)
@@ -84,8 +79,16 @@ def encode_latents(source_root: Path, model, batch_size: int = 256, progress: bo
         lo, hi = int(info["dataset_from_index"]), int(info["dataset_to_index"])
         if hi - lo != len(video):
             raise ContractError(f"{source_root}: episode {ep} has {hi - lo} rows but {len(video)} video frames")
-        out[lo:hi] = model.encode_frames(video, batch_size=batch_size)
+        with autocast(precision, _device_of(model)):
+            out[lo:hi] = model.encode_frames(video, batch_size=batch_size)
     return out
+
+
+def _device_of(model):
+    import torch
+
+    params = model.parameters() if hasattr(model, "parameters") else iter(())
+    return next(iter(params), torch.empty(0)).device
 
 
 def _parquet_row_order(root: Path) -> np.ndarray:
@@ -107,42 +110,27 @@ def _drop_image_episode_columns(root: Path) -> None:
             df[keep].to_parquet(p, index=False)
 
 
-def policy_table(root: Path, policies: list[dict]) -> str:
-    """Markdown rows: episodes per behaviour policy with mean ± std return."""
-    df = pd.concat([pd.read_parquet(p, columns=["episode_index", "next.reward", "policy_index"])
-                    for p in sorted((root / "data").glob("*/*.parquet"))])
-    per_ep = df.groupby("episode_index").agg(ret=("next.reward", "sum"), pol=("policy_index", "first"))
-    specs = {int(p.get("index", i)): p.get("spec", "?") for i, p in enumerate(policies)}
-    rows = []
-    for pol, g in per_ep.groupby("pol"):
-        rows.append(f"| {int(pol)} | `{specs.get(int(pol), '?')}` | {len(g)} | "
-                    f"{g['ret'].mean():.1f} ± {g['ret'].std(ddof=0):.1f} |")
-    return "\n".join(rows)
-
-
 def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 256, repo_id: str | None = None,
-                   device: str | None = None, progress: bool = True) -> dict:
+                   device: str | None = None, progress: bool = True, precision: str = "fp32") -> dict:
     """Write the latent derivative of raw `dataset` encoded with `vae` to `out`; returns a summary."""
     from lerobot.datasets.dataset_tools import modify_features, recompute_stats
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.frames import dataset_features
     from ldt.hub import resolve_dataset
 
     out = Path(out)
-    if out.exists():
-        raise FileExistsError(f"--out {out} already exists; choose a new folder")
+    # --out is owned (ldt.runs): refused if it holds anything; a killed run's `.OUT.tmp-PID` is removed
+    claim(out, "encode", resume=False, create=False)
     src = resolve_dataset(dataset)
     where = f"dataset {src.repo_id}"
-    check_raw_features(dataset_features(src.root), where=where)
-    src_meta = read_ldt_meta(src.root)
-    if src_meta.get("kind") != "raw":
-        raise ContractError(f"{where}: meta/ldt.json kind is {src_meta.get('kind')!r}, expected 'raw'")
+    src_meta = check_ldt_dataset(src.root, "raw", where)
     model, enc, enc_hash = load_vae(vae, device)
     repo_id = repo_id or f"local/{out.name}"
 
     t0 = time.time()
-    latents = encode_latents(src.root, model, batch_size=batch_size, progress=progress)  # (N, D) by index
+    precision = resolve_precision(precision, _device_of(model))
+    latents = encode_latents(src.root, model, batch_size=batch_size, progress=progress,
+                             precision=precision)  # (N, D) by index
     order = _parquet_row_order(src.root)
     encode_s = time.time() - t0
 
@@ -169,6 +157,7 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
             "source": {"repo_id": src.repo_id, "revision": src.revision,
                        "content_hash": folder_hash(src.root, SOURCE_HASH_PATTERNS)},
             "encoder": {"repo_id": enc.repo_id, "revision": enc.revision, "hash": enc_hash},
+            "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
             "policies": src_meta.get("policies", []),
         }
         for key in ("seeds", "fast_env"):
@@ -176,42 +165,18 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
                 meta[key] = src_meta[key]
         write_ldt_meta(tmp, meta)
         write_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
-        tmp.rename(out)
+        write_marker(tmp, "encode")
+        os.replace(tmp, out)  # onto a missing or empty folder: atomic
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return {"frames": int(len(latents)), "episodes": int(new.meta.total_episodes), "latent_dim": model.latent_dim,
-            "seconds": time.time() - t0, "encode_seconds": encode_s, "write_seconds": time.time() - t0 - encode_s}
+            "seconds": time.time() - t0, "encode_seconds": encode_s, "write_seconds": time.time() - t0 - encode_s,
+            "precision": precision}
 
 
 def write_card(root: Path, repo_id: str, meta: dict, episodes: int, frames: int) -> None:
-    if not CARD_TEMPLATE.exists():
-        raise FileNotFoundError(f"dataset card template {CARD_TEMPLATE} is missing")
-    t = meta["transform"]
-    c, h, w = meta["latent_shape"]
-    text = string.Template(CARD_TEMPLATE.read_text()).substitute(
-        repo_id=repo_id,
-        source_repo_id=meta["source"]["repo_id"],
-        source_revision=meta["source"]["revision"] or "local folder",
-        source_hash=meta["source"]["content_hash"],
-        encoder_repo_id=meta["encoder"]["repo_id"],
-        encoder_hash=meta["encoder"]["hash"],
-        latent_dim=meta["latent_dim"],
-        latent_shape=f"{c}×{h}×{w}",
-        transform=f"{t['size']}×{t['size']} {'grayscale' if t['grayscale'] else 'RGB'}",
-        episodes=episodes,
-        frames=frames,
-        fps=meta["fps"],
-        env_id=meta["env_id"],
-        ldt_version=meta["ldt_version"],
-        policy_rows=policy_table(root, meta["policies"]) or "| – | – | 0 | – |",
-        size_category=_size_category(frames),
-    )
-    (root / "README.md").write_text(text)
+    """The latent dataset's card: ldt.cards owns every card."""
+    from ldt.cards import write_latent_card
 
-
-def _size_category(n: int) -> str:
-    for limit, name in ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K"), (1_000_000, "100K<n<1M")):
-        if n < limit:
-            return name
-    return "1M<n<10M"
+    write_latent_card(root, repo_id, meta, episodes, frames)

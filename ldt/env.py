@@ -13,6 +13,9 @@ FAST_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical 
 FPS = 50  # CarRacing's own metadata["render_fps"]
 ACTION_NAMES = ["steer", "gas", "brake"]
 FRAME_SHAPE = (96, 96, 3)
+# observation.state: what CarRacing's indicator bar draws (`CarRacing._render_indicators`), unscaled
+TELEMETRY_NAMES = ["speed", "wheel_omega_0", "wheel_omega_1", "wheel_omega_2", "wheel_omega_3",
+                   "steering_angle", "angular_velocity"]
 
 
 def make_env(fast: bool = True, render_mode: str | None = None, max_episode_steps: int | None = None,
@@ -21,6 +24,23 @@ def make_env(fast: bool = True, render_mode: str | None = None, max_episode_step
     env_id = FAST_ENV_ID if fast else STOCK_ENV_ID
     return gym.make(env_id, render_mode=render_mode, max_episode_steps=max_episode_steps,
                     continuous=True, **kwargs)
+
+
+def car_telemetry(env: gym.Env) -> np.ndarray:
+    """float32 (7,) in TELEMETRY_NAMES order, read from the car's Box2D bodies as `_render_indicators` does.
+
+    Speed is the hull's linear speed, the wheel values are the ABS sensors' angular speeds (front
+    wheels 0-1, rear 2-3), the steering angle is wheel 0's joint angle and the last value the hull's
+    angular velocity; the indicator bar draws these same quantities scaled (0.02, 0.01, -10, -0.8).
+    """
+    car = env.unwrapped.car
+    if car is None:
+        raise RuntimeError("car_telemetry needs an env that has been reset")
+    vx, vy = car.hull.linearVelocity
+    return np.array([np.sqrt(np.square(vx) + np.square(vy)),
+                     *(w.omega for w in car.wheels),
+                     car.wheels[0].joint.angle,
+                     car.hull.angularVelocity], dtype=np.float32)
 
 
 def env_id(fast: bool) -> str:

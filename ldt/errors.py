@@ -15,6 +15,13 @@ class UsageError(LdtError):
     """A bad command-line argument or combination of arguments (names the flag)."""
 
 
+class ConfigError(UsageError, ValueError):
+    """A config value out of range, refused where it is defined (a config dataclass's `__post_init__`).
+
+    A ValueError too, so callers that predate the family still catch it; a `run` need not re-wrap it.
+    """
+
+
 class ContractError(LdtError, ValueError):
     """A dataset or checkpoint that does not satisfy ldt's contract; the message names the problem.
 

@@ -30,6 +30,19 @@ def _meta(root: str | Path):
     return LeRobotDatasetMetadata(repo_id=f"local/{root.name}", root=root)
 
 
+def _unreadable_video(path: Path) -> bool:
+    """True when PyAV cannot open and decode `path` to its end: the file, not our code, is at fault."""
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            for _ in container.decode(video=0):
+                pass
+    except (av.error.FFmpegError, OSError, ValueError):  # av.InvalidDataError and friends
+        return True
+    return False
+
+
 class EpisodeFrames:
     """Frames of one raw LeRobotDataset, decoded an episode at a time (never a seek per frame).
 
@@ -77,7 +90,17 @@ class EpisodeFrames:
         start = float(info[f"videos/{self.key}/from_timestamp"])
         ts = (start + self._timestamps[ep]).tolist()
         # half a frame period: the decoder returns the nearest frame, and frames are 1/fps apart
-        frames = decode_video_frames(path, ts, tolerance_s=0.5 / self.fps, backend=self.backend, return_uint8=True)
+        try:
+            frames = decode_video_frames(path, ts, tolerance_s=0.5 / self.fps, backend=self.backend,
+                                         return_uint8=True)
+        except Exception as err:  # noqa: BLE001 - the decoders raise many types for a broken file
+            if not path.is_file() or _unreadable_video(path):
+                from ldt.errors import DataError
+
+                raise DataError(f"{path}: unreadable video for episode {ep} "
+                                f"({str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__})"
+                                ) from None
+            raise
         return frames.permute(0, 2, 3, 1).numpy()  # (T, C, H, W) -> (T, H, W, C)
 
     def iter_episodes(self, episodes: Iterable[int] | None = None, progress: bool = False,

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ldt.cli import CliError
+from ldt.errors import UsageError as CliError  # library code does not import the CLI
 
 
 @dataclass
@@ -32,6 +32,7 @@ class Preset:
     offline_steps: int | None = None
 
 
+CPU_PPO_TIMESTEPS = 24_000
 # The behaviour mixture of `cpu` spans the paper's range with scripted drivers (cheap on 2 cores): the
 # best near the paper's best PPO-LSTM (~550), down to poor. Skill -> return is measured in the README.
 PRESETS: dict[str, Preset] = {
@@ -39,9 +40,17 @@ PRESETS: dict[str, Preset] = {
                    eval_episodes=2, eval_max_steps=60, stage_preset="tiny", train_policies=["ppo"],
                    policy_args=["--preset", "quick", "--timesteps", "128", "--n-envs", "1", "--n-steps", "64",
                                 "--batch-size", "32", "--eval-episodes", "0", "--episode-steps", "100"]),
+    # PPO is bounded by timesteps, not minutes, so the same command gives the same data (24k decisions took
+    # ~4.5 min at the ~90 decisions/s of a quiet 2-core machine; the old 8-minute limit gave 78 ± 104 and 7 ± 58)
     "cpu": Preset(behaviour=["pursuit:skill=0.7", "pursuit:skill=0.5", "pursuit:skill=0.3", "random"],
                   episodes=60, max_steps=None, eval_episodes=20, stage_preset="cpu", train_policies=["ppo"],
-                  policy_args=["--preset", "quick", "--time-limit-min", "8", "--eval-episodes", "0"]),
+                  policy_args=["--preset", "quick", "--timesteps", str(CPU_PPO_TIMESTEPS), "--eval-episodes", "0"]),
+    # the second mixture: the same, plus the best scripted driver (pursuit:skill=1, ~860), 72 episodes
+    "cpu-best": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.7", "pursuit:skill=0.5", "pursuit:skill=0.3",
+                                  "random"],
+                       episodes=72, max_steps=None, eval_episodes=20, stage_preset="cpu", train_policies=["ppo"],
+                       policy_args=["--preset", "quick", "--timesteps", str(CPU_PPO_TIMESTEPS),
+                                    "--eval-episodes", "0"]),
     "paper": Preset(behaviour=[], episodes=303, max_steps=None, eval_episodes=50,
                     train_policies=["ppo-lstm", "ppo-lstm", "ppo", "ppo"], stage_preset="paper",
                     policy_args=["--preset", "paper"]),
@@ -88,6 +97,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace the preset's behaviour policies (repeatable), e.g. ppo:runs/ppo")
     parser.add_argument("--episodes", type=int, default=None, help="override the preset's collected episodes")
     parser.add_argument("--eval-episodes", type=int, default=None, help="override the preset's eval episodes")
+    parser.add_argument("--data-only", action="store_true",
+                        help="stop after the latent dataset (online policies, collect, VAE, encode)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads of the training and encoding stages (on a shared 2-core machine one "
                              "thread measured up to 5x faster than two for the VAE's convolutions)")
@@ -135,6 +146,9 @@ def run(args) -> int:
         stages.mark("encode", 0.0)  # encode renames a finished dataset into place: it exists only whole
     _run_stage(stages, "encode", ["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent),
                                   "--repo-id", f"local/ldt-{args.preset}-latent", *threads])
+    if getattr(args, "data_only", False):  # `ldt benchmark` trains and evaluates the methods itself
+        print(f"[reproduce] data ready: {latent}")
+        return 0
 
     for model in preset.offline:
         ckpt = out / model

@@ -1,8 +1,10 @@
-"""`ldt train {dt,bc,bc-mlp}`: train a latent policy on a latent dataset's windows, via accelerate."""
+"""`ldt train {dt,bc,bc-mlp,reinformer}`: train a latent policy on a latent dataset's windows, via accelerate."""
 
 from __future__ import annotations
 
 import json
+import math
+import shutil
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -10,50 +12,80 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ldt.argtypes import finite_float, nonneg_float, nonneg_int, positive_float, positive_int
 from ldt.contracts import ContractError
+from ldt.errors import NonFiniteLossError
+from ldt.models import MODEL_TYPES  # the registry of model types (ldt.models), a live view
+from ldt.precision import add_precision_argument
 
-MODEL_TYPES = ("dt", "bc", "bc-mlp")
+DEFAULT_VAL_SEED = 2_000_003  # draws validation seeds: not eval's default base, nor any collect default
 STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
 CURVE_PNG = "learning_curve.png"
 
 
 def model_classes(model_type: str):
-    """(model class, config class, presets) for a model type."""
-    if model_type == "dt":
-        from ldt.dt import PRESETS, DecisionTransformer, DTConfig
+    """(model class, config class, presets) for a model type: an alias of `ldt.models.model_entry`."""
+    from ldt.models import model_entry
 
-        return DecisionTransformer, DTConfig, PRESETS
-    if model_type in ("bc", "bc-mlp"):
-        from ldt.bc import PRESETS, BCConfig, bc_model_class
-
-        return bc_model_class(model_type), BCConfig, PRESETS
-    raise ContractError(f"unknown model type {model_type!r}; choose from {', '.join(MODEL_TYPES)}")
+    return model_entry(model_type)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("model", choices=MODEL_TYPES, help="dt (return-conditioned), bc (transformer), bc-mlp")
+    parser.add_argument("model", choices=MODEL_TYPES, help="dt (return-conditioned), bc (transformer), bc-mlp, "
+                        "reinformer (DT conditioned on its own max-return prediction)")
     parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
     parser.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
     parser.add_argument("--preset", choices=("tiny", "cpu", "paper"), default="paper",
                         help="number presets (paper = the DT paper's defaults)")
-    parser.add_argument("--steps", type=int, help="gradient steps")
-    parser.add_argument("--context", type=int, metavar="K", help="window length K")
-    parser.add_argument("--batch-size", type=int)
-    parser.add_argument("--lr", type=float)
-    parser.add_argument("--warmup-steps", type=int)
-    parser.add_argument("--hidden-size", type=int)
-    parser.add_argument("--n-layer", type=int)
-    parser.add_argument("--stack", type=int, help="bc-mlp: most recent states the MLP sees")
+    parser.add_argument("--steps", type=positive_int, help="gradient steps")
+    parser.add_argument("--epochs", type=positive_float,
+                        help="instead of --steps: passes over the dataset's frames (steps = epochs x frames / batch)")
+    parser.add_argument("--context", type=positive_int, metavar="K", help="window length K")
+    parser.add_argument("--batch-size", type=positive_int)
+    parser.add_argument("--lr", type=positive_float)
+    parser.add_argument("--warmup-steps", type=nonneg_int, help="linear lr warm-up steps (default: --warmup-fraction)")
+    parser.add_argument("--warmup-fraction", type=nonneg_float, help="warm-up as a fraction of the steps (default 0.1)")
+    parser.add_argument("--hidden-size", type=positive_int)
+    parser.add_argument("--n-layer", type=positive_int)
+    parser.add_argument("--stack", type=positive_int, help="bc-mlp: most recent states the MLP sees")
     parser.add_argument("--action-mode", choices=("continuous", "discrete"))
-    parser.add_argument("--target-return", type=float,
+    parser.add_argument("--target-return", type=finite_float,
                         help="default evaluation target recorded in the checkpoint (default: best episode return)")
     parser.add_argument("--policies", metavar="IDX,...", help="train only on these behaviour-policy indices")
-    parser.add_argument("--seed", type=int)
-    parser.add_argument("--threads", type=int,
+    parser.add_argument("--top-percent", type=positive_float, metavar="X",
+                        help="train only on the best X%% of episodes by return (filtered BC: CORL's 10%%-BC is 10)")
+    parser.add_argument("--rtg-column", metavar="NAME",
+                        help="dataset column the return tokens read (default return_to_go; e.g. one that "
+                             "`ldt relabel` wrote)")
+    parser.add_argument("--expectile", type=float, help="reinformer: tau of the max-return expectile (default 0.99)")
+    parser.add_argument("--history-dropout", type=float,
+                        help="reinformer: probability a training window keeps only its last L steps (Elastic DT)")
+    parser.add_argument("--eval-contexts", metavar="K1,K2,...",
+                        help="reinformer: history lengths searched at each evaluation step (Elastic DT)")
+    parser.add_argument("--select-target", metavar="R1,R2,...",
+                        help="after training, choose the evaluation target return among these on validation seeds "
+                             "(recorded in config.json; `ldt eval` then refuses those seeds)")
+    parser.add_argument("--val-episodes", type=positive_int, default=5,
+                        help="validation episodes per --select-target candidate")
+    parser.add_argument("--val-seed", type=nonneg_int, default=None,
+                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
+    parser.add_argument("--val-max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
+    parser.add_argument("--seed", type=nonneg_int)
+    parser.add_argument("--threads", type=positive_int,
                         help="torch CPU threads (default: torch's choice; 1 is faster on a busy machine)")
     parser.add_argument("--compile", action="store_true",
                         help="torch.compile the model (on 2 CPU cores it did not pay: see scripts/bench_dt.py)")
     parser.add_argument("--resume", action="store_true", help=f"continue from DIR/{STATE_DIR}")
+    add_precision_argument(parser, default="fp32")
+
+
+def _parse_floats(text: str | None, flag: str, kind=float) -> list | None:
+    if not text:
+        return None
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ContractError(f"{flag} must be comma-separated numbers, got {text!r}") from None
 
 
 def _parse_policies(text: str | None) -> list[int] | None:
@@ -66,17 +98,30 @@ def _parse_policies(text: str | None) -> list[int] | None:
 
 
 def run(args) -> int:
-    from ldt.cli import CliError
+    from ldt.errors import UsageError as CliError  # library code does not import the CLI
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    overrides = {k: getattr(args, k) for k in ("steps", "context", "batch_size", "lr", "warmup_steps",
-                                               "hidden_size", "n_layer", "stack", "action_mode", "seed")
+    if args.steps is not None and args.epochs is not None:
+        raise CliError("give --steps or --epochs, not both")
+    overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "batch_size", "lr", "warmup_steps",
+                                               "warmup_fraction", "hidden_size", "n_layer", "stack", "action_mode",
+                                               "seed", "rtg_column", "expectile", "history_dropout")
                  if getattr(args, k, None) is not None}
+    if args.eval_contexts:
+        overrides["eval_contexts"] = _parse_floats(args.eval_contexts, "--eval-contexts", int)
+    candidates = _parse_floats(args.select_target, "--select-target")
+    if candidates and args.model != "dt":  # bc ignores returns; reinformer predicts its own conditioning
+        raise CliError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
     try:
-        train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
-              policies=_parse_policies(args.policies), target_return=args.target_return,
-              resume=args.resume, compile=args.compile)
+        out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
+                    policies=_parse_policies(args.policies), target_return=args.target_return,
+                    resume=args.resume, compile=args.compile, precision=args.precision,
+                    top_percent=args.top_percent)
+        if candidates:
+            select_target(out, candidates, episodes=args.val_episodes,
+                          seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,
+                          max_steps=args.val_max_steps)
     except (ContractError, FileNotFoundError, ValueError) as err:
         raise CliError(str(err)) from None
     return 0
@@ -110,6 +155,10 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     meta = episodes.meta
     returns = episodes.episode_returns()
     config = config_cls(**values)
+    if config.epochs is not None:  # a length in passes over the frames (each frame is "now" once per pass)
+        config = replace(config, steps=max(1, math.ceil(config.epochs * episodes.num_frames / config.batch_size)))
+    # the warm-up used is fixed here and recorded, so a resumed or lengthened run keeps its schedule
+    config = replace(config, warmup_steps=config.resolved_warmup())
     return replace(
         config, model_type=model_type, state_dim=episodes.latent_dim,
         dataset={"repo_id": episodes.repo_id, "revision": episodes.revision},
@@ -122,56 +171,89 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
 
 def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper", overrides: dict | None = None,
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
-          compile: bool = False, progress: bool = True) -> Path:
-    """Train and write the checkpoint folder `out`; returns it. Raises ContractError on bad input."""
+          compile: bool = False, progress: bool = True, precision: str = "fp32",
+          top_percent: float | None = None) -> Path:
+    """Train and write the checkpoint folder `out`; returns it. Raises ContractError on bad input.
+
+    `precision` ("fp32", "bf16", "auto"; see ldt.precision) sets the autocast of forward and loss; the
+    weights, the optimiser state and the checkpoint stay float32. A resumed run keeps its recorded one.
+    """
     from accelerate import Accelerator
     from accelerate.utils import ProjectConfiguration, set_seed
     from tqdm.auto import tqdm
 
     from ldt.windows import LatentEpisodes
 
+    from ldt import runs
+
     out = Path(out)
     state_dir = out / STATE_DIR
     model_cls, config_cls, _ = model_classes(model_type)
+    if hasattr(model_cls, "train_checkpoint"):  # a model type with its own trainer (ldt.peers: d3rlpy's updates)
+        return model_cls.train_checkpoint(model_type, dataset, out, preset=preset, overrides=overrides,
+                                          policies=policies, target_return=target_return, resume=resume,
+                                          progress=progress, top_percent=top_percent)
+    has_state = lambda d: (d / STATE_DIR / "config.json").is_file()  # noqa: E731
+    # --out is owned (ldt.runs): a folder this verb did not make is refused before anything is read
+    run = runs.claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state)
+    resume = run.resumed  # a run that died before its first save starts afresh
     if resume:
-        if not (state_dir / "config.json").exists():
-            raise ContractError(f"{out}: nothing to resume (no {STATE_DIR}/config.json)")
-        saved = json.loads((state_dir / "config.json").read_text())
+        saved = runs.read_json(state_dir / "config.json")
         if saved.get("model_type") != model_type:
             raise ContractError(f"{out}: holds a {saved.get('model_type')!r} run, not {model_type!r}")
         policies = saved.get("policies")
-    elif (out / "config.json").exists() or state_dir.exists():
-        raise ContractError(f"{out}: already holds a checkpoint; pass --resume or choose another --out")
+        top_percent = (saved.get("dataset") or {}).get("top_percent")
 
-    episodes = LatentEpisodes.load(dataset, policies=policies)
+    episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent)
+    inputs = _inputs(episodes)
+    if resume:
+        # by content, not shape: another dataset or another encoder would silently mix into the run
+        run.check_inputs(**{k: {"hash": v["hash"]} for k, v in inputs.items()})
+        if saved.get("encoder", {}).get("hash") not in (None, inputs["encoder"]["hash"]):
+            raise ContractError(f"--resume {out}: the dataset's encoder hash {inputs['encoder']['hash'][:12]}… "
+                                f"differs from the run's {saved['encoder']['hash'][:12]}…")
+    else:
+        run.record_inputs(**inputs)
+    rtg_column = saved.get("rtg_column", "return_to_go") if resume else (overrides or {}).get("rtg_column")
+    if rtg_column and rtg_column != "return_to_go":
+        from ldt.relabel import load_rtg_column
+
+        # the return tokens (and the default target) read this column instead of the data's own
+        episodes.returns_to_go = load_rtg_column(episodes, rtg_column, where=str(dataset))
     if resume:
         config = config_cls(**{k: v for k, v in saved.items() if k in config_cls.__dataclass_fields__})
         # only the length of the run may change on resume
         if overrides and "steps" in overrides:
-            config = replace(config, steps=int(overrides["steps"]))
+            config = replace(config, steps=int(overrides["steps"]), epochs=None)
         if config.state_dim != episodes.latent_dim:
             raise ContractError(f"{dataset}: latent dim {episodes.latent_dim} != the run's {config.state_dim}")
     else:
         config = build_config(model_type, episodes, preset, overrides, target_return)
         config = replace(config, policies=policies)
+        if top_percent is not None:  # recorded with the data it names: which episodes were trained on
+            config = replace(config, dataset={**config.dataset, "top_percent": float(top_percent)})
     if not config.encoder:
         raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
 
     out.mkdir(parents=True, exist_ok=True)
     accelerator = Accelerator(log_with="tensorboard",
                               project_config=ProjectConfiguration(project_dir=str(out), logging_dir=str(out / "logs")))
+    if not resume:
+        from ldt.precision import resolve_precision
+
+        config = replace(config, precision=resolve_precision(precision, accelerator.device))
     set_seed(config.seed + accelerator.process_index)
     model = model_cls(config)
     mean, std = episodes.state_stats()
     model.set_state_stats(mean, std)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    warmup = max(1, config.warmup_steps)
+    warmup = config.resolved_warmup()
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min(1.0, (s + 1) / warmup))
     model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
     sampler = _SamplerState(config.seed, accelerator.process_index)
     accelerator.register_for_checkpointing(sampler)
     if resume:
-        accelerator.load_state(str(state_dir))
+        runs.load_training_state(accelerator, state_dir)
     unwrapped = accelerator.unwrap_model(model)
     forward = torch.compile(model) if compile else model
     accelerator.init_trackers("train", config={k: v for k, v in asdict(config).items()
@@ -184,12 +266,20 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                disable=not (progress and accelerator.is_main_process), dynamic_ncols=True,
                mininterval=2.0)
     model.train()
-    running, t0, n0 = [], time.perf_counter(), sampler.step
+    from ldt.precision import autocast
+
+    running, parts_running, t0, n0 = [], {}, time.perf_counter(), sampler.step
     while sampler.step < config.steps:
         batch = episodes.sample(sampler.rng, config.batch_size, config.context, as_torch=True)
+        # a model's own augmentation draws from (seed, step): reproducible, and resumable with no extra state
+        aug = torch.Generator().manual_seed(config.seed * 1_000_003 + sampler.step)
+        batch = unwrapped.training_batch(batch, aug)
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        # loss from the wrapped model's forward, so DDP sees the call and syncs gradients
-        loss = unwrapped.head.loss(forward(batch), batch["actions"], batch["mask"])
+        with autocast(config.precision, device):
+            # loss from the wrapped model's forward, so DDP sees the call and syncs gradients
+            loss, parts = unwrapped.compute_loss(forward(batch, **unwrapped.forward_kwargs), batch)
+        for name, value in parts.items():
+            parts_running.setdefault(name, []).append(value)
         optimizer.zero_grad(set_to_none=True)
         accelerator.backward(loss)
         grad_norm = accelerator.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -197,15 +287,20 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         scheduler.step()
         sampler.step += 1
         running.append(loss.item())
+        if not math.isfinite(running[-1]):  # stop before any save: the last good checkpoint stays
+            bar.close()
+            raise NonFiniteLossError(sampler.step)
         if sampler.step % config.log_every == 0 or sampler.step == config.steps:
             mean_loss = float(np.mean(running))
             rate = (sampler.step - n0) * config.batch_size * accelerator.num_processes / (time.perf_counter() - t0)
             sampler.history.append((sampler.step, mean_loss))
             accelerator.log({"train/loss": mean_loss, "train/loss_over_baseline": mean_loss / max(baseline, 1e-12),
                              "train/lr": scheduler.get_last_lr()[0], "train/grad_norm": float(grad_norm),
-                             "train/samples_per_s": rate}, step=sampler.step)
+                             "train/samples_per_s": rate,
+                             **{f"train/{k}": float(np.mean(v)) for k, v in parts_running.items()}},
+                            step=sampler.step)
             bar.set_postfix(loss=f"{mean_loss:.4f}", base=f"{baseline:.4f}", sps=f"{rate:.0f}")
-            running = []
+            running, parts_running = [], {}
         bar.update(1)
         if sampler.step % config.save_every == 0 and sampler.step < config.steps:
             _save(accelerator, unwrapped, config, out, state_dir, sampler, episodes, baseline)
@@ -219,15 +314,80 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     return out
 
 
+def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
+                  max_steps: int | None = None, workers: int = 1) -> dict:
+    """Choose the checkpoint's evaluation target return among `candidates` on validation env seeds.
+
+    Each candidate drives `episodes` episodes on the seeds drawn from `seed` (refused where they meet the
+    training seeds); the best mean wins (ties: the first listed). config.json then records the target, the
+    validation seeds and the search, so `ldt eval` can refuse to report a test on the seeds it was tuned on.
+    """
+    from ldt.collect import draw_seeds
+    from ldt.evaluate import EvalConfig, evaluate
+
+    out = Path(out)
+    if not candidates:
+        raise ContractError("--select-target needs at least one candidate return")
+    if episodes < 1:
+        raise ContractError(f"--val-episodes must be >= 1, got {episodes}")
+    means = []
+    for target in candidates:
+        res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
+                                  max_steps=max_steps, workers=workers))
+        means.append(round(float(res["mean"]), 3))
+    best = int(np.argmax(means))  # argmax keeps the first of equal means
+    search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,
+              "seed": seed, "max_steps": max_steps}
+    update = {"target_return": float(candidates[best]), "val_seeds": draw_seeds(seed, episodes),
+              "target_search": search}
+    for path in (out / "config.json", out / STATE_DIR / "config.json"):
+        if path.exists():
+            config = json.loads(path.read_text())
+            config.update(update)
+            path.write_text(json.dumps(config, indent=2) + "\n")
+    card = out / "README.md"
+    if card.exists():
+        card.write_text(card.read_text().rstrip() + "\n\n## Target return (chosen on validation seeds)\n\n"
+                        f"Candidates {search['candidates']} scored {means} (mean return over {episodes} episodes "
+                        f"on validation seeds {update['val_seeds']}); target return {update['target_return']:g}. "
+                        "`ldt eval` refuses these seeds.\n")
+    print(f"ldt train: target return {update['target_return']:g} chosen on {episodes} validation episodes "
+          f"(means {dict(zip(search['candidates'], means))})")
+    return update
+
+
+def _inputs(episodes) -> dict:
+    """What the run reads, by content: recorded at the first run, compared on --resume (ldt.runs)."""
+    from ldt.contracts import folder_hash
+
+    data_hash = folder_hash(episodes.root, ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet"))
+    encoder = dict(episodes.meta.get("encoder") or {})
+    return {"dataset": {"repo_id": str(episodes.repo_id), "revision": episodes.revision, "hash": data_hash},
+            "encoder": {"repo_id": str(encoder.get("repo_id")), "hash": str(encoder.get("hash"))}}
+
+
 def _save(accelerator, model, config, out: Path, state_dir: Path, sampler, episodes, baseline: float) -> None:
+    """Training state, then weights + card, each written to a temporary sibling and renamed into place.
+
+    accelerate's save_state writes files one by one into its folder, so a kill there would leave a
+    truncated optimizer.bin: it saves into a staging folder (one name for every rank) that is swapped in.
+    """
+    from ldt import runs
+
+    staging = runs.staging_path(state_dir)
+    if accelerator.is_main_process:
+        shutil.rmtree(staging, ignore_errors=True)
     accelerator.wait_for_everyone()
-    accelerator.save_state(str(state_dir))
+    accelerator.save_state(str(staging))
+    accelerator.wait_for_everyone()
     if not accelerator.is_main_process:
         return
-    (state_dir / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
-    model.save_pretrained(out, config=asdict(config))
-    write_card(out, config, episodes, sampler.history, baseline)
-    plot_curve(out / CURVE_PNG, sampler.history, baseline, config.model_type)
+    (staging / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
+    runs.swap_in(staging, state_dir)
+    with runs.atomic_files(out) as tmp:
+        model.save_pretrained(tmp, config=asdict(config))
+        write_card(tmp, config, episodes, sampler.history, baseline)
+        plot_curve(tmp / CURVE_PNG, sampler.history, baseline, config.model_type)
 
 
 def plot_curve(path: Path, history, baseline: float, title: str) -> None:
@@ -253,17 +413,27 @@ def plot_curve(path: Path, history, baseline: float, title: str) -> None:
 
 def write_card(out: Path, config, episodes, history, baseline: float) -> None:
     """README.md: Hub model card with YAML metadata, training data and hyperparameters."""
-    from huggingface_hub import ModelCard
+    from ldt.cards import save_model_card
 
     final = f"{history[-1][1]:.4f}" if history else "n/a"
     repo_id = config.dataset.get("repo_id", "")
     datasets_yaml = f"datasets:\n- {repo_id}\n" if repo_id and not Path(repo_id).exists() else ""
     kind = {"dt": "Decision Transformer (return-conditioned)", "bc": "behaviour cloning (transformer, no returns)",
-            "bc-mlp": "behaviour cloning (MLP on the current state)"}[config.model_type]
+            "bc-mlp": "behaviour cloning (MLP on the current state)",
+            "reinformer": "Reinformer (conditioned on its own expectile max-return prediction)",
+            }.get(config.model_type, config.model_type)
     hyper = ["model_type", "context", "hidden_size", "n_layer", "n_head", "dropout", "steps", "batch_size", "lr",
-             "weight_decay", "warmup_steps", "grad_clip", "action_mode"]
-    hyper += {"dt": ["return_scale", "target_return"], "bc": ["tokens"], "bc-mlp": ["stack"]}[config.model_type]
+             "weight_decay", "warmup_steps", "grad_clip", "action_mode", "precision"]
+    hyper += {"dt": ["return_scale", "target_return", "rtg_column"], "bc": ["tokens"], "bc-mlp": ["stack"],
+              "reinformer": ["return_scale", "rtg_column", "expectile", "return_loss_weight", "history_dropout",
+                             "eval_contexts"]}.get(config.model_type, [])
     rows = "\n".join(f"| {k} | {getattr(config, k)} |" for k in hyper)
+    val_note = ""
+    if config.val_seeds:
+        search = config.target_search
+        val_note = (f", and from the {len(config.val_seeds)} validation seeds the target return "
+                    f"{config.target_return:g} was chosen on among {search.get('candidates')} "
+                    f"(validation means {search.get('means')})")
     text = f"""---
 library_name: ldt
 tags:
@@ -286,13 +456,15 @@ It expects observations encoded by the encoder `{config.encoder.get('repo_id')}`
 {rows}
 
 Final training loss {final} (a mean-action predictor scores {baseline:.4f}); curve in `{CURVE_PNG}`.
+{config.steps} steps of batch {config.batch_size} = {config.steps * config.batch_size / episodes.num_frames:.2f}
+passes over the {episodes.num_frames} frames (each pass makes every frame the window's "now" once on average).
 
 ## Evaluation
 
 `ldt eval --policy <this checkpoint> --episodes 20` (env seeds disjoint from the
-{len(config.train_seeds)} training seeds recorded in `config.json`).
+{len(config.train_seeds)} training seeds recorded in `config.json`{val_note}).
 """
-    ModelCard(text).save(out / "README.md")
+    save_model_card(out, text, asdict(config))  # ldt.cards fills the Hub fields (license, base_model, ...)
 
 
-__all__ = ["train", "build_config", "model_classes", "MODEL_TYPES", "add_arguments", "run"]
+__all__ = ["train", "build_config", "select_target", "model_classes", "MODEL_TYPES", "add_arguments", "run"]

@@ -11,7 +11,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ldt.contracts import ContractError, check_raw_features
+from ldt.argtypes import nonneg_int, positive_float, positive_int
+from ldt.contracts import ContractError, check_ldt_dataset
+from ldt.errors import DataError, NonFiniteLossError
+from ldt.runs import atomic_files, atomic_write_text, save_pretrained_atomic
+from ldt.precision import add_precision_argument, autocast, resolve_precision
 from ldt.vae import PRESETS, VAEGAN, VAEGANConfig, preset_config
 
 STATE_DIR = "training_state"
@@ -23,40 +27,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", required=True, help="raw dataset: Hub id or local folder")
     parser.add_argument("--out", required=True, type=Path, help="checkpoint folder to write (must not exist)")
     parser.add_argument("--preset", default="cpu", choices=list(PRESETS), help="size preset (default: cpu)")
-    parser.add_argument("--steps", type=int, help="total training steps (overrides the preset)")
-    parser.add_argument("--batch-size", type=int, help="frames per step (overrides the preset)")
-    parser.add_argument("--disc-start", type=int, help="step at which the adversarial terms switch on")
-    parser.add_argument("--latent-channels", type=int, help="channels c of z (D = c*h*w)")
-    parser.add_argument("--frame-stride", type=int, default=1,
+    parser.add_argument("--steps", type=positive_int, help="total training steps (overrides the preset)")
+    parser.add_argument("--batch-size", type=positive_int, help="frames per step (overrides the preset)")
+    parser.add_argument("--disc-start", type=nonneg_int, help="step at which the adversarial terms switch on")
+    parser.add_argument("--latent-channels", type=positive_int, help="channels c of z (D = c*h*w)")
+    parser.add_argument("--variant", choices=["vaegan", "ae"], default=None,
+                        help="vaegan (default) or ae: the same network and losses without the adversarial phase")
+    parser.add_argument("--frame-stride", type=positive_int, default=1,
                         help="cache every k-th training frame (consecutive frames are near duplicates)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--time-limit-min", type=float, default=None,
+    parser.add_argument("--seed", type=nonneg_int, default=0)
+    parser.add_argument("--split-seed", type=nonneg_int, default=None,
+                        help="draws the holdout episodes (default: --seed); fix it to compare seeds on one holdout")
+    parser.add_argument("--time-limit-min", type=positive_float, default=None,
                         help="stop training after this many minutes (then evaluate and save as usual)")
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
     parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
     parser.add_argument("--resume", action="store_true", help=f"continue from --out/{STATE_DIR}/")
+    add_precision_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ldt.cli import CliError
+    from ldt.errors import UsageError as CliError  # library code does not import the CLI
     from ldt.hub import resolve_dataset
 
     out = Path(args.out)
     threads = torch.get_num_threads()
     if args.threads:
         torch.set_num_threads(args.threads)
+    run_ = None
     try:
+        from ldt import runs
+
+        has_state = lambda d: (d / STATE_DIR / "state.pt").is_file()  # noqa: E731
+        # --out is owned (ldt.runs); a run that died before its first save starts afresh, with or without --resume
+        run_ = runs.claim(out, "train-vae", args.resume, resumable=has_state, legacy=has_state)
+        args.resume = run_.resumed
         if args.resume:
-            if not (out / STATE_DIR / "state.pt").exists():
-                raise CliError(f"--resume: no {out / STATE_DIR / 'state.pt'} to resume from")
-            config = VAEGANConfig(**json.loads((out / "config.json").read_text()))
+            config = VAEGANConfig(**runs.read_json(out / "config.json"))
         else:
-            if out.exists():
-                raise CliError(f"--out {out} already exists (use --resume to continue a run there)")
             overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                            "disc_start": args.disc_start, "latent_channels": args.latent_channels,
-                                           "seed": args.seed}.items() if v is not None}
+                                           "seed": args.seed, "variant": args.variant,
+                                           "split_seed": args.split_seed}.items() if v is not None}
             config = preset_config(args.preset, **overrides)
         if args.resume and args.steps is not None:
             config.steps = args.steps
@@ -64,10 +77,18 @@ def run(args: argparse.Namespace) -> int:
             resolved = resolve_dataset(args.dataset)
         except FileNotFoundError as err:
             raise CliError(str(err)) from None
+        inputs = {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
+                              "hash": _dataset_hash(resolved.root)}}
+        if args.resume:  # by content: another dataset would silently continue the run on other frames
+            run_.check_inputs(dataset={"hash": inputs["dataset"]["hash"]})
+        else:
+            run_.record_inputs(**inputs)
         metrics = train_vae(resolved, out, config, resume=args.resume, device=args.device,
                             frame_stride=args.frame_stride, time_limit_s=60 * args.time_limit_min
-                            if args.time_limit_min else None)
+                            if args.time_limit_min else None, precision=args.precision)
     except (ContractError, ValueError) as err:
+        if run_ is not None:
+            run_.fail()  # a start that failed before its first save leaves no folder behind
         raise CliError(str(err)) from None
     finally:
         torch.set_num_threads(threads)  # in-process callers (tests, reproduce) keep their setting
@@ -75,6 +96,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"holdout PSNR {h['psnr']:.2f} dB  SSIM {h['ssim']:.4f}  ({h['frames']} frames, "
           f"{len(metrics['holdout_episodes'])} episodes)  -> {out}")
     return 0
+
+
+def _dataset_hash(root: Path) -> str:
+    from ldt.contracts import folder_hash
+
+    return folder_hash(root, ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet"))
 
 
 def split_episodes(num_episodes: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
@@ -111,15 +138,20 @@ def _evenly(n: int, k: int) -> np.ndarray:
 
 
 def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, device: str | None = None,
-              frame_stride: int = 1, progress: bool = True, time_limit_s: float | None = None) -> dict:
-    """Train on `resolved` (ldt.hub.Resolved raw dataset), write the checkpoint to `out`, return its metrics."""
+              frame_stride: int = 1, progress: bool = True, time_limit_s: float | None = None,
+              precision: str = "auto") -> dict:
+    """Train on `resolved` (ldt.hub.Resolved raw dataset), write the checkpoint to `out`, return its metrics.
+
+    The top-level checkpoint is the best holdout evaluation (config.select_metric), recorded in metrics.json
+    and the card with the last step's numbers and the AE phase's (at disc_start) beside it.
+    """
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from ldt.frames import EpisodeFrames, dataset_features, load_transformed
+    from ldt.frames import EpisodeFrames, load_transformed
     from ldt.vae.losses import VAEGANLoss
 
-    check_raw_features(dataset_features(resolved.root), where=f"dataset {resolved.repo_id}")
+    check_ldt_dataset(resolved.root, "raw", where=f"dataset {resolved.repo_id}")
     source = EpisodeFrames(resolved.root)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision}
@@ -141,8 +173,9 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["numpy_rng"]
     else:
-        train_eps, hold_eps = split_episodes(source.num_episodes, config.holdout_fraction, config.seed)
-        out.mkdir(parents=True)
+        split_seed = config.seed if config.split_seed is None else config.split_seed
+        train_eps, hold_eps = split_episodes(source.num_episodes, config.holdout_fraction, split_seed)
+        out.mkdir(parents=True, exist_ok=True)  # claimed (ldt.runs) by the caller, or a fresh folder
 
     # Decoding is the cost: decode every episode once, keep transformed uint8 frames for the whole run.
     train = load_transformed(source, config.obs_transform, train_eps, stride=frame_stride, progress=progress)
@@ -151,12 +184,13 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
     hold_all = load_transformed(source, config.obs_transform, hold_eps, progress=progress) if hold_eps else train
     hold = hold_all[_evenly(len(hold_all), config.eval_frames)]
     if len(train) == 0:
-        raise ValueError(f"dataset {resolved.repo_id}: no training frames")
+        raise DataError(f"dataset {resolved.repo_id}: no training frames")
 
     loss_fn = VAEGANLoss(config)
     writer = SummaryWriter(str(out / "logs"))
     model.train()
-    last = {}
+    best = Best.restore(state, out, config, device) if resume else Best(config.select_metric)
+    amp = lambda: autocast(precision, device)  # noqa: E731  (weights and optimiser stay float32)
     bar = tqdm(total=config.steps, initial=step, desc="train-vae", unit="step", disable=not progress)
     t0 = time.time()
     while step < config.steps:
@@ -167,13 +201,15 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
         x = VAEGAN.to_input(train[idx]).to(device)  # (B, C, S, S) in [-1, 1]
 
         model.discriminator.requires_grad_(False)  # the generator step does not train the discriminator
-        g_loss, xrec, logs = loss_fn.generator(model, x, step)
+        with amp():
+            g_loss, xrec, logs = loss_fn.generator(model, x, step)
         opt_g.zero_grad(set_to_none=True)
         g_loss.backward()
         opt_g.step()
         model.discriminator.requires_grad_(True)
-        if step >= config.disc_start:  # warm-up: no adversarial game until the autoencoder is decent
-            d_loss, d_logs = loss_fn.discriminator(model, x, xrec)
+        if config.adversarial and step >= config.disc_start:  # warm-up: no game until the autoencoder is decent
+            with amp():
+                d_loss, d_logs = loss_fn.discriminator(model, x, xrec)
             opt_d.zero_grad(set_to_none=True)
             d_loss.backward()
             opt_d.step()
@@ -181,81 +217,145 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
         step += 1
         bar.update(1)
         if not all(math.isfinite(v) for v in logs.values()):
-            raise FloatingPointError(f"train-vae: non-finite loss at step {step}: {logs}")
+            # stop before any save: the last good checkpoint stays (NaN weights are never published)
+            bad = ", ".join(k for k, v in logs.items() if not math.isfinite(v))
+            raise NonFiniteLossError(step, what=f"loss ({bad})")
         if step % config.log_every == 0 or step == 1:
             for k, v in logs.items():
                 writer.add_scalar(k, v, step)
             history.append({"step": step, **{k: round(v, 6) for k, v in logs.items()}})
             bar.set_postfix(rec=f"{logs['loss/rec']:.4f}")
-        if step % config.eval_every == 0 or step == config.steps:
+        # evaluate at the AE phase's end too: the adversarial phase is judged against it
+        if step % config.eval_every == 0 or step == config.steps or (config.adversarial and step == config.disc_start):
             last = evaluate(model, hold)
             for k in ("psnr", "ssim", "rec_l1"):
                 writer.add_scalar(f"holdout/{k}", last[k], step)
-            bar.write(f"step {step}: holdout PSNR {last['psnr']:.2f} dB SSIM {last['ssim']:.4f}")
+            if best.offer(step, last, model):
+                save_pretrained_atomic(model, out)  # the top-level checkpoint is always the best evaluation so far
+            bar.write(f"step {step}: holdout PSNR {last['psnr']:.2f} dB SSIM {last['ssim']:.4f}"
+                      f"{'  (best so far)' if best.step == step else f'  (best: step {best.step})'}")
         if step % config.save_every == 0:
-            _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, last)
+            _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, best)
     bar.close()
 
-    final = evaluate(model, hold_all[_evenly(len(hold_all), 4 * config.eval_frames)])
+    final_frames = hold_all[_evenly(len(hold_all), 4 * config.eval_frames)]
+    last_final = evaluate(model, final_frames)
+    if best.at(step) is None and best.offer(step, evaluate(model, hold), model):  # stopped between evaluations
+        save_pretrained_atomic(model, out)
+    _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, best)  # the last state, to resume
+    model.load_state_dict(best.state)  # from here on: the chosen checkpoint
+    final = last_final if best.step == step else evaluate(model, final_frames)
     metrics = {"holdout": final, "holdout_episodes": hold_eps, "train_episodes": len(train_eps),
                "train_frames": int(len(train)), "steps": step, "train_seconds": round(time.time() - t0, 1),
+               "checkpoint": {"step": best.step, "chosen_on": f"holdout {best.metric}", "evaluations": best.evals},
+               "last_step": {"step": step, **last_final}, "ae_phase": best.at(config.disc_start)
+               if config.adversarial else None, "precision": resolve_precision(precision, device),
                "history": history}
     writer.add_scalar("holdout/psnr_final", final["psnr"], step)
     writer.close()
     save_figures(model, hold, out)
-    _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, final)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    write_model_card(out, config, metrics)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    with atomic_files(out) as tmp:
+        write_model_card(tmp, config, metrics)
     return metrics
 
 
-def _save(model, opt_g, opt_d, out: Path, step, history, train_eps, hold_eps, rng, metrics) -> None:
-    """The checkpoint at top level, and everything needed to resume under training_state/ (atomic)."""
-    model.save_pretrained(out)
+class Best:
+    """The best holdout evaluation so far (by `metric`, higher is better), its weights, and every evaluation."""
+
+    def __init__(self, metric: str):
+        self.metric, self.step, self.record, self.state, self.evals = metric, None, {}, None, []
+
+    def offer(self, step: int, record: dict, model: VAEGAN) -> bool:
+        """Record an evaluation; True (and a copy of the weights kept) when it is the best so far."""
+        self.evals = [e for e in self.evals if e["step"] != step] + [{"step": step, **record}]
+        if self.step is not None and step != self.step and record[self.metric] <= self.record[self.metric]:
+            return False
+        self.step, self.record = step, dict(record)
+        self.state = {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}
+        return True
+
+    def at(self, step: int) -> dict | None:
+        return next((e for e in self.evals if e["step"] == step), None)
+
+    def to_dict(self) -> dict:
+        return {"metric": self.metric, "step": self.step, "record": self.record, "evals": self.evals}
+
+    @classmethod
+    def restore(cls, state: dict, out: Path, config: VAEGANConfig, device) -> "Best":
+        best = cls(config.select_metric)
+        saved = state.get("best")
+        if saved and saved["step"] is not None:
+            best.step, best.record, best.evals = saved["step"], saved["record"], saved["evals"]
+            best.state = VAEGAN.from_pretrained(str(out)).state_dict()  # the top level holds the best weights
+        return best
+
+
+def _save(model, opt_g, opt_d, out: Path, step, history, train_eps, hold_eps, rng, best: "Best") -> None:
+    """Everything needed to resume, under training_state/ (atomic); the top-level checkpoint is the best one."""
     (out / STATE_DIR).mkdir(exist_ok=True)
     state = {"model": model.state_dict(), "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
              "step": step, "history": history, "train_episodes": train_eps, "holdout_episodes": hold_eps,
-             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state}
+             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state, "best": best.to_dict()}
     tmp = out / STATE_DIR / "state.pt.tmp"
     torch.save(state, tmp)
     tmp.replace(out / STATE_DIR / "state.pt")
-    if metrics:
-        write_model_card(out, model.config, {"holdout": metrics, "steps": step, "holdout_episodes": hold_eps})
+    if best.step is not None:
+        write_model_card(out, model.config, {"holdout": best.record, "steps": step, "holdout_episodes": hold_eps,
+                                             "checkpoint": {"step": best.step, "chosen_on": f"holdout {best.metric}",
+                                                            "evaluations": best.evals}})
 
 
-def save_figures(model: VAEGAN, hold: np.ndarray, out: Path, n: int = 8) -> None:
-    """Fig. 4 (ground truth | reconstruction) and Fig. 5 (samples from the prior), as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def save_figures(model: VAEGAN, hold: np.ndarray, out: Path, n: int = 6) -> None:
+    """Fig. 4 (input | reconstruction | error, indicator bars enlarged) and Fig. 5 (prior samples), as PNG."""
+    from ldt.vae.figures import save_prior_samples, save_reconstructions
 
     model.eval()
     gt = hold[_evenly(len(hold), n)]
-    with torch.no_grad():
-        rec = model.decode_latents(model.encode_transformed(gt))
-    cmap = "gray" if gt.shape[-1] == 1 else None
-    fig, axes = plt.subplots(2, len(gt), figsize=(1.6 * len(gt), 3.4), squeeze=False)
-    for i in range(len(gt)):
-        for row, img in ((0, gt[i]), (1, rec[i])):
-            axes[row, i].imshow(img.squeeze(-1) if cmap else img, cmap=cmap, vmin=0, vmax=255)
-            axes[row, i].axis("off")
-    axes[0, 0].set_title("ground truth", fontsize=8, loc="left")
-    axes[1, 0].set_title("reconstruction", fontsize=8, loc="left")
-    fig.tight_layout()
-    fig.savefig(out / FIG_RECON, dpi=100)
-    plt.close(fig)
-
-    samples = model.sample_prior(16, generator=torch.Generator().manual_seed(0))
-    fig, axes = plt.subplots(4, 4, figsize=(6, 6))
-    for ax, img in zip(axes.flat, samples):
-        ax.imshow(img.squeeze(-1) if cmap else img, cmap=cmap, vmin=0, vmax=255)
-        ax.axis("off")
-    fig.suptitle("VAE-GAN: samples from the prior z ~ N(0, I)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / FIG_PRIOR, dpi=100)
-    plt.close(fig)
+    save_reconstructions(gt, model.decode_latents(model.encode_transformed(gt)), out / FIG_RECON)
+    save_prior_samples(model, out / FIG_PRIOR, latents=model.encode_transformed(hold))
     model.train()
+
+
+def refresh_model_card(out: Path) -> None:
+    """Rewrite a finished checkpoint's card from its config.json, metrics.json and probes.json (if any)."""
+    config = VAEGANConfig(**json.loads((out / "config.json").read_text()))
+    metrics_path = out / "metrics.json"
+    if not metrics_path.exists():
+        raise ContractError(f"{out}: no metrics.json; only a checkpoint written by train-vae has a card to refresh")
+    write_model_card(out, config, json.loads(metrics_path.read_text()))
+
+
+def _checkpoint_lines(config: VAEGANConfig, metrics: dict) -> str:
+    ck = metrics.get("checkpoint")
+    if not ck:
+        return ""
+    evals = ", ".join(f"{e['step']}: {e['psnr']:.2f}" for e in ck["evaluations"])
+    lines = [f"- Checkpoint: step {ck['step']} of {metrics.get('steps')}, chosen on {ck['chosen_on']} "
+             f"(evaluations, step: PSNR dB on {ck['evaluations'][-1]['frames']} frames: {evals})"]
+    last = metrics.get("last_step")
+    if last:
+        lines.append(f"- Last step ({last['step']}): PSNR {last['psnr']:.2f} dB, SSIM {last['ssim']:.4f}")
+    ae = metrics.get("ae_phase")
+    if ae:
+        lines.append(f"- End of the AE-only phase (step {ae['step']}): PSNR {ae['psnr']:.2f} dB, SSIM {ae['ssim']:.4f}")
+    return "\n".join(lines) + "\n"
+
+
+def _adversarial_words(config: VAEGANConfig) -> str:
+    if not config.adversarial:
+        return "; variant `ae`: no adversarial phase (the ablation of the VAE-GAN's discriminator)"
+    return (f" + PatchGAN {config.disc_loss} adversarial loss (from step {config.disc_start}, adaptive weight "
+            f"x {config.disc_weight}, capped at {config.max_adaptive_weight:g})")
+
+
+def _probe_section(out: Path) -> str:
+    path = out / "probes.json"
+    if not path.exists():
+        return ""
+    from ldt.probe import probe_table
+
+    return "\n## Latent probes (`ldt probe`)\n\n" + probe_table(json.loads(path.read_text())) + "\n"
 
 
 def write_model_card(out: Path, config: VAEGANConfig, metrics: dict) -> None:
@@ -292,14 +392,13 @@ model-index:
 
 Convolutional VAE-GAN (seed paper Sec. 4.2): observations {t.size}x{t.size} {"grayscale" if t.grayscale else "RGB"}
 -> latent z of shape {c}x{hh}x{w} (stored flat, D = {c * hh * w}), trained with {config.rec_loss.upper()}
-reconstruction + {config.perceptual} perceptual loss + KL (weight {config.kl_weight}) + PatchGAN
-{config.disc_loss} adversarial loss (from step {config.disc_start}, adaptive weight x {config.disc_weight}).
+reconstruction + {config.perceptual} perceptual loss + KL (weight {config.kl_weight}){_adversarial_words(config)}.
 
 - Training data: `{ds}` (revision `{(config.dataset or {}).get('revision')}`)
 - Steps: {metrics.get('steps')}, batch size {config.batch_size}
 - Holdout (whole episodes {metrics.get('holdout_episodes')}): **PSNR {h['psnr']:.2f} dB, SSIM {h['ssim']:.4f}**
   on {h['frames']} frames of the {t.size}x{t.size} model input.
-
+{_checkpoint_lines(config, metrics)}{_probe_section(out)}
 ![reconstructions]({FIG_RECON})
 ![prior samples]({FIG_PRIOR})
 
@@ -312,4 +411,8 @@ z = vae.encode_frames(frames)  # (N, 96, 96, 3) uint8 env frames -> (N, {c * hh 
 ```
 or `ldt encode --dataset RAW --vae PATH_OR_ID --out LATENT_DIR`.
 """
-    (out / "README.md").write_text(card)
+    import dataclasses
+
+    from ldt.cards import save_model_card  # fills the Hub fields (license, tags, datasets) from the config
+
+    save_model_card(out, card, dataclasses.asdict(config))

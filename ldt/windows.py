@@ -39,7 +39,8 @@ import numpy as np
 import torch
 from torch.utils.data import IterableDataset
 
-from ldt.contracts import LATENT_KEY, ContractError, check_latent_features, read_columns, read_ldt_meta
+from ldt.contracts import LATENT_KEY, ContractError, check_ldt_dataset, read_columns
+from ldt.errors import DataError
 from ldt.hub import resolve_dataset
 
 # what the loader needs from the parquet files; the rest (reward, done, task) is not read
@@ -70,7 +71,8 @@ class LatentEpisodes:
         self.actions = np.require(self.actions, np.float32, ["C"])
         n = len(self.states)
         if n == 0:
-            raise ContractError(f"{self.repo_id or 'latent dataset'}: no frames (after the policy filter)")
+            raise DataError(f"{self.repo_id or 'latent dataset'}: no frames (after the policy filter)")
+        self.check_finite()
         # episodes are contiguous row ranges; a row's episode start is what left-padding stops at
         change = np.flatnonzero(np.diff(self.episode_index)) + 1
         self.episode_starts = np.concatenate([[0], change]).astype(np.int64)         # (E,)
@@ -80,24 +82,46 @@ class LatentEpisodes:
         lengths = self.episode_ends - self.episode_starts
         self.row_episode_start = np.repeat(self.episode_starts, lengths)            # (N,)
 
+    def check_finite(self) -> None:
+        """Refuse NaN/inf anywhere in the float columns, naming the column and the first episode/frame.
+
+        Checked once at load: a single NaN latent, action or return-to-go would otherwise train, with
+        exit 0, to an all-NaN checkpoint.
+        """
+        for column, values in ((LATENT_KEY, self.states), ("action", self.actions),
+                               ("return_to_go", self.returns_to_go)):
+            bad = ~np.isfinite(values)
+            if bad.ndim > 1:
+                bad = bad.any(axis=tuple(range(1, bad.ndim)))
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise DataError(f"{self.repo_id or 'latent dataset'}: column {column!r} holds "
+                                f"{int(bad.sum())} non-finite row(s) (NaN/inf), the first at episode "
+                                f"{int(self.episode_index[row])} frame {int(self.timesteps[row])}")
+
     # ---- loading ---------------------------------------------------------------------------
     @classmethod
-    def load(cls, id_or_dir: str, policies: list[int] | None = None) -> "LatentEpisodes":
-        """Read a latent dataset (Hub id or folder) once; `policies` keeps only those behaviour policies."""
-        import json
+    def load(cls, id_or_dir: str, policies: list[int] | None = None,
+             top_percent: float | None = None) -> "LatentEpisodes":
+        """Read a latent dataset (Hub id or folder) once; `policies` keeps only those behaviour policies,
+        `top_percent` only the best X% of (those) episodes by return (filtered "%BC", as in CORL)."""
+        from ldt.runs import read_json
 
         resolved = resolve_dataset(id_or_dir)
         root = Path(resolved.root)
         info_path = root / "meta" / "info.json"
         if not info_path.exists():
             raise ContractError(f"{id_or_dir}: no meta/info.json; not a LeRobotDataset")
-        info = json.loads(info_path.read_text())
-        check_latent_features(info["features"], str(id_or_dir))
-        meta = read_ldt_meta(root)
-        if meta.get("kind") != "latent":
-            raise ContractError(f"{id_or_dir}: meta/ldt.json has kind {meta.get('kind')!r}, expected 'latent'")
+        info = read_json(info_path)
+        if not isinstance(info.get("features"), dict):
+            raise ContractError(f"{info_path}: no `features` object; not a LeRobotDataset's info.json")
+        meta = check_ldt_dataset(root, "latent", str(id_or_dir))
         dim = int(info["features"][LATENT_KEY]["shape"][0])
         raw = read_columns(root, list(_COLUMNS))
+        width = raw[LATENT_KEY].shape[1] if raw[LATENT_KEY].ndim == 2 else 1
+        if len(raw[LATENT_KEY]) and width != dim:
+            raise ContractError(f"{info_path}: {LATENT_KEY!r} has shape ({dim},) but the parquet rows hold "
+                                f"{width} values")
         cols = {
             "states": raw[LATENT_KEY].reshape(-1, dim).astype(np.float32, copy=False),        # (N, D)
             "actions": raw["action"].reshape(-1, 3).astype(np.float32, copy=False),         # (N, 3)
@@ -116,6 +140,10 @@ class LatentEpisodes:
                 raise ContractError(f"{id_or_dir}: no episodes of policy index {missing}; "
                                     f"the data has policy indices {sorted(known)}")
             keep = np.isin(cols["policy_index"], wanted)
+            cols = {k: np.ascontiguousarray(v[keep]) for k, v in cols.items()}
+        if top_percent is not None:
+            keep = np.isin(cols["episode_index"], top_episodes(cols["episode_index"], cols["returns_to_go"],
+                                                               top_percent))
             cols = {k: np.ascontiguousarray(v[keep]) for k, v in cols.items()}
         return cls(**cols, repo_id=resolved.repo_id, revision=resolved.revision, root=root, meta=meta, info=info,
                    all_seeds=all_seeds)
@@ -189,7 +217,23 @@ class LatentEpisodes:
         return rng.integers(0, self.num_frames, size=batch_size, dtype=np.int64)
 
     def sample(self, rng: np.random.Generator, batch_size: int, context: int, as_torch: bool = False) -> dict:
+        if context < 1 or batch_size < 1:  # a config bug, not user input: the CLI refuses 0 at parse time
+            raise ValueError(f"context and batch_size must be >= 1, got {context} and {batch_size}")
         return self.windows(self.sample_ends(rng, batch_size), context, as_torch=as_torch)
+
+
+def top_episodes(episode_index: np.ndarray, returns_to_go: np.ndarray, percent: float) -> np.ndarray:
+    """Episode indices of the best `percent`% episodes by return (each episode's first return-to-go).
+
+    At least one episode is kept (ceil of the share); ties go to the lower episode index.
+    """
+    if not 0.0 < float(percent) <= 100.0:
+        raise ValueError(f"top percent must be in (0, 100], got {percent}")
+    eps, first = np.unique(episode_index, return_index=True)            # (E,), rows in index order
+    returns = returns_to_go[first]
+    n_keep = max(1, int(np.ceil(len(eps) * float(percent) / 100.0 - 1e-9)))
+    order = np.lexsort((eps, -returns))                                   # best return first
+    return np.sort(eps[order[:n_keep]])
 
 
 class WindowDataset(IterableDataset):
@@ -218,4 +262,4 @@ class WindowDataset(IterableDataset):
             n += 1
 
 
-__all__ = ["LatentEpisodes", "WindowDataset", "BATCH_KEYS"]
+__all__ = ["LatentEpisodes", "WindowDataset", "BATCH_KEYS", "top_episodes"]

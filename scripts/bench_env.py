@@ -2,11 +2,15 @@
 
     python scripts/bench_env.py                 # stock vs fast, median of alternating repeats
     python scripts/bench_env.py --profile       # + where the fast env's time goes (cProfile)
-    python scripts/bench_env.py --collect       # + `ldt collect` frames/s vs the stock raw rate
+    python scripts/bench_env.py --drivers       # + closed-loop drivers: on-road, grass, leaving the playfield
 
 Both envs replay the same recorded actions (a centre-line follower with noise: on-road driving,
 the regime collection and training run in), so both render exactly the same frames. Each repeat
 times every seed's full episode, reset included; the order of the two envs alternates per repeat.
+The stock env's rate depends strongly on what the camera sees, so `--drivers` also times both envs
+under closed-loop drivers (actions computed from the car's state at every step, not replayed) that
+keep the car on the road, on the grass beside it, or drive it off the playfield, and reports the
+ratio's spread per regime. `ldt collect`'s end-to-end rate: scripts/bench_collect.py.
 """
 
 from __future__ import annotations
@@ -19,16 +23,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
-import importlib.util  # noqa: E402
 import math  # noqa: E402
 import pstats  # noqa: E402
-import shutil  # noqa: E402
 import statistics  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -45,12 +44,6 @@ def pin_to_one_core() -> str:
         os.sched_setaffinity(0, {ALL_CORES[0]})
         return f"pinned to core {ALL_CORES[0]}"
     return "not pinned (no sched_setaffinity here); BLAS limited to 1 thread"
-
-
-def _all_cores() -> None:
-    """In a collection subprocess: undo the pinning, so that --workers 2 can use two cores."""
-    if ALL_CORES is not None:
-        os.sched_setaffinity(0, set(ALL_CORES))
 
 
 def record_actions(seed: int, steps: int) -> list[np.ndarray]:
@@ -193,40 +186,90 @@ def profile_fast(episodes, top: int) -> None:
     pstats.Stats(prof).sort_stats("tottime").print_stats(top)
 
 
-def bench_collect(stock_rate: float, episodes: int, steps: int) -> None:
-    """End-to-end `ldt collect` rate (frames/s into a finished dataset) vs the stock raw step rate."""
-    if importlib.util.find_spec("ldt.collect") is None:
-        print("\ncollect: ldt/collect.py does not exist yet; skipped")
-        return
-    ldt_exe = shutil.which("ldt")
-    ldt_cmd = [ldt_exe] if ldt_exe else [sys.executable, "-m", "ldt"]
-    cores = len(ALL_CORES) if ALL_CORES is not None else os.cpu_count()
-    print(f"\nend-to-end `ldt collect` ({episodes} episodes x <= {steps} steps, policy pursuit, "
-          f"{cores} cores available), as a ratio to the stock env's raw {stock_rate:.1f} steps/s:")
-    for workers, stock_env in ((1, False), (2, False), (1, True)):
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "raw"
-            cmd = [*ldt_cmd, "collect", "--policy", "pursuit", "--episodes", str(episodes),
-                   "--max-steps", str(steps), "--workers", str(workers), "--out", str(out)]
-            cmd += ["--stock-env"] if stock_env else []
-            start = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=_all_cores)
-            seconds = time.perf_counter() - start
-            label = f"--workers {workers}{' --stock-env' if stock_env else ''}"
-            if proc.returncode != 0:
-                print(f"  {label}: `{' '.join(cmd)}` failed:\n{proc.stderr[-1500:]}")
-                continue
-            frames = count_frames(out)
-            rate = frames / seconds
-            print(f"  {label:>22}: {frames} frames in {seconds:6.1f} s = {rate:6.1f} frames/s "
-                  f"= {rate / stock_rate:.2f}x")
+# ---------------------------------------------------------------- closed-loop drivers, one per regime
 
 
-def count_frames(root: Path) -> int:
-    import json
+def _track_and_car(env):
+    u = env.unwrapped
+    track = np.asarray([t[2:4] for t in u.track], dtype=np.float64)
+    return track, u.car.hull
 
-    info = json.loads((root / "meta" / "info.json").read_text())
-    return int(info["total_frames"])
+
+def _steer_towards(hull, tx: float, ty: float) -> float:
+    local = hull.GetLocalPoint((float(tx), float(ty)))  # (x right, y forward)
+    return float(np.clip(1.8 * math.atan2(local[0], local[1]), -1.0, 1.0))
+
+
+def drive_on_road(env) -> np.ndarray:
+    """pure pursuit of the centre line a few points ahead, at a moderate speed"""
+    track, hull = _track_and_car(env)
+    x, y = hull.position
+    i = int(np.argmin(np.sum((track - (x, y)) ** 2, axis=1)))
+    speed = math.hypot(*hull.linearVelocity)
+    steer = _steer_towards(hull, *track[(i + 5) % len(track)])
+    return np.array([steer, 0.4 if speed < 45 else 0.0, 0.0], np.float32)
+
+
+def drive_on_grass(env) -> np.ndarray:
+    """follows the track 25 units to its side (the road is ~13 wide): the camera sees mostly grass"""
+    track, hull = _track_and_car(env)
+    x, y = hull.position
+    i = int(np.argmin(np.sum((track - (x, y)) ** 2, axis=1)))
+    a, b = track[(i + 4) % len(track)], track[(i + 5) % len(track)]
+    d = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+    target = b + 25.0 * np.array([-d[1], d[0]])  # to the left of the direction of travel
+    speed = math.hypot(*hull.linearVelocity)
+    return np.array([_steer_towards(hull, *target), 0.3 if speed < 30 else 0.0, 0.0], np.float32)
+
+
+def drive_off_playfield(env) -> np.ndarray:
+    """full throttle radially away from the map's centre until the car leaves the playfield (-100, done)"""
+    _, hull = _track_and_car(env)
+    x, y = hull.position
+    r = max(math.hypot(x, y), 1e-6)
+    steer = _steer_towards(hull, x + 50 * x / r, y + 50 * y / r)
+    # throttle only once pointing outwards: full gas at full lock spins the rear-drive car in place
+    return np.array([steer, 1.0 if abs(steer) < 0.3 else 0.1, 0.0], np.float32)
+
+
+DRIVERS = {"on-road": drive_on_road, "grass": drive_on_grass, "off-playfield": drive_off_playfield}
+
+
+def run_driver(fast: bool, driver, seeds: list[int], steps: int) -> tuple[int, float]:
+    """(steps, seconds inside env.reset/env.step only): the driver's own time is not the env's"""
+    env = make_env(fast=fast, max_episode_steps=steps)
+    n, spent = 0, 0.0
+    for seed in seeds:
+        t = time.perf_counter()
+        env.reset(seed=seed)
+        spent += time.perf_counter() - t
+        done = False
+        while not done:
+            a = driver(env)
+            t = time.perf_counter()
+            _, _, terminated, truncated, _ = env.step(a)
+            spent += time.perf_counter() - t
+            n += 1
+            done = terminated or truncated
+    env.close()
+    return n, spent
+
+
+def bench_drivers(seeds: list[int], steps: int, repeats: int) -> None:
+    print(f"\nclosed-loop drivers (seeds {seeds}, <= {steps} steps each; env time only; {repeats} repeats):")
+    for name, driver in DRIVERS.items():
+        ratios, stock, fast = [], [], []
+        for r in range(repeats):
+            rate = {}
+            for is_fast in ((False, True) if r % 2 == 0 else (True, False)):
+                n, spent = run_driver(is_fast, driver, seeds, steps)
+                rate[is_fast] = n / spent
+            stock.append(rate[False])
+            fast.append(rate[True])
+            ratios.append(rate[True] / rate[False])
+        print(f"  {name:>13}: {n} steps; stock {statistics.median(stock):6.1f}, fast {statistics.median(fast):6.1f} "
+              f"steps/s; ratio median {statistics.median(ratios):.2f}x (min {min(ratios):.2f}, "
+              f"max {max(ratios):.2f})")
 
 
 def main() -> None:
@@ -236,8 +279,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--top", type=int, default=15, help="functions listed by --profile")
-    parser.add_argument("--collect", action="store_true", help="also time `ldt collect` (workers 1 and 2)")
-    parser.add_argument("--collect-episodes", type=int, default=4)
+    parser.add_argument("--drivers", action="store_true",
+                        help="also time both envs under closed-loop on-road / grass / off-playfield drivers")
+    parser.add_argument("--driver-steps", type=int, default=1000, help="steps per driver episode at most")
     args = parser.parse_args()
 
     pinned = pin_to_one_core()
@@ -257,8 +301,8 @@ def main() -> None:
               f"ratio {r['ratio']:.2f}x (median of per-repeat ratios {r['pair_ratio']:.2f}x)")
     if args.profile:
         profile_fast(episodes, args.top)
-    if args.collect:
-        bench_collect(result["wall"]["stock"], args.collect_episodes, args.steps)
+    if args.drivers:
+        bench_drivers(args.seeds, args.driver_steps, args.repeats)
 
 
 if __name__ == "__main__":

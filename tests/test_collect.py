@@ -17,8 +17,8 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ldt.cli import main
 from ldt.collect import draw_seeds
-from ldt.contracts import RAW_FEATURES
-from ldt.env import ObsTransform
+from ldt.contracts import COLLECT_FEATURES, STATE_KEY
+from ldt.env import TELEMETRY_NAMES, ObsTransform, car_telemetry
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +31,7 @@ def columns(ds: LeRobotDataset) -> dict[str, np.ndarray]:
     hf = ds.hf_dataset.with_format("numpy")
     return {k: np.asarray(hf[k]) for k in ["episode_index", "frame_index", "action", "next.reward",
                                           "next.done", "next.truncated", "return_to_go", "seed",
-                                          "policy_index"]}
+                                          "policy_index", STATE_KEY]}
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -52,10 +52,12 @@ def test_features_dtypes_and_shapes(mixed):
     ds = load(mixed)
     assert ds.meta.total_episodes == 4 and ds.meta.total_frames == 160
     assert ds.fps == 50
-    for key, spec in RAW_FEATURES.items():
+    for key, spec in COLLECT_FEATURES.items():
         assert ds.features[key]["dtype"] == spec["dtype"], key
         assert tuple(ds.features[key]["shape"]) == spec["shape"], key
     assert ds.features["action"]["names"] == ["steer", "gas", "brake"]
+    info = json.loads((mixed / "meta" / "info.json").read_text())
+    assert info["features"][STATE_KEY]["names"] == TELEMETRY_NAMES and len(TELEMETRY_NAMES) == 7
     item = ds[0]
     assert tuple(item["observation.image"].shape) == (3, 96, 96)
     # every episode's video holds every frame (the last frame of each decodes)
@@ -96,6 +98,24 @@ def test_replaying_actions_in_stock_gymnasium_gives_stored_rewards(mixed):
         env.reset(seed=int(cols["seed"][m][0]))
         replayed = [env.step(a)[1] for a in cols["action"][m]]
         np.testing.assert_array_equal(np.asarray(replayed, np.float32), cols["next.reward"][m].reshape(-1))
+
+
+def test_state_is_the_stock_envs_car_telemetry_at_each_frame(mixed):
+    cols = columns(load(mixed))
+    assert cols[STATE_KEY].dtype == np.float32 and cols[STATE_KEY].shape == (160, 7)
+    env = gym.make("CarRacing-v3")
+    for ep in np.unique(cols["episode_index"]):
+        m = cols["episode_index"] == ep
+        env.reset(seed=int(cols["seed"][m][0]))
+        replayed = []
+        for a in cols["action"][m]:
+            replayed.append(car_telemetry(env))
+            env.step(a)
+        np.testing.assert_array_equal(np.stack(replayed), cols[STATE_KEY][m])
+    # a car that moves: speed and wheel speeds rise from 0, the policies steer
+    state = cols[STATE_KEY]
+    assert state[cols["frame_index"] == 0, 0].max() == 0.0 and state[:, 0].max() > 5.0
+    assert np.abs(state[:, 5]).max() > 0.01 and np.abs(state[:, 1:5]).max() > 10.0
 
 
 def test_frames_match_the_env_within_measured_psnr(mixed):
@@ -176,7 +196,7 @@ def test_refusals_touch_nothing(mixed, tmp_path, capsys):
     for flag in ("--episodes", "--workers", "--max-steps"):
         argv = ["collect", "--policy", "random", "--episodes", "1", "--out", str(tmp_path / "y"), flag, "0"]
         assert main(argv) == 2
-        assert f"{flag} must be positive" in capsys.readouterr().err
+        assert f"argument {flag}: must be >= 1, got 0" in capsys.readouterr().err  # refused at parse time
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     # resume with other policies than the dataset was collected with
     assert main(["collect", "--policy", "random", "--episodes", "5", "--max-steps", "40", "--seed", "3",

@@ -112,7 +112,7 @@ def test_from_pretrained_round_trip_gives_identical_outputs(tmp_path, make, data
 
 
 def test_resume_continues_exactly_where_it_stopped(dataset, tmp_path):
-    over = {"steps": 30, "save_every": 1000}
+    over = {"steps": 30, "save_every": 1000, "warmup_steps": 3}  # the warm-up is fixed when a run starts
     straight = train("dt", str(dataset), tmp_path / "a", preset="tiny", overrides=over, progress=False)
     part = train("dt", str(dataset), tmp_path / "b", preset="tiny", overrides={**over, "steps": 15}, progress=False)
     assert main(["train", "dt", "--dataset", str(dataset), "--out", str(part), "--resume", "--steps", "30"]) == 0

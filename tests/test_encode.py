@@ -33,7 +33,8 @@ def vae(tmp_path_factory):
 @pytest.fixture(scope="module")
 def latent(raw, vae, tmp_path_factory):
     out = tmp_path_factory.mktemp("lat") / "latent"
-    assert main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(out), "--batch-size", "16"]) == 0
+    assert main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(out), "--batch-size", "16",
+                 "--precision", "fp32"]) == 0  # bit-exact against encode_frames; bf16 is tested below
     return out
 
 
@@ -105,3 +106,19 @@ def test_encode_refuses_a_non_vae_checkpoint(raw, tmp_path, capsys):
     (tmp_path / "ckpt" / "config.json").write_text(json.dumps({"model_type": "dt"}))
     assert main(["encode", "--dataset", str(raw), "--vae", str(tmp_path / "ckpt"), "--out", str(tmp_path / "l")]) == 2
     assert "expected 'vaegan'" in capsys.readouterr().err
+
+
+def test_bf16_encode_stays_close_to_fp32(raw, vae, latent, tmp_path):
+    """bf16 autocast (the `auto` choice on CPUs with AMX / AVX512-BF16) stores float32 latents close to the
+    float32 encoding (measured on this untrained tiny VAE: mean error 1.1% of each dim's spread over the frames,
+    max 9.5%), and records which precision computed them."""
+    out = tmp_path / "bf16"
+    assert main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(out), "--precision", "bf16"]) == 0
+    from ldt.contracts import read_columns
+
+    a = read_columns(latent, [LATENT_KEY])[LATENT_KEY]
+    b = read_columns(out, [LATENT_KEY])[LATENT_KEY]
+    assert b.dtype == np.float32 and b.shape == a.shape and not np.array_equal(a, b)
+    err = np.abs(a - b) / a.std(0).clip(min=1e-6)  # per latent dim, in units of its spread over the frames
+    assert float(err.mean()) < 0.03 and float(err.max()) < 0.25, (err.mean(), err.max())
+    assert read_ldt_meta(out)["encode_precision"] == "bf16" and read_ldt_meta(latent)["encode_precision"] == "fp32"

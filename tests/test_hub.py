@@ -223,7 +223,7 @@ def test_auth_and_not_found_errors(loopback_hub, tmp_path, capsys, monkeypatch):
     assert "401" in err and "private" in err and f"{USER}/secret" in err
 
     assert "not a Hub id" in _cli_error(capsys, ["pull", "nonsense", "--out", str(tmp_path / "o2")])
-    with pytest.raises(cli.CliError, match="no such folder, and not a Hub id"):
+    with pytest.raises(HubError, match="no such folder, and not a Hub id"):
         resolve_dataset(str(tmp_path / "missing-folder"))
 
 
@@ -350,9 +350,9 @@ def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
 
 
 def test_untagged_dataset_and_unreachable_hub(loopback_hub, tmp_path, monkeypatch):
-    import ldt.hub
+    import ldt.hub.errors
 
-    monkeypatch.setattr(ldt.hub, "DEFAULT_CONFIG", HubConfig(retries=1, backoff_s=0.01))
+    monkeypatch.setattr(ldt.hub.errors, "DEFAULT_CONFIG", HubConfig(retries=1, backoff_s=0.01))
     src = make_latent_dataset(tmp_path / "latent", dim=4)
     api = HfApi()
     api.create_repo(f"{USER}/untagged", repo_type="dataset")
@@ -372,3 +372,82 @@ def test_untagged_dataset_and_unreachable_hub(loopback_hub, tmp_path, monkeypatc
     assert resolve_dataset(f"{USER}/latent") == cached
     with pytest.raises(HubError, match=f"cannot reach the Hub at {dead}"):
         resolve_checkpoint(f"{USER}/never-fetched")
+
+
+def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loopback_hub, tmp_path, capsys):
+    """Issue 11.1: trained on local folders; push refuses a local input, then VAE and DT go up and, in a fresh
+    HF_HOME with every local folder deleted, `ldt eval --policy ID` works from the id alone."""
+    import shutil
+
+    from ldt.contracts import folder_hash
+    from ldt.encode import SOURCE_HASH_PATTERNS
+    from ldt.hub.provenance import MARKER
+    from ldt.vae import VAEGAN
+    from ldt.vae.configuration_vaegan import preset_config
+
+    torch.manual_seed(0)
+    work = tmp_path / "work"
+    raw, vae, latent, dt = make_raw_dataset(work / "raw"), work / "vae", work / "latent", work / "dt"
+    cfg = preset_config("tiny")
+    cfg.dataset = {"repo_id": str(raw), "revision": None}  # what `ldt train-vae` records for a local folder
+    VAEGAN(cfg).eval().save_pretrained(vae)
+    assert cli.main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent)]) == 0
+    assert cli.main(["train", "dt", "--dataset", str(latent), "--out", str(dt), "--preset", "tiny",
+                     "--steps", "2"]) == 0
+    local_config = json.loads((dt / "config.json").read_text())
+    assert local_config["encoder"]["hash"] == folder_hash(vae)
+    capsys.readouterr()
+
+    # a local input that was never pushed: refused in one line naming the push to run first
+    err = _cli_error(capsys, ["push", str(vae), "--repo-id", f"{USER}/vae"])
+    assert f"ldt push {raw} --repo-id {USER}/raw" in err and "--with-inputs" in err
+    assert ("model", f"{USER}/vae") not in loopback_hub.state.repos  # nothing was uploaded
+    err = _cli_error(capsys, ["push", str(dt), "--repo-id", f"{USER}/dt"])
+    assert f"ldt push {latent} --repo-id {USER}/latent" in err
+
+    # VAE (with its raw dataset), then the DT (with its latent dataset): each names its inputs by id + revision
+    assert cli.main(["push", str(vae), "--repo-id", f"{USER}/vae", "--with-inputs"]) == 0
+    assert cli.main(["push", str(dt), "--repo-id", f"{USER}/dt", "--with-inputs"]) == 0
+    capsys.readouterr()
+    heads = {name: loopback_hub.repo(f"{USER}/{name}", kind).branches["main"]
+             for name, kind in (("raw", "dataset"), ("vae", "model"), ("latent", "dataset"), ("dt", "model"))}
+    vae_files = loopback_hub.repo(f"{USER}/vae").commits[heads["vae"]].files
+    vae_dataset = json.loads(vae_files["config.json"])["dataset"]
+    assert (vae_dataset["repo_id"], vae_dataset["revision"]) == (f"{USER}/raw", heads["raw"])
+    assert vae_dataset["hash"] == folder_hash(raw, SOURCE_HASH_PATTERNS) and "local" not in vae_dataset
+    assert MARKER not in vae_files and json.loads((vae / MARKER).read_text())["revision"] == heads["vae"]
+    latent_meta = json.loads(loopback_hub.repo(f"{USER}/latent", "dataset").commits[heads["latent"]]
+                             .files["meta/ldt.json"])
+    assert (latent_meta["source"]["repo_id"], latent_meta["source"]["revision"]) == (f"{USER}/raw", heads["raw"])
+    assert (latent_meta["encoder"]["repo_id"], latent_meta["encoder"]["revision"]) == (f"{USER}/vae", heads["vae"])
+    dt_files = loopback_hub.repo(f"{USER}/dt").commits[heads["dt"]].files
+    pushed = json.loads(dt_files["config.json"])
+    assert (pushed["dataset"]["repo_id"], pushed["dataset"]["revision"]) == (f"{USER}/latent", heads["latent"])
+    assert (pushed["encoder"]["repo_id"], pushed["encoder"]["revision"]) == (f"{USER}/vae", heads["vae"])
+    assert pushed["encoder"]["hash"] == latent_meta["encoder"]["hash"]  # the pushed VAE's hash, in both
+    assert json.loads((dt / "config.json").read_text()) == local_config  # the local folder is untouched
+
+    # the card carries the Hub's fields (read back by huggingface_hub itself)
+    card = ModelCard.load(resolve_checkpoint(f"{USER}/dt").root / "README.md").data
+    assert card.license == "apache-2.0" and card.pipeline_tag == "reinforcement-learning"
+    assert card.base_model == f"{USER}/vae" and card.datasets == [f"{USER}/latent", f"{USER}/raw"]
+    assert {"ldt", "dt", "offline-rl"} <= set(card.tags)
+
+    # `ldt eval --policy DIR` records its result in the folder's card (model-index)
+    assert cli.main(["eval", "--policy", str(dt), "--episodes", "1", "--max-steps", "6"]) == 0
+    local_card = ModelCard.load(dt / "README.md").data
+    assert local_card.eval_results[0].metric_type == "mean_reward" and local_card.base_model is None  # local VAE
+
+    # another machine: a fresh HF_HOME, none of the local folders
+    shutil.rmtree(work)
+    home = tmp_path / "fresh_home"
+    env = {**loopback_hub.env, "HF_HOME": str(home), "HF_HUB_CACHE": str(home / "hub"),
+           "HF_LEROBOT_HOME": str(home / "lerobot")}
+    out = tmp_path / "eval.json"
+    proc = subprocess.run([sys.executable, "-m", "ldt", "eval", "--policy", f"{USER}/dt", "--episodes", "1",
+                           "--max-steps", "6", "--out", str(out)], env=env, capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert res["policy"] == f"{USER}/dt" and res["lengths"] == [6]
+    assert (home / "hub" / f"models--{USER}--vae").is_dir()  # the encoder came by its id

@@ -100,6 +100,7 @@ def test_train_vae_without_image_names_it(tmp_path, capsys):
 
 def test_train_vae_refuses_existing_out(raw, tmp_path, capsys):
     (tmp_path / "v").mkdir()
+    (tmp_path / "v" / "notes.txt").write_text("not ldt's\n")  # an empty folder is taken (ldt.runs.claim)
     assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v")]) == 2
     assert "already exists" in capsys.readouterr().err
 
@@ -125,3 +126,65 @@ def test_psnr_and_ssim_values():
     assert s.item() == pytest.approx((2 * a * b + c1) / (a * a + b * b + c1), rel=1e-4)
     noisy = (x + 0.2 * torch.randn(x.shape, generator=torch.Generator().manual_seed(1))).clamp(0, 1)
     assert (ssim(x, noisy) < 0.9).all() and (ssim(x, noisy) > ssim(x, torch.rand_like(x))).all()
+
+
+def _train(raw, out, precision="fp32", **overrides):
+    from ldt.hub import resolve_dataset
+    from ldt.train_vae import train_vae
+
+    return train_vae(resolve_dataset(str(raw)), out, preset_config("tiny", **overrides), progress=False,
+                     precision=precision)
+
+
+def test_a_diverging_adversarial_phase_keeps_the_best_holdout_checkpoint(raw, tmp_path):
+    """A discriminator made to win (adaptive weight x 1e4) wrecks the reconstructions after disc_start;
+    the checkpoint left at the top level is the best holdout evaluation, not the wrecked last step."""
+    from ldt.train_vae import STATE_DIR, evaluate
+    from ldt.frames import load_transformed
+
+    out = tmp_path / "vae"
+    m = _train(raw, out, steps=60, disc_start=30, eval_every=10, disc_weight=1e4)
+    evals = {e["step"]: e["psnr"] for e in m["checkpoint"]["evaluations"]}
+    assert sorted(evals) == [10, 20, 30, 40, 50, 60]
+    best = max(evals, key=evals.get)
+    assert m["checkpoint"]["step"] == best == 30 and m["ae_phase"]["step"] == 30  # the AE phase's end won
+    assert m["last_step"]["psnr"] < m["holdout"]["psnr"] - 2.0  # the divergence did happen
+    hold = load_transformed(EpisodeFrames(raw), ObsTransform(), m["holdout_episodes"])
+    kept = VAEGAN.from_pretrained(str(out))
+    assert evaluate(kept, hold)["psnr"] == pytest.approx(m["holdout"]["psnr"], abs=1e-4)
+    last = VAEGAN(kept.config)
+    last.load_state_dict(torch.load(out / STATE_DIR / "state.pt", weights_only=False)["model"])
+    assert evaluate(last, hold)["psnr"] == pytest.approx(m["last_step"]["psnr"], abs=1e-4)  # resume: the last state
+    card = (out / "README.md").read_text()
+    assert "Checkpoint: step 30 of 60, chosen on holdout psnr" in card and "Last step (60)" in card
+
+
+def test_ae_variant_never_trains_the_discriminator(raw, tmp_path):
+    out = tmp_path / "ae"
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(out), "--preset", "tiny", "--variant", "ae",
+                 "--steps", "30", "--threads", "1", "--precision", "fp32"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert not any("loss/g_adv" in h or "loss/disc" in h for h in m["history"]) and m["ae_phase"] is None
+    assert m["history"][-1]["loss/rec"] < 0.5 * m["history"][0]["loss/rec"]
+    torch.manual_seed(0)
+    fresh = VAEGAN(preset_config("tiny", variant="ae"))  # train-vae seeds torch with the config's seed (0)
+    kept = VAEGAN.from_pretrained(str(out))
+    assert kept.config.variant == "ae" and "variant `ae`" in (out / "README.md").read_text()
+    for (k, a), (_, b) in zip(fresh.discriminator.state_dict().items(), kept.discriminator.state_dict().items()):
+        assert torch.equal(a, b), k  # the fixed random features the perceptual term uses
+    assert not torch.equal(fresh.decoder.conv_out.weight, kept.decoder.conv_out.weight)
+
+
+def test_bf16_training_matches_fp32_within_tolerance(raw, tmp_path):
+    """The same tiny run (AE and adversarial phases) under bf16 autocast and in float32: every logged loss
+    within 3% relative, holdout PSNR within 0.3 dB (measured: <1% and 0.01 dB at 40 steps)."""
+    a = _train(raw, tmp_path / "fp32", "fp32", steps=30)
+    b = _train(raw, tmp_path / "bf16", "bf16", steps=30)
+    assert a["precision"] == "fp32" and b["precision"] == "bf16"
+    assert [h["step"] for h in a["history"]] == [h["step"] for h in b["history"]]
+    for x, y in zip(a["history"], b["history"]):
+        for k in ("loss/rec", "loss/kl", "loss/perceptual", "loss/g_adv", "loss/disc"):
+            if k in x:
+                assert abs(x[k] - y[k]) <= 0.03 * abs(x[k]) + 1e-6, (x["step"], k, x[k], y[k])
+    assert abs(a["holdout"]["psnr"] - b["holdout"]["psnr"]) < 0.3
+    assert VAEGAN.from_pretrained(str(tmp_path / "bf16")).decoder.conv_out.weight.dtype == torch.float32

@@ -1,6 +1,15 @@
-"""The Decision Transformer in latent space (Chen et al. 2021): config and model."""
+"""The Decision Transformer in latent space (Chen et al. 2021) and Reinformer on its network: configs and models."""
 
 from ldt.dt.configuration_dt import PRESETS, DTConfig
+from ldt.dt.configuration_reinformer import ReinformerConfig
 from ldt.dt.modeling_dt import DecisionTransformer
+from ldt.dt.modeling_reinformer import Reinformer, expectile_loss
 
-__all__ = ["DTConfig", "DecisionTransformer", "PRESETS"]
+
+def reinformer_entry():
+    """(model class, config class, presets) of model type "reinformer", for the ldt.models registry."""
+    return Reinformer, ReinformerConfig, PRESETS
+
+
+__all__ = ["DTConfig", "DecisionTransformer", "PRESETS", "ReinformerConfig", "Reinformer", "expectile_loss",
+           "reinformer_entry"]

@@ -138,13 +138,34 @@ class LatentPolicyModel(nn.Module):
             return states
         return (states - self.state_mean) / self.state_std
 
+    # ---- the trainer's hooks (ldt.train_offline): a model with extra losses overrides these --------
+    forward_kwargs: dict = {}  # passed to the (wrapped) forward in training, e.g. for extra outputs
+
+    def training_batch(self, batch: dict, generator: torch.Generator | None = None) -> dict:
+        """The batch as the model trains on it (augmentation hook); by default unchanged."""
+        return batch
+
+    def compute_loss(self, out, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
+        """(loss to minimise, named parts to log) from forward's output; by default the action loss alone."""
+        loss = self.head.loss(out, batch["actions"], batch["mask"])
+        return loss, {}
+
     def loss(self, batch: dict) -> torch.Tensor:
-        return self.head.loss(self(batch), batch["actions"], batch["mask"])
+        return self.compute_loss(self(batch, **self.forward_kwargs), batch)[0]
 
     @torch.no_grad()
     def act(self, batch: dict) -> torch.Tensor:
         """The action for each window's last step: (B, 3)."""
         return self.head.to_action(self(batch)[:, -1])
+
+    @torch.no_grad()
+    def act_with_return(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action (B, 3), the return-to-go (B,) the last step was conditioned on).
+
+        The policy writes that return back into its context. A DT conditions on the running target the
+        caller put there; a model that predicts its own conditioning (Reinformer) returns the prediction.
+        """
+        return self.act(batch), batch["returns_to_go"][:, -1, 0]
 
     def _init_weights(self, module: nn.Module) -> None:
         # GPT-2 / nanoGPT init, in one place

@@ -1,17 +1,38 @@
-"""Behaviour policies by spec string: `random`, `pursuit:skill=S`, `ppo:PATH`, `ppo-lstm:PATH`, dt/bc checkpoints."""
+"""Behaviour policies by spec string: `random`, `pursuit:skill=S`, `ppo:PATH`, `ppo-lstm:PATH`, dt/bc checkpoints.
+
+One table, `SCHEMES`, maps a spec's scheme (the text before `:`) to `(validate, factory)`: `validate_spec`
+and `make_policy` both look the spec up there, so a spec that passes the check is one the factory accepts.
+A spec with no registered scheme that names a folder or a Hub id is a checkpoint, built by the model type
+its config.json records (`ldt.models`), so a newly registered offline model type is evaluable with no edit here.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
+from ldt.errors import UsageError
 from ldt.policies.base import BehaviourPolicy, clip_action
 
 SPEC_HELP = ("valid policy specs: 'random', 'pursuit:skill=S' (S in [0, 1]), 'ppo:PATH_OR_ID', "
              "'ppo-lstm:PATH_OR_ID', or a dt/bc checkpoint folder or Hub id")
 
 
-class PolicySpecError(ValueError):
-    pass
+class PolicySpecError(UsageError, ValueError):
+    """A policy spec that cannot be parsed or built; the message names the spec (ValueError for older callers)."""
+
+
+# validate(rest, spec) raises PolicySpecError; factory(rest, spec, **kwargs) -> BehaviourPolicy
+Validate = Callable[[str, str], None]
+Factory = Callable[..., BehaviourPolicy]
+SCHEMES: dict[str, tuple[Validate, Factory]] = {}
+
+
+def register_scheme(scheme: str, validate: Validate, factory: Factory, replace: bool = False) -> None:
+    """Register a behaviour-policy scheme: `SCHEME` or `SCHEME:ARGS` specs are checked and built by this entry."""
+    if scheme in SCHEMES and not replace:
+        raise ValueError(f"policy scheme {scheme!r} is already registered")
+    SCHEMES[scheme] = (validate, factory)
 
 
 def _parse_params(text: str, spec: str) -> dict[str, float]:
@@ -38,6 +59,41 @@ def _pursuit_skill(params_text: str, spec: str) -> float:
     return skill
 
 
+def _validate_random(rest: str, spec: str) -> None:
+    if spec != "random":
+        raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
+
+
+def _make_random(rest: str, spec: str, **_) -> BehaviourPolicy:
+    from ldt.policies.random_policy import RandomPolicy
+
+    return RandomPolicy()
+
+
+def _validate_pursuit(rest: str, spec: str) -> None:
+    _pursuit_skill(rest, spec)
+
+
+def _make_pursuit(rest: str, spec: str, **_) -> BehaviourPolicy:
+    from ldt.policies.pursuit import PursuitPolicy
+
+    return PursuitPolicy(skill=_pursuit_skill(rest, spec))
+
+
+def _validate_sb3(rest: str, spec: str) -> None:
+    if not rest:
+        raise PolicySpecError(f"policy spec {spec!r} needs a checkpoint: '{spec.partition(':')[0]}:PATH_OR_ID'")
+
+
+def _sb3_factory(scheme: str) -> Factory:
+    def make(rest: str, spec: str, **kwargs) -> BehaviourPolicy:
+        from ldt.policies.sb3_policy import SB3Policy
+
+        return SB3Policy.load(scheme, rest, **kwargs)
+
+    return make
+
+
 def _is_checkpoint_ref(spec: str) -> bool:
     """A folder that exists, or something shaped like a Hub id (namespace/name[@rev])."""
     if Path(spec).exists():
@@ -46,44 +102,47 @@ def _is_checkpoint_ref(spec: str) -> bool:
     return ":" not in spec and name.count("/") == 1 and all(name.split("/"))
 
 
-def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
-    """Build a behaviour policy from its spec string; an unknown spec lists the valid ones."""
+def make_checkpoint_policy(spec: str, **kwargs) -> BehaviourPolicy:
+    """A checkpoint folder or Hub id, built by the model type its config.json records (see ldt.models)."""
+    from ldt.policies.latent_policy import load_latent_policy
+
+    return load_latent_policy(spec, **kwargs)
+
+
+register_scheme("random", _validate_random, _make_random)
+register_scheme("pursuit", _validate_pursuit, _make_pursuit)
+register_scheme("ppo", _validate_sb3, _sb3_factory("ppo"))
+register_scheme("ppo-lstm", _validate_sb3, _sb3_factory("ppo-lstm"))
+
+
+def _lookup(spec: str) -> tuple[str, tuple[Validate, Factory] | None]:
+    """(the text after `SCHEME:`, the scheme's entry), or (spec, None) for a checkpoint reference."""
     scheme, _, rest = spec.partition(":")
-    if spec == "random":
-        from ldt.policies.random_policy import RandomPolicy
-
-        return RandomPolicy()
-    if scheme == "pursuit":
-        from ldt.policies.pursuit import PursuitPolicy
-
-        return PursuitPolicy(skill=_pursuit_skill(rest, spec))
-    if scheme in ("ppo", "ppo-lstm"):
-        if not rest:
-            raise PolicySpecError(f"policy spec {spec!r} needs a checkpoint: '{scheme}:PATH_OR_ID'")
-        from ldt.policies.sb3_policy import SB3Policy
-
-        return SB3Policy.load(scheme, rest, **kwargs)
+    entry = SCHEMES.get(scheme)
+    if entry is not None:
+        return rest, entry
     if _is_checkpoint_ref(spec):
-        # a dt/bc checkpoint folder or Hub id
-        from ldt.policies.latent_policy import load_latent_policy
-
-        return load_latent_policy(spec, **kwargs)
+        return spec, None
+    if spec.startswith((".", "/", "~")) or spec.count("/") > 1:  # meant as a folder, not a spec
+        raise PolicySpecError(f"{spec}: no such folder (a dt/bc checkpoint folder was expected)")
     raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
 
 
 def validate_spec(spec: str) -> None:
     """Cheap syntax check before any work starts (files are checked when the policy loads)."""
-    scheme, _, rest = spec.partition(":")
-    if spec == "random":
-        return
-    if scheme == "pursuit":
-        _pursuit_skill(rest, spec)
-        return
-    if scheme in ("ppo", "ppo-lstm") and rest:
-        return
-    if _is_checkpoint_ref(spec):
-        return  # a checkpoint path or Hub id; resolved when loaded
-    raise PolicySpecError(f"unknown policy spec {spec!r}; {SPEC_HELP}")
+    rest, entry = _lookup(spec)
+    if entry is not None:
+        entry[0](rest, spec)
 
 
-__all__ = ["BehaviourPolicy", "clip_action", "make_policy", "validate_spec", "PolicySpecError", "SPEC_HELP"]
+def make_policy(spec: str, **kwargs) -> BehaviourPolicy:
+    """Build a behaviour policy from its spec string; an unknown spec lists the valid ones."""
+    rest, entry = _lookup(spec)
+    if entry is None:
+        return make_checkpoint_policy(spec, **kwargs)
+    entry[0](rest, spec)
+    return entry[1](rest, spec, **kwargs)
+
+
+__all__ = ["BehaviourPolicy", "clip_action", "make_policy", "validate_spec", "register_scheme", "SCHEMES",
+           "PolicySpecError", "SPEC_HELP"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -17,20 +18,27 @@ from ldt.policies.base import BehaviourPolicy, clip_action
 def load_latent_model(path_or_id: str):
     """(model in eval mode, Resolved) for a dt/bc/bc-mlp checkpoint folder or Hub id."""
     from ldt.hub import resolve_checkpoint
-    from ldt.train_offline import MODEL_TYPES, model_classes
+    from ldt.models import MODEL_TYPES, model_entry
 
     resolved = resolve_checkpoint(path_or_id)
     config_path = Path(resolved.root) / "config.json"
     if not config_path.exists():
         raise ContractError(f"{path_or_id}: no config.json; not an ldt checkpoint")
-    config = json.loads(config_path.read_text())
+    from ldt.runs import check_safetensors, read_json
+
+    config = read_json(config_path)  # a corrupt or hand-edited file: one line naming it
+    target = config.get("target_return")
+    if isinstance(target, float) and not math.isfinite(target):
+        raise ContractError(f"{config_path}: target_return is {target}; it must be a finite number")
     model_type = config.get("model_type")
     if model_type not in MODEL_TYPES:
-        raise ContractError(f"{path_or_id}: config.json model_type {model_type!r} is not one of {MODEL_TYPES}")
-    model_cls, _, _ = model_classes(model_type)
+        raise ContractError(f"{path_or_id}: config.json model_type {model_type!r} is not one of "
+                            f"{tuple(MODEL_TYPES)}")
+    model_cls, _, _ = model_entry(model_type)
     # strict: a checkpoint missing a weight (e.g. the state statistics) must not load silently;
     # the mixin prints "Loading weights from local directory" on every load, which evaluation
     # workers would repeat per episode
+    check_safetensors(Path(resolved.root) / "model.safetensors")
     with contextlib.redirect_stdout(io.StringIO()):
         model = model_cls.from_pretrained(str(resolved.root), strict=True)
     model.eval()
@@ -39,8 +47,8 @@ def load_latent_model(path_or_id: str):
 
 def _load_encoder(config, explicit: str | None):
     """The VAE the checkpoint was trained on, verified by content hash; a different explicit one is refused."""
+    from ldt.encoders import load_encoder
     from ldt.env import ObsTransform
-    from ldt.hub import resolve_checkpoint
 
     recorded = config.encoder or {}
     if not recorded.get("hash"):
@@ -48,17 +56,15 @@ def _load_encoder(config, explicit: str | None):
     source = explicit if explicit is not None else recorded.get("repo_id")
     if not source:
         raise ContractError("checkpoint config.json records no encoder repo_id; pass encoder=PATH_OR_ID")
-    resolved = resolve_checkpoint(source)
-    got = folder_hash(resolved.root)
-    if got != recorded["hash"]:
-        who = "the encoder passed" if explicit is not None else f"encoder {source!r}"
-        raise ContractError(f"{who} has hash {got[:12]}…, but this policy was trained on latents of encoder "
-                            f"{recorded.get('repo_id')!r} with hash {recorded['hash'][:12]}…; refusing to mix them")
-    from ldt.vae import VAEGAN  # only once the hash says it is the right one
 
-    with contextlib.redirect_stdout(io.StringIO()):
-        vae = VAEGAN.from_pretrained(str(resolved.root))
-    vae.eval()
+    def verify(got: str) -> None:  # before any weights load: the wrong encoder is never read
+        if got != recorded["hash"]:
+            who = "the encoder passed" if explicit is not None else f"encoder {source!r}"
+            raise ContractError(f"{who} has hash {got[:12]}…, but this policy was trained on latents of "
+                                f"encoder {recorded.get('repo_id')!r} with hash {recorded['hash'][:12]}…; "
+                                "refusing to mix them")
+
+    vae, resolved, _ = load_encoder(source, device="cpu", verify=verify)
     if config.transform and ObsTransform.from_dict(config.transform) != vae.transform:
         raise ContractError(f"encoder transform {vae.transform.to_dict()} differs from the checkpoint's "
                             f"{config.transform}")
@@ -66,74 +72,132 @@ def _load_encoder(config, explicit: str | None):
 
 
 class LatentPolicy(BehaviourPolicy):
-    """Drives with a latent model: frame -> VAE posterior mean -> last K steps -> action of the last step.
+    """Drives with a latent model: frame -> encoder posterior mean -> last K steps -> action of the last step.
 
-    A DT is conditioned on `target_return`, decreased by each reward the env gives (`observe`).
+    A DT is conditioned on `target_return`, decreased by each reward the env gives (`observe`); a model that
+    predicts its own conditioning (`act_with_return`, e.g. Reinformer) writes its prediction into the context.
+
+    The context holds B independent episodes ("slots") so `ldt.evaluate` can step B envs in lockstep with one
+    encoder call and one model call per step (`start_batch`, `reset_slot`, `act_batch`, `observe_batch`); the
+    per-episode BehaviourPolicy interface (`reset` / `act` / `observe`) is slot 0 of a batch of one. Slots never
+    mix: a slot's action depends on the rest of the batch only through the kernels' rounding, which in bf16
+    (oneDNN's AMX kernels accumulate in a fixed order) is none at all on this CPU (bit-identical, tested); in
+    float32, MKL picks its GEMM/convolution kernel by matrix size, so rows can differ in the last bit.
     """
 
     stochastic = False
 
-    def __init__(self, model, encoder, spec: str, checkpoint_hash: str, target_return: float | None = None):
+    def __init__(self, model, encoder, spec: str, checkpoint_hash: str, target_return: float | None = None,
+                 precision: str = "auto"):
+        from ldt.precision import resolve_precision
+
         self.model, self.encoder, self.spec = model, encoder, spec
         self.config = model.config
         self.checkpoint_hash = checkpoint_hash
-        self.target_return = float(self.config.target_return if target_return is None else target_return)
+        self.target_return = float(getattr(self.config, "target_return", 0.0) if target_return is None
+                                   else target_return)
         self.context = int(self.config.context)
         self.device = next(model.parameters()).device
+        self.precision = resolve_precision(precision, self.device)
         self.reset(None, 0)
 
     def describe(self) -> dict:
         return {"spec": self.spec, "type": type(self).__name__, "model_type": self.config.model_type,
                 "checkpoint": {"repo_id": self.spec, "hash": self.checkpoint_hash},
-                "encoder": dict(self.config.encoder), "target_return": self.target_return,
+                "encoder": dict(getattr(self.config, "encoder", {}) or {}), "target_return": self.target_return,
                 "context": self.context}
 
+    # ---- B episodes side by side (ldt.evaluate's lockstep loop) -----------------------------------
+    def start_batch(self, n: int) -> None:
+        """Room for n episodes; every slot starts empty (call `reset_slot` before a slot's first step)."""
+        k, d = self.context, int(self.config.state_dim)
+        # left-padded contexts, oldest first: the same layout as ldt.windows' training windows
+        self.states = np.zeros((n, k, d), np.float32)
+        self.actions = np.zeros((n, k, 3), np.float32)
+        self.rtg = np.zeros((n, k, 1), np.float32)
+        self.timesteps = np.zeros((n, k), np.int64)
+        self.mask = np.zeros((n, k), bool)
+        self.steps = np.zeros(n, np.int64)                        # t of each slot's next step
+        self.returns_to_go = np.full(n, self.target_return, np.float64)  # running conditioning per slot
+
+    def reset_slot(self, i: int) -> None:
+        """Start a new episode in slot i."""
+        for arr in (self.states, self.actions, self.rtg, self.timesteps, self.mask):
+            arr[i] = 0
+        self.steps[i] = 0
+        self.returns_to_go[i] = self.target_return
+
+    def encode(self, frames: np.ndarray) -> np.ndarray:
+        """Raw frames (B, 96, 96, 3) uint8 -> latents (B, D) float32, under the policy's precision."""
+        from ldt.precision import autocast
+
+        with autocast(self.precision, self.device):
+            z = self.encoder.encode_frames(np.asarray(frames, dtype=np.uint8))
+        return np.asarray(z, dtype=np.float32)                                                # (B, D)
+
+    def act_batch(self, slots, frames: np.ndarray) -> np.ndarray:
+        """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames."""
+        from ldt.precision import autocast
+
+        slots = np.asarray(slots, dtype=np.int64)
+        states = self.encode(frames)                                                          # (B, D)
+        # slide each window one step left and append "now"
+        for arr in (self.states, self.actions, self.rtg, self.timesteps, self.mask):
+            arr[slots, :-1] = arr[slots, 1:]
+        self.states[slots, -1] = states
+        self.actions[slots, -1] = 0.0  # the action at "now" is what is being predicted; its token is unseen
+        self.rtg[slots, -1, 0] = self.returns_to_go[slots]
+        self.timesteps[slots, -1] = self.steps[slots]
+        self.mask[slots, -1] = True
+        batch = {key: torch.from_numpy(arr[slots]).to(self.device) for key, arr in
+                 (("states", self.states), ("actions", self.actions), ("returns_to_go", self.rtg),
+                  ("timesteps", self.timesteps), ("mask", self.mask))}                      # (B, K, ...)
+        with torch.no_grad(), autocast(self.precision, self.device):
+            if hasattr(self.model, "act_with_return"):  # the model decides what the step is conditioned on
+                out, used = self.model.act_with_return(batch)
+                self.rtg[slots, -1, 0] = used.float().cpu().numpy()
+            else:
+                out = self.model.act(batch)
+        actions = np.stack([clip_action(a) for a in out.float().cpu().numpy()])              # (B, 3)
+        self.actions[slots, -1] = actions
+        self.steps[slots] += 1
+        return actions
+
+    def observe_batch(self, slots, rewards) -> None:
+        # the paper's conditioning: each target shrinks by what its episode has earned
+        self.returns_to_go[np.asarray(slots, dtype=np.int64)] -= np.asarray(rewards, dtype=np.float64)
+
+    # ---- one episode (BehaviourPolicy) -------------------------------------------------------------
     def reset(self, env, seed: int) -> None:
         super().reset(env, seed)
-        k, d = self.context, int(self.config.state_dim)
-        # left-padded context, oldest first: the same layout as ldt.windows' training windows
-        self.states = np.zeros((1, k, d), np.float32)
-        self.actions = np.zeros((1, k, 3), np.float32)
-        self.rtg = np.zeros((1, k, 1), np.float32)
-        self.timesteps = np.zeros((1, k), np.int64)
-        self.mask = np.zeros((1, k), bool)
-        self.t = 0
-        self.return_to_go = self.target_return
-
-    def _push(self, state: np.ndarray) -> None:
-        for arr in (self.states, self.actions, self.rtg, self.timesteps, self.mask):
-            arr[:, :-1] = arr[:, 1:].copy()
-        self.states[0, -1] = state
-        self.actions[0, -1] = 0.0  # the action at "now" is what is being predicted; its token is unseen
-        self.rtg[0, -1, 0] = self.return_to_go
-        self.timesteps[0, -1] = self.t
-        self.mask[0, -1] = True
+        self.start_batch(1)
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
-        state = self.encoder.encode_frames(np.asarray(obs, dtype=np.uint8)[None])[0]        # (D,)
-        self._push(state)
-        batch = {k: torch.from_numpy(v).to(self.device) for k, v in
-                 (("states", self.states), ("actions", self.actions), ("returns_to_go", self.rtg),
-                  ("timesteps", self.timesteps), ("mask", self.mask))}
-        action = clip_action(self.model.act(batch)[0].float().cpu().numpy())
-        self.actions[0, -1] = action
-        self.t += 1
-        return action
+        return self.act_batch([0], np.asarray(obs)[None])[0]
 
     def observe(self, reward: float) -> None:
-        # the paper's conditioning: the target shrinks by what has been earned
-        self.return_to_go -= float(reward)
+        self.observe_batch([0], [float(reward)])
+
+    @property
+    def t(self) -> int:
+        return int(self.steps[0])
+
+    @property
+    def return_to_go(self) -> float:
+        """Slot 0's running return-to-go (the one-episode interface's)."""
+        return float(self.returns_to_go[0])
 
 
-def load_latent_policy(path_or_id: str, encoder: str | None = None,
-                       target_return: float | None = None) -> LatentPolicy:
-    """A dt/bc/bc-mlp checkpoint as a BehaviourPolicy, with the encoder recorded in its config."""
+def load_latent_policy(path_or_id: str, encoder: str | None = None, target_return: float | None = None,
+                       precision: str = "auto") -> LatentPolicy:
+    """A latent-policy checkpoint (any `ldt.models` type) as a BehaviourPolicy, with the encoder its config
+    records (or `encoder`, which must have the recorded content hash); `precision` as `--precision`."""
     model, resolved = load_latent_model(path_or_id)
     vae, _ = _load_encoder(model.config, encoder)
     if int(vae.latent_dim) != int(model.config.state_dim):
         raise ContractError(f"encoder latent dim {vae.latent_dim} != the policy's state dim {model.config.state_dim}")
     return LatentPolicy(model, vae, spec=str(path_or_id), checkpoint_hash=folder_hash(resolved.root),
-                        target_return=target_return)
+                        target_return=target_return, precision=precision)
 
 
 __all__ = ["LatentPolicy", "load_latent_policy", "load_latent_model"]

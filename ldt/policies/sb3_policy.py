@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from ldt.env import ObsTransform
+from ldt.errors import ContractError, LdtError
 from ldt.policies import PolicySpecError
 from ldt.policies.base import BehaviourPolicy, clip_action
 
 SB3_CLASSES = {"ppo": "PPO", "ppo-lstm": "RecurrentPPO"}
 
 
-class SB3CheckpointError(PolicySpecError):
+class SB3CheckpointError(PolicySpecError, ContractError):
     """A missing, corrupt or mismatched SB3 checkpoint; the message names the file."""
 
 
@@ -43,7 +44,6 @@ class SB3Policy(BehaviourPolicy):
 
     @classmethod
     def load(cls, scheme: str, path_or_id: str, device: str = "cpu", **_) -> "SB3Policy":
-        from ldt.cli import CliError
         from ldt.contracts import folder_hash
         from ldt.hub import resolve_checkpoint
 
@@ -51,7 +51,7 @@ class SB3Policy(BehaviourPolicy):
             raise SB3CheckpointError(f"unknown SB3 scheme {scheme!r}; choose from {', '.join(SB3_CLASSES)}")
         try:
             resolved = resolve_checkpoint(path_or_id)
-        except (FileNotFoundError, CliError) as err:  # ldt.hub's errors name the folder or Hub id
+        except LdtError as err:  # ldt.hub's errors name the folder or Hub id
             raise SB3CheckpointError(f"{scheme} checkpoint {path_or_id}: {err}") from None
         root = Path(resolved.root)
         config_path = root / "config.json"

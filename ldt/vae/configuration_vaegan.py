@@ -12,6 +12,9 @@ class VAEGANConfig:
     """Every knob of the VAE-GAN; `config.json` of a checkpoint is this dataclass as JSON."""
 
     model_type: str = "vaegan"
+    # "vaegan": the adversarial phase runs from disc_start; "ae": the same network and losses without it (the
+    # discriminator is never trained, so the perceptual term sees its fixed random features): the ablation
+    variant: str = "vaegan"
     # observation transform the model sees (ObsTransform.to_dict()); 64x64 grayscale as in the paper
     transform: dict = field(default_factory=lambda: ObsTransform().to_dict())
 
@@ -43,8 +46,12 @@ class VAEGANConfig:
     eval_every: int = 1000
     eval_frames: int = 1024  # holdout frames (evenly spaced) scored at each eval; 4x that at the end
     save_every: int = 1000
+    # the checkpoint kept at the top level is the best holdout evaluation so far (every eval_every steps and
+    # at disc_start, the AE phase's end), not the last step: a bad adversarial stretch cannot cost the run
+    select_metric: str = "psnr"
     log_every: int = 50
     seed: int = 0
+    split_seed: int | None = None  # draws the holdout episodes (None: `seed`); fixed across a seed band
     max_train_frames: int | None = None  # cap on cached training frames (evenly strided), for memory
 
     # --- provenance (filled by train-vae) ---
@@ -63,9 +70,14 @@ class VAEGANConfig:
             raise ValueError(f"config latent_shape {self.latent_shape} disagrees with the architecture {shape}")
         self.latent_shape = shape
         for name, allowed in (("rec_loss", ("l1", "l2")), ("perceptual", ("disc", "lpips", "none")),
-                              ("disc_loss", ("hinge", "bce"))):
+                              ("disc_loss", ("hinge", "bce")), ("variant", ("vaegan", "ae")),
+                              ("select_metric", ("psnr", "ssim"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+
+    @property
+    def adversarial(self) -> bool:
+        return self.variant == "vaegan"
 
     @property
     def obs_transform(self) -> ObsTransform:

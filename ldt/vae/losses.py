@@ -80,7 +80,7 @@ class VAEGANLoss:
         cfg = self.cfg
         xrec, mean, logvar = model(x)
         rec = reconstruction_loss(x, xrec, cfg.rec_loss)
-        adversarial_on = step >= cfg.disc_start
+        adversarial_on = cfg.adversarial and step >= cfg.disc_start
         need_disc = cfg.perceptual == "disc" or adversarial_on
         logits_fake = None
         perc = torch.zeros((), device=x.device)

@@ -1,0 +1,345 @@
+"""`ldt benchmark`: every offline method × training seeds on one latent dataset, evaluated alike, into results.md.
+
+    ldt benchmark --preset cpu --out runs/bench          # data (ldt reproduce's stages) + the whole table
+    ldt benchmark --preset tiny --dataset LATENT --out D # on an existing latent dataset
+
+The work is a set of cells, each one `ldt` command run as its own process (its log in `OUT/logs/`):
+`data` (`ldt reproduce --data-only`: online policies, collect, VAE, encode), `relabel` (QDT's column),
+`train/METHOD/seedS`, `eval/METHOD/seedS`, `eval/behaviour/SPEC` and `curve/METHOD/target=R` (the DT's
+achieved-vs-target return). Cells run in parallel on `--workers` cores (default: every core), longest
+first, each on one torch thread; a cell is done once `OUT/cells/CELL.json` is written (after its command
+exited 0), so after an interruption the same command skips finished cells and continues a half-trained
+one with `--resume`. Every stage is seeded and bounded by steps, so the same command gives the same table.
+
+Protocol (issue 10): every offline method is trained with `--seeds` training seeds on the same data and
+the same sample budget (`epochs` passes over the dataset's frames: steps = epochs × frames / batch), and
+the LAST checkpoint of each run is evaluated (no checkpoint or target is picked on test episodes; a DT
+that picks its target return does so on validation seeds, `ldt train --select-target`). Every row, the
+behaviour policies included, is evaluated on the same test seeds (`ldt eval --seed TEST_SEED`), which are
+checked disjoint from the data's seeds and from the validation seeds before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ldt.argtypes import positive_int
+from ldt.errors import DataError, UsageError
+from ldt.runs import atomic_write_text
+
+TEST_SEED = 777_000_001   # = ldt.reproduce.EVAL_SEED: the test seeds of every table ldt writes
+MARKER_KIND = "benchmark"
+
+
+@dataclass(frozen=True)
+class Method:
+    """One row: `ldt train MODEL FLAGS` (or a behaviour policy's row, added from the data)."""
+
+    name: str
+    model: str
+    flags: tuple[str, ...] = ()
+    batch_size: int = 64
+    dataset: str = "latent"      # "latent", or "relabelled" (the QDT column's derivative dataset)
+    curve: bool = False          # evaluate seed 0 at several target returns (return-conditioned models)
+    weight: float = 1.0          # relative cost per step, only to start long cells first
+
+
+DT_FAMILY = dict(batch_size=64)
+Q_FAMILY = dict(batch_size=256)
+QDT_COLUMN = "return_to_go_qdt"
+
+METHODS: dict[str, Method] = {m.name: m for m in [
+    Method("dt", "dt", curve=True, weight=1.0, **DT_FAMILY),
+    Method("dt-qdt", "dt", ("--rtg-column", QDT_COLUMN), dataset="relabelled", curve=True, weight=1.0,
+           **DT_FAMILY),
+    Method("reinformer", "reinformer", weight=1.1, **DT_FAMILY),
+    Method("bc", "bc", weight=0.7, **DT_FAMILY),
+    Method("bc-10%", "bc", ("--top-percent", "10"), weight=0.7, **DT_FAMILY),
+    Method("bc-mlp", "bc-mlp", weight=0.05, **DT_FAMILY),
+    Method("d3rlpy-dt", "d3rlpy-dt", weight=1.3, **DT_FAMILY),
+    Method("iql", "iql", weight=0.6, **Q_FAMILY),
+    Method("cql", "cql", weight=2.5, **Q_FAMILY),
+    Method("td3bc", "td3bc", weight=0.5, **Q_FAMILY),
+]}
+
+
+@dataclass
+class BenchPreset:
+    data_preset: str                       # the `ldt reproduce` preset whose stages make the data
+    seeds: int = 3
+    epochs: float = 3.0                    # passes over the dataset's frames, every method alike
+    train_preset: str = "cpu"              # `ldt train --preset`
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    eval_episodes: int = 20
+    eval_max_steps: int | None = None
+    curve_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25)  # of the best return in the data
+    curve_episodes: int = 10
+    relabel_flags: tuple[str, ...] = ()
+
+
+PRESETS: dict[str, BenchPreset] = {
+    "tiny": BenchPreset(data_preset="tiny", seeds=2, epochs=0.5, train_preset="tiny", eval_episodes=2,
+                        eval_max_steps=40, curve_fractions=(0.5, 1.0), curve_episodes=1,
+                        relabel_flags=("--value-steps", "20")),
+    # sized for <= 3 h wall on 2 cores (see the README's estimate from measured per-step costs)
+    "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0),
+    "cpu-best": BenchPreset(data_preset="cpu-best", seeds=3, epochs=2.0),
+}
+
+
+# ---- cells ---------------------------------------------------------------------------------------
+@dataclass
+class Cell:
+    id: str                      # e.g. "train/dt/seed0" (also its record and log file names)
+    argv: list[str]              # the ldt command
+    deps: tuple[str, ...] = ()
+    weight: float = 1.0
+    output: Path | None = None   # a folder this cell writes (resumed by --resume, or removed before a rerun)
+    resume_flag: bool = False    # rerun with --resume when `output` exists
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_.=%" else "_" for c in text).strip("_")
+
+
+class Ledger:
+    """OUT/cells/*.json: the finished cells, and OUT/benchmark.json: the preset, the settings and wall times."""
+
+    def __init__(self, out: Path):
+        self.dir = out / "cells"
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def path(self, cell_id: str) -> Path:
+        return self.dir / f"{_slug(cell_id.replace('/', '__'))}.json"
+
+    def done(self, cell_id: str) -> bool:
+        return self.path(cell_id).is_file()
+
+    def record(self, cell: Cell, seconds: float) -> None:
+        atomic_write_text(self.path(cell.id), json.dumps({"cell": cell.id, "argv": cell.argv,
+                                                          "seconds": round(seconds, 1)}, indent=2) + "\n")
+
+    def seconds(self) -> dict[str, float]:
+        out = {}
+        for p in sorted(self.dir.glob("*.json")):
+            rec = json.loads(p.read_text())
+            out[rec["cell"]] = float(rec["seconds"])
+        return out
+
+
+def _run_cell(cell: Cell, out: Path) -> tuple[int, float]:
+    """Run one cell as `python -m ldt ...` with one torch thread; (exit code, seconds)."""
+    import shutil
+
+    argv = list(cell.argv)
+    if cell.output is not None and cell.output.exists():
+        if cell.resume_flag:
+            argv.append("--resume")
+        else:  # a cell that died half-way: it cannot resume, start it again in its own folder
+            shutil.rmtree(cell.output) if cell.output.is_dir() else cell.output.unlink()
+    log = out / "logs" / f"{_slug(cell.id.replace('/', '__'))}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TQDM_MININTERVAL": "30"}
+    t0 = time.perf_counter()
+    with open(log, "a") as fh:
+        fh.write(f"$ ldt {' '.join(argv)}\n")
+        fh.flush()
+        rc = subprocess.call([sys.executable, "-m", "ldt", *argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
+    return rc, time.perf_counter() - t0
+
+
+# ---- planning ------------------------------------------------------------------------------------
+def _dataset_facts(latent: Path) -> dict:
+    """Frames, seeds, the best return and the behaviour policy specs of a latent dataset."""
+    import numpy as np
+
+    from ldt.contracts import read_columns, read_ldt_meta
+
+    cols = read_columns(latent, ["seed", "return_to_go", "frame_index"])
+    starts = cols["frame_index"] == 0
+    meta = read_ldt_meta(latent)
+    specs = [p["spec"] for p in meta.get("policies", [])]
+    return {"frames": int(len(cols["seed"])), "seeds": sorted({int(s) for s in np.unique(cols["seed"])}),
+            "best_return": float(cols["return_to_go"][starts].max()), "behaviour": list(dict.fromkeys(specs))}
+
+
+def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int]) -> None:
+    for what, other in (("the dataset's episodes", data_seeds), ("the validation seeds", val)):
+        overlap = sorted(set(test) & set(other))
+        if overlap:
+            raise UsageError(f"{len(overlap)} test seed(s) are also {what} (e.g. {overlap[:3]}); "
+                             "choose another --test-seed")
+
+
+def method_steps(method: Method, preset: BenchPreset, frames: int) -> int:
+    """The same sample budget for every method: `epochs` passes over the frames at the method's batch size."""
+    return max(1, math.ceil(preset.epochs * frames / method.batch_size))
+
+
+def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, latent: Path,
+         test_seed: int) -> list[Cell]:
+    eval_common = ["--episodes", str(preset.eval_episodes), "--seed", str(test_seed), "--workers", "1", "--force"]
+    if preset.eval_max_steps:
+        eval_common += ["--max-steps", str(preset.eval_max_steps)]
+    cells: list[Cell] = []
+    for spec in facts["behaviour"]:
+        cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, *eval_common,
+                                                     "--out", str(out / "eval" / "behaviour" / f"{_slug(spec)}.json")],
+                          weight=0.2))
+    relabelled = out / "latent_qdt"
+    if any(m.dataset == "relabelled" for m in methods):
+        cells.append(Cell("relabel", ["relabel", "--dataset", str(latent), "--out", str(relabelled),
+                                      "--column", QDT_COLUMN, "--seed", "0", *preset.relabel_flags],
+                          output=relabelled, weight=0.5))
+    for m in methods:
+        data = relabelled if m.dataset == "relabelled" else latent
+        steps = method_steps(m, preset, facts["frames"])
+        for s in range(preset.seeds):
+            ckpt = out / "runs" / m.name / f"seed{s}"
+            train = Cell(f"train/{m.name}/seed{s}",
+                         ["train", m.model, "--dataset", str(data), "--out", str(ckpt), "--preset", preset.train_preset,
+                          "--steps", str(steps), "--batch-size", str(m.batch_size), "--seed", str(s),
+                          "--threads", "1", *m.flags],
+                         deps=("relabel",) if m.dataset == "relabelled" else (), output=ckpt, resume_flag=True,
+                         weight=m.weight * steps * m.batch_size)
+            cells.append(train)
+            cells.append(Cell(f"eval/{m.name}/seed{s}",
+                              ["eval", "--policy", str(ckpt), *eval_common,
+                               "--out", str(out / "eval" / m.name / f"seed{s}.json")], deps=(train.id,), weight=0.3))
+        if m.curve:
+            for frac in preset.curve_fractions:
+                target = round(frac * facts["best_return"], 1)
+                argv = ["eval", "--policy", str(out / "runs" / m.name / "seed0"), "--target-return", str(target),
+                        "--episodes", str(preset.curve_episodes), "--seed", str(test_seed), "--workers", "1",
+                        "--force", "--out", str(out / "curve" / m.name / f"target{target:g}.json")]
+                if preset.eval_max_steps:
+                    argv += ["--max-steps", str(preset.eval_max_steps)]
+                cells.append(Cell(f"curve/{m.name}/target={target:g}", argv, deps=(f"train/{m.name}/seed0",),
+                                  weight=0.1))
+    return cells
+
+
+def execute(cells: list[Cell], out: Path, workers: int, ledger: Ledger, on_done=None) -> list[str]:
+    """Run the cells not yet done, `workers` at a time, dependencies first, heaviest first; failed cell ids."""
+    todo = {c.id: c for c in cells if not ledger.done(c.id)}
+    for c in cells:
+        if c.id not in todo:
+            print(f"[benchmark] {c.id}: done in an earlier run, skipped", flush=True)
+    failed: list[str] = []
+    running: dict[Future, Cell] = {}
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        while todo or running:
+            ready = sorted((c for c in todo.values()
+                            if all(ledger.done(d) for d in c.deps) and not any(d in failed for d in c.deps)),
+                           key=lambda c: -c.weight)
+            blocked = [c for c in todo.values() if any(d in failed for d in c.deps)]
+            for c in blocked:  # a dependency failed: this cell cannot run
+                failed.append(c.id)
+                del todo[c.id]
+            for c in ready[: max(0, workers - len(running))]:
+                print(f"[benchmark] {c.id}: ldt {' '.join(c.argv)}", flush=True)
+                running[pool.submit(_run_cell, c, out)] = c
+                del todo[c.id]
+            if not running:
+                break
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                c = running.pop(fut)
+                rc, seconds = fut.result()
+                if rc == 0:
+                    ledger.record(c, seconds)
+                    print(f"[benchmark] {c.id}: finished in {seconds / 60:.1f} min", flush=True)
+                else:
+                    failed.append(c.id)
+                    print(f"[benchmark] {c.id}: FAILED (exit {rc}); see {out / 'logs'}", flush=True)
+                if on_done is not None:
+                    on_done()
+    return failed
+
+
+# ---- the command -----------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")
+    parser.add_argument("--dataset", type=Path, default=None, metavar="LATENT_DIR",
+                        help="use this latent dataset instead of making the preset's data (no `data` cell)")
+    parser.add_argument("--methods", default=None, metavar="M1,M2,...",
+                        help=f"rows to run (default: the preset's): {', '.join(METHODS)}")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="training seeds per method (default 3)")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="cells in parallel (default: every core, os.cpu_count())")
+    parser.add_argument("--test-seed", type=positive_int, default=TEST_SEED, help="draws the test seeds")
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ldt.collect import draw_seeds
+    from ldt.runs import claim
+
+    preset = PRESETS[args.preset]
+    if args.seeds:
+        preset = replace(preset, seeds=args.seeds)
+    names = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(preset.methods)
+    unknown = [m for m in names if m not in METHODS]
+    if unknown:
+        raise UsageError(f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    methods = [METHODS[m] for m in names]
+    workers = args.workers or os.cpu_count() or 1
+    out = args.out.resolve()
+    claim(out, MARKER_KIND, resume=(out / "benchmark.json").is_file(),
+          resumable=lambda d: (d / "benchmark.json").is_file())
+    state_path = out / "benchmark.json"
+    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "test_seed": args.test_seed,
+                "dataset": str(args.dataset.resolve()) if args.dataset else None}
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
+    if state["settings"] != settings:
+        raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
+                         "use the same command to resume it, or another --out")
+    atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
+    ledger = Ledger(out)
+    t0 = time.perf_counter()
+    before = float(state["wall_s"])
+
+    def save_wall() -> None:
+        state["wall_s"] = before + time.perf_counter() - t0
+        atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
+
+    if args.dataset is None:
+        data = Cell("data", ["reproduce", "--preset", preset.data_preset, "--out", str(out / "data"), "--data-only",
+                             "--workers", str(workers), "--threads", "1"])
+        if execute([data], out, 1, ledger, save_wall):
+            raise DataError(f"the data stage failed; see {out / 'logs' / 'data.log'}")
+        latent = out / "data" / "latent"
+    else:
+        latent = args.dataset.resolve()
+    facts = {**_dataset_facts(latent), "latent": str(latent)}
+    from ldt.train_offline import DEFAULT_VAL_SEED
+
+    test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
+    check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, 50))
+    cells = plan(out, preset, methods, facts, latent, args.test_seed)
+    failed = execute(cells, out, workers, ledger, save_wall)
+    save_wall()
+    from ldt.benchmark_report import write_results
+
+    write_results(out, preset, methods, facts, ledger, wall_s=state["wall_s"], session_s=time.perf_counter() - t0)
+    print(f"[benchmark] wall time {(time.perf_counter() - t0) / 60:.1f} min this run, "
+          f"{state['wall_s'] / 60:.1f} min in all runs of {out}; results: {out / 'results.md'}")
+    if failed:
+        print(f"[benchmark] {len(failed)} cell(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+__all__ = ["METHODS", "PRESETS", "Method", "BenchPreset", "Cell", "plan", "execute", "method_steps", "run",
+           "add_arguments", "check_test_seeds", "TEST_SEED"]

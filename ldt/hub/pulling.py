@@ -1,0 +1,79 @@
+"""`ldt pull ID[@REV]`: fetch a dataset or checkpoint into the Hub cache, and copy it to a folder if asked."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from ldt.errors import UsageError
+from ldt.hub.errors import NotFoundError, hub_error, offline, with_retries
+from ldt.hub.ids import Resolved, download, is_repo_id, parse_id
+
+
+def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
+         repo_type: str | None = None) -> Resolved:
+    """Fetch `ID[@REV]` into the cache (so offline use of the id works later), and copy it to `out` if given."""
+    repo_id, at_rev = parse_id(spec)
+    if not is_repo_id(repo_id):
+        raise UsageError(f"{spec!r} is not a Hub id (namespace/name[@revision])")
+    if revision and at_rev and revision != at_rev:
+        raise UsageError(f"two revisions given: {spec!r} and --revision {revision}")
+    revision = revision or at_rev
+    if out is not None:  # --out is owned (ldt.runs): refused unless missing or empty, before any download
+        from ldt.runs import claim
+
+        claim(Path(out), "pull", resume=False, create=False)
+    if repo_type is None:
+        repo_type = guess_repo_type(repo_id)
+    resolved = download(repo_id, repo_type, revision)
+    if out is None:
+        return resolved
+    from ldt.runs import MARKER, atomic_dir, write_marker
+
+    # the cache holds symlinks into its blob store; the copy gets the files themselves, in a temporary
+    # sibling renamed into place (a failed copy leaves nothing at --out)
+    with atomic_dir(Path(out)) as tmp:
+        shutil.copytree(resolved.root, tmp, symlinks=False, dirs_exist_ok=True,
+                        ignore=shutil.ignore_patterns(MARKER))
+        write_marker(tmp, "pull")
+    return Resolved(repo_id=repo_id, root=Path(out).resolve(), revision=resolved.revision, local=False)
+
+
+def guess_repo_type(repo_id: str) -> str:
+    """An id alone does not say dataset or model: take the one that exists (in the cache when offline)."""
+    from huggingface_hub import HfApi, constants
+    from huggingface_hub.errors import RepositoryNotFoundError
+
+    if offline():
+        for repo_type in ("dataset", "model"):
+            folder = Path(constants.HF_HUB_CACHE) / f"{repo_type}s--{repo_id.replace('/', '--')}"
+            if folder.is_dir():
+                return repo_type
+        raise NotFoundError(f"pulling {repo_id!r}: not in the local Hub cache and HF_HUB_OFFLINE=1; "
+                            f"with network, fetch it first: ldt pull {repo_id}")
+    api = HfApi()
+    for repo_type in ("dataset", "model"):
+        try:
+            with_retries(lambda: api.repo_info(repo_id, repo_type=repo_type), f"info of {repo_id}")
+            return repo_type
+        except RepositoryNotFoundError as err:
+            last = err
+        except Exception as err:  # noqa: BLE001 - 401 bad token, 403, 5xx after retries
+            raise hub_error(err, repo_id, repo_type, "pulling") from err
+    raise hub_error(last, repo_id, "dataset or model", "pulling")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("id", metavar="ID[@REV]", help="Hub id of a dataset or checkpoint")
+    parser.add_argument("--out", default=None,
+                        help="folder to copy it into (default: only fetch it into the Hub cache)")
+    parser.add_argument("--revision", default=None,
+                        help="branch, tag or commit (default: lerobot's v3.0 tag for datasets, main for models)")
+    parser.add_argument("--repo-type", choices=("dataset", "model"), default=None,
+                        help="default: whichever exists on the Hub")
+
+
+def run(args) -> int:
+    resolved = pull(args.id, out=args.out, revision=args.revision, repo_type=args.repo_type)
+    print(f"pulled {resolved.repo_id} @ {resolved.revision[:12]} -> {resolved.root}")
+    return 0

@@ -1,0 +1,101 @@
+"""The registry of offline latent policies (dt, bc, bc-mlp, ...): model type -> (model class, config class, presets).
+
+A new offline method is one module (a config dataclass with `model_type`, a `PyTorchModelHubMixin` model whose
+`act(batch)` returns actions) plus one `register_model` line below. `ldt train MODEL`, the checkpoint loader of
+`ldt eval` and `ldt.policies.make_policy` all look model types up here, never in the trainer.
+
+Entries are registered lazily (a loader that imports the module on first use), so importing this module, and
+`ldt --help`, stays cheap.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from ldt.errors import ContractError
+
+# name -> a zero-argument loader returning (model class, config class, presets)
+_REGISTRY: dict[str, Callable[[], tuple[Any, Any, dict]]] = {}
+
+
+def register_model(name: str, model_cls: Any = None, config_cls: Any = None, presets: dict | None = None, *,
+                   loader: Callable[[], tuple[Any, Any, dict]] | None = None, replace: bool = False) -> None:
+    """Register an offline model type: either the classes themselves or a `loader` that imports them on demand.
+
+    `presets` maps a preset name (`tiny`, `cpu`, `paper`) to config-field overrides. A name registered twice
+    is refused unless `replace=True` (two modules claiming one type is a bug).
+    """
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"model type {name!r} is already registered")
+    if loader is None:
+        if model_cls is None or config_cls is None:
+            raise ValueError("register_model needs model_cls and config_cls, or a loader")
+        entry = (model_cls, config_cls, dict(presets or {}))
+        loader = lambda: entry  # noqa: E731
+    _REGISTRY[name] = loader
+
+
+def unregister_model(name: str) -> None:
+    """Remove a model type (tests that register a temporary one clean up with this)."""
+    _REGISTRY.pop(name, None)
+
+
+def model_types() -> tuple[str, ...]:
+    """The registered model type names, in registration order."""
+    return tuple(_REGISTRY)
+
+
+class _ModelTypes:
+    """A live, tuple-like view of the registered names: `"dt" in MODEL_TYPES`, `", ".join(MODEL_TYPES)`."""
+
+    def __iter__(self):
+        return iter(model_types())
+
+    def __contains__(self, name: object) -> bool:
+        return name in _REGISTRY
+
+    def __len__(self) -> int:
+        return len(_REGISTRY)
+
+    def __getitem__(self, i):
+        return model_types()[i]
+
+    def __repr__(self) -> str:
+        return repr(model_types())
+
+
+MODEL_TYPES = _ModelTypes()
+
+
+def model_entry(name: str) -> tuple[Any, Any, dict]:
+    """(model class, config class, presets) of a registered model type; a ContractError names the valid ones."""
+    loader = _REGISTRY.get(name)
+    if loader is None:
+        raise ContractError(f"unknown model type {name!r}; choose from {', '.join(model_types())}")
+    return loader()
+
+
+def _dt():
+    from ldt.dt import PRESETS, DecisionTransformer, DTConfig
+
+    return DecisionTransformer, DTConfig, PRESETS
+
+
+def _bc(kind: str):
+    def load():
+        from ldt.bc import PRESETS, BCConfig, bc_model_class
+
+        return bc_model_class(kind), BCConfig, PRESETS
+
+    return load
+
+
+register_model("dt", loader=_dt)
+register_model("bc", loader=_bc("bc"))
+register_model("bc-mlp", loader=_bc("bc-mlp"))
+register_model("reinformer", loader=lambda: __import__("ldt.dt", fromlist=["reinformer_entry"]).reinformer_entry())
+for _peer in ("iql", "cql", "td3bc", "d3rlpy-dt"):  # d3rlpy's offline-RL peers (ldt.peers; d3rlpy loaded on use)
+    register_model(_peer, loader=__import__("ldt.peers", fromlist=["registry_entry"]).registry_entry(_peer))
+
+__all__ = ["register_model", "unregister_model", "model_entry", "model_types", "MODEL_TYPES"]

@@ -1,0 +1,81 @@
+"""Numeric precision of torch compute: the `--precision {auto,fp32,bf16}` flag and the autocast it selects.
+
+bf16 is used only for compute (matmuls, convolutions under `torch.autocast`); parameters, optimiser state and
+everything ldt stores (latents, returns, checkpoints) stay float32, so a bf16 run writes the same contracts.
+`auto` picks bf16 only where the hardware multiplies bf16 natively (AMX / AVX512-BF16 on x86 CPUs, CUDA
+compute capability >= 8.0); elsewhere bf16 is emulated and slower than float32, so `auto` means fp32 there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+from typing import ContextManager
+
+import torch
+
+from ldt.errors import UsageError
+
+PRECISIONS = ("auto", "fp32", "bf16")
+_CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def add_precision_argument(parser: argparse.ArgumentParser, default: str = "auto") -> None:
+    """Add `--precision {auto,fp32,bf16}` to a verb's parser."""
+    parser.add_argument(
+        "--precision", choices=PRECISIONS, default=default,
+        help="compute precision: bf16 autocast or float32; auto = bf16 only where the hardware has native "
+             "bf16 matrix units (AMX/AVX512-BF16 CPU, CUDA compute >= 8.0). Stored outputs stay float32 "
+             f"(default: {default})")
+
+
+@functools.cache
+def _cpu_flags() -> frozenset[str]:
+    """CPU feature flags: torch's own detection (cpuinfo) first, /proc/cpuinfo as a fallback."""
+    flags: set[str] = set()
+    try:
+        caps = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") \
+            else torch._C._cpu._get_cpu_capability()
+        flags |= {name for name, value in caps.items() if value is True}
+    except (AttributeError, RuntimeError):
+        pass
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags |= set(line.split(":", 1)[1].split())
+                    break
+    except OSError:
+        pass
+    return frozenset(flags)
+
+
+def native_bf16(device: torch.device | str) -> bool:
+    """True where `device` has native bf16 matrix multiply hardware."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            return False
+        index = device.index if device.index is not None else torch.cuda.current_device()
+        return torch.cuda.get_device_capability(index) >= (8, 0)
+    if device.type == "cpu":
+        return any(flag in _cpu_flags() for flag in _CPU_BF16_FLAGS)
+    return False
+
+
+def resolve_precision(name: str, device: torch.device | str) -> str:
+    """Map a `--precision` value to the precision actually used on `device`: "fp32" or "bf16"."""
+    if name not in PRECISIONS:
+        raise UsageError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {name!r}")
+    if name == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    return name
+
+
+def autocast(precision: str, device: torch.device | str) -> ContextManager:
+    """A context manager running torch compute at `precision` ("fp32", "bf16" or "auto") on `device`."""
+    device = torch.device(device)
+    if resolve_precision(precision, device) == "bf16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()

@@ -1,0 +1,275 @@
+"""`ldt probe`: linear (ridge) probes from a latent dataset's latents to what driving needs; R² on holdout episodes.
+
+The probed quantities, per frame t (the car's state when frame t was rendered, before action t):
+
+| quantity           | unit          | source                                                              |
+|--------------------|---------------|---------------------------------------------------------------------|
+| `speed`            | world units/s | `observation.state` when the dataset has it, else replay            |
+| `steering_angle`   | rad           | `observation.state` when the dataset has it, else replay            |
+| `angular_velocity` | rad/s         | `observation.state` when the dataset has it, else replay            |
+| `lateral_offset`   | world units   | replay: signed distance from the track's centre line (+ = left)     |
+| `heading_error`    | rad           | replay: car heading minus the centre line's direction, in (-π, π]   |
+
+Replay resets the env with each episode's `seed` and steps its stored actions (CarRacing is
+deterministic; every replayed reward is checked against `next.reward`). A ridge regression per
+quantity is fit on the training episodes (penalty chosen by cross-validation over whole training
+episodes) and scored by R² on the held-out episodes, so a probe cannot pass by memorising an episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ldt.errors import ContractError, UsageError
+
+QUANTITIES = ("speed", "steering_angle", "angular_velocity", "lateral_offset", "heading_error")
+TELEMETRY_QUANTITIES = ("speed", "steering_angle", "angular_velocity")
+PROBES_FILE = "probes.json"
+FIG_TRAVERSAL = "fig_speed_traversal.png"
+# ridge penalties tried, relative to the number of training rows (features are standardised)
+RELATIVE_ALPHAS = tuple(10.0 ** k for k in range(-6, 2))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", required=True, help="latent dataset: Hub id or local folder")
+    parser.add_argument("--out", type=Path, default=None, help="folder for probes.json, probes.md and the figure")
+    parser.add_argument("--holdout-fraction", type=float, default=0.2, help="fraction of whole episodes held out")
+    parser.add_argument("--seed", type=int, default=0, help="draws which episodes are held out")
+    parser.add_argument("--vae", default=None,
+                        help="the dataset's encoder checkpoint: draws the speed-traversal figure (with --out)")
+    parser.add_argument("--write-card", action="store_true",
+                        help="also write probes.json into the local --vae folder; its card then shows the table")
+    parser.add_argument("--max-episodes", type=int, default=None, help="probe only the first N episodes")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0.0 < args.holdout_fraction < 1.0:
+        raise UsageError(f"--holdout-fraction must be in (0, 1), got {args.holdout_fraction}")
+    if args.write_card and not args.vae:
+        raise UsageError("--write-card needs --vae (the local checkpoint folder whose card gets the table)")
+    result = probe_dataset(args.dataset, holdout_fraction=args.holdout_fraction, seed=args.seed,
+                           max_episodes=args.max_episodes)
+    print(probe_table(result))
+    model = None
+    if args.vae:
+        from ldt.encode import load_vae
+
+        model, _, enc_hash = load_vae(args.vae)
+        want = result["encoder"].get("hash")
+        if want and want != enc_hash:
+            raise ContractError(f"--vae {args.vae} (hash {enc_hash[:12]}) is not the encoder of --dataset "
+                                f"{args.dataset} (hash {want[:12]})")
+    if args.out:
+        from ldt.runs import atomic_write_text
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.out / PROBES_FILE, json.dumps(result, indent=1) + "\n")
+        atomic_write_text(args.out / "probes.md", probe_table(result) + "\n")
+        if model is not None:
+            from ldt.vae.figures import save_traversal
+
+            lat = _read(result["_root"], ["observation.latent"])["observation.latent"]
+            save_traversal(model, lat, result["probes"]["speed"], args.out / FIG_TRAVERSAL, "speed")
+        print(f"-> {args.out}")
+    if args.write_card:
+        write_to_card(Path(args.vae), result)
+    return 0
+
+
+# ---- the geometry of the car on the track ----------------------------------------------------
+
+def track_pose(env) -> tuple[float, float]:
+    """(lateral offset, heading error) of the car against the nearest segment of the track's centre line."""
+    core = env.unwrapped
+    xy = np.array([[t[2], t[3]] for t in core.track], dtype=np.float64)   # (P, 2), in driving order
+    a, d = xy, np.roll(xy, -1, axis=0) - xy                               # segment starts, directions (P, 2)
+    hull = core.car.hull
+    p = np.array(hull.position, dtype=np.float64)
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)  # (P,)
+    i = int(np.argmin(np.sum((a + t[:, None] * d - p) ** 2, axis=1)))
+    u = d[i] / np.linalg.norm(d[i])                                       # unit tangent
+    rel = p - a[i]
+    lateral = float(u[0] * rel[1] - u[1] * rel[0])                        # cross(u, rel): + = left of the line
+    fx, fy = hull.GetWorldVector((0.0, 1.0))                              # the hull's forward axis
+    heading = math.atan2(u[0] * fy - u[1] * fx, u[0] * fx + u[1] * fy)
+    return lateral, heading
+
+
+def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarray, starts: np.ndarray,
+                      ends: np.ndarray, fast: bool = True, progress: bool = True) -> dict[str, np.ndarray]:
+    """Every frame's QUANTITIES by replaying each episode's actions from its seed; float32 (N,) each."""
+    from tqdm import tqdm
+
+    from ldt.env import TELEMETRY_NAMES, car_telemetry, make_env
+
+    n = int(ends[-1]) if len(ends) else 0
+    out = {q: np.empty(n, np.float32) for q in QUANTITIES}
+    cols = [TELEMETRY_NAMES.index(q) for q in TELEMETRY_QUANTITIES]
+    env = make_env(fast=fast, max_episode_steps=int(np.max(ends - starts)) + 1)
+    try:
+        for lo, hi in tqdm(list(zip(starts, ends)), desc="replaying episodes", unit="ep", disable=not progress):
+            env.reset(seed=int(seeds[lo]))
+            for row in range(int(lo), int(hi)):
+                tel = car_telemetry(env)
+                for q, c in zip(TELEMETRY_QUANTITIES, cols):
+                    out[q][row] = tel[c]
+                out["lateral_offset"][row], out["heading_error"][row] = track_pose(env)
+                _, reward, _, _, _ = env.step(actions[row])
+                if np.float32(reward) != np.float32(rewards[row]):
+                    raise ContractError(f"replay of the episode with seed {int(seeds[lo])} diverged at frame "
+                                        f"{row - lo}: reward {reward:.6f} against the stored {rewards[row]:.6f}")
+    finally:
+        env.close()
+    return out
+
+
+# ---- ridge regression ------------------------------------------------------------------------
+
+def r2_score(y: np.ndarray, pred: np.ndarray) -> float:
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    return 1.0 - float(np.sum((y - pred) ** 2)) / ss_tot if ss_tot > 0 else float("nan")
+
+
+def _ridge_solve(x: np.ndarray, y: np.ndarray, alphas) -> list[np.ndarray]:
+    """Weights of ridge on centred x (n, D), y (n,) for each alpha, from one eigendecomposition of x'x."""
+    evals, evecs = np.linalg.eigh(x.T @ x)                                # (D,), (D, D)
+    proj = evecs.T @ (x.T @ y)                                            # (D,)
+    return [evecs @ (proj / (evals + a)) for a in alphas]
+
+
+def fit_ridge(z: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 5) -> dict:
+    """Standardise z, pick the penalty by grouped K-fold CV (groups = episodes), refit on all of z.
+
+    Returns `coef` (D,) and `intercept` in the raw latent's units (pred = z @ coef + intercept) and `alpha`.
+    """
+    z, y = np.asarray(z, np.float64), np.asarray(y, np.float64)
+    mu, sd = z.mean(0), z.std(0)
+    sd = np.where(sd > 1e-8 * max(float(sd.max()), 1e-30), sd, 1.0)       # constant latent dims stay unscaled
+    xs = (z - mu) / sd
+    alphas = [r * len(z) for r in RELATIVE_ALPHAS]
+    uniq = np.unique(groups)
+    k = min(folds, len(uniq))
+    if k >= 2:
+        fold_of = {g: i % k for i, g in enumerate(np.random.default_rng(0).permutation(uniq))}
+        fold = np.array([fold_of[g] for g in groups])
+        sse = np.zeros(len(alphas))
+        for f in range(k):
+            tr, va = fold != f, fold == f
+            xm, ym = xs[tr].mean(0), y[tr].mean()
+            for j, w in enumerate(_ridge_solve(xs[tr] - xm, y[tr] - ym, alphas)):
+                sse[j] += float(np.sum(((xs[va] - xm) @ w + ym - y[va]) ** 2))
+        best = int(np.argmin(sse))
+    else:  # one training episode: nothing to cross-validate on; a mild penalty
+        best = len(alphas) // 2
+    w = _ridge_solve(xs - xs.mean(0), y - y.mean(), [alphas[best]])[0]    # standardised units
+    coef = w / sd                                                          # raw latent units
+    intercept = float(y.mean() - mu @ coef)
+    return {"coef": coef, "intercept": intercept, "alpha": float(alphas[best]),
+            "relative_alpha": float(RELATIVE_ALPHAS[best])}
+
+
+def fit_probes(latents: np.ndarray, targets: dict[str, np.ndarray], episode_index: np.ndarray,
+               holdout: list[int]) -> dict[str, dict]:
+    """A ridge probe per target: fit on the rows of episodes not in `holdout`, R² on the rows of `holdout`."""
+    hold = np.isin(episode_index, holdout)
+    if not hold.any() or hold.all():
+        raise ContractError("the probe needs frames of both training and holdout episodes")
+    out = {}
+    for name, y in targets.items():
+        y = np.asarray(y, np.float64)
+        fit = fit_ridge(latents[~hold], y[~hold], episode_index[~hold])
+        pred_tr = latents[~hold] @ fit["coef"] + fit["intercept"]
+        pred = latents[hold] @ fit["coef"] + fit["intercept"]
+        out[name] = {"r2_holdout": r2_score(y[hold], pred), "r2_train": r2_score(y[~hold], pred_tr),
+                     "target_mean": float(y.mean()), "target_std": float(y.std()),
+                     "alpha": fit["alpha"], "relative_alpha": fit["relative_alpha"],
+                     "intercept": fit["intercept"], "coef": [float(c) for c in fit["coef"]]}
+    return out
+
+
+# ---- the verb's work -------------------------------------------------------------------------
+
+def _read(root, columns):
+    from ldt.contracts import read_columns
+
+    return read_columns(root, columns)
+
+
+def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, max_episodes: int | None = None,
+                  progress: bool = True) -> dict:
+    """Probe a latent dataset (id or folder): targets, episode split, one ridge per quantity, R² on holdout."""
+    from ldt.contracts import LATENT_KEY, STATE_KEY, check_latent_features, read_ldt_meta
+    from ldt.frames import dataset_features
+    from ldt.hub import resolve_dataset
+    from ldt.train_vae import split_episodes
+
+    src = resolve_dataset(dataset)
+    features = dataset_features(src.root)
+    check_latent_features(features, f"dataset {src.repo_id}")
+    meta = read_ldt_meta(src.root)
+    has_state = STATE_KEY in features
+    cols = _read(src.root, [LATENT_KEY, "action", "next.reward", "seed", "episode_index",
+                            *([STATE_KEY] if has_state else [])])
+    ep = cols["episode_index"].astype(np.int64)
+    change = np.flatnonzero(np.diff(ep)) + 1
+    starts, ends = np.concatenate([[0], change]), np.concatenate([change, [len(ep)]])
+    if max_episodes is not None:
+        starts, ends = starts[:max_episodes], ends[:max_episodes]
+        cols = {k: v[:ends[-1]] for k, v in cols.items()}
+        ep = ep[:ends[-1]]
+    episodes = [int(e) for e in ep[starts]]
+    if len(episodes) < 2:
+        raise ContractError(f"dataset {src.repo_id}: {len(episodes)} episode(s); the probe needs at least 2 "
+                            "(training and holdout episodes)")
+    targets = replay_quantities(cols["seed"], cols["action"].astype(np.float32), cols["next.reward"],
+                                starts, ends, fast=bool(meta.get("fast_env", True)), progress=progress)
+    source = {q: "replay" for q in QUANTITIES}
+    if has_state:
+        from ldt.env import TELEMETRY_NAMES
+
+        names = features[STATE_KEY].get("names") or TELEMETRY_NAMES
+        replay_gap = {}
+        for q in TELEMETRY_QUANTITIES:
+            stored = cols[STATE_KEY][:, list(names).index(q)].astype(np.float32)
+            replay_gap[q] = float(np.max(np.abs(stored - targets[q])))  # 0 when replay and recording agree
+            targets[q] = stored
+            source[q] = STATE_KEY
+    train_pos, hold_pos = split_episodes(len(episodes), holdout_fraction, seed)
+    holdout = [episodes[i] for i in hold_pos]
+    probes = fit_probes(cols[LATENT_KEY].astype(np.float64), targets, ep, holdout)
+    for q in probes:
+        probes[q]["source"] = source[q]
+    return {"dataset": {"repo_id": src.repo_id, "revision": src.revision}, "encoder": meta.get("encoder", {}),
+            "latent_dim": int(cols[LATENT_KEY].shape[1]), "frames": int(len(ep)), "episodes": len(episodes),
+            "holdout_episodes": holdout, "holdout_fraction": holdout_fraction, "seed": seed,
+            "probes": probes, "replay_vs_state_max_abs": replay_gap if has_state else None,
+            "_root": str(src.root)}
+
+
+def probe_table(result: dict) -> str:
+    """Markdown: one row per quantity with its holdout and training R²."""
+    rows = [f"Linear probes on `{result['dataset']['repo_id']}` (D = {result['latent_dim']}): ridge fit on "
+            f"{result['episodes'] - len(result['holdout_episodes'])} training episodes, R² on "
+            f"{len(result['holdout_episodes'])} held-out episodes ({result['frames']} frames in all).",
+            "", "| quantity | R² holdout | R² train | std of target | source |", "|---|---|---|---|---|"]
+    for q, p in result["probes"].items():
+        rows.append(f"| {q} | {p['r2_holdout']:.3f} | {p['r2_train']:.3f} | {p['target_std']:.3g} | {p['source']} |")
+    return "\n".join(rows)
+
+
+def write_to_card(vae_dir: Path, result: dict) -> None:
+    """Store the probes beside a local VAE checkpoint and rewrite its card with the table (weights untouched)."""
+    from ldt.runs import atomic_write_text
+    from ldt.train_vae import refresh_model_card
+
+    if not (vae_dir / "config.json").exists():
+        raise UsageError(f"--write-card: {vae_dir} is not a local checkpoint folder (no config.json)")
+    slim = {k: v for k, v in result.items() if k != "_root"}
+    slim["probes"] = {q: {k: v for k, v in p.items() if k != "coef"} for q, p in result["probes"].items()}
+    atomic_write_text(vae_dir / PROBES_FILE, json.dumps(slim, indent=1) + "\n")
+    refresh_model_card(vae_dir)

@@ -1,0 +1,298 @@
+"""`ldt relabel`: QDT-style return relabelling (Yamagata et al. 2023) of a latent dataset, as a new column.
+
+An expectile value V(s) is fitted on the latents (an MLP regressing each frame's return-to-go with the
+asymmetric loss of `ldt.dt.expectile_loss`: tau -> 1 estimates the best return the data's policies reach
+from a state). Each episode's return-to-go is then rebuilt backwards,
+
+    R_T = r_T,    R_t = r_t + max(R_{t+1}, V(s_{t+1})),
+
+so a step of a weak episode that leads to a state from which better drivers did well is credited with
+what could be earned from there. The column is written beside the original `return_to_go` into a
+derivative LeRobotDataset (lerobot's `dataset_tools.add_features` + `recompute_stats`), with the value
+model's provenance in `meta/ldt.json`; `ldt train dt --rtg-column NAME` trains on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from ldt.contracts import ContractError, folder_hash, read_columns, read_ldt_meta, write_ldt_meta
+from ldt.errors import OutputFolderError
+
+DEFAULT_COLUMN = "return_to_go_qdt"
+RETURN_SCALE = 1000.0  # V is fitted in these units (CarRacing returns are O(1000)), as DT's return tokens
+
+
+@dataclass
+class ValueConfig:
+    """The expectile value model fitted on (latent, return-to-go) pairs.
+
+    Args:
+        expectile: tau of the loss (0.5 = the mean return from a state; -> 1 the best in the data).
+        steps, batch_size, lr: Adam on uniformly drawn frames.
+        hidden_size, n_layer: the MLP.
+        use_timestep: V sees the step within the episode (t / 1000) beside the latent: with a time limit
+            the return still to come depends on the time left, which a frame does not show.
+        seed: the initialisation and the frame draws.
+    """
+
+    expectile: float = 0.9
+    steps: int = 2000
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden_size: int = 256
+    n_layer: int = 2
+    use_timestep: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        if not 0.0 < self.expectile < 1.0:
+            raise ContractError(f"--expectile must be in (0, 1), got {self.expectile}")
+        if self.steps < 1 or self.batch_size < 1 or self.n_layer < 1 or self.hidden_size < 1:
+            raise ContractError("--value-steps, batch size, layers and width must be >= 1")
+
+
+class ValueMLP(nn.Module):
+    """V(s): standardised latent -> MLP -> a return in units of RETURN_SCALE."""
+
+    def __init__(self, state_dim: int, hidden: int, n_layer: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(state_dim))
+        self.register_buffer("std", torch.ones(state_dim))
+        layers, width = [], state_dim
+        for _ in range(n_layer):
+            layers += [nn.Linear(width, hidden), nn.ReLU()]
+            width = hidden
+        self.net = nn.Sequential(*layers, nn.Linear(width, 1))
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        return self.net((states - self.mean) / self.std).squeeze(-1)                     # (B,)
+
+
+def value_inputs(states: np.ndarray, timesteps: np.ndarray | None, config: ValueConfig) -> np.ndarray:
+    """V's input rows: the latent, and where `config.use_timestep` the step t / 1000 as one more column."""
+    states = np.asarray(states, dtype=np.float32)
+    if not config.use_timestep:
+        return states
+    if timesteps is None:
+        raise ValueError("use_timestep needs the frames' timesteps")
+    t = (np.asarray(timesteps, dtype=np.float32) / 1000.0).reshape(-1, 1)
+    return np.concatenate([states, t], axis=1)                                          # (N, D + 1)
+
+
+def fit_value(states: np.ndarray, returns: np.ndarray, config: ValueConfig) -> tuple[ValueMLP, dict]:
+    """Fit V on (N, F) inputs (`value_inputs`) and their (N,) returns-to-go; returns (model in eval mode, summary)."""
+    from ldt.dt import expectile_loss
+
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    x = torch.from_numpy(np.array(states, dtype=np.float32))                             # (N, D), a copy
+    y = torch.from_numpy(np.asarray(returns, dtype=np.float32) / RETURN_SCALE)           # (N,)
+    model = ValueMLP(x.shape[1], config.hidden_size, config.n_layer)
+    model.mean.copy_(x.mean(0))
+    model.std.copy_(x.std(0).clamp_min(1e-6))
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    # cosine decay to 0: a constant lr leaves the fit wandering with the minibatch noise, which at
+    # tau = 0.9 is biased (the few samples above the expectile carry most of the gradient)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.steps)
+    losses = []
+    for _ in range(config.steps):
+        idx = torch.from_numpy(rng.integers(0, len(x), size=config.batch_size))
+        loss = expectile_loss(model(x[idx]), y[idx], config.expectile)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+    model.eval()
+    tail = losses[-max(1, len(losses) // 10):]
+    return model, {"final_loss": float(np.mean(tail)), "first_loss": losses[0]}
+
+
+@torch.no_grad()
+def predict_values(model: ValueMLP, states: np.ndarray, batch: int = 8192) -> np.ndarray:
+    """V(s) for (N, D) latents, in return units (float64 (N,))."""
+    out = [model(torch.as_tensor(np.array(states[i:i + batch], dtype=np.float32))).double()
+           for i in range(0, len(states), batch)]
+    return torch.cat(out).numpy() * RETURN_SCALE
+
+
+def relabel_returns(rewards: np.ndarray, values: np.ndarray, episode_index: np.ndarray) -> np.ndarray:
+    """QDT's backward pass over each episode: R_last = r_last, R_t = r_t + max(R_{t+1}, V(s_{t+1})).
+
+    rewards, values, episode_index: (N,) rows in dataset order, episodes contiguous; values[t] = V(s_t).
+    Returns float32 (N,). Accumulated in float64, as `contracts.return_to_go`.
+    """
+    r = np.asarray(rewards, dtype=np.float64).reshape(-1)
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    ep = np.asarray(episode_index).reshape(-1)
+    if not (len(r) == len(v) == len(ep)):
+        raise ValueError(f"rewards, values and episode_index differ in length: {len(r)}, {len(v)}, {len(ep)}")
+    out = np.empty_like(r)
+    ends = np.concatenate([np.flatnonzero(np.diff(ep)) + 1, [len(r)]])
+    start = 0
+    for end in ends:
+        nxt = r[end - 1]
+        out[end - 1] = nxt
+        for t in range(end - 2, start - 1, -1):
+            nxt = r[t] + max(nxt, v[t + 1])
+            out[t] = nxt
+        start = end
+    return out.astype(np.float32)
+
+
+def load_rtg_column(episodes, name: str, where: str | None = None) -> np.ndarray:
+    """Column `name` (float32 (1,)) of the dataset `episodes` (a LatentEpisodes) was read from, for its rows.
+
+    Rows are matched by episode, so any episode filter the loader applied (policies, top %) carries over;
+    the frame indices are checked to agree.
+    """
+    root = Path(episodes.root)
+    where = where or str(root)
+    features = json.loads((root / "meta" / "info.json").read_text())["features"]
+    if name not in features:
+        cols = sorted(k for k, f in features.items() if f.get("dtype") == "float32" and list(f["shape"]) == [1])
+        raise ContractError(f"{where}: no column {name!r} for --rtg-column (float32 (1,) columns: {', '.join(cols)}; "
+                            "`ldt relabel` writes one)")
+    spec = features[name]
+    if spec.get("dtype") != "float32" or list(spec.get("shape", [])) != [1]:
+        raise ContractError(f"{where}: --rtg-column {name!r} has dtype {spec.get('dtype')} shape "
+                            f"{tuple(spec.get('shape', []))}, expected float32 (1,)")
+    cols = read_columns(root, [name, "episode_index", "frame_index"])
+    keep = np.isin(cols["episode_index"], np.unique(episodes.episode_index))
+    values = np.ascontiguousarray(cols[name][keep], dtype=np.float32)
+    if len(values) != episodes.num_frames or not np.array_equal(cols["frame_index"][keep], episodes.timesteps):
+        raise ContractError(f"{where}: column {name!r} does not line up with the loaded frames")
+    if not np.all(np.isfinite(values)):
+        raise ContractError(f"{where}: column {name!r} holds NaN or inf")
+    return values
+
+
+def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
+                    value: ValueConfig | None = None, value_fn=None, repo_id: str | None = None,
+                    progress: bool = True) -> dict:
+    """Write the derivative of latent `dataset` with the relabelled column `column` to `out`; returns a summary.
+
+    `value_fn` ((N, D) latents -> (N,) values in return units) replaces the fitted MLP (tests, or a value
+    learnt elsewhere, e.g. IQL's); then `value` is not used.
+    """
+    from lerobot.datasets.dataset_tools import add_features, recompute_stats
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from ldt.windows import LatentEpisodes
+
+    out = Path(out)
+    if out.exists():
+        raise OutputFolderError(f"--out {out}: already exists; choose a new folder")
+    t0 = time.time()
+    episodes = LatentEpisodes.load(dataset)
+    root = Path(episodes.root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    if column in info["features"]:
+        raise ContractError(f"{dataset}: already has a column {column!r}; pass another --column")
+    rewards = read_columns(root, ["next.reward"])["next.reward"].astype(np.float64)      # (N,) index order
+    value = value or ValueConfig()
+    if value_fn is None:
+        inputs = value_inputs(episodes.states, episodes.timesteps, value)
+        model, fit = fit_value(inputs, episodes.returns_to_go, value)
+        values = predict_values(model, inputs)
+        value_meta = {"kind": "expectile-mlp", **asdict(value), **fit, "return_scale": RETURN_SCALE,
+                      "target": "return_to_go"}
+    else:
+        values = np.asarray(value_fn(episodes.states), dtype=np.float64).reshape(-1)
+        value_meta = {"kind": "given", "name": getattr(value_fn, "__name__", type(value_fn).__name__)}
+    if values.shape != (episodes.num_frames,) or not np.all(np.isfinite(values)):
+        raise ContractError(f"value function gave {values.shape} values (finite: {np.isfinite(values).all()}), "
+                            f"expected {episodes.num_frames} finite ones")
+    relabelled = relabel_returns(rewards, values, episodes.episode_index)                 # (N,)
+
+    src_meta = read_ldt_meta(root)
+    repo_id = repo_id or f"local/{out.name}"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        # read from the resolved folder (a local one, or the Hub snapshot already downloaded)
+        source = LeRobotDataset(f"local/{root.name}", root=root)
+        # add_features fills the column file by file in parquet row order; rows are in index order
+        # (read_columns sorts by index), so check that the files hold them so before relying on it
+        order = read_columns(root, ["index"])["index"]
+        if not np.array_equal(order, np.arange(len(order))):
+            raise ContractError(f"{dataset}: `index` is not 0..N-1 in order; cannot align a new column")
+        spec = {"dtype": "float32", "shape": [1], "names": None}
+        new = add_features(source, {column: (relabelled.reshape(-1, 1), spec)}, output_dir=tmp, repo_id=repo_id)
+        recompute_stats(new)  # add_features writes no stats for the new column
+        back = read_columns(tmp, [column])[column]
+        if not np.array_equal(back.astype(np.float32), relabelled):
+            raise RuntimeError("the written column does not read back equal to the relabelled returns")
+        meta = {**src_meta,
+                "parent": {"repo_id": episodes.repo_id, "revision": episodes.revision,
+                           "content_hash": folder_hash(root, ("data/*/*.parquet", "meta/info.json"))},
+                "relabel": {"method": "qdt", "column": column,
+                            "formula": "R_T = r_T; R_t = r_t + max(R_{t+1}, V(s_{t+1}))", "value": value_meta}}
+        write_ldt_meta(tmp, meta)
+        _write_card(tmp, root, repo_id, meta, episodes, relabelled)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    starts = episodes.episode_starts
+    summary = {"frames": episodes.num_frames, "episodes": episodes.num_episodes, "column": column,
+               "mean_return": float(episodes.returns_to_go[starts].mean()),
+               "mean_relabelled_return": float(relabelled[starts].mean()),
+               "raised_frames": float(np.mean(relabelled > episodes.returns_to_go + 1e-3)),
+               "seconds": time.time() - t0}
+    if progress:
+        print(f"ldt relabel: {summary['episodes']} episodes, column {column!r}: episode return "
+              f"{summary['mean_return']:.1f} -> {summary['mean_relabelled_return']:.1f} on average, "
+              f"{100 * summary['raised_frames']:.0f}% of frames raised; {out} ({summary['seconds']:.1f} s)")
+    return summary
+
+
+def _write_card(tmp: Path, src_root: Path, repo_id: str, meta: dict, episodes, relabelled: np.ndarray) -> None:
+    """The source card (dataset_tools drops it) plus a section on the relabelled column."""
+    src_card = src_root / "README.md"
+    text = src_card.read_text() if src_card.exists() else f"# {repo_id}\n"
+    starts = episodes.episode_starts
+    text = text.rstrip() + f"""
+
+## Relabelled return-to-go (`{meta['relabel']['column']}`)
+
+Derived from `{meta['parent']['repo_id']}` by `ldt relabel` (QDT-style, Yamagata et al. 2023):
+`{meta['relabel']['formula']}`, with V an expectile value of the latents
+(`meta/ldt.json` → `relabel.value`). Mean episode return {episodes.returns_to_go[starts].mean():.1f}
+(`return_to_go`) → {relabelled[starts].mean():.1f} (`{meta['relabel']['column']}`).
+Train on it with `ldt train dt --rtg-column {meta['relabel']['column']}`.
+"""
+    (tmp / "README.md").write_text(text)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="derivative dataset folder to write")
+    parser.add_argument("--column", default=DEFAULT_COLUMN, help=f"name of the new column (default {DEFAULT_COLUMN})")
+    parser.add_argument("--expectile", type=float, default=ValueConfig.expectile,
+                        help="tau of the value's expectile loss (default %(default)s)")
+    parser.add_argument("--value-steps", type=int, default=ValueConfig.steps, help="value fit steps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repo-id", default=None, help="the new dataset's repo id (default local/<out name>)")
+
+
+def run(args) -> int:
+    value = ValueConfig(expectile=args.expectile, steps=args.value_steps, seed=args.seed)
+    relabel_dataset(args.dataset, args.out, column=args.column, value=value, repo_id=args.repo_id)
+    return 0
+
+
+__all__ = ["relabel_dataset", "relabel_returns", "fit_value", "predict_values", "load_rtg_column", "ValueConfig",
+           "ValueMLP"]

@@ -1,0 +1,113 @@
+"""End-to-end `ldt collect` frames/s (into a finished dataset) as a ratio to the stock env's raw step rate.
+
+    python scripts/bench_collect.py                              # reduced: 8 episodes, 2 repeats
+    python scripts/bench_collect.py --episodes 60 --repeats 1    # the issue's setting: 60 full-length episodes
+
+Each repeat times the stock CarRacing-v3 stepping alone (no policy, no writing: the "raw" rate) on
+the recorded actions of the very episodes `ldt collect` is about to draw (same seeds, same pursuit
+driver, so the same track and regime), then `ldt collect --workers W` in a subprocess from start to
+a finished, readable dataset, then the stock env again; the ratio divides the collection's frames/s
+by the mean of the two stock rates around it, so a change in machine load between repeats moves
+both. The stock rate uses one process; collection uses --workers processes (the point: the writer
+must not be the bottleneck, so W workers approach W x the fast env's rate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import ldt  # noqa: F401  (registers ldt/CarRacing-v3)
+from ldt.collect import draw_seeds, run_episode
+from ldt.env import make_env
+from ldt.policies import make_policy
+
+
+def record(policy: str, seeds: list[int], max_steps: int | None) -> list[tuple[int, np.ndarray]]:
+    """The actions `ldt collect` takes in these episodes (the fast env is pixel- and physics-identical)."""
+    env = make_env(fast=True, max_episode_steps=max_steps)
+    pol = make_policy(policy)
+    out = [(s, run_episode(env, pol, s)["action"]) for s in seeds]
+    env.close()
+    return out
+
+
+def stock_rate(episodes: list[tuple[int, np.ndarray]], max_steps: int | None) -> float:
+    """Steps/s of gymnasium's own CarRacing-v3 replaying `episodes`, resets included."""
+    env = make_env(fast=False, max_episode_steps=max_steps)
+    steps, t = 0, time.perf_counter()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            env.step(a)
+            steps += 1
+    rate = steps / (time.perf_counter() - t)
+    env.close()
+    return rate
+
+
+def collect(args, out: Path) -> tuple[int, float]:
+    cmd = [sys.executable, "-m", "ldt", "collect", "--policy", args.policy, "--episodes", str(args.episodes),
+           "--workers", str(args.workers), "--seed", str(args.seed), "--out", str(out), *args.collect_args]
+    if args.max_steps:
+        cmd += ["--max-steps", str(args.max_steps)]
+    t = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    seconds = time.perf_counter() - t
+    if proc.returncode != 0:
+        sys.exit(f"`{' '.join(cmd)}` failed:\n{proc.stderr[-2000:]}")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/bench", root=out)  # finished and readable, or this raises
+    assert ds.meta.total_episodes == args.episodes
+    return int(ds.meta.total_frames), seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default="pursuit")
+    parser.add_argument("--episodes", type=int, default=8)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--max-steps", type=int, default=None, help="default: full-length episodes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--stock-episodes", type=int, default=2,
+                        help="how many of the plan's episodes time the stock env (before and after each run)")
+    parser.add_argument("--collect-args", nargs=argparse.REMAINDER, default=[],
+                        help="passed on to `ldt collect` (e.g. --publish-every 5)")
+    args = parser.parse_args()
+
+    seeds = draw_seeds(args.seed, args.episodes)[: args.stock_episodes]
+    episodes = record(args.policy, seeds, args.max_steps)
+    stock_rate(episodes[:1], args.max_steps)  # warm-up
+    print(f"ldt collect --policy {args.policy} --episodes {args.episodes} --workers {args.workers}"
+          f"{' --max-steps ' + str(args.max_steps) if args.max_steps else ''} {' '.join(args.collect_args)}; "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
+    ratios = []
+    for r in range(args.repeats):
+        before = stock_rate(episodes, args.max_steps)
+        with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+            frames, seconds = collect(args, Path(tmp) / "raw")
+        after = stock_rate(episodes, args.max_steps)
+        stock = (before + after) / 2
+        rate = frames / seconds
+        ratios.append(rate / stock)
+        print(f"  repeat {r + 1}/{args.repeats}: collect {frames} frames in {seconds:.1f} s = {rate:.1f} frames/s; "
+              f"stock raw {before:.1f} / {after:.1f} steps/s; ratio {ratios[-1]:.2f}x "
+              f"(load {os.getloadavg()[0]:.1f})")
+    spread = f"min {min(ratios):.2f}x, max {max(ratios):.2f}x" if len(ratios) > 1 else "one repeat"
+    print(f"collect / stock raw: median {statistics.median(ratios):.2f}x ({spread})")
+    print(json.dumps({"ratios": ratios}))
+
+
+if __name__ == "__main__":
+    main()

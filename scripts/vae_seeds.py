@@ -1,0 +1,93 @@
+"""The VAE-GAN's seed band: train one preset with several seeds on one dataset and one holdout split.
+
+    python scripts/vae_seeds.py --dataset RAW --out runs/vae-seeds [--preset cpu] [--seeds 0 1 2]
+        [--variant vaegan|ae] [--threads 1] [--frame-stride 1] [--precision auto]
+
+Resumable: each seed trains into OUT/seed-S with `ldt train-vae`; a finished seed (metrics.json) is kept, an
+interrupted one is resumed from its training_state. Every seed uses the same holdout episodes (--split-seed
+0), so the band measures the training, not the draw of episodes. Writes OUT/seeds.md and OUT/seeds.json:
+per seed the chosen checkpoint's holdout PSNR / SSIM, its step, the AE phase's and the last step's PSNR;
+then mean ± std and whether every seed lies within ±1 dB of the mean and every chosen checkpoint within
+1 dB of its own AE phase (issue 15's bars).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def train_seed(dataset: str, out: Path, preset: str, seed: int, extra: list[str]) -> dict:
+    from ldt.cli import main as ldt
+
+    if not (out / "metrics.json").exists():
+        resume = ["--resume"] if (out / "training_state" / "state.pt").exists() else []
+        argv = ["train-vae", "--dataset", dataset, "--out", str(out), "--preset", preset, "--seed", str(seed),
+                "--split-seed", "0", *extra] if not resume else \
+            ["train-vae", "--dataset", dataset, "--out", str(out), "--resume", *extra]
+        if ldt(argv) != 0:
+            raise SystemExit(f"train-vae failed for seed {seed}: {' '.join(argv)}")
+    return json.loads((out / "metrics.json").read_text())
+
+
+def summarise(rows: list[dict]) -> dict:
+    ps = np.array([r["psnr"] for r in rows])
+    mean = float(ps.mean())
+    return {"psnr_mean": mean, "psnr_std": float(ps.std(ddof=1)) if len(ps) > 1 else 0.0,
+            "psnr_min": float(ps.min()), "psnr_max": float(ps.max()),
+            "within_1db_of_mean": bool(np.all(np.abs(ps - mean) <= 1.0)),
+            "never_1db_below_ae_phase": all(r["ae_phase_psnr"] is None or r["psnr"] >= r["ae_phase_psnr"] - 1.0
+                                            for r in rows),
+            "ssim_mean": float(np.mean([r["ssim"] for r in rows]))}
+
+
+def table(rows: list[dict], summary: dict, header: str) -> str:
+    lines = [header, "", "| seed | holdout PSNR (dB) | SSIM | chosen step | AE-phase PSNR | last-step PSNR | train min |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ae = f"{r['ae_phase_psnr']:.2f}" if r["ae_phase_psnr"] is not None else "–"
+        lines.append(f"| {r['seed']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['step']} | {ae} | "
+                     f"{r['last_psnr']:.2f} | {r['train_seconds'] / 60:.1f} |")
+    s = summary
+    lines += ["", f"PSNR {s['psnr_mean']:.2f} ± {s['psnr_std']:.2f} dB (range {s['psnr_min']:.2f}–{s['psnr_max']:.2f}); "
+              f"every seed within ±1 dB of the mean: {s['within_1db_of_mean']}; every chosen checkpoint within 1 dB "
+              f"of its AE phase or above: {s['never_1db_below_ae_phase']}"]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--preset", default="cpu")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--variant", default="vaegan", choices=["vaegan", "ae"])
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--frame-stride", type=int, default=1)
+    p.add_argument("--precision", default="auto")
+    p.add_argument("--steps", type=int, default=None, help="override the preset's steps (a shorter band)")
+    args = p.parse_args()
+    extra = ["--threads", str(args.threads), "--frame-stride", str(args.frame_stride), "--precision", args.precision,
+             "--variant", args.variant, *(["--steps", str(args.steps)] if args.steps else [])]
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for seed in args.seeds:
+        m = train_seed(args.dataset, args.out / f"seed-{seed}", args.preset, seed, extra)
+        rows.append({"seed": seed, "psnr": m["holdout"]["psnr"], "ssim": m["holdout"]["ssim"],
+                     "step": m["checkpoint"]["step"], "last_psnr": m["last_step"]["psnr"],
+                     "ae_phase_psnr": (m.get("ae_phase") or {}).get("psnr"), "train_seconds": m["train_seconds"],
+                     "holdout_episodes": m["holdout_episodes"]})
+    summary = summarise(rows)
+    header = (f"`{args.preset}` preset, variant `{args.variant}`, {len(rows)} seeds on `{args.dataset}` "
+              f"(holdout episodes {rows[0]['holdout_episodes']}, the same for every seed)")
+    text = table(rows, summary, header)
+    (args.out / "seeds.md").write_text(text + "\n")
+    (args.out / "seeds.json").write_text(json.dumps({"rows": rows, "summary": summary}, indent=2) + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""`ldt benchmark` and `ldt.stats`: known statistics, a tiny table that survives `kill -9` and comes out identical."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+from latent_data import write_latent_dataset
+
+from ldt.benchmark import METHODS, PRESETS, check_test_seeds, method_steps
+from ldt.cli import main
+from ldt.contracts import folder_hash
+from ldt.errors import UsageError
+from ldt.stats import iqm, iqm_ci, summarise
+
+
+# ---- statistics on known inputs -------------------------------------------------------------------
+def test_iqm_is_the_mean_of_the_middle_half():
+    assert iqm(np.arange(1, 9)) == pytest.approx(4.5)              # mean of 3, 4, 5, 6
+    assert iqm([0, 10, 10, 10, 10, 20, 1000, -1000]) == pytest.approx(10.0)  # middle half: 10, 10, 10, 10
+    assert iqm([7.0]) == 7.0
+
+
+def test_summary_statistics_of_known_returns():
+    per_seed = [[1, 2, 3, 4, 100], [2, 3, 4, 5, 6], [0, 1, 2, 3, 4]]
+    s = summarise(per_seed)
+    pooled = np.array(per_seed, float).reshape(-1)
+    assert (s.episodes, s.seeds) == (15, 3)
+    assert s.mean == pytest.approx(pooled.mean()) and s.std == pytest.approx(pooled.std())
+    assert s.seed_means == pytest.approx((22.0, 4.0, 2.0))
+    assert s.seed_std == pytest.approx(np.std([22.0, 4.0, 2.0], ddof=1))
+    assert s.iqm == pytest.approx(3.0)                              # trim 3 of 15 each side
+    lo, hi = s.iqm_ci
+    assert lo <= s.iqm <= hi and lo < hi
+    assert summarise(per_seed).iqm_ci == s.iqm_ci                    # the bootstrap is seeded
+    assert summarise([[5.0, 5.0, 5.0]]).seed_std is None             # one seed: no seed spread
+
+
+def test_bootstrap_ci_covers_the_true_iqm_and_narrows_with_more_episodes():
+    rng = np.random.default_rng(0)
+    # IQM of N(100, 20^2) is 100 by symmetry
+    small = iqm_ci(rng.normal(100, 20, size=(3, 20)).tolist(), reps=500)
+    large = iqm_ci(rng.normal(100, 20, size=(3, 400)).tolist(), reps=500)
+    assert small[0] < 100 < small[1] and large[0] < 100 < large[1]
+    assert (large[1] - large[0]) < 0.5 * (small[1] - small[0])
+    with pytest.raises(ValueError, match="same number of test episodes"):
+        summarise([[1, 2], [1, 2, 3]])
+
+
+# ---- protocol ------------------------------------------------------------------------------------
+def test_every_method_gets_the_same_sample_budget():
+    preset = PRESETS["cpu"]
+    frames = 60_000
+    samples = {m.name: method_steps(m, preset, frames) * m.batch_size for m in METHODS.values()}
+    for name, n in samples.items():
+        assert preset.epochs * frames <= n < preset.epochs * frames + METHODS[name].batch_size, name
+    assert PRESETS["cpu"].seeds >= 3 and PRESETS["cpu"].eval_episodes == 20
+    for want in ("dt", "bc", "bc-10%", "iql", "cql", "td3bc", "d3rlpy-dt", "reinformer", "dt-qdt"):
+        assert want in PRESETS["cpu"].methods and want in PRESETS["cpu-best"].methods
+
+
+def test_test_seeds_that_overlap_data_or_validation_seeds_are_refused():
+    check_test_seeds([1, 2], [3, 4], [5, 6])
+    with pytest.raises(UsageError, match="dataset's episodes"):
+        check_test_seeds([1, 2], [2, 3], [5])
+    with pytest.raises(UsageError, match="validation seeds"):
+        check_test_seeds([1, 2], [3], [1])
+
+
+# ---- the command ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def latent(tmp_path_factory):
+    from ldt.vae import VAEGAN, preset_config
+
+    base = tmp_path_factory.mktemp("bench")
+    torch.manual_seed(0)
+    VAEGAN(preset_config("tiny")).save_pretrained(base / "vae")
+    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
+    return write_latent_dataset(base / "lat", [40, 30, 50, 25], dim=256, encoder=encoder)
+
+
+def _argv(latent, out):
+    return ["benchmark", "--preset", "tiny", "--dataset", str(latent), "--out", str(out), "--methods", "iql,bc-mlp",
+            "--seeds", "2", "--workers", "2"]
+
+
+def _table(out) -> list[str]:
+    return [line for line in (out / "results.md").read_text().splitlines() if line.startswith("|")]
+
+
+def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_identical_table(
+        latent, tmp_path, capsys):
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(_argv(latent, first)) == 0
+    table = _table(first)
+    assert table[0].startswith("| method | kind | seeds × episodes | return mean ± std | std of seed means | IQM")
+    rows = {line.split("|")[1].strip(): line for line in table[2:]}
+    assert {"random", "iql", "bc-mlp"} <= set(rows) and "| 2 × 2 |" in rows["iql"]
+    # the same test seeds for every row, behaviour included
+    seeds = {json.dumps(json.loads(p.read_text())["seeds"]) for p in (first / "eval").rglob("*.json")}
+    assert len(seeds) == 1
+    assert (first / "returns_box.png").stat().st_size > 1000
+    assert "Wall time:" in (first / "results.md").read_text()
+
+    # the same command, killed (the whole process group) once a cell has finished, then run again
+    proc = subprocess.Popen([sys.executable, "-m", "ldt", *_argv(latent, second)], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    deadline = time.time() + 300
+    while time.time() < deadline and not list((second / "cells").glob("*.json")):
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in (second / "cells").glob("*.json")}
+    assert finished and len(finished) < len(list((first / "cells").glob("*.json")))
+    capsys.readouterr()
+    assert main(_argv(latent, second)) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("done in an earlier run, skipped") == len(finished)
+    for name, mtime in finished.items():  # not redone: its record was not rewritten
+        assert (second / "cells" / name).stat().st_mtime_ns == mtime
+    assert _table(second) == table  # deterministic: the same command gives the same table
+
+    # the same folder with other settings is refused in one line
+    assert main([*_argv(latent, second)[:-4], "--seeds", "3", "--workers", "2"]) == 2

@@ -1,0 +1,40 @@
+"""lerobot's own trainer on ldt's raw dataset: `lerobot-train` with ACT runs on an `ldt collect` folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from ldt.cli import main
+from ldt.contracts import STATE_KEY
+from ldt.env import TELEMETRY_NAMES
+
+LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
+
+
+def test_act_trains_two_steps_on_an_ldt_collect_dataset(tmp_path):
+    data = tmp_path / "raw"
+    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "random", "--episodes", "2",
+                 "--max-steps", "16", "--seed", "4", "--out", str(data)]) == 0
+    feats = json.loads((data / "meta" / "info.json").read_text())["features"]
+    assert feats[STATE_KEY]["shape"] == [7] and feats[STATE_KEY]["names"] == TELEMETRY_NAMES
+    # a small ACT (NOTES.md: lerobot indexes batch["observation.state"], which ldt's dataset now has);
+    # no pretrained backbone (no network here), no wandb, no checkpoint
+    cmd = [str(LEROBOT_TRAIN), "--dataset.repo_id=local/raw", f"--dataset.root={data}", "--policy.type=act",
+           "--policy.device=cpu", "--policy.pretrained_backbone_weights=null", "--wandb.enable=false",
+           "--policy.push_to_hub=false", "--save_checkpoint=false", "--steps=2", "--batch_size=2",
+           "--num_workers=0", "--log_freq=1", f"--output_dir={tmp_path / 'act'}",
+           "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+           "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.use_vae=false",
+           "--policy.chunk_size=4", "--policy.n_action_steps=4"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "lerobot_home"),
+           "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-3000:]
+    losses = [float(x) for x in re.findall(r"step:\d+ .*?loss:([0-9.]+)", log)]
+    assert len(losses) == 2 and all(0.0 < x < 100.0 for x in losses), log[-3000:]

@@ -1,0 +1,159 @@
+"""d3rlpy peers (IQL, CQL, TD3+BC, d3rlpy's DT) and filtered BC: train, save, load, resume, and `ldt eval` them."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from latent_data import target_actions, write_latent_dataset
+
+from ldt.cli import main
+from ldt.contracts import folder_hash, sha256_file
+from ldt.peers import PEER_TYPES
+from ldt.windows import LatentEpisodes, top_episodes
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def pinned(tmp_path_factory):
+    """An untrained tiny VAE and a D=256 latent dataset pinned to it by hash (so `ldt eval` can encode online)."""
+    from ldt.vae import VAEGAN, preset_config
+
+    base = tmp_path_factory.mktemp("peers")
+    torch.manual_seed(0)
+    vae = VAEGAN(preset_config("tiny"))
+    vae.save_pretrained(base / "vae")
+    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
+    lat = write_latent_dataset(base / "lat", [40, 30, 50, 25], dim=vae.latent_dim, encoder=encoder)
+    return base, lat
+
+
+@pytest.mark.parametrize("model_type", PEER_TYPES)
+def test_peer_trains_saves_loads_and_is_evaluated_by_ldt_eval(pinned, tmp_path, model_type):
+    import d3rlpy
+
+    from ldt.peers.modeling_peers import PeerModel
+
+    base, lat = pinned
+    ckpt = tmp_path / model_type
+    assert main(["train", model_type, "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny",
+                 "--steps", "6", "--seed", "3"]) == 0
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert cfg["model_type"] == model_type and cfg["steps"] == 6 and cfg["seed"] == 3
+    assert cfg["dataset"]["repo_id"] and cfg["encoder"]["hash"] == folder_hash(base / "vae")
+    assert cfg["train_seeds"] == [1000, 1001, 1002, 1003]
+    assert len(cfg["state_mean"]) == len(cfg["state_std"]) == 256
+    episodes = LatentEpisodes.load(str(lat))
+    np.testing.assert_allclose(cfg["state_mean"], episodes.state_stats()[0], rtol=1e-5, atol=1e-6)
+    assert cfg["weights_sha256"] == sha256_file(ckpt / "model.d3")
+    assert folder_hash(ckpt) != folder_hash(base / "vae")  # the safetensors weights are in the checkpoint hash
+    assert "library_name: d3rlpy" in (ckpt / "README.md").read_text()
+    assert cfg["context"] == (1 if model_type != "d3rlpy-dt" else 8)
+
+    # d3rlpy alone loads the saved algorithm, and ldt's adapter acts exactly as it does
+    model = PeerModel.from_pretrained(ckpt)
+    raw = d3rlpy.load_learnable(str(ckpt / "model.d3"), device="cpu:0")
+    batch = episodes.sample(np.random.default_rng(0), 3, model.config.context, as_torch=True)
+    ours = model.act(batch).numpy()
+    assert ours.shape == (3, 3) and np.all(np.isfinite(ours))
+    assert np.all(ours[:, 0] >= -1) and np.all(ours[:, 1:] >= 0) and np.all(ours <= 1)
+    if model_type != "d3rlpy-dt":
+        np.testing.assert_allclose(ours, raw.predict(batch["states"][:, -1].numpy()), rtol=1e-5)
+
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--policy", str(ckpt), "--episodes", "2", "--max-steps", "12", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["episodes"] == 2 and res["lengths"] == [12, 12]
+    assert not set(res["seeds"]) & set(cfg["train_seeds"])
+
+
+def test_a_corrupt_or_tampered_checkpoint_is_refused(pinned, tmp_path, capsys):
+    _, lat = pinned
+    ckpt = tmp_path / "td3bc"
+    assert main(["train", "td3bc", "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny", "--steps", "3"]) == 0
+    weights = ckpt / "model.safetensors"
+    good = weights.read_bytes()
+    weights.write_bytes(good[: len(good) // 2])
+    assert main(["eval", "--policy", str(ckpt), "--episodes", "1", "--max-steps", "5"]) == 2
+    assert "corrupt weights file" in capsys.readouterr().err
+    weights.write_bytes(good)
+    # d3rlpy's own file is what --resume continues from: a changed one is refused before it is unpickled
+    (ckpt / "model.d3").write_bytes((ckpt / "model.d3").read_bytes() + b"x")
+    assert main(["train", "td3bc", "--dataset", str(lat), "--out", str(ckpt), "--resume", "--steps", "5"]) == 2
+    assert "content differs from the sha256 config.json records" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("model_type", ["iql", "td3bc"])
+def test_q_learning_peers_learn_the_behaviour_actions(tmp_path, model_type):
+    """On data whose actions are a smooth function of the latent (and rewards are noise), the actor ends far
+    below a mean predictor: IQL's advantage-weighted regression, and TD3+BC with a small alpha (BC-dominated)."""
+    from ldt.peers.modeling_peers import PeerModel
+    from ldt.peers.train_peers import train
+
+    lat = write_latent_dataset(tmp_path / "lat", [300, 200, 250, 150], dim=8)
+    ckpt = train(model_type, str(lat), tmp_path / "ck", preset="tiny", progress=False,
+                 overrides={"steps": 400, "batch_size": 128, "hidden_size": 64, "n_layer": 2, "lr": 1e-3,
+                            "log_every": 100, "save_every": 400, **({"alpha": 0.25} if model_type == "td3bc" else {})})
+    model = PeerModel.from_pretrained(ckpt)
+    rng = np.random.default_rng(5)
+    states = rng.normal(size=(512, 8)).astype(np.float32)
+    want = target_actions(states)
+    pred = model.act({"states": torch.from_numpy(states[:, None])}).numpy()
+    mse, base = float(((pred - want) ** 2).mean()), float(((want - want.mean(0)) ** 2).mean())
+    assert mse < 0.5 * base, (mse, base)
+
+
+def test_resume_continues_exactly_where_it_stopped(pinned, tmp_path):
+    from ldt.peers.modeling_peers import PeerModel
+
+    _, lat = pinned
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    common = ["--dataset", str(lat), "--preset", "tiny", "--seed", "1"]
+    assert main(["train", "iql", *common, "--out", str(straight), "--steps", "16"]) == 0
+    assert main(["train", "iql", *common, "--out", str(split), "--steps", "8"]) == 0
+    assert main(["train", "iql", "--dataset", str(lat), "--out", str(split), "--resume", "--steps", "16"]) == 0
+    a, b = PeerModel.from_pretrained(straight), PeerModel.from_pretrained(split)
+    for (name, p), (_, q) in zip(a.networks.state_dict().items(), b.networks.state_dict().items()):
+        assert torch.equal(p, q), name
+    # without --resume an existing run is refused, naming the flag
+    assert main(["train", "iql", *common, "--out", str(split), "--steps", "16"]) == 2
+
+
+def test_top_episodes_keeps_the_best_share_by_return():
+    # episode returns are each episode's first return-to-go: 10, 30, 20, 40 for episodes 0..3
+    ep = np.repeat(np.arange(4), 3)
+    rtg = np.array([10, 5, 1, 30, 20, 2, 20, 9, 1, 40, 3, 1], np.float32)
+    assert top_episodes(ep, rtg, 50).tolist() == [1, 3]
+    assert top_episodes(ep, rtg, 10).tolist() == [3]          # at least one episode
+    assert top_episodes(ep, rtg, 100).tolist() == [0, 1, 2, 3]
+    assert top_episodes(ep, rtg, 51).tolist() == [1, 2, 3]    # ceil(4 * 0.51) = 3
+    with pytest.raises(ValueError):
+        top_episodes(ep, rtg, 0)
+
+
+def test_filtered_bc_trains_on_the_top_episodes_and_is_evaluated(pinned, tmp_path):
+    _, lat = pinned
+    # hand-made returns-to-go (see latent_data): episode e starts at 50 + 100 e, so the best are the last
+    hand = write_latent_dataset(tmp_path / "hand", [20, 30, 25, 15], dim=4, hand_made=True)
+    kept = LatentEpisodes.load(str(hand), top_percent=50)
+    assert sorted(np.unique(kept.episode_index).tolist()) == [2, 3] and kept.num_frames == 40
+    assert LatentEpisodes.load(str(hand), top_percent=50).all_seeds == [1000, 1001, 1002, 1003]
+
+    ckpt = tmp_path / "bc10"
+    assert main(["train", "bc", "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny", "--steps", "4",
+                 "--top-percent", "25"]) == 0
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert cfg["dataset"]["top_percent"] == 25.0 and cfg["train_seeds"] == [1000, 1001, 1002, 1003]
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--policy", str(ckpt), "--episodes", "1", "--max-steps", "8", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["lengths"] == [8]
+    assert main(["train", "bc", "--dataset", str(lat), "--out", str(tmp_path / "bad"), "--top-percent", "0"]) == 2
