@@ -13,6 +13,7 @@ leaves `OUT` as the last merged dataset (whole episodes only) and the newer epis
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -127,7 +128,30 @@ def quiet_writers() -> None:
     datasets.disable_progress_bars()
 
 
-def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int, policy_index: int) -> None:
+@contextlib.contextmanager
+def skip_noop_image_embedding(features: dict):
+    """Within: lerobot's save_episode skips `embed_images`, where it provably changes nothing.
+
+    `embed_images` runs a per-row `datasets.map(embed_table_storage)` over every episode (~30% of an
+    episode's write, profiled: ~1.4 CPU s per 1000 frames) that only rewrites `image`-dtype columns;
+    ldt's frames are video, so with no image feature the table written is the same (tests/test_collect.py
+    checks the parquet is identical). Anything else keeps lerobot's own function.
+    """
+    from lerobot.datasets import dataset_writer
+
+    if any(f["dtype"] == "image" for f in features.values()) or not hasattr(dataset_writer, "embed_images"):
+        yield
+        return
+    real = dataset_writer.embed_images
+    dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = real
+
+
+def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int, policy_index: int,
+                          fast_write: bool = True) -> None:
     """One episode as a finalized LeRobotDataset at `root` (which must not exist)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -154,7 +178,8 @@ def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int,
             "policy_index": pol_arr,
             "task": TASK,
         })
-    ds.save_episode()
+    with skip_noop_image_embedding(COLLECT_FEATURES) if fast_write else contextlib.nullcontext():
+        ds.save_episode()
     ds.finalize()
 
 
@@ -298,7 +323,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stock-env", action="store_true", help="use gymnasium's CarRacing-v3, not ldt's fast one")
     parser.add_argument("--repo-id", default=None, help="dataset repo id written in the metadata and card")
     parser.add_argument("--publish-every", type=positive_int, default=5,
-                        help="merge finished episodes into OUT after this many (a crash loses none either way)")
+                        help="merge finished episodes into OUT once this many, and as many as OUT holds, "
+                             "are pending (a crash loses none either way)")
 
 
 def _check_args(args) -> None:
@@ -416,11 +442,11 @@ def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str
     returns: dict[int, list[float]] = defaultdict(list)
     frames = 0
     t0 = time.perf_counter()
-    since_publish = 0
+    since_publish, published = 0, n_before
     bar = tqdm(total=args.episodes, initial=n_before, desc="collect", unit="ep", dynamic_ncols=True)
 
     def on_result(res: EpisodeResult) -> None:
-        nonlocal frames, since_publish
+        nonlocal frames, since_publish, published
         returns[res.policy_index].append(res.ret)
         frames += res.frames
         since_publish += 1
@@ -428,9 +454,13 @@ def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str
         fps = frames / max(time.perf_counter() - t0, 1e-9)
         per_policy = " ".join(f"p{k}={np.mean(v):.0f}" for k, v in sorted(returns.items()))
         bar.set_postfix_str(f"{fps:.0f} frames/s | mean return {per_policy}")
-        # the first episode is published at once, so a crash never leaves OUT without a dataset
-        if since_publish >= args.publish_every or not _is_dataset(out):
+        # the first episode is published at once, so a crash never leaves OUT without a dataset; then
+        # only once the pending parts are as many as OUT holds (or --publish-every, if more): each
+        # publish copies OUT whole, so this keeps the total copying linear in the episodes (profiled:
+        # fixed intervals copied 60 episodes ~6.5 times over)
+        if not _is_dataset(out) or since_publish >= max(args.publish_every, published):
             publish(out, parts, meta, repo_id)
+            published += since_publish
             since_publish = 0
 
     if args.workers == 1:

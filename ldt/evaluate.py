@@ -376,9 +376,4 @@ def run(args) -> int:
     if args.out:
         atomic_write_text(args.out, json.dumps({**res, "ldt_kind": "eval"}, indent=2) + "\n")
         plot_returns(args.out.with_suffix(".png"), res["returns"], f"{res['policy']} ({res['episodes']} episodes)")
-    from ldt.cards import record_eval_in_checkpoint  # --policy DIR: the result goes into DIR's model card
-
-    folder = record_eval_in_checkpoint(args.policy, res)
-    if folder is not None:
-        print(f"ldt eval: result recorded in {folder / 'README.md'}")
     return 0

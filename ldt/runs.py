@@ -247,6 +247,12 @@ class Run:
             return  # something was saved after all: it is --resume's now
         shutil.rmtree(self.out, ignore_errors=True)
 
+    def create(self) -> None:
+        """Make and mark the folder of a run claimed with `create=False`, once its inputs have been read."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        if read_marker(self.out) is None:
+            write_marker(self.out, self.kind)
+
     def record_inputs(self, **inputs) -> None:
         """Store what this run reads (JSON-able), for `check_inputs` on --resume."""
         update_marker(self.out, inputs=inputs)
@@ -378,6 +384,34 @@ def read_json(path: Path, kind: type = dict, what: str = "JSON") -> dict | list:
         raise DataError(f"{path}: expected a JSON {'object' if kind is dict else kind.__name__}, "
                         f"got {type(data).__name__}")
     return data
+
+
+_SIMPLE_TYPES = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
+
+
+def check_config_types(data: dict, config_cls, path: Path) -> None:
+    """Refuse a config.json value whose type is not its dataclass field's (e.g. `"context": "abc"`), naming both.
+
+    Only fields annotated with a plain int / float / bool / str (optionally `| None`) are checked; the
+    dataclass itself checks ranges.
+    """
+    import dataclasses
+
+    for f in dataclasses.fields(config_cls):
+        if f.name not in data:
+            continue
+        annotation = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+        parts = [p.strip() for p in annotation.split("|")]
+        optional = "None" in parts
+        parts = [p for p in parts if p != "None"]
+        if len(parts) != 1 or parts[0] not in _SIMPLE_TYPES:
+            continue
+        value = data[f.name]
+        if value is None and optional:
+            continue
+        numeric_bool = parts[0] in ("int", "float") and isinstance(value, bool)
+        if numeric_bool or not isinstance(value, _SIMPLE_TYPES[parts[0]]):
+            raise DataError(f"{path}: {f.name} must be {annotation}, got {value!r}")
 
 
 def check_safetensors(path: Path) -> None:

@@ -195,10 +195,12 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                                           progress=progress, top_percent=top_percent)
     has_state = lambda d: (d / STATE_DIR / "config.json").is_file()  # noqa: E731
     # --out is owned (ldt.runs): a folder this verb did not make is refused before anything is read
-    run = runs.claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state)
+    # create=False: a bad dataset or flag found while reading leaves no folder behind (run.create() below)
+    run = runs.claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
     resume = run.resumed  # a run that died before its first save starts afresh
     if resume:
         saved = runs.read_json(state_dir / "config.json")
+        runs.check_config_types(saved, config_cls, state_dir / "config.json")
         if saved.get("model_type") != model_type:
             raise ContractError(f"{out}: holds a {saved.get('model_type')!r} run, not {model_type!r}")
         policies = saved.get("policies")
@@ -212,8 +214,6 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         if saved.get("encoder", {}).get("hash") not in (None, inputs["encoder"]["hash"]):
             raise ContractError(f"--resume {out}: the dataset's encoder hash {inputs['encoder']['hash'][:12]}… "
                                 f"differs from the run's {saved['encoder']['hash'][:12]}…")
-    else:
-        run.record_inputs(**inputs)
     rtg_column = saved.get("rtg_column", "return_to_go") if resume else (overrides or {}).get("rtg_column")
     if rtg_column and rtg_column != "return_to_go":
         from ldt.relabel import load_rtg_column
@@ -235,7 +235,9 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     if not config.encoder:
         raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
 
-    out.mkdir(parents=True, exist_ok=True)
+    run.create()
+    if not resume:
+        run.record_inputs(**inputs)
     accelerator = Accelerator(log_with="tensorboard",
                               project_config=ProjectConfiguration(project_dir=str(out), logging_dir=str(out / "logs")))
     if not resume:

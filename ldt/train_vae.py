@@ -64,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
         run_ = runs.claim(out, "train-vae", args.resume, resumable=has_state, legacy=has_state)
         args.resume = run_.resumed
         if args.resume:
-            config = VAEGANConfig(**runs.read_json(out / "config.json"))
+            saved = runs.read_json(out / "config.json")
+            runs.check_config_types(saved, VAEGANConfig, out / "config.json")
+            config = VAEGANConfig(**saved)
         else:
             overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                            "disc_start": args.disc_start, "latent_channels": args.latent_channels,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -41,35 +42,40 @@ def record(policy: str, seeds: list[int], max_steps: int | None) -> list[tuple[i
     return out
 
 
-def stock_rate(episodes: list[tuple[int, np.ndarray]], max_steps: int | None) -> float:
-    """Steps/s of gymnasium's own CarRacing-v3 replaying `episodes`, resets included."""
+def stock_rate(episodes: list[tuple[int, np.ndarray]], max_steps: int | None) -> tuple[float, float]:
+    """(steps/s, CPU seconds a step) of gymnasium's own CarRacing-v3 replaying `episodes`, resets included."""
     env = make_env(fast=False, max_episode_steps=max_steps)
-    steps, t = 0, time.perf_counter()
+    steps, t, cpu = 0, time.perf_counter(), time.process_time()
     for seed, actions in episodes:
         env.reset(seed=seed)
         for a in actions:
             env.step(a)
             steps += 1
-    rate = steps / (time.perf_counter() - t)
+    rate, cpu = steps / (time.perf_counter() - t), (time.process_time() - cpu) / steps
     env.close()
-    return rate
+    return rate, cpu
 
 
-def collect(args, out: Path) -> tuple[int, float]:
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)  # waited-for descendants: collect and its workers
+    return r.ru_utime + r.ru_stime
+
+
+def collect(args, out: Path) -> tuple[int, float, float]:
     cmd = [sys.executable, "-m", "ldt", "collect", "--policy", args.policy, "--episodes", str(args.episodes),
            "--workers", str(args.workers), "--seed", str(args.seed), "--out", str(out), *args.collect_args]
     if args.max_steps:
         cmd += ["--max-steps", str(args.max_steps)]
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, capture_output=True, text=True)
-    seconds = time.perf_counter() - t
+    seconds, cpu = time.perf_counter() - t, _children_cpu() - cpu
     if proc.returncode != 0:
         sys.exit(f"`{' '.join(cmd)}` failed:\n{proc.stderr[-2000:]}")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/bench", root=out)  # finished and readable, or this raises
     assert ds.meta.total_episodes == args.episodes
-    return int(ds.meta.total_frames), seconds
+    return int(ds.meta.total_frames), seconds, cpu
 
 
 def main() -> None:
@@ -92,21 +98,25 @@ def main() -> None:
     print(f"ldt collect --policy {args.policy} --episodes {args.episodes} --workers {args.workers}"
           f"{' --max-steps ' + str(args.max_steps) if args.max_steps else ''} {' '.join(args.collect_args)}; "
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
-    ratios = []
+    ratios, cpu_ratios = [], []
     for r in range(args.repeats):
-        before = stock_rate(episodes, args.max_steps)
+        before, cpu_before = stock_rate(episodes, args.max_steps)
         with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
-            frames, seconds = collect(args, Path(tmp) / "raw")
-        after = stock_rate(episodes, args.max_steps)
-        stock = (before + after) / 2
+            frames, seconds, cpu = collect(args, Path(tmp) / "raw")
+        after, cpu_after = stock_rate(episodes, args.max_steps)
+        stock, stock_cpu = (before + after) / 2, (cpu_before + cpu_after) / 2
         rate = frames / seconds
         ratios.append(rate / stock)
-        print(f"  repeat {r + 1}/{args.repeats}: collect {frames} frames in {seconds:.1f} s = {rate:.1f} frames/s; "
-              f"stock raw {before:.1f} / {after:.1f} steps/s; ratio {ratios[-1]:.2f}x "
-              f"(load {os.getloadavg()[0]:.1f})")
-    spread = f"min {min(ratios):.2f}x, max {max(ratios):.2f}x" if len(ratios) > 1 else "one repeat"
-    print(f"collect / stock raw: median {statistics.median(ratios):.2f}x ({spread})")
-    print(json.dumps({"ratios": ratios}))
+        # load-robust companion: what the wall ratio would be if the W workers kept W cores busy throughout
+        cpu_ratios.append(args.workers * stock_cpu / (cpu / frames))
+        print(f"  repeat {r + 1}/{args.repeats}: collect {frames} frames in {seconds:.1f} s = {rate:.1f} frames/s "
+              f"({1e3 * cpu / frames:.2f} CPU ms a frame, all processes); stock raw {before:.1f} / {after:.1f} "
+              f"steps/s ({1e3 * stock_cpu:.2f} CPU ms a step); ratio {ratios[-1]:.2f}x, by CPU time "
+              f"{cpu_ratios[-1]:.2f}x (load {os.getloadavg()[0]:.1f})")
+    for name, values in (("wall clock", ratios), (f"CPU time x {args.workers} cores", cpu_ratios)):
+        spread = f"min {min(values):.2f}x, max {max(values):.2f}x" if len(values) > 1 else "one repeat"
+        print(f"collect / stock raw ({name}): median {statistics.median(values):.2f}x ({spread})")
+    print(json.dumps({"ratios": ratios, "cpu_ratios": cpu_ratios}))
 
 
 if __name__ == "__main__":

@@ -12,11 +12,14 @@ table shows what each bought:
                 dropped, the last block computed at the state tokens only (same numbers)
   ldt-compiled  + torch.compile
 
-Steps are interleaved one at a time (hf, ldt-plain, ldt, ldt-compiled, hf, ...), so load from
-other processes on a shared machine hits all variants alike; each variant's best step (least
-disturbed) and median step are reported, as samples/s and as ratios to hf.
+Each variant runs in float32 and under bf16 autocast (`ldt.precision`, what `--precision bf16` does;
+weights and optimizer stay float32), side by side. Steps are interleaved one at a time (hf/fp32,
+hf/bf16, ldt-plain/fp32, ...), so load from other processes on a shared machine hits all variants
+alike; each variant's median step (and best, least disturbed, step) is reported as samples/s and as
+the ratio to hf at the same precision.
 
-    python scripts/bench_dt.py [--batch-size 64] [--steps 30] [--threads N] [--no-compile] [--json F]
+    python scripts/bench_dt.py [--batch-size 64] [--steps 30] [--threads N] [--precisions fp32,bf16]
+                               [--no-compile] [--json F]
 """
 
 from __future__ import annotations
@@ -71,11 +74,14 @@ def ldt_variant(args, mode: str):
     return model, loss_fn
 
 
-def timed_step(model, loss_fn, batch) -> float:
-    """Seconds for one full training step (forward, backward, clip, AdamW)."""
+def timed_step(model, loss_fn, batch, precision: str) -> float:
+    """Seconds for one full training step (forward under `precision`'s autocast, backward, clip, AdamW)."""
+    from ldt.precision import autocast
+
     opt = model._bench_opt
     t0 = time.perf_counter()
-    loss = loss_fn(batch)
+    with autocast(precision, "cpu"):
+        loss = loss_fn(batch)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
@@ -90,13 +96,17 @@ def main(argv=None) -> dict:
     p.add_argument("--state-dim", type=int, default=256)
     p.add_argument("--hidden", type=int, default=128)
     p.add_argument("--layers", type=int, default=3)
-    p.add_argument("--steps", type=int, default=30, help="timed training steps per variant")
+    p.add_argument("--steps", type=int, default=30, help="timed training steps per variant and precision")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--precisions", default="fp32,bf16", help="comma-separated: fp32, bf16 (autocast)")
     p.add_argument("--no-compile", action="store_true")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
+    from ldt.precision import resolve_precision
+
     if args.threads:
         torch.set_num_threads(args.threads)
+    precisions = [x for x in args.precisions.split(",") if x]
     torch.manual_seed(0)
     batch = make_batch(args.batch_size, args.context, args.state_dim)
     variants = {"hf": hf_variant(args), "ldt-plain": ldt_variant(args, "plain"), "ldt": ldt_variant(args, "pruned")}
@@ -108,33 +118,49 @@ def main(argv=None) -> dict:
         model._bench_opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
         params[name] = sum(p.numel() for p in model.parameters())
         t0 = time.perf_counter()
-        for _ in range(3):  # warm-up (and compilation for the compiled variant)
-            timed_step(model, loss_fn, batch)
+        for prec in precisions:
+            for _ in range(3):  # warm-up (and compilation for the compiled variant)
+                timed_step(model, loss_fn, batch, prec)
         print(f"{name}: {params[name]:,} parameters, warm-up {time.perf_counter() - t0:.1f} s", flush=True)
-    times = {name: [] for name in variants}
+    runs = [(name, prec) for name in variants for prec in precisions]
+    times = {run: [] for run in runs}
     for i in range(args.steps):
-        for name, (model, loss_fn) in variants.items():
-            times[name].append(timed_step(model, loss_fn, batch))
+        for name, prec in runs:  # interleaved: load from other processes hits every variant alike
+            model, loss_fn = variants[name]
+            times[(name, prec)].append(timed_step(model, loss_fn, batch, prec))
         if (i + 1) % 10 == 0:
-            print(f"step {i + 1}/{args.steps}: " + ", ".join(f"{n} {args.batch_size / v[-1]:.0f}"
-                                                          for n, v in times.items()), flush=True)
+            print(f"step {i + 1}/{args.steps}: " + ", ".join(f"{n}/{q} {args.batch_size / v[-1]:.0f}"
+                                                          for (n, q), v in times.items()), flush=True)
     b = args.batch_size
-    best = {n: b / min(v) for n, v in times.items()}
-    med = {n: b / statistics.median(v) for n, v in times.items()}
+    best = {run: b / min(v) for run, v in times.items()}
+    med = {run: b / statistics.median(v) for run, v in times.items()}
     print(f"\nDT training step, batch {b}, K={args.context}, D={args.state_dim}, hidden {args.hidden}, "
-          f"{args.layers} layers, {torch.get_num_threads()} thread(s), {args.steps} interleaved steps per variant")
-    print(f"{'variant':<14}{'params':>10}{'best samples/s':>16}{'vs hf':>8}{'vs previous':>13}"
-          f"{'median samples/s':>18}{'vs hf':>8}")
-    prev = None
+          f"{args.layers} layers, {torch.get_num_threads()} thread(s), {args.steps} interleaved steps per variant "
+          f"and precision; median samples/s (best step in brackets); ldt's default precision here "
+          f"(--precision auto) = {resolve_precision('auto', 'cpu')}")
+    head = "| variant | params | " + " | ".join(f"{q} samples/s | {q} × hf" for q in precisions)
+    if "fp32" in precisions and "bf16" in precisions:
+        head += " | bf16 / fp32"
+    print(head + " |")
+    print("|" + "---|" * head.count("|"))
     for n in variants:
-        step = f"{best[n] / best[prev]:.2f}x" if prev else ""
-        print(f"{n:<14}{params[n]:>10,}{best[n]:>16.0f}{best[n] / best['hf']:>7.2f}x{step:>13}"
-              f"{med[n]:>18.0f}{med[n] / med['hf']:>7.2f}x")
-        prev = n
+        row = f"| {n} | {params[n]:,} | "
+        row += " | ".join(f"{med[(n, q)]:.0f} ({best[(n, q)]:.0f}) | {med[(n, q)] / med[('hf', q)]:.2f}×"
+                          for q in precisions)
+        if "fp32" in precisions and "bf16" in precisions:
+            row += f" | {med[(n, 'bf16')] / med[(n, 'fp32')]:.2f}×"
+        print(row + " |")
+    auto = resolve_precision("auto", "cpu")
+    if "fp32" in precisions and auto in precisions:
+        print(f"ldt's default ({auto}) vs hf's default (fp32): {med[('ldt', auto)] / med[('hf', 'fp32')]:.2f}× "
+              f"(median), {best[('ldt', auto)] / best[('hf', 'fp32')]:.2f}× (best)")
+    key = lambda run: f"{run[0]}/{run[1]}"  # noqa: E731
     result = {"config": vars(args), "threads": torch.get_num_threads(), "params": params,
-              "best_samples_per_s": best, "median_samples_per_s": med, "step_seconds": times,
-              "best_speedup_vs_hf": {n: best[n] / best["hf"] for n in best},
-              "median_speedup_vs_hf": {n: med[n] / med["hf"] for n in med}}
+              "best_samples_per_s": {key(r): v for r, v in best.items()},
+              "median_samples_per_s": {key(r): v for r, v in med.items()},
+              "step_seconds": {key(r): v for r, v in times.items()},
+              "median_speedup_vs_hf_same_precision": {key(r): med[r] / med[("hf", r[1])] for r in med},
+              "best_speedup_vs_hf_same_precision": {key(r): best[r] / best[("hf", r[1])] for r in best}}
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

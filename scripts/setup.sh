@@ -39,11 +39,15 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c 'import sys; assert sys.ve
   rm -rf .venv
   "$PY" -m venv .venv
 fi
-# the lock holds every package at an exact version (torch 2.11 from PyPI: lerobot 0.6.1 needs < 2.12)
-if ! cmp -s requirements.lock .venv/.ldt-lock 2>/dev/null; then
+# the lock holds every package at an exact version (torch 2.11 from PyPI: lerobot 0.6.1 needs < 2.12);
+# requirements-nodeps.lock (d3rlpy, whose gymnasium==1.0.0 pin is for online helpers ldt does not use)
+# goes in a second step without its dependencies, which are all pinned in requirements.lock
+LOCKS=(requirements.lock requirements-nodeps.lock)
+if ! cat "${LOCKS[@]}" | cmp -s - .venv/.ldt-lock 2>/dev/null; then
   .venv/bin/pip install -q --upgrade pip
   .venv/bin/pip install -q -r requirements.lock
-  cp requirements.lock .venv/.ldt-lock
+  .venv/bin/pip install -q --no-deps -r requirements-nodeps.lock
+  cat "${LOCKS[@]}" > .venv/.ldt-lock
 fi
 .venv/bin/pip install -q --no-deps -e . 2>/dev/null || .venv/bin/pip install --no-deps -e .
 echo "setup: ready (.venv/bin/ldt)" >&2

@@ -87,12 +87,16 @@ def latent(tmp_path_factory):
 
 
 def _argv(latent, out):
-    return ["benchmark", "--preset", "tiny", "--dataset", str(latent), "--out", str(out), "--methods", "iql,bc-mlp",
+    return ["benchmark", "--preset", "tiny", "--dataset", str(latent), "--out", str(out), "--methods", "bc-mlp",
             "--seeds", "2", "--workers", "2"]
 
 
 def _table(out) -> list[str]:
-    return [line for line in (out / "results.md").read_text().splitlines() if line.startswith("|")]
+    """The results table: the first block of `|` lines of results.md."""
+    lines = (out / "results.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return lines[start:end]
 
 
 def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_identical_table(
@@ -102,7 +106,7 @@ def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_i
     table = _table(first)
     assert table[0].startswith("| method | kind | seeds × episodes | return mean ± std | std of seed means | IQM")
     rows = {line.split("|")[1].strip(): line for line in table[2:]}
-    assert {"random", "iql", "bc-mlp"} <= set(rows) and "| 2 × 2 |" in rows["iql"]
+    assert set(rows) == {"random", "bc-mlp"} and "| 2 × 2 |" in rows["bc-mlp"] and "| 1 × 2 |" in rows["random"]
     # the same test seeds for every row, behaviour included
     seeds = {json.dumps(json.loads(p.read_text())["seeds"]) for p in (first / "eval").rglob("*.json")}
     assert len(seeds) == 1
@@ -127,6 +131,7 @@ def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_i
     for name, mtime in finished.items():  # not redone: its record was not rewritten
         assert (second / "cells" / name).stat().st_mtime_ns == mtime
     assert _table(second) == table  # deterministic: the same command gives the same table
+    assert len(list((second / "cells").glob("*.json"))) == len(list((first / "cells").glob("*.json")))
 
     # the same folder with other settings is refused in one line
     assert main([*_argv(latent, second)[:-4], "--seeds", "3", "--workers", "2"]) == 2

@@ -118,6 +118,25 @@ def test_state_is_the_stock_envs_car_telemetry_at_each_frame(mixed):
     assert np.abs(state[:, 5]).max() > 0.01 and np.abs(state[:, 1:5]).max() > 10.0
 
 
+def test_skipping_lerobots_noop_image_embedding_writes_the_same_parquet(tmp_path):
+    import pyarrow.parquet as pq
+
+    from ldt.collect import run_episode, write_episode_dataset
+    from ldt.env import make_env
+    from ldt.policies import make_policy
+
+    episode = run_episode(make_env(max_episode_steps=12), make_policy("pursuit:skill=0.5"), 3)
+    for fast in (False, True):
+        write_episode_dataset(tmp_path / str(fast), episode, 3, 1, fast_write=fast)
+    tables = [pq.read_table(next((tmp_path / str(f) / "data").glob("*/*.parquet"))) for f in (False, True)]
+    assert tables[0].num_rows == 12 and tables[0].equals(tables[1])
+    # the schema's features are the same; only the `datasets` fingerprint of the skipped map differs
+    hf = [json.loads(t.schema.metadata[b"huggingface"]) for t in tables]
+    assert hf[0].pop("fingerprint") and "fingerprint" not in hf[1] and hf[0] == hf[1]
+    for name in ("meta/info.json", "meta/stats.json"):
+        assert (tmp_path / "False" / name).read_text() == (tmp_path / "True" / name).read_text()
+
+
 def test_frames_match_the_env_within_measured_psnr(mixed):
     ds = load(mixed)
     cols = columns(ds)
@@ -213,5 +232,5 @@ def test_refusals_touch_nothing(mixed, tmp_path, capsys):
     ds.finalize()
     before = _snapshot(other)
     assert main(["collect", "--policy", "random", "--episodes", "2", "--out", str(other), "--resume"]) == 2
-    assert "written with other features" in capsys.readouterr().err
+    assert "was not made by ldt" in capsys.readouterr().err  # refused by ownership (ldt.runs), before its features
     assert _snapshot(other) == before

@@ -71,7 +71,10 @@ def test_merge_remaps_policy_index_into_one_table(runs, tmp_path):
     pol = ds.meta.stats["policy_index"]
     assert float(pol["min"][0]) == 0 and float(pol["max"][0]) == 2
     assert tuple(ds[99]["observation.image"].shape) == (3, 96, 96)
-    assert list(ds.meta.episodes["stats/policy_index/max"]) == [[0.0], [1.0], [0.0], [1.0], [2.0]]
+    import pyarrow.parquet as pq
+
+    eps = pq.read_table(next((out / "meta" / "episodes").glob("*/*.parquet"))).to_pydict()
+    assert eps["stats/policy_index/max"] == [[0.0], [1.0], [0.0], [1.0], [2.0]] == eps["stats/policy_index/min"]
     card = (out / "README.md").read_text()
     assert "| 1 | `pursuit:skill=1` | 2 | 40 |" in card and "| 2 | `pursuit:skill=0.3` | 1 | 20 |" in card
 

@@ -13,7 +13,7 @@ from safetensors.torch import load_file
 from ldt.bc import BCMLP, BCConfig, BCTransformer
 from ldt.cli import main
 from ldt.contracts import ContractError, folder_hash
-from ldt.dt import DecisionTransformer, DTConfig
+from ldt.dt import DecisionTransformer, DTConfig, Reinformer, ReinformerConfig
 from ldt.policies.latent_policy import load_latent_model
 from ldt.train_offline import train
 from ldt.windows import LatentEpisodes
@@ -93,7 +93,8 @@ def test_checkpoint_records_the_contract(dataset, tmp_path):
     lambda: BCTransformer(BCConfig(state_dim=16, hidden_size=32, context=6)),
     lambda: BCTransformer(BCConfig(state_dim=16, hidden_size=32, context=6, tokens="state")),
     lambda: BCMLP(BCConfig(model_type="bc-mlp", state_dim=16, hidden_size=32, context=6, stack=3)),
-], ids=["dt", "dt-discrete", "bc", "bc-states", "bc-mlp"])
+    lambda: Reinformer(ReinformerConfig(state_dim=16, hidden_size=32, context=6, eval_contexts=[6, 3])),
+], ids=["dt", "dt-discrete", "bc", "bc-states", "bc-mlp", "reinformer"])
 def test_from_pretrained_round_trip_gives_identical_outputs(tmp_path, make, dataset):
     torch.manual_seed(0)
     model = make()

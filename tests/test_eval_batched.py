@@ -170,3 +170,13 @@ def test_latents_stay_float32_under_bf16(tiny_dt):
     fp32 = make_policy(str(dt), precision="fp32").encode(frames)
     # bf16 compute, float32 storage: close to the float32 latents, not equal to them
     assert np.abs(z - fp32).max() < 0.05 * (np.abs(fp32).max() + 1e-6) and not np.array_equal(z, fp32)
+
+
+def test_jobs_are_split_evenly_over_the_workers():
+    from ldt.evaluate import _chunks
+
+    jobs = list(range(50))
+    chunks = _chunks(jobs, workers=2, per_worker=16)
+    assert [len(c) for c in chunks] == [13, 13, 13, 11] and sum(chunks, []) == jobs
+    assert [len(c) for c in _chunks(list(range(20)), 2, 16)] == [10, 10]
+    assert [len(c) for c in _chunks(list(range(3)), 2, 1)] == [1, 1, 1]  # one env per worker: one job a task

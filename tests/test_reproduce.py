@@ -77,3 +77,27 @@ def test_rerun_skips_finished_stages(tiny, capsys):
     printed = capsys.readouterr().out
     for stage in ("collect", "train-vae", "encode", "train-dt", "train-bc"):
         assert f"[reproduce] {stage}: done in an earlier run, skipped" in printed
+
+
+def test_every_preset_is_bounded_by_steps_not_minutes():
+    """The same command gives the same data: no stage stops on a clock (issue 10: PPO stopped after 8 minutes)."""
+    for name, preset in PRESETS.items():
+        assert "--time-limit-min" not in preset.policy_args, name
+        if preset.train_policies and name != "paper":  # paper: the preset's own 4e6 timesteps
+            assert "--timesteps" in preset.policy_args, name
+    # the second mixture holds the best scripted driver beside the weaker ones
+    best = PRESETS["cpu-best"].behaviour
+    assert "pursuit:skill=1" in best and set(PRESETS["cpu"].behaviour) < set(best)
+
+
+def test_data_only_stops_after_the_latent_dataset(tiny, tmp_path):
+    # on the finished tiny run every data stage is done: --data-only returns without training or evaluating
+    import shutil
+
+    copy = tmp_path / "tiny"
+    shutil.copytree(tiny, copy, symlinks=True)
+    shutil.rmtree(copy / "eval")
+    (copy / "results.md").unlink()
+    assert main(["reproduce", "--preset", "tiny", "--out", str(copy), "--data-only"]) == 0
+    assert (copy / "latent" / "meta" / "info.json").exists()
+    assert not (copy / "eval").exists() and not (copy / "results.md").exists()

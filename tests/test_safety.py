@@ -223,7 +223,7 @@ def test_6_non_finite_data_is_refused_naming_column_episode_and_frame(latent, tm
     rc, err = cli(capsys, "train", "dt", "--dataset", bad, "--out", out, *DT_TINY, "--steps", "5")
     assert rc == 2 and f"column {column!r}" in err and "episode 1 frame 3" in err, err
     assert tree_hash(bad) == before
-    assert not (out / "model.safetensors").exists()
+    assert not out.exists()  # refused while reading: no folder was made
     # not stuck: the same --out takes a good run
     assert cli(capsys, "train", "dt", "--dataset", latent, "--out", out, *DT_TINY, "--steps", "5")[0] == 0
 
@@ -372,6 +372,20 @@ def test_a_dataset_with_no_episodes_is_one_line(vae, tmp_path, capsys):
     assert tree_hash(empty) == before and not (tmp_path / "lat").exists() and not (tmp_path / "v").exists()
 
 
+def test_a_wrong_type_in_a_config_is_one_line_naming_file_and_field(ckpt, vae, latent, raw, tmp_path, capsys):
+    dt = copy_tree(ckpt, tmp_path / "dt")
+    edit_json(dt / "config.json", lambda c: {**c, "context": "abc"})
+    rc, err = cli(capsys, "eval", "--policy", dt, "--episodes", "1", "--max-steps", "5")
+    assert rc == 2 and f"{dt / 'config.json'}: context must be int, got 'abc'" in err, err
+    edit_json(dt / "training_state" / "config.json", lambda c: {**c, "batch_size": 1.5})
+    rc, err = cli(capsys, "train", "dt", "--dataset", latent, "--out", dt, "--resume", "--steps", "30")
+    assert rc == 2 and f"{dt / 'training_state' / 'config.json'}: batch_size must be int, got 1.5" in err, err
+    v = copy_tree(vae, tmp_path / "vae")
+    edit_json(v / "config.json", lambda c: {**c, "steps": "many"})
+    rc, err = cli(capsys, "train-vae", "--dataset", raw, "--out", v, "--resume")
+    assert rc == 2 and f"{v / 'config.json'}: steps must be int, got 'many'" in err, err
+
+
 def test_eval_of_a_missing_folder_says_so(tmp_path, capsys):
     rc, err = cli(capsys, "eval", "--policy", "./nodir/ckpt", "--episodes", "1")
     assert rc == 2 and "./nodir/ckpt: no such folder" in err, err
@@ -411,6 +425,25 @@ def test_train_vae_killed_before_its_first_save_restarts_on_rerun_or_resume(raw,
 
 
 # ---------------------------------------------------------------- kill -9 in the middle of a save
+
+
+def test_a_save_cut_between_its_two_renames_is_put_back_by_the_next_claim(tmp_path):
+    from ldt import runs
+
+    out = tmp_path / "run"
+    has_state = lambda d: (d / "training_state" / "config.json").is_file()  # noqa: E731
+    runs.claim(out, "train dt", resume=False, resumable=has_state)
+    (out / "training_state").mkdir()
+    (out / "training_state" / "config.json").write_text('{"step": 100}')
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    # the kill came after `training_state` was moved aside and before the new copy was renamed in
+    os.replace(out / "training_state", out / f".training_state.old-{dead.pid}-1")
+    (out / ".training_state.tmp-staging").mkdir()
+    (out / ".training_state.tmp-staging" / "config.json").write_text('{"step": 2')
+    run = runs.claim(out, "train dt", resume=True, resumable=has_state)
+    assert run.resumed and (out / "training_state" / "config.json").read_text() == '{"step": 100}'
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "training_state"]
 
 
 def _run_until_save_hangs(argv: list, n: int, signal_file: Path) -> None:

@@ -24,7 +24,7 @@ def load_latent_model(path_or_id: str):
     config_path = Path(resolved.root) / "config.json"
     if not config_path.exists():
         raise ContractError(f"{path_or_id}: no config.json; not an ldt checkpoint")
-    from ldt.runs import check_safetensors, read_json
+    from ldt.runs import check_config_types, check_safetensors, read_json
 
     config = read_json(config_path)  # a corrupt or hand-edited file: one line naming it
     target = config.get("target_return")
@@ -34,7 +34,8 @@ def load_latent_model(path_or_id: str):
     if model_type not in MODEL_TYPES:
         raise ContractError(f"{path_or_id}: config.json model_type {model_type!r} is not one of "
                             f"{tuple(MODEL_TYPES)}")
-    model_cls, _, _ = model_entry(model_type)
+    model_cls, config_cls, _ = model_entry(model_type)
+    check_config_types(config, config_cls, config_path)  # `"context": "abc"`: one line, not a TypeError
     # strict: a checkpoint missing a weight (e.g. the state statistics) must not load silently;
     # the mixin prints "Loading weights from local directory" on every load, which evaluation
     # workers would repeat per episode

@@ -29,9 +29,15 @@ class SB3Policy(BehaviourPolicy):
     """
 
     stochastic = True
+    # SB3 samples from torch's process-global RNG (seeded per episode in `reset`): ldt.evaluate runs such a
+    # policy's episodes one at a time, since side-by-side episodes would steal each other's draws
+    uses_global_rng = True
 
-    def __init__(self, scheme: str, model, config: dict, repo_id: str, checkpoint_hash: str):
+    def __init__(self, scheme: str, model, config: dict, repo_id: str, checkpoint_hash: str,
+                 record: dict | None = None):
         self.spec = f"{scheme}:{repo_id}"
+        # provenance of the checkpoint ({repo_id, revision, hash}, `local` for a folder): what ldt push checks
+        self.record = record or {"repo_id": repo_id, "hash": checkpoint_hash}
         self.scheme, self.model, self.config = scheme, model, config
         self.repo_id, self.checkpoint_hash = repo_id, checkpoint_hash
         self.transform = ObsTransform.from_dict(config["transform"])
@@ -75,12 +81,12 @@ class SB3Policy(BehaviourPolicy):
             model = Algo.load(str(zip_path), device=device)
         except Exception as err:  # zipfile.BadZipFile, EOFError, pickle/torch errors: all mean a bad file
             raise SB3CheckpointError(f"{zip_path}: corrupt SB3 checkpoint ({type(err).__name__}: {err})") from None
-        return cls(scheme, model, config, resolved.repo_id, folder_hash(root))
+        content_hash = folder_hash(root)
+        return cls(scheme, model, config, resolved.repo_id, content_hash, record=resolved.record(content_hash))
 
     def describe(self) -> dict:
         return {"spec": self.spec, "type": type(self).__name__, "algo": self.scheme,
-                "sb3_class": SB3_CLASSES[self.scheme], "checkpoint": {"repo_id": self.repo_id,
-                                                                      "hash": self.checkpoint_hash},
+                "sb3_class": SB3_CLASSES[self.scheme], "checkpoint": dict(self.record),
                 "preset": self.config.get("preset"), "num_timesteps": self.config.get("num_timesteps"),
                 "transform": self.transform.to_dict(), "frame_stack": self.frame_stack,
                 "action_repeat": self.action_repeat, "stochastic": True}
