@@ -32,7 +32,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ldt.argtypes import positive_int
+from ldt.argtypes import positive_float, positive_int
 from ldt.errors import DataError, UsageError
 from ldt.runs import atomic_write_text
 
@@ -86,13 +86,15 @@ class BenchPreset:
     relabel_flags: tuple[str, ...] = ()
 
 
+CPU_METHODS = [m for m in METHODS if m != "d3rlpy-dt"]
 PRESETS: dict[str, BenchPreset] = {
     "tiny": BenchPreset(data_preset="tiny", seeds=2, epochs=0.5, train_preset="tiny", eval_episodes=2,
                         eval_max_steps=40, curve_fractions=(0.5, 1.0), curve_episodes=1,
                         relabel_flags=("--value-steps", "20")),
-    # sized for <= 3 h wall on 2 cores (see the README's estimate from measured per-step costs)
-    "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0),
-    "cpu-best": BenchPreset(data_preset="cpu-best", seeds=3, epochs=2.0),
+    # sized for <= 3 h wall on 2 cores (estimate from measured per-step costs: ldt.benchmark's README
+    # section); d3rlpy's DT (1.24x ldt's DT per step) is left out of the default rows to fit, `--methods` adds it
+    "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0, methods=CPU_METHODS),
+    "cpu-best": BenchPreset(data_preset="cpu-best", seeds=3, epochs=2.0, methods=CPU_METHODS),
 }
 
 
@@ -273,8 +275,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", type=Path, default=None, metavar="LATENT_DIR",
                         help="use this latent dataset instead of making the preset's data (no `data` cell)")
     parser.add_argument("--methods", default=None, metavar="M1,M2,...",
-                        help=f"rows to run (default: the preset's): {', '.join(METHODS)}")
+                        help=f"rows to run (default: the preset's): {', '.join(METHODS).replace('%', '%%')}")
     parser.add_argument("--seeds", type=positive_int, default=None, help="training seeds per method (default 3)")
+    parser.add_argument("--epochs", type=positive_float, default=None,
+                        help="passes over the data's frames for every method (the preset's sample budget)")
     parser.add_argument("--workers", type=positive_int, default=None,
                         help="cells in parallel (default: every core, os.cpu_count())")
     parser.add_argument("--test-seed", type=positive_int, default=TEST_SEED, help="draws the test seeds")
@@ -289,6 +293,8 @@ def run(args) -> int:
     preset = PRESETS[args.preset]
     if args.seeds:
         preset = replace(preset, seeds=args.seeds)
+    if args.epochs:
+        preset = replace(preset, epochs=args.epochs)
     names = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(preset.methods)
     unknown = [m for m in names if m not in METHODS]
     if unknown:
@@ -299,7 +305,8 @@ def run(args) -> int:
     claim(out, MARKER_KIND, resume=(out / "benchmark.json").is_file(),
           resumable=lambda d: (d / "benchmark.json").is_file())
     state_path = out / "benchmark.json"
-    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "test_seed": args.test_seed,
+    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
+                "test_seed": args.test_seed,
                 "dataset": str(args.dataset.resolve()) if args.dataset else None}
     state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
     if state["settings"] != settings:

@@ -208,10 +208,14 @@ def fill_model_card_data(data, config: dict, name: str, eval_result: dict | None
         data.datasets = [d for d in data.datasets if hub_id({"repo_id": d})]  # drop local paths
     if eval_result is not None and "mean" in eval_result:
         data.model_name = data.get("model_name") or name.split("/")[-1]
+        # how it was measured travels with the number: episodes, and a step cap when episodes were cut short
+        episodes = eval_result.get("episodes", len(eval_result.get("returns") or []))
+        cap = eval_result.get("max_steps")
         data.eval_results = [EvalResult(
             task_type="reinforcement-learning", task_name="reinforcement-learning",
-            dataset_type=ENV_ID, dataset_name=ENV_ID, metric_type="mean_reward", metric_name="mean_reward",
-            metric_value=f"{eval_result['mean']:.2f} +/- {eval_result.get('std', 0.0):.2f}")]
+            dataset_type=ENV_ID, dataset_name=ENV_ID, dataset_config=f"max_steps={cap}" if cap else None,
+            metric_type="mean_reward", metric_name=f"mean_reward over {episodes} episodes" if episodes
+            else "mean_reward", metric_value=f"{eval_result['mean']:.2f} +/- {eval_result.get('std', 0.0):.2f}")]
     return data
 
 
@@ -273,7 +277,13 @@ def record_eval_in_checkpoint(spec: str, result: dict) -> Path | None:
     folder = Path(rest if sep and scheme in ("ppo", "ppo-lstm") else spec)
     if not (folder / "config.json").is_file():
         return None
-    record_eval(folder, result)
+    try:
+        record_eval(folder, result)
+    except OSError as err:  # a read-only folder: the evaluation itself is done and printed
+        import logging
+
+        logging.getLogger("ldt").warning("could not record the evaluation in %s/README.md: %s", folder, err)
+        return None
     return folder
 
 

@@ -39,7 +39,6 @@ from ldt.contracts import (
     base_meta,
     check_features,
     check_ldt_dataset,
-    read_columns,
     return_to_go,
     write_ldt_meta,
 )
@@ -158,10 +157,12 @@ def write_episode_dataset(root: Path, episode: dict[str, np.ndarray], seed: int,
     quiet_writers()
     ds = LeRobotDataset.create(
         repo_id=f"ldt/{root.name}", fps=FPS, features=COLLECT_FEATURES, root=root, robot_type=ROBOT_TYPE,
-        use_videos=True, rgb_encoder=video_encoder(), streaming_encoding=True, encoder_threads=1,
-        # the episode is already in memory: a queue that holds all of it never drops a frame
-        # (lerobot's streaming encoder drops frames when its queue is full)
-        encoder_queue_maxsize=len(episode["action"]) + 1,
+        use_videos=True, rgb_encoder=video_encoder(),
+        # lerobot's batch path (frames to PNG, encoded at save_episode) over its streaming encoder: the
+        # streaming one updates quantile stats with every frame's pixels (profiled: ~1.4 CPU s per 1000
+        # frames, more than encoding them), the batch one from a sample; the video is the same codec,
+        # and the W worker processes, not threads, are what keep the cores busy
+        streaming_encoding=False, image_writer_processes=0, image_writer_threads=0,
     )
     seed_arr = np.array([seed], dtype=np.int64)
     pol_arr = np.array([policy_index], dtype=np.int64)

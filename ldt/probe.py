@@ -13,7 +13,9 @@ The probed quantities, per frame t (the car's state when frame t was rendered, b
 Replay resets the env with each episode's `seed` and steps its stored actions (CarRacing is
 deterministic; every replayed reward is checked against `next.reward`). A ridge regression per
 quantity is fit on the training episodes (penalty chosen by cross-validation over whole training
-episodes) and scored by R² on the held-out episodes, so a probe cannot pass by memorising an episode.
+episodes) and scored by R² on the held-out episodes, so a probe cannot pass by memorising an episode. A second column refits and scores the probes
+on the frames where the road is in view (after the opening zoom, the car within the road's half-width):
+off the road the pose relative to the track is often not in the frame at all.
 """
 
 from __future__ import annotations
@@ -98,6 +100,13 @@ def track_pose(env) -> tuple[float, float]:
     fx, fy = hull.GetWorldVector((0.0, 1.0))                              # the hull's forward axis
     heading = math.atan2(u[0] * fy - u[1] * fx, u[0] * fx + u[1] * fy)
     return lateral, heading
+
+
+def on_road_mask(lateral_offset: np.ndarray, frame_index: np.ndarray) -> np.ndarray:
+    """Frames after CarRacing's opening zoom (its first second) with the car within the road's half-width."""
+    from gymnasium.envs.box2d.car_racing import FPS, TRACK_WIDTH
+
+    return (np.abs(lateral_offset) <= TRACK_WIDTH) & (np.asarray(frame_index) >= FPS)
 
 
 def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarray, starts: np.ndarray,
@@ -213,7 +222,7 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
     check_latent_features(features, f"dataset {src.repo_id}")
     meta = read_ldt_meta(src.root)
     has_state = STATE_KEY in features
-    cols = _read(src.root, [LATENT_KEY, "action", "next.reward", "seed", "episode_index",
+    cols = _read(src.root, [LATENT_KEY, "action", "next.reward", "seed", "episode_index", "frame_index",
                             *([STATE_KEY] if has_state else [])])
     ep = cols["episode_index"].astype(np.int64)
     change = np.flatnonzero(np.diff(ep)) + 1
@@ -241,13 +250,20 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
             source[q] = STATE_KEY
     train_pos, hold_pos = split_episodes(len(episodes), holdout_fraction, seed)
     holdout = [episodes[i] for i in hold_pos]
-    probes = fit_probes(cols[LATENT_KEY].astype(np.float64), targets, ep, holdout)
+    z = cols[LATENT_KEY].astype(np.float64)
+    probes = fit_probes(z, targets, ep, holdout)
+    # Off the road (or during the opening zoom) the track may be out of view: the pose is then not in the
+    # frame at all. The same probes refit on the frames where it is show what the latent keeps of it.
+    on_road = on_road_mask(targets["lateral_offset"], cols["frame_index"])
+    on = fit_probes(z[on_road], {q: y[on_road] for q, y in targets.items()}, ep[on_road], holdout) \
+        if np.isin(ep[on_road], holdout).any() and not np.isin(ep[on_road], holdout).all() else {}
     for q in probes:
         probes[q]["source"] = source[q]
+        probes[q]["r2_holdout_on_road"] = on[q]["r2_holdout"] if q in on else None
     return {"dataset": {"repo_id": src.repo_id, "revision": src.revision}, "encoder": meta.get("encoder", {}),
             "latent_dim": int(cols[LATENT_KEY].shape[1]), "frames": int(len(ep)), "episodes": len(episodes),
             "holdout_episodes": holdout, "holdout_fraction": holdout_fraction, "seed": seed,
-            "probes": probes, "replay_vs_state_max_abs": replay_gap if has_state else None,
+            "on_road_frames": int(on_road.sum()), "probes": probes, "replay_vs_state_max_abs": replay_gap if has_state else None,
             "_root": str(src.root)}
 
 
@@ -255,10 +271,14 @@ def probe_table(result: dict) -> str:
     """Markdown: one row per quantity with its holdout and training R²."""
     rows = [f"Linear probes on `{result['dataset']['repo_id']}` (D = {result['latent_dim']}): ridge fit on "
             f"{result['episodes'] - len(result['holdout_episodes'])} training episodes, R² on "
-            f"{len(result['holdout_episodes'])} held-out episodes ({result['frames']} frames in all).",
-            "", "| quantity | R² holdout | R² train | std of target | source |", "|---|---|---|---|---|"]
+            f"{len(result['holdout_episodes'])} held-out episodes ({result['frames']} frames in all; on road: "
+            f"{result['on_road_frames']}, the frames after the opening zoom with the car within the track's width).",
+            "", "| quantity | R² holdout | R² holdout, on road | R² train | std of target | source |",
+            "|---|---|---|---|---|---|"]
     for q, p in result["probes"].items():
-        rows.append(f"| {q} | {p['r2_holdout']:.3f} | {p['r2_train']:.3f} | {p['target_std']:.3g} | {p['source']} |")
+        on = p.get("r2_holdout_on_road")
+        rows.append(f"| {q} | {p['r2_holdout']:.3f} | {'–' if on is None else f'{on:.3f}'} | {p['r2_train']:.3f} | "
+                    f"{p['target_std']:.3g} | {p['source']} |")
     return "\n".join(rows)
 
 

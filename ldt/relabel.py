@@ -255,7 +255,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     if progress:
         print(f"ldt relabel: {summary['episodes']} episodes, column {column!r}: episode return "
               f"{summary['mean_return']:.1f} -> {summary['mean_relabelled_return']:.1f} on average, "
-              f"{100 * summary['raised_frames']:.0f}% of frames raised; {out} ({summary['seconds']:.1f} s)")
+              f"{100 * summary['raised_frames']:.1f}% of frames raised; {out} ({summary['seconds']:.1f} s)")
     return summary
 
 
@@ -285,10 +285,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="tau of the value's expectile loss (default %(default)s)")
     parser.add_argument("--value-steps", type=int, default=ValueConfig.steps, help="value fit steps")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads for the value fit (1 is faster on a busy machine)")
     parser.add_argument("--repo-id", default=None, help="the new dataset's repo id (default local/<out name>)")
 
 
 def run(args) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
     value = ValueConfig(expectile=args.expectile, steps=args.value_steps, seed=args.seed)
     relabel_dataset(args.dataset, args.out, column=args.column, value=value, repo_id=args.repo_id)
     return 0

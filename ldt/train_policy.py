@@ -10,7 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ldt.errors import UsageError
-from ldt.ppo import (ALGOS, CKPT_DIR, CURVE_PNG, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,  # noqa: F401
+from ldt.ppo import (ALGOS, CKPT_DIR, CURVE_PNG, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                      ActionRepeat, TrainPolicyConfig, activation, algo_class, build_model, evaluate,
                      latest_checkpoint, make_training_env, plot_learning_curve, read_config, read_episodes, train,
                      write_card, write_config)
@@ -65,3 +65,9 @@ def run(args) -> int:
         msg += f"; eval over {ev['episodes']} seeds: {ev['mean']:.1f} ± {ev['std']:.1f}"
     print(msg)
     return 0
+
+
+__all__ = ["ALGOS", "CKPT_DIR", "CURVE_PNG", "EPISODES_CSV", "MODEL_FILE", "PRESETS", "VECNORM_FILE", "ActionRepeat",
+           "TrainPolicyConfig", "activation", "algo_class", "build_model", "evaluate", "latest_checkpoint",
+           "make_training_env", "plot_learning_curve", "read_config", "read_episodes", "train", "write_card",
+           "write_config", "add_arguments", "run"]

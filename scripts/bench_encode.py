@@ -1,6 +1,9 @@
 """Benchmark `ldt encode`: frames/s of encoding against the raw decode rate of the same dataset, in one run.
 
     python scripts/bench_encode.py --dataset RAW [--vae CKPT] [--batch-size 256] [--compare-writer 2]
+        [--precision fp32|bf16|auto]
+
+(fp32 against bf16 side by side, on the encoder alone: scripts/bench_vae.py.)
 
 Without --vae an untrained `cpu`-preset VAE-GAN is used (speed does not depend on the weights).
 --compare-writer K also times the alternative writer (LeRobotDataset.create + add_frame +
@@ -27,6 +30,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     p.add_argument("--compare-writer", type=int, default=0, metavar="K")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    p.add_argument("--precision", default="fp32", help="encoder compute precision (ldt encode's --precision)")
     args = p.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -34,6 +38,7 @@ def main() -> None:
     from ldt.encode import encode_dataset, encode_latents, load_vae
     from ldt.frames import EpisodeFrames
     from ldt.hub import resolve_dataset
+    from ldt.precision import resolve_precision
     from ldt.vae import VAEGAN, preset_config
 
     src = resolve_dataset(args.dataset)
@@ -52,12 +57,15 @@ def main() -> None:
 
         model, _, _ = load_vae(vae)
         t = time.perf_counter()
-        encode_latents(src.root, model, batch_size=args.batch_size, progress=True)
+        encode_latents(src.root, model, batch_size=args.batch_size, progress=True,
+                       precision=resolve_precision(args.precision, "cpu"))
         latents_s = time.perf_counter() - t
 
-        info = encode_dataset(args.dataset, vae, Path(tmp) / "latent", batch_size=args.batch_size, progress=True)
+        info = encode_dataset(args.dataset, vae, Path(tmp) / "latent", batch_size=args.batch_size, progress=True,
+                              precision=args.precision)
 
         res = {"frames": n, "episodes": int(frames.num_episodes), "torch_threads": torch.get_num_threads(),
+               "precision": info["precision"],
                "decode_fps": n / decode_s, "decode_transform_encode_fps": n / latents_s,
                "encode_end_to_end_fps": n / info["seconds"], "write_seconds": info["write_seconds"]}
         res["ratio_encode_to_decode"] = res["encode_end_to_end_fps"] / res["decode_fps"]
@@ -65,7 +73,8 @@ def main() -> None:
         if args.compare_writer:
             res.update(_time_frame_writer(src.root, model, args.compare_writer, Path(tmp) / "framewise"))
 
-    print(f"frames {n} ({res['episodes']} episodes), torch threads {res['torch_threads']}")
+    print(f"frames {n} ({res['episodes']} episodes), torch threads {res['torch_threads']}, "
+          f"precision {res['precision']}")
     print(f"raw decode              {res['decode_fps']:9.0f} frames/s")
     print(f"decode+transform+encode {res['decode_transform_encode_fps']:9.0f} frames/s")
     print(f"ldt encode end to end   {res['encode_end_to_end_fps']:9.0f} frames/s "

@@ -7,11 +7,13 @@ trained one). Modes, all on the same seeds and `--workers` processes:
 
   sequential-fp32   --envs-per-worker 1 --precision fp32   (one episode at a time per worker, as before)
   batched-fp32      --envs-per-worker N --precision fp32
-  batched-auto      --envs-per-worker N --precision auto   (bf16 where the CPU has AMX / AVX512-BF16)
+  sequential-auto   --envs-per-worker 1 --precision auto   (bf16 where the CPU has AMX / AVX512-BF16)
+  batched-auto      --envs-per-worker N --precision auto   (ldt eval's default)
 
 Modes are interleaved round by round, so load from other processes hits them alike; each mode's episodes/s per
 round and the ratio to sequential-fp32 of the same round (median and min–max over rounds) are printed. Returns
-per seed are compared between modes (a deterministic policy must give the same returns batched).
+per seed are compared with the sequential mode of the same precision (a deterministic policy must give the same
+returns batched), where that mode ran.
 
     python scripts/bench_eval.py [--episodes 32] [--max-steps 200] [--workers 2] [--envs-per-worker 16]
                                  [--rounds 2] [--policy DIR] [--json F]
@@ -29,7 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
-MODES = {"sequential-fp32": (1, "fp32"), "batched-fp32": (None, "fp32"), "batched-auto": (None, "auto")}
+MODES = {"sequential-fp32": (1, "fp32"), "batched-fp32": (None, "fp32"), "sequential-auto": (1, "auto"),
+         "batched-auto": (None, "auto")}
 
 
 def make_checkpoint(root: Path) -> Path:
@@ -96,16 +99,22 @@ def main() -> int:
             print(f"round {r} {mode:16s} {wall:7.1f} s  {args.episodes / wall:6.3f} episodes/s  "
                   f"{sum(res['lengths']) / wall:7.0f} steps/s", flush=True)
     base = modes[0]
-    print(f"\n| mode | episodes/s (median) | × {base} (median, min–max over rounds) | returns equal to {base} |")
+    print(f"\n| mode | episodes/s (median) | × {base} (median, min–max over rounds) | "
+          "returns equal to the sequential mode of its precision |")
     print("|---|---|---|---|")
     table = {}
     for mode in modes:
         ratios = [a / b for a, b in zip(rates[mode], rates[base])]
-        same = returns[mode] == returns[base]
-        diff = max(abs(a - b) for a, b in zip(returns[mode], returns[base]))
-        table[mode] = {"episodes_per_s": rates[mode], "ratios": ratios, "returns_equal": same, "max_return_diff": diff}
+        ref = "sequential-" + mode.split("-", 1)[1]
+        row = {"episodes_per_s": rates[mode], "ratios": ratios}
+        check = "–"
+        if ref in returns and ref != mode:
+            diff = max(abs(a - b) for a, b in zip(returns[mode], returns[ref]))
+            row |= {"returns_equal": returns[mode] == returns[ref], "max_return_diff": diff}
+            check = "yes" if returns[mode] == returns[ref] else f"no (max diff {diff:.3g})"
+        table[mode] = row
         print(f"| {mode} | {statistics.median(rates[mode]):.3f} | {statistics.median(ratios):.2f}× "
-              f"({min(ratios):.2f}–{max(ratios):.2f}) | {'yes' if same else f'no (max diff {diff:.3g})'} |")
+              f"({min(ratios):.2f}–{max(ratios):.2f}) | {check} |")
     if args.json:
         args.json.write_text(json.dumps({"args": vars(args) | {"json": str(args.json)}, "modes": table}, indent=2))
     tmp.cleanup()

@@ -62,7 +62,7 @@ def test_every_method_gets_the_same_sample_budget():
     for name, n in samples.items():
         assert preset.epochs * frames <= n < preset.epochs * frames + METHODS[name].batch_size, name
     assert PRESETS["cpu"].seeds >= 3 and PRESETS["cpu"].eval_episodes == 20
-    for want in ("dt", "bc", "bc-10%", "iql", "cql", "td3bc", "d3rlpy-dt", "reinformer", "dt-qdt"):
+    for want in ("dt", "bc", "bc-10%", "iql", "cql", "td3bc", "reinformer", "dt-qdt"):
         assert want in PRESETS["cpu"].methods and want in PRESETS["cpu-best"].methods
 
 
@@ -135,3 +135,9 @@ def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_i
 
     # the same folder with other settings is refused in one line
     assert main([*_argv(latent, second)[:-4], "--seeds", "3", "--workers", "2"]) == 2
+
+
+def test_help_names_every_method(capsys):
+    assert main(["benchmark", "--help"]) == 0  # a '%' in a help string would crash argparse's formatter
+    text = capsys.readouterr().out
+    assert all(name in text for name in ("bc-10%", "iql", "cql", "td3bc", "d3rlpy-dt", "dt-qdt", "reinformer"))

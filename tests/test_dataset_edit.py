@@ -126,8 +126,7 @@ def test_lerobot_tools_drop_ldt_metadata_and_every_verb_refuses_alike(runs, tmp_
     verbs = [["encode", "--dataset", str(root), "--vae", str(tmp_path / "no-vae"), "--out", str(tmp_path / "l")],
              ["train-vae", "--dataset", str(root), "--out", str(tmp_path / "v"), "--steps", "1"],
              ["split", str(root), "--out", str(tmp_path / "s"), "--split", "a=0"],
-             ["merge", str(root), str(runs["b"]), "--out", str(tmp_path / "m")],
-             ["collect", "--episodes", "2", "--max-steps", "20", "--out", str(root), "--resume"]]
+             ["merge", str(root), str(runs["b"]), "--out", str(tmp_path / "m")]]
     reasons = set()
     for argv in verbs:
         assert main(argv) == 2, argv
@@ -139,6 +138,9 @@ def test_lerobot_tools_drop_ldt_metadata_and_every_verb_refuses_alike(runs, tmp_
     assert {r.split(": ", 1)[1] for r in reasons} == {
         f"no {LDT_META} (ldt's policy table and provenance): not written by ldt, or edited by a lerobot tool "
         "that drops it (use `ldt merge` / `ldt split`)"}
+    # collect --resume refuses it earlier: a folder ldt did not make is never written into (ldt.runs)
+    assert main(["collect", "--episodes", "2", "--max-steps", "20", "--out", str(root), "--resume"]) == 2
+    assert "not made by ldt" in capsys.readouterr().err
     for name in ("l", "v", "s", "m"):
         assert not (tmp_path / name).exists()
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 2

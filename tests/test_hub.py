@@ -434,9 +434,15 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     assert {"ldt", "dt", "offline-rl"} <= set(card.tags)
 
     # `ldt eval --policy DIR` records its result in the folder's card (model-index)
-    assert cli.main(["eval", "--policy", str(dt), "--episodes", "1", "--max-steps", "6"]) == 0
+    local_eval = tmp_path / "local_eval.json"
+    assert cli.main(["eval", "--policy", str(dt), "--episodes", "1", "--max-steps", "6", "--out",
+                     str(local_eval)]) == 0
+    ev = json.loads(local_eval.read_text())
     local_card = ModelCard.load(dt / "README.md").data
-    assert local_card.eval_results[0].metric_type == "mean_reward" and local_card.base_model is None  # local VAE
+    result = local_card.eval_results[0]
+    assert (result.metric_type, result.dataset_config) == ("mean_reward", "max_steps=6")
+    assert result.metric_value == f"{ev['mean']:.2f} +/- {ev['std']:.2f}"
+    assert local_card.base_model is None and local_card.license == "apache-2.0"  # the VAE is a local folder here
 
     # another machine: a fresh HF_HOME, none of the local folders
     shutil.rmtree(work)
@@ -451,3 +457,28 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     res = json.loads(out.read_text())
     assert res["policy"] == f"{USER}/dt" and res["lengths"] == [6]
     assert (home / "hub" / f"models--{USER}--vae").is_dir()  # the encoder came by its id
+
+
+def test_which_recorded_inputs_count_as_local(tmp_path):
+    """A record with no revision, `local: true`, or a path is local; a Hub id with its commit is not."""
+    from ldt.hub.ids import Resolved
+    from ldt.hub.provenance import inputs_of
+
+    folder = tmp_path / "vae"
+    folder.mkdir()
+    meta = {"source": {"repo_id": f"{USER}/raw", "revision": "a" * 40, "content_hash": "0" * 64},
+            "encoder": {"repo_id": str(folder), "revision": None, "hash": "1" * 64},
+            "policies": [{"index": 0, "spec": "random"},
+                         {"index": 1, "spec": f"ppo:{USER}/ppo", "checkpoint": {"repo_id": f"{USER}/ppo",
+                                                                              "hash": "2" * 64}},
+                         {"index": 2, "spec": "ppo:runs/ppo", "checkpoint": {"repo_id": "runs/ppo",
+                                                                           "revision": None, "local": True}}]}
+    found = {inp.label: inp.is_local() for inp in inputs_of(meta, "dataset")}
+    assert found == {"source dataset": False, "encoder": True, f"behaviour policy 1 (ppo:{USER}/ppo)": False,
+                     "behaviour policy 2 (ppo:runs/ppo)": True}
+    assert [i.label for i in inputs_of({"dataset": {"repo_id": "x/y", "revision": None}}, "model")] == [
+        "training dataset"]
+    record = Resolved(repo_id="vae", root=folder).record("3" * 64)
+    assert record == {"repo_id": str(folder), "revision": None, "hash": "3" * 64, "local": True}
+    assert Resolved(repo_id=f"{USER}/vae", root=folder, revision="c" * 40, local=False).record() == {
+        "repo_id": f"{USER}/vae", "revision": "c" * 40}

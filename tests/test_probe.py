@@ -92,6 +92,8 @@ def test_probe_runs_end_to_end_and_writes_the_card(latent, capsys):
     assert res["replay_vs_state_max_abs"] == {q: 0.0 for q in TELEMETRY_QUANTITIES}
     # a gas-only start from rest: speed rises from 0 over each episode, so its spread is real
     assert res["probes"]["speed"]["target_std"] > 1.0
+    # 40-step episodes end inside the opening zoom (the first 50 frames): no frame counts as "on road"
+    assert res["on_road_frames"] == 0 and res["probes"]["lateral_offset"]["r2_holdout_on_road"] is None
     assert (out / "fig_speed_traversal.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     card = (latent / "vae" / "README.md").read_text()
     assert "## Latent probes" in card and "| speed |" in card and "PSNR" in card

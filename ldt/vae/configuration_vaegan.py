@@ -32,9 +32,15 @@ class VAEGANConfig:
     perceptual_weight: float = 0.1
     lpips_weights: str | None = None  # path to a local LPIPS state dict when perceptual == "lpips"
     disc_loss: str = "hinge"  # "hinge" | "bce"
-    disc_weight: float = 0.5  # scales the adaptive weight (grad-norm ratio at the decoder's last layer)
+    # The adaptive weight (LDM) is the grad-norm ratio |d nll| / |d g_adv| at the decoder's last layer, times
+    # disc_weight. It rises as the discriminator's gradient fades, and the rise feeds itself: measured on the
+    # cpu preset (scripts in issue 15's report), with LDM's 0.5 and cap 1e4 it grew 10x (0.1-0.4 -> 1.7-2.6)
+    # within 150 adversarial steps, the runaway behind the README's 6.1 and the reconstructions' collapse.
+    # 0.1 and a cap of 2 on the ratio bound the adversarial push at 0.2x the reconstruction gradient there;
+    # the first 50 adversarial steps then cost no holdout PSNR (30.42 dB against 29.43 dB with 0.5).
+    disc_weight: float = 0.1
     disc_start: int = 2000  # steps of pure autoencoder training before the adversarial terms switch on
-    max_adaptive_weight: float = 1e4
+    max_adaptive_weight: float = 2.0  # cap on the ratio, before disc_weight
 
     # --- optimisation ---
     lr: float = 4.5e-4
@@ -99,7 +105,8 @@ class VAEGANConfig:
 # Presets change numbers only. `cpu`: the reference run on 2 cores (one torch thread: 0.67 s/step in
 # the AE phase, 1.35 s/step adversarial, measured). On 50 mixed full episodes (45k training frames) it
 # took 15:52 wall on a shared machine and scored 29.9 dB / SSIM 0.923 on 5 held-out episodes (32.8 dB
-# at step 600, before the adversarial phase starts: the first GAN steps cost PSNR).
+# at step 600, before the adversarial phase starts: the first GAN steps cost PSNR; that run used
+# disc_weight 0.5 and no cap, and kept its last step, not its best evaluation).
 # `paper`: the paper's batch 64, trained for a day on a GPU.
 PRESETS: dict[str, dict] = {
     "tiny": {"channels": (8, 16, 32), "res_blocks": 0, "disc_channels": 8, "disc_layers": 2, "batch_size": 8,
