@@ -30,9 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
-    # fp32 by default: bf16 autocast measured 0.80x the frames/s of fp32 for the cpu-preset encoder here
-    # (small convolutions, not matmul-bound; scripts/bench_vae.py), so it does not pay on its own
-    add_precision_argument(parser, default="fp32")
+    # auto (bf16 on AMX / AVX512-BF16): the cpu-preset encoder at 1.15-1.21x the frames/s of fp32 here at load
+    # ~5 (scripts/bench_vae.py; 0.80x at load ~14), and the same precision `ldt eval` encodes with online
+    add_precision_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,7 +111,7 @@ def _drop_image_episode_columns(root: Path) -> None:
 
 
 def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 256, repo_id: str | None = None,
-                   device: str | None = None, progress: bool = True, precision: str = "fp32") -> dict:
+                   device: str | None = None, progress: bool = True, precision: str = "auto") -> dict:
     """Write the latent derivative of raw `dataset` encoded with `vae` to `out`; returns a summary."""
     from lerobot.datasets.dataset_tools import modify_features, recompute_stats
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

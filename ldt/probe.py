@@ -13,9 +13,9 @@ The probed quantities, per frame t (the car's state when frame t was rendered, b
 Replay resets the env with each episode's `seed` and steps its stored actions (CarRacing is
 deterministic; every replayed reward is checked against `next.reward`). A ridge regression per
 quantity is fit on the training episodes (penalty chosen by cross-validation over whole training
-episodes) and scored by R² on the held-out episodes, so a probe cannot pass by memorising an episode. A second column refits and scores the probes
-on the frames where the road is in view (after the opening zoom, the car within the road's half-width):
-off the road the pose relative to the track is often not in the frame at all.
+episodes) and scored by R² on the held-out episodes, so a probe cannot pass by memorising an episode.
+A second column refits and scores the probes on the frames where the road is in view (after the
+opening zoom, the car within the road's half-width): off the road the pose is often not in the frame.
 """
 
 from __future__ import annotations
@@ -263,7 +263,8 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
     return {"dataset": {"repo_id": src.repo_id, "revision": src.revision}, "encoder": meta.get("encoder", {}),
             "latent_dim": int(cols[LATENT_KEY].shape[1]), "frames": int(len(ep)), "episodes": len(episodes),
             "holdout_episodes": holdout, "holdout_fraction": holdout_fraction, "seed": seed,
-            "on_road_frames": int(on_road.sum()), "probes": probes, "replay_vs_state_max_abs": replay_gap if has_state else None,
+            "on_road_frames": int(on_road.sum()), "probes": probes,
+            "replay_vs_state_max_abs": replay_gap if has_state else None,
             "_root": str(src.root)}
 
 

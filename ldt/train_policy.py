@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+from ldt.argtypes import nonneg_int, positive_float, positive_int
 from ldt.errors import UsageError
 from ldt.ppo import (ALGOS, CKPT_DIR, CURVE_PNG, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                      ActionRepeat, TrainPolicyConfig, activation, algo_class, build_model, evaluate,
@@ -21,17 +22,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", required=True, help="output folder (a Hub model repo: model.zip, config.json, README.md)")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="quick",
                         help="paper = Table 1 exactly (4e6 steps, for a GPU); quick = short CPU run")
-    parser.add_argument("--timesteps", type=int, help="total timesteps (policy decisions over all envs)")
-    parser.add_argument("--n-envs", type=int, help="parallel envs (changes the rollout size)")
-    parser.add_argument("--n-steps", type=int, help="rollout steps per env per update")
-    parser.add_argument("--batch-size", type=int, help="minibatch size")
-    parser.add_argument("--save-every", type=int, help="checkpoint period in timesteps")
-    parser.add_argument("--eval-episodes", type=int, help="evaluation episodes at the end (0 = none)")
-    parser.add_argument("--eval-max-steps", type=int, help="cut evaluation episodes at this many steps")
-    parser.add_argument("--seed", type=int, help="training seed")
-    parser.add_argument("--torch-threads", type=int, help="torch CPU threads (quick preset: 1)")
-    parser.add_argument("--episode-steps", type=int, help="cut training episodes at this many env frames")
-    parser.add_argument("--time-limit-min", type=float, help="stop training after this many minutes (then save, eval)")
+    parser.add_argument("--timesteps", type=positive_int, help="total timesteps (policy decisions over all envs)")
+    parser.add_argument("--n-envs", type=positive_int, help="parallel envs (changes the rollout size)")
+    parser.add_argument("--n-steps", type=positive_int, help="rollout steps per env per update")
+    parser.add_argument("--batch-size", type=positive_int, help="minibatch size")
+    parser.add_argument("--save-every", type=positive_int, help="checkpoint period in timesteps")
+    parser.add_argument("--eval-episodes", type=nonneg_int, help="evaluation episodes at the end (0 = none)")
+    parser.add_argument("--eval-max-steps", type=positive_int, help="cut evaluation episodes at this many steps")
+    parser.add_argument("--seed", type=nonneg_int, help="training seed")
+    parser.add_argument("--torch-threads", type=positive_int, help="torch CPU threads (quick preset: 1)")
+    parser.add_argument("--episode-steps", type=positive_int, help="cut training episodes at this many env frames")
+    parser.add_argument("--time-limit-min", type=positive_float, help="stop training after this many minutes (then save, eval)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--stock-env", action="store_true", help="train on gymnasium's CarRacing-v3, not ldt's fast copy")
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")

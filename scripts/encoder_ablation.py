@@ -86,7 +86,7 @@ def main() -> None:
     p.add_argument("--variants", nargs="+", default=["vaegan", "ae"], choices=["vaegan", "ae"])
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--frame-stride", type=int, default=1)
-    p.add_argument("--precision", default="auto", help="train-vae's; encode runs in fp32 (its default)")
+    p.add_argument("--precision", default="auto", help="train-vae's and encode's compute precision")
     p.add_argument("--steps", type=int, default=None, help="override the VAE preset's steps")
     p.add_argument("--downstream", action="store_true", help="also train and evaluate a DT on each latent set")
     p.add_argument("--dt-preset", default="cpu")
@@ -105,7 +105,7 @@ def main() -> None:
         root = args.out / v
         root.mkdir(parents=True, exist_ok=True)
         m = train_vae(args.dataset, root / "vae", args.preset, args.seed, v, extra)
-        enc = encode(args.dataset, root / "vae", root / "latent", root / "encode.json", "fp32")
+        enc = encode(args.dataset, root / "vae", root / "latent", root / "encode.json", args.precision)
         pr = probe(root / "latent", root / "vae", root / "probe")
         results[v] = {"psnr": m["holdout"]["psnr"], "ssim": m["holdout"]["ssim"], "step": m["checkpoint"]["step"],
                       "ae_phase_psnr": (m.get("ae_phase") or {}).get("psnr"), "last_psnr": m["last_step"]["psnr"],

@@ -45,14 +45,16 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def table(rows: list[dict], summary: dict, header: str) -> str:
-    lines = [header, "", "| seed | holdout PSNR (dB) | SSIM | chosen step | AE-phase PSNR | last-step PSNR | train min |",
+    lines = [header, "",
+             "| seed | holdout PSNR (dB) | SSIM | chosen step | AE-phase PSNR | last-step PSNR | train min |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         ae = f"{r['ae_phase_psnr']:.2f}" if r["ae_phase_psnr"] is not None else "–"
         lines.append(f"| {r['seed']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['step']} | {ae} | "
                      f"{r['last_psnr']:.2f} | {r['train_seconds'] / 60:.1f} |")
     s = summary
-    lines += ["", f"PSNR {s['psnr_mean']:.2f} ± {s['psnr_std']:.2f} dB (range {s['psnr_min']:.2f}–{s['psnr_max']:.2f}); "
+    lines += ["", f"PSNR {s['psnr_mean']:.2f} ± {s['psnr_std']:.2f} dB "
+              f"(range {s['psnr_min']:.2f}–{s['psnr_max']:.2f}); "
               f"every seed within ±1 dB of the mean: {s['within_1db_of_mean']}; every chosen checkpoint within 1 dB "
               f"of its AE phase or above: {s['never_1db_below_ae_phase']}"]
     return "\n".join(lines)

@@ -288,6 +288,9 @@ def test_7_a_checkpoint_with_a_nan_target_return_is_refused_naming_its_config(ck
     (["collect", "--policy", "random", "--episodes", "1", "--seed", "-1"], "--seed"),
     (["eval", "--policy", "random", "--episodes", "0"], "--episodes"),
     (["eval", "--policy", "random", "--seed", "-3"], "--seed"),
+    (["train-policy", "ppo", "--timesteps", "0"], "--timesteps"),
+    (["train-policy", "ppo-lstm", "--n-envs", "0"], "--n-envs"),
+    (["train-policy", "ppo", "--seed", "-1"], "--seed"),
 ])
 def test_8_counts_sizes_and_seeds_are_checked_at_parse_time(latent, tmp_path, capsys, argv, flag):
     out = tmp_path / "out"

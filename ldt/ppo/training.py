@@ -155,6 +155,11 @@ def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, res
            timesteps: int | None, time_limit_min: float | None) -> _Run:
     """A fresh run (refusing a folder that holds one) or the resumed run's saved settings."""
     algo_class(algo)  # an unknown algorithm is refused before anything is written
+    from ldt.runs import claim
+
+    # --out is owned (ldt.runs): a folder train-policy did not make (a DT checkpoint, a dataset) is refused
+    has_state = lambda d: latest_checkpoint(d) is not None or (d / MODEL_FILE).exists()  # noqa: E731
+    resume = claim(out, "train-policy", resume, resumable=has_state, legacy=has_state).resumed
     if resume:
         old = read_config(out)
         if old["algo"] != algo:
