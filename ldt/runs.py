@@ -309,8 +309,9 @@ def claim(out: Path, kind: str, resume: bool, *, flag: str = "--out",
     `resumable(out)` tells whether the folder holds saved state to continue from; a folder of this kind
     without it (a start that died before its first save) is started afresh, with or without --resume.
     `legacy(out)` recognises this verb's run written by an ldt from before markers: it is adopted.
-    `create=False` only checks (for a verb that builds its output in a temporary sibling and renames it
-    into place: it writes the marker there itself, see `write_marker`).
+    `create=False` only checks: for a verb that builds its output in a temporary sibling and renames it
+    into place (it writes the marker there itself, see `write_marker`), or one that reads its inputs first
+    and then calls `Run.create()`, so that a bad input leaves no folder behind.
     """
     out = Path(out)
     remove_stale_tmp_siblings(out)

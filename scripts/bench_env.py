@@ -26,7 +26,6 @@ import cProfile  # noqa: E402
 import math  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -236,19 +235,20 @@ DRIVERS = {"on-road": drive_on_road, "grass": drive_on_grass, "off-playfield": d
 
 
 def run_driver(fast: bool, driver, seeds: list[int], steps: int) -> tuple[int, float]:
-    """(steps, seconds inside env.reset/env.step only): the driver's own time is not the env's"""
+    """(steps, CPU seconds of this thread inside env.reset/env.step only): the driver's own time is not the
+    env's, and CPU time, unlike wall time, is not stretched by other processes on a shared core"""
     env = make_env(fast=fast, max_episode_steps=steps)
     n, spent = 0, 0.0
     for seed in seeds:
-        t = time.perf_counter()
+        t = time.thread_time()
         env.reset(seed=seed)
-        spent += time.perf_counter() - t
+        spent += time.thread_time() - t
         done = False
         while not done:
             a = driver(env)
-            t = time.perf_counter()
+            t = time.thread_time()
             _, _, terminated, truncated, _ = env.step(a)
-            spent += time.perf_counter() - t
+            spent += time.thread_time() - t
             n += 1
             done = terminated or truncated
     env.close()
@@ -256,7 +256,7 @@ def run_driver(fast: bool, driver, seeds: list[int], steps: int) -> tuple[int, f
 
 
 def bench_drivers(seeds: list[int], steps: int, repeats: int) -> None:
-    print(f"\nclosed-loop drivers (seeds {seeds}, <= {steps} steps each; env time only; {repeats} repeats):")
+    print(f"\nclosed-loop drivers (seeds {seeds}, <= {steps} steps each; env CPU time only; {repeats} repeats):")
     for name, driver in DRIVERS.items():
         ratios, stock, fast = [], [], []
         for r in range(repeats):
@@ -268,7 +268,7 @@ def bench_drivers(seeds: list[int], steps: int, repeats: int) -> None:
             fast.append(rate[True])
             ratios.append(rate[True] / rate[False])
         print(f"  {name:>13}: {n} steps; stock {statistics.median(stock):6.1f}, fast {statistics.median(fast):6.1f} "
-              f"steps/s; ratio median {statistics.median(ratios):.2f}x (min {min(ratios):.2f}, "
+              f"steps per CPU s; ratio median {statistics.median(ratios):.2f}x (min {min(ratios):.2f}, "
               f"max {max(ratios):.2f})")
 
 

@@ -5,13 +5,15 @@ untrained weights, unless --policy names a real checkpoint. An untrained DT brak
 its action head's bias is set to full gas / no brake (the car drives and the env renders a moving road, as for a
 trained one). Modes, all on the same seeds and `--workers` processes:
 
-  sequential-fp32   --envs-per-worker 1 --precision fp32   (one episode at a time per worker, as before)
+  before            --envs-per-worker 1 --precision fp32, LDT_UNPADDED_FP32=1: exactly the computation of the
+                    evaluation before batching (one episode at a time per worker, batch-of-one encoder)
+  sequential-fp32   --envs-per-worker 1 --precision fp32   (a lone frame encoded in a batch of two)
   batched-fp32      --envs-per-worker N --precision fp32
   sequential-auto   --envs-per-worker 1 --precision auto   (bf16 where the CPU has AMX / AVX512-BF16)
   batched-auto      --envs-per-worker N --precision auto   (ldt eval's default)
 
 Modes are interleaved round by round, so load from other processes hits them alike; each mode's episodes/s per
-round and the ratio to sequential-fp32 of the same round (median and min–max over rounds) are printed. Returns
+round and the ratio to `before` (the first mode given) of the same round (median and min–max over rounds) are printed. Returns
 per seed are compared with the sequential mode of the same precision (a deterministic policy must give the same
 returns batched), where that mode ran.
 
@@ -31,8 +33,9 @@ import tempfile
 import time
 from pathlib import Path
 
-MODES = {"sequential-fp32": (1, "fp32"), "batched-fp32": (None, "fp32"), "sequential-auto": (1, "auto"),
-         "batched-auto": (None, "auto")}
+# mode -> (envs per worker, None = --envs-per-worker; precision; LDT_UNPADDED_FP32, see LatentPolicy)
+MODES = {"before": (1, "fp32", "1"), "sequential-fp32": (1, "fp32", "0"), "batched-fp32": (None, "fp32", "0"),
+         "sequential-auto": (1, "auto", "0"), "batched-auto": (None, "auto", "0")}
 
 
 def make_checkpoint(root: Path) -> Path:
@@ -67,7 +70,8 @@ def main() -> int:
     p.add_argument("--envs-per-worker", type=int, default=16)
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--seed", type=int, default=1_000_003)
-    p.add_argument("--modes", default=",".join(MODES), help=f"comma-separated subset of {', '.join(MODES)}")
+    p.add_argument("--modes", default="before,sequential-fp32,batched-fp32,sequential-auto,batched-auto",
+                   help=f"comma-separated subset of {', '.join(MODES)}; the first is the baseline")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
 
@@ -87,7 +91,8 @@ def main() -> int:
     returns: dict[str, list[float]] = {}
     for r in range(args.rounds):
         for mode in modes:
-            envs, precision = MODES[mode]
+            envs, precision, unpadded = MODES[mode]
+            os.environ["LDT_UNPADDED_FP32"] = unpadded  # read by the policy in every worker process
             cfg = EvalConfig(policy=policy, episodes=args.episodes, seed=args.seed, workers=args.workers,
                              envs_per_worker=envs or args.envs_per_worker, precision=precision,
                              max_steps=args.max_steps)
@@ -105,7 +110,7 @@ def main() -> int:
     table = {}
     for mode in modes:
         ratios = [a / b for a, b in zip(rates[mode], rates[base])]
-        ref = "sequential-" + mode.split("-", 1)[1]
+        ref = "sequential-" + mode.split("-", 1)[1] if "-" in mode else None
         row = {"episodes_per_s": rates[mode], "ratios": ratios}
         check = "–"
         if ref in returns and ref != mode:

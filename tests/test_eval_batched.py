@@ -180,3 +180,15 @@ def test_jobs_are_split_evenly_over_the_workers():
     assert [len(c) for c in chunks] == [13, 13, 13, 11] and sum(chunks, []) == jobs
     assert [len(c) for c in _chunks(list(range(20)), 2, 16)] == [10, 10]
     assert [len(c) for c in _chunks(list(range(3)), 2, 1)] == [1, 1, 1]  # one env per worker: one job a task
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_a_frame_encodes_to_the_same_latent_alone_or_in_a_batch(tiny_dt, precision):
+    """What batched == sequential rests on: the encoder's row for a frame does not depend on the batch size."""
+    dt, _, _ = tiny_dt
+    policy = make_policy(str(dt), precision=precision)
+    frames = np.random.default_rng(1).integers(0, 256, (5, 96, 96, 3), dtype=np.uint8)
+    batch = policy.encode(frames)
+    for i in range(5):
+        np.testing.assert_array_equal(policy.encode(frames[i:i + 1])[0], batch[i])
+    np.testing.assert_array_equal(policy.encode(frames[:2]), batch[:2])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +83,8 @@ class LatentPolicy(BehaviourPolicy):
     per-episode BehaviourPolicy interface (`reset` / `act` / `observe`) is slot 0 of a batch of one. Slots never
     mix: a slot's action depends on the rest of the batch only through the kernels' rounding, which in bf16
     (oneDNN's AMX kernels accumulate in a fixed order) is none at all on this CPU (bit-identical, tested); in
-    float32, MKL picks its GEMM/convolution kernel by matrix size, so rows can differ in the last bit.
+    float32 the encoder is made batch-size independent (`pad_lone_frame`), but MKL picks its GEMM kernel by
+    matrix size, so a small model's rows can still differ in the last bit.
     """
 
     stochastic = False
@@ -99,6 +101,12 @@ class LatentPolicy(BehaviourPolicy):
         self.context = int(self.config.context)
         self.device = next(model.parameters()).device
         self.precision = resolve_precision(precision, self.device)
+        # oneDNN runs a float32 convolution over a batch of exactly one frame with another kernel than over two
+        # or more (latents differ by ~1e-6, enough to fork a rollout within 200 steps), so a lone fp32 frame is
+        # encoded in a batch of two: then every batch size gives the same rows. bf16 needs no such help (its
+        # kernels gave identical rows at every batch size). LDT_UNPADDED_FP32=1 turns this off: the plain
+        # batch-of-one computation `ldt eval` did before batching (scripts/bench_eval.py's baseline).
+        self.pad_lone_frame = self.precision == "fp32" and os.environ.get("LDT_UNPADDED_FP32") != "1"
         self.reset(None, 0)
 
     def describe(self) -> dict:
@@ -131,9 +139,11 @@ class LatentPolicy(BehaviourPolicy):
         """Raw frames (B, 96, 96, 3) uint8 -> latents (B, D) float32, under the policy's precision."""
         from ldt.precision import autocast
 
+        frames = np.asarray(frames, dtype=np.uint8)
+        lone = self.pad_lone_frame and len(frames) == 1
         with autocast(self.precision, self.device):
-            z = self.encoder.encode_frames(np.asarray(frames, dtype=np.uint8))
-        return np.asarray(z, dtype=np.float32)                                                # (B, D)
+            z = self.encoder.encode_frames(np.concatenate([frames, frames]) if lone else frames)
+        return np.asarray(z[:len(frames)], dtype=np.float32)                                  # (B, D)
 
     def act_batch(self, slots, frames: np.ndarray) -> np.ndarray:
         """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames."""
