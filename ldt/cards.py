@@ -245,7 +245,31 @@ def model_card_text(folder: Path, config: dict, name: str, text: str | None = No
         card = _load_card(folder, _default_card_text(folder, config, name))
     ev = eval_result if eval_result is not None else eval_of(folder, config)
     data = fill_model_card_data(card.data, config, name, ev)
-    return _with_yaml(data, card.text, first=("library_name",))
+    body = card.text
+    if _is_latent_policy(config):
+        # re-rendered every time: a Hub id once pushed; a local folder's name says nothing to a reader
+        body = _without_section(body, USAGE_HEADING).rstrip("\n") + "\n" + render(
+            "policy_usage.md", name=name if "/" in name else "ID_OR_DIR")
+    return _with_yaml(data, body, first=("library_name",))
+
+
+USAGE_HEADING = "## Use it from Python"
+
+
+def _without_section(body: str, heading: str) -> str:
+    """`body` without the markdown section that starts at `heading` (up to the next `## ` heading)."""
+    start = body.find("\n" + heading)
+    if start < 0:
+        return body
+    end = body.find("\n## ", start + 1 + len(heading))
+    return body[:start] + (body[end:] if end >= 0 else "\n")
+
+
+def _is_latent_policy(config: dict) -> bool:
+    """Checkpoints of the offline-model registry (dt, bc, peers, ...) get the Python API loop in their card."""
+    from ldt.models import model_types
+
+    return config.get("model_type") in model_types()
 
 
 def save_model_card(folder: Path, text: str, config: dict) -> None:

@@ -13,9 +13,9 @@ trained one). Modes, all on the same seeds and `--workers` processes:
   batched-auto      --envs-per-worker N --precision auto   (ldt eval's default)
 
 Modes are interleaved round by round, so load from other processes hits them alike; each mode's episodes/s per
-round and the ratio to `before` (the first mode given) of the same round (median and min–max over rounds) are printed. Returns
-per seed are compared with the sequential mode of the same precision (a deterministic policy must give the same
-returns batched), where that mode ran.
+round and its ratio to the first mode given (`before`) in the same round (median, min–max over rounds) are
+printed. Returns per seed are compared with the sequential mode of the same precision, where it ran (a
+deterministic policy must give the same returns batched). Worker start-up is inside every timing.
 
     python scripts/bench_eval.py [--episodes 32] [--max-steps 200] [--workers 2] [--envs-per-worker 16]
                                  [--rounds 2] [--policy DIR] [--json F]

@@ -74,6 +74,8 @@ def test_checkpoint_records_the_contract(dataset, tmp_path):
     assert config["state_dim"] == 16 and config["context"] == 8  # tiny preset
     card = (out / "README.md").read_text()
     assert card.startswith("---\nlibrary_name: ldt") and str(dataset) in card
+    # the card shows the Python API loop, naming this checkpoint
+    assert 'ldt.load_policy("ID_OR_DIR")' in card and "policy.select_action(obs, reward)" in card
     # the state statistics travel in the weights
     weights = load_file(out / "model.safetensors")
     mean, std = ep.state_stats()

@@ -304,6 +304,7 @@ def test_vae_encode_dt_from_ids_alone(loopback_hub, tmp_path):
         assert torch.equal(a, b), name
     card = ModelCard.load(resolved.root / "README.md")
     assert card.data.datasets == [f"{USER}/latent"] and "ldt" in card.data.tags
+    assert f'ldt.load_policy("{USER}/dt")' in card.text  # the pushed card's Python loop names the repo id
 
     # the policy spec is the id: the DT and its encoder (found by id, checked by hash) come from the Hub
     policy = make_policy(f"{USER}/dt")
