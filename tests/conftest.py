@@ -7,6 +7,18 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
+
+
+# ---- every test: one torch thread ----------------------------------------------------------------
+@pytest.fixture(autouse=True)
+def one_thread():
+    """The CI box has 2 cores shared with other jobs: one thread is faster than two fighting, and it is
+    what `ldt eval` and `reproduce` run with. Restored after each test (some verbs set their own)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 # ---- issue 7 (hub): a loopback Hub and a client pointed at it -------------------------------------
 sys.path.insert(0, str(Path(__file__).parent))  # so tests can `import hub_server`

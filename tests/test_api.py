@@ -8,7 +8,6 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from test_eval_batched import make_tiny_dt
 
 import ldt
@@ -17,14 +16,6 @@ from ldt.errors import UsageError
 from ldt.evaluate import run_lockstep
 
 STEPS = 25
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")

@@ -21,15 +21,6 @@ from ldt.windows import LatentEpisodes
 FAST = {"lr": 1e-3, "steps": 150, "warmup_steps": 10}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # the CI box has 2 cores shared with other jobs: one thread is faster than two fighting
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     return write_latent_dataset(tmp_path_factory.mktemp("d") / "lat", [300, 200, 250, 150], dim=16)

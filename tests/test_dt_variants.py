@@ -19,14 +19,6 @@ from ldt.train_offline import train
 from ldt.windows import LatentEpisodes
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     return write_latent_dataset(tmp_path_factory.mktemp("d") / "lat", [300, 200, 250, 150], dim=16)

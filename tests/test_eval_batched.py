@@ -21,15 +21,6 @@ from ldt.precision import resolve_precision
 STEPS = 40  # per episode: long enough for the car to move off the start and the DT's actions to vary
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # what ldt eval runs with; and the CI box has 2 cores shared with other jobs
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def make_tiny_dt(base: Path) -> tuple[Path, Path, Path]:
     """(DT checkpoint, its VAE, another VAE): an untrained tiny VAE, a latent dataset pinned to it, a DT on it."""
     from ldt.contracts import folder_hash

@@ -15,14 +15,6 @@ from ldt.peers import PEER_TYPES
 from ldt.windows import LatentEpisodes, top_episodes
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def pinned(tmp_path_factory):
     """An untrained tiny VAE and a D=256 latent dataset pinned to it by hash (so `ldt eval` can encode online)."""

@@ -29,14 +29,6 @@ REPO = Path(__file__).resolve().parent.parent
 DT_TINY = ["--preset", "tiny", "--threads", "1"]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def cli(capsys, *argv) -> tuple[int, str]:
     """Run `ldt ARGV` in-process: (exit code, the last stderr line); the error must be that one line."""
     rc = main([str(a) for a in argv])
