@@ -391,7 +391,7 @@ def run(args) -> int:
 
     try:  # load every policy once here, so a bad checkpoint fails before any episode runs
         described = [make_policy(s).describe() for s in specs]
-    except (PolicySpecError, FileNotFoundError, ValueError) as err:
+    except (PolicySpecError, FileNotFoundError) as err:
         raise CliError(str(err)) from None
     repo_id = args.repo_id or (prior or {}).get("repo_id") or f"local/{out.name}"
     meta = base_meta("raw", fast_env=not args.stock_env)

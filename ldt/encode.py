@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         info = encode_dataset(args.dataset, args.vae, args.out, batch_size=args.batch_size,
                               repo_id=args.repo_id, device=args.device, precision=args.precision)
-    except (ContractError, FileNotFoundError, FileExistsError, ValueError) as err:
+    except (ContractError, FileNotFoundError, FileExistsError) as err:
         raise CliError(str(err)) from None
     finally:
         torch.set_num_threads(threads)

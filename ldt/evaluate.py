@@ -242,7 +242,7 @@ def load_eval_policy(cfg: EvalConfig):
         policy = make_policy(cfg.policy, **_policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision))
     except LdtError:
         raise
-    except (PolicySpecError, FileNotFoundError, ValueError) as err:
+    except (PolicySpecError, FileNotFoundError) as err:
         raise CliError(str(err)) from None
     if cfg.encoder is not None and not hasattr(policy, "encoder"):
         raise CliError(f"--encoder applies to latent policy checkpoints; {cfg.policy!r} is not one")

@@ -14,7 +14,7 @@ import torch
 
 from ldt.argtypes import finite_float, nonneg_float, nonneg_int, positive_float, positive_int
 from ldt.contracts import ContractError
-from ldt.errors import NonFiniteLossError
+from ldt.errors import ConfigError, NonFiniteLossError
 from ldt.models import MODEL_TYPES  # the registry of model types (ldt.models), a live view
 from ldt.precision import add_precision_argument
 
@@ -122,7 +122,7 @@ def run(args) -> int:
             select_target(out, candidates, episodes=args.val_episodes,
                           seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,
                           max_steps=args.val_max_steps)
-    except (ContractError, FileNotFoundError, ValueError) as err:
+    except FileNotFoundError as err:  # LdtErrors reach the CLI as they are; other errors are bugs
         raise CliError(str(err)) from None
     return 0
 
@@ -151,7 +151,7 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     values = {**presets[preset], **(overrides or {})}
     unknown = set(values) - set(config_cls.__dataclass_fields__)
     if unknown:
-        raise ValueError(f"unknown {model_type} config field(s): {sorted(unknown)}")
+        raise ConfigError(f"unknown {model_type} config field(s): {sorted(unknown)}")
     meta = episodes.meta
     returns = episodes.episode_returns()
     config = config_cls(**values)

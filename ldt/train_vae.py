@@ -13,7 +13,7 @@ import torch
 
 from ldt.argtypes import nonneg_int, positive_float, positive_int
 from ldt.contracts import ContractError, check_ldt_dataset
-from ldt.errors import DataError, NonFiniteLossError
+from ldt.errors import DataError, LdtError, NonFiniteLossError
 from ldt.runs import atomic_files, atomic_write_text, save_pretrained_atomic
 from ldt.precision import add_precision_argument, autocast, resolve_precision
 from ldt.vae import PRESETS, VAEGAN, VAEGANConfig, preset_config
@@ -88,10 +88,10 @@ def run(args: argparse.Namespace) -> int:
         metrics = train_vae(resolved, out, config, resume=args.resume, device=args.device,
                             frame_stride=args.frame_stride, time_limit_s=60 * args.time_limit_min
                             if args.time_limit_min else None, precision=args.precision)
-    except (ContractError, ValueError) as err:
+    except LdtError:
         if run_ is not None:
             run_.fail()  # a start that failed before its first save leaves no folder behind
-        raise CliError(str(err)) from None
+        raise
     finally:
         torch.set_num_threads(threads)  # in-process callers (tests, reproduce) keep their setting
     h = metrics["holdout"]

@@ -40,7 +40,7 @@ import torch
 from torch.utils.data import IterableDataset
 
 from ldt.contracts import LATENT_KEY, ContractError, check_ldt_dataset, read_columns
-from ldt.errors import DataError
+from ldt.errors import ConfigError, DataError
 from ldt.hub import resolve_dataset
 
 # what the loader needs from the parquet files; the rest (reward, done, task) is not read
@@ -218,7 +218,7 @@ class LatentEpisodes:
 
     def sample(self, rng: np.random.Generator, batch_size: int, context: int, as_torch: bool = False) -> dict:
         if context < 1 or batch_size < 1:  # a config bug, not user input: the CLI refuses 0 at parse time
-            raise ValueError(f"context and batch_size must be >= 1, got {context} and {batch_size}")
+            raise ConfigError(f"context and batch_size must be >= 1, got {context} and {batch_size}")
         return self.windows(self.sample_ends(rng, batch_size), context, as_torch=as_torch)
 
 
@@ -228,7 +228,7 @@ def top_episodes(episode_index: np.ndarray, returns_to_go: np.ndarray, percent: 
     At least one episode is kept (ceil of the share); ties go to the lower episode index.
     """
     if not 0.0 < float(percent) <= 100.0:
-        raise ValueError(f"top percent must be in (0, 100], got {percent}")
+        raise ConfigError(f"top percent must be in (0, 100], got {percent}")
     eps, first = np.unique(episode_index, return_index=True)            # (E,), rows in index order
     returns = returns_to_go[first]
     n_keep = max(1, int(np.ceil(len(eps) * float(percent) / 100.0 - 1e-9)))
@@ -248,7 +248,7 @@ class WindowDataset(IterableDataset):
                  rank: int = 0, num_batches: int | None = None):
         super().__init__()
         if context < 1 or batch_size < 1:
-            raise ValueError(f"context and batch_size must be >= 1, got {context} and {batch_size}")
+            raise ConfigError(f"context and batch_size must be >= 1, got {context} and {batch_size}")
         self.episodes, self.context, self.batch_size = episodes, int(context), int(batch_size)
         self.seed, self.rank, self.num_batches = int(seed), int(rank), num_batches
 

@@ -9,6 +9,7 @@ from huggingface_hub import PyTorchModelHubMixin
 
 from ldt.bc.configuration_bc import BCConfig
 from ldt.dt.modeling_dt import HUB_KWARGS, LatentPolicyModel, TokenSequenceModel
+from ldt.errors import ConfigError
 
 
 def _as_config(config) -> BCConfig:
@@ -24,7 +25,7 @@ class BCTransformer(TokenSequenceModel, PyTorchModelHubMixin, **HUB_KWARGS):
         super().__init__()
         config = _as_config(config)
         if config.tokens not in ("state_action", "state"):
-            raise ValueError(f"BC tokens must be 'state_action' or 'state', got {config.tokens!r}")
+            raise ConfigError(f"BC tokens must be 'state_action' or 'state', got {config.tokens!r}")
         # an instance attribute: the token kinds depend on the config, not the class
         self.kinds = ("state", "action") if config.tokens == "state_action" else ("state",)
         self.config = config
@@ -38,7 +39,7 @@ class BCMLP(LatentPolicyModel, PyTorchModelHubMixin, **HUB_KWARGS):
         super().__init__()
         config = _as_config(config)
         if config.stack < 1:
-            raise ValueError(f"bc-mlp stack must be >= 1, got {config.stack}")
+            raise ConfigError(f"bc-mlp stack must be >= 1, got {config.stack}")
         self.config = config
         c = config
         self._init_common(c.state_dim, c.hidden_size, c.act_dim, c.action_mode)

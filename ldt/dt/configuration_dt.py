@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from ldt.errors import ConfigError
 
 
 @dataclass
@@ -57,16 +58,16 @@ class DTConfig:
 
     def __post_init__(self):
         if self.warmup_steps is not None and self.warmup_steps < 0:
-            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
+            raise ConfigError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
         if not 0.0 <= self.warmup_fraction <= 1.0:
-            raise ValueError(f"warmup_fraction must be in [0, 1], got {self.warmup_fraction}")
+            raise ConfigError(f"warmup_fraction must be in [0, 1], got {self.warmup_fraction}")
         if self.epochs is not None and self.epochs <= 0:
-            raise ValueError(f"epochs must be positive, got {self.epochs}")
+            raise ConfigError(f"epochs must be positive, got {self.epochs}")
         if self.steps < 1 or self.batch_size < 1 or self.context < 1:
-            raise ValueError(f"steps, batch_size and context must be >= 1, got {self.steps}, "
+            raise ConfigError(f"steps, batch_size and context must be >= 1, got {self.steps}, "
                              f"{self.batch_size}, {self.context}")
         if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16' once resolved, got {self.precision!r}")
+            raise ConfigError(f"precision must be 'fp32' or 'bf16' once resolved, got {self.precision!r}")
 
     def resolved_warmup(self) -> int:
         """The warm-up length in steps: explicit, or a fraction of the run; at most the run; at least 1."""

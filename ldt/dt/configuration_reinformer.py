@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ldt.dt.configuration_dt import PRESETS, DTConfig  # the same presets: a DT/Reinformer pair differs in method only
+from ldt.errors import ConfigError
 
 
 @dataclass
@@ -35,14 +36,14 @@ class ReinformerConfig(DTConfig):
     def __post_init__(self):
         super().__post_init__()
         if not 0.0 < self.expectile < 1.0:
-            raise ValueError(f"expectile must be in (0, 1), got {self.expectile}")
+            raise ConfigError(f"expectile must be in (0, 1), got {self.expectile}")
         if self.return_loss_weight < 0:
-            raise ValueError(f"return_loss_weight must be >= 0, got {self.return_loss_weight}")
+            raise ConfigError(f"return_loss_weight must be >= 0, got {self.return_loss_weight}")
         if not 0.0 <= self.history_dropout <= 1.0:
-            raise ValueError(f"history_dropout must be in [0, 1], got {self.history_dropout}")
+            raise ConfigError(f"history_dropout must be in [0, 1], got {self.history_dropout}")
         bad = [k for k in self.eval_contexts if not 1 <= int(k) <= self.context]
         if bad:
-            raise ValueError(f"eval_contexts must lie in 1..context ({self.context}), got {bad}")
+            raise ConfigError(f"eval_contexts must lie in 1..context ({self.context}), got {bad}")
 
 
 __all__ = ["ReinformerConfig", "PRESETS"]

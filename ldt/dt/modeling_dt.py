@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 
 from ldt.dt.configuration_dt import DTConfig
+from ldt.errors import ConfigError
 
 # CarRacing's own discrete action set (gymnasium car_racing.py: steer ±0.6, gas 0.2, brake 0.8),
 # used when action_mode == "discrete": continuous dataset actions map to the nearest of these.
@@ -30,9 +31,9 @@ class ActionHead(nn.Module):
     def __init__(self, hidden: int, act_dim: int, mode: str):
         super().__init__()
         if mode not in ("continuous", "discrete"):
-            raise ValueError(f"action_mode must be 'continuous' or 'discrete', got {mode!r}")
+            raise ConfigError(f"action_mode must be 'continuous' or 'discrete', got {mode!r}")
         if act_dim != 3:
-            raise ValueError(f"CarRacing actions are (steer, gas, brake): act_dim must be 3, got {act_dim}")
+            raise ConfigError(f"CarRacing actions are (steer, gas, brake): act_dim must be 3, got {act_dim}")
         self.mode = mode
         self.proj = nn.Linear(hidden, act_dim if mode == "continuous" else len(DISCRETE_ACTIONS))
         self.register_buffer("table", DISCRETE_ACTIONS.clone(), persistent=False)
@@ -66,7 +67,7 @@ class CausalSelfAttention(nn.Module):
     def __init__(self, hidden: int, n_head: int, dropout: float):
         super().__init__()
         if hidden % n_head:
-            raise ValueError(f"hidden_size {hidden} is not divisible by n_head {n_head}")
+            raise ConfigError(f"hidden_size {hidden} is not divisible by n_head {n_head}")
         self.n_head, self.dropout = n_head, dropout
         self.qkv = nn.Linear(hidden, 3 * hidden)  # one fused matmul instead of three
         self.proj = nn.Linear(hidden, hidden)
@@ -190,9 +191,9 @@ class TokenSequenceModel(LatentPolicyModel):
     def _build(self, c) -> None:
         self._init_common(c.state_dim, c.hidden_size, c.act_dim, c.action_mode)
         if "state" not in self.kinds:
-            raise ValueError("a token-sequence policy needs state tokens")
+            raise ConfigError("a token-sequence policy needs state tokens")
         if c.n_layer < 1:
-            raise ValueError(f"n_layer must be >= 1, got {c.n_layer}")
+            raise ConfigError(f"n_layer must be >= 1, got {c.n_layer}")
         self.state_pos = self.kinds.index("state")
         self.embed = nn.ModuleDict()
         dims = {"return": 1, "state": c.state_dim, "action": c.act_dim}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from ldt.errors import ConfigError
 
 PEER_TYPES = ("iql", "cql", "td3bc", "d3rlpy-dt")
 Q_LEARNING = ("iql", "cql", "td3bc")  # one latent in, one action out: a context of 1
@@ -74,16 +75,16 @@ class PeerConfig:
 
     def __post_init__(self):
         if self.model_type not in PEER_TYPES:
-            raise ValueError(f"model_type must be one of {PEER_TYPES}, got {self.model_type!r}")
+            raise ConfigError(f"model_type must be one of {PEER_TYPES}, got {self.model_type!r}")
         if self.model_type in Q_LEARNING and self.context != 1:
-            raise ValueError(f"{self.model_type} acts on the current latent only: context must be 1, got {self.context}")
+            raise ConfigError(f"{self.model_type} acts on the current latent only: context must be 1, got {self.context}")
         for name in ("steps", "batch_size", "hidden_size", "n_layer", "context", "log_every", "save_every"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 < self.expectile < 1.0:
-            raise ValueError(f"expectile must be in (0, 1), got {self.expectile}")
+            raise ConfigError(f"expectile must be in (0, 1), got {self.expectile}")
         if self.lr <= 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
+            raise ConfigError(f"lr must be positive, got {self.lr}")
 
 
 # Per-type defaults on top of the dataclass's (the algorithms' published settings, d3rlpy's defaults).
@@ -109,7 +110,7 @@ DT_PRESETS: dict[str, dict] = {"tiny": {"context": 8}, "cpu": {"warmup_steps": 2
 def preset_values(model_type: str, preset: str) -> dict:
     """Type defaults <- preset numbers, for one model type."""
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     values = {**TYPE_DEFAULTS[model_type], **PRESETS[preset]}
     if model_type == "d3rlpy-dt":
         values.update(DT_PRESETS[preset])

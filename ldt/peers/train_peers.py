@@ -43,7 +43,7 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     values = {**preset_values(model_type, preset), **(overrides or {})}
     unknown = set(values) - _FIELDS
     if unknown:
-        raise ValueError(f"unknown {model_type} config field(s): {sorted(unknown)}")
+        raise ConfigError(f"unknown {model_type} config field(s): {sorted(unknown)}")
     epochs = values.pop("epochs", None)
     returns = episodes.episode_returns().astype(np.float64)
     if values.get("reward_scale") is None:
@@ -152,7 +152,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                 point = {k: float(np.mean(v)) for k, v in running.items()}
                 bad = [k for k, v in point.items() if not math.isfinite(v)]
                 if bad:
-                    from ldt.errors import NonFiniteLossError
+                    from ldt.errors import ConfigError, NonFiniteLossError
 
                     raise NonFiniteLossError(step)
                 history.append((step, point))

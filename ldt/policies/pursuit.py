@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from ldt.policies.base import BehaviourPolicy, clip_action
+from ldt.errors import ConfigError
 
 
 class PursuitPolicy(BehaviourPolicy):
@@ -19,7 +20,7 @@ class PursuitPolicy(BehaviourPolicy):
 
     def __init__(self, skill: float = 1.0):
         if not 0.0 <= skill <= 1.0:
-            raise ValueError(f"pursuit skill must be in [0, 1], got {skill}")
+            raise ConfigError(f"pursuit skill must be in [0, 1], got {skill}")
         self.skill = float(skill)
         self.spec = f"pursuit:skill={self.skill:g}"
         s = self.skill

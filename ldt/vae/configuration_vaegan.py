@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 
 from ldt.env import ObsTransform
+from ldt.errors import ConfigError
 
 
 @dataclass
@@ -70,16 +71,16 @@ class VAEGANConfig:
         size = int(self.transform["size"])
         down = 2 ** len(self.channels)
         if size % down:
-            raise ValueError(f"transform size {size} is not divisible by 2**{len(self.channels)}")
+            raise ConfigError(f"transform size {size} is not divisible by 2**{len(self.channels)}")
         shape = [int(self.latent_channels), size // down, size // down]
         if self.latent_shape is not None and list(self.latent_shape) != shape:
-            raise ValueError(f"config latent_shape {self.latent_shape} disagrees with the architecture {shape}")
+            raise ConfigError(f"config latent_shape {self.latent_shape} disagrees with the architecture {shape}")
         self.latent_shape = shape
         for name, allowed in (("rec_loss", ("l1", "l2")), ("perceptual", ("disc", "lpips", "none")),
                               ("disc_loss", ("hinge", "bce")), ("variant", ("vaegan", "ae")),
                               ("select_metric", ("psnr", "ssim"))):
             if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+                raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
 
     @property
     def adversarial(self) -> bool:
@@ -98,7 +99,7 @@ class VAEGANConfig:
         known = {f.name for f in fields(self)}
         bad = set(overrides) - known
         if bad:
-            raise ValueError(f"unknown VAEGANConfig field(s): {sorted(bad)}")
+            raise ConfigError(f"unknown VAEGANConfig field(s): {sorted(bad)}")
         return replace(self, latent_shape=None, **overrides)
 
 
@@ -120,5 +121,5 @@ PRESETS: dict[str, dict] = {
 
 def preset_config(name: str, **overrides) -> VAEGANConfig:
     if name not in PRESETS:
-        raise ValueError(f"unknown VAE preset {name!r}; choose from {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown VAE preset {name!r}; choose from {', '.join(PRESETS)}")
     return VAEGANConfig().with_overrides(**{**PRESETS[name], **overrides})
