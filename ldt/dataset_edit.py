@@ -27,6 +27,7 @@ import numpy as np
 from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
 from ldt.errors import OutputFolderError, UsageError
+from ldt.runs import remove_stale_tmp_siblings, write_marker
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,6 +89,7 @@ def _content_hash(root: Path) -> str:
 
 
 def _staging(out: Path) -> Path:
+    remove_stale_tmp_siblings(out)  # a killed run's `.OUT.tmp-PID`
     if out.exists():
         raise OutputFolderError(f"--out {out} already exists; choose a new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -262,6 +264,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         write_ldt_meta(staging, meta)
         _write_card(staging, repo_id, meta)
         check_ldt_dataset(staging, "raw")
+        write_marker(staging, "merge")  # ldt.runs: the folder says which verb made it
         staging.rename(out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -368,6 +371,7 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
             write_ldt_meta(part, split_meta)
             _write_card(part, split_meta["repo_id"], split_meta)
             check_ldt_dataset(part, kind)
+        write_marker(staging, "split")  # ldt.runs: the folder says which verb made it
         staging.rename(out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

@@ -54,6 +54,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--holdout-fraction must be in (0, 1), got {args.holdout_fraction}")
     if args.write_card and not args.vae:
         raise UsageError("--write-card needs --vae (the local checkpoint folder whose card gets the table)")
+    if args.out:  # before the work: a rerun may overwrite its own probe folder, any other is refused
+        from ldt.runs import claim, read_marker
+
+        mine = args.out.is_dir() and (read_marker(args.out) or {}).get("kind") == "probe"
+        claim(args.out, "probe", resume=mine)
     result = probe_dataset(args.dataset, holdout_fraction=args.holdout_fraction, seed=args.seed,
                            max_episodes=args.max_episodes)
     print(probe_table(result))
@@ -69,7 +74,6 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         from ldt.runs import atomic_write_text
 
-        args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / PROBES_FILE, json.dumps(result, indent=1) + "\n")
         atomic_write_text(args.out / "probes.md", probe_table(result) + "\n")
         if model is not None:

@@ -27,6 +27,7 @@ import torch
 import torch.nn as nn
 
 from ldt.contracts import ContractError, folder_hash, read_columns, read_ldt_meta, write_ldt_meta
+from ldt.runs import remove_stale_tmp_siblings, write_marker
 from ldt.errors import OutputFolderError
 
 DEFAULT_COLUMN = "return_to_go_qdt"
@@ -192,6 +193,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     from ldt.windows import LatentEpisodes
 
     out = Path(out)
+    remove_stale_tmp_siblings(out)  # a killed run's `.OUT.tmp-PID`
     if out.exists():
         raise OutputFolderError(f"--out {out}: already exists; choose a new folder")
     t0 = time.time()
@@ -242,6 +244,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
                             "formula": "R_T = r_T; R_t = r_t + max(R_{t+1}, V(s_{t+1}))", "value": value_meta}}
         write_ldt_meta(tmp, meta)
         _write_card(tmp, root, repo_id, meta, episodes, relabelled)
+        write_marker(tmp, "relabel")  # ldt.runs: the folder says which verb made it
         tmp.rename(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -70,6 +70,9 @@ def test_relabel_writes_a_new_column_lerobot_reads_back_and_dt_trains_on_it(tmp_
     assert meta["encoder"] == json.loads((src / "meta" / "ldt.json").read_text())["encoder"]
     assert "rtg_qdt" in (out / "README.md").read_text()
     assert summary["episodes"] == 3 and summary["frames"] == 28
+    from ldt.runs import read_marker
+
+    assert read_marker(out)["kind"] == "relabel"  # the folder says which verb made it
     # a DT on the relabelled column: its return tokens and default target come from it
     ck = tmp_path / "dt"
     assert main(["train", "dt", "--dataset", str(out), "--out", str(ck), "--preset", "tiny", "--steps", "3",

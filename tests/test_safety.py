@@ -77,6 +77,14 @@ def test_1_train_policy_refuses_a_dt_checkpoint_folder(ckpt, capsys):
     assert tree_hash(ckpt) == before
 
 
+def test_1_probe_refuses_a_dt_checkpoint_folder_before_any_work(ckpt, latent, capsys):
+    before = tree_hash(ckpt)
+    rc, err = cli(capsys, "probe", "--dataset", latent, "--out", ckpt)
+    assert rc == 2
+    assert f"--out {ckpt}" in err and "ldt train dt" in err and "ldt probe" in err, err
+    assert tree_hash(ckpt) == before
+
+
 def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode(tmp_path, capsys, monkeypatch):
     import ldt.collect as collect
 
