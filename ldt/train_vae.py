@@ -6,7 +6,9 @@ import argparse
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -139,6 +141,34 @@ def _evenly(n: int, k: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, num=min(n, k)).round().astype(int)) if n else np.zeros(0, int)
 
 
+@dataclass
+class _Training:
+    """One run's training objects, shared by the step, evaluation and save functions below."""
+
+    config: VAEGANConfig
+    out: Path
+    device: str
+    precision: str
+    model: VAEGAN
+    opt_g: torch.optim.Optimizer
+    opt_d: torch.optim.Optimizer
+    rng: np.random.Generator
+    train_eps: list[int]
+    hold_eps: list[int]
+    train: np.ndarray  # transformed uint8 frames, cached for the whole run
+    hold_all: np.ndarray
+    hold: np.ndarray  # the evaluation subset of hold_all
+    loss_fn: Any
+    writer: Any
+    best: Best
+    bar: Any
+    step: int
+    history: list[dict]
+
+    def amp(self):
+        return autocast(self.precision, self.device)  # weights and optimiser stay float32
+
+
 def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, device: str | None = None,
               frame_stride: int = 1, progress: bool = True, time_limit_s: float | None = None,
               precision: str = "auto") -> dict:
@@ -147,10 +177,39 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
     The top-level checkpoint is the best holdout evaluation (config.select_metric), recorded in metrics.json
     and the card with the last step's numbers and the AE phase's (at disc_start) beside it.
     """
+    t = _setup(resolved, out, config, resume, device, frame_stride, progress, precision)
+    t0 = time.time()
+    while t.step < config.steps:
+        if time_limit_s is not None and time.time() - t0 > time_limit_s:
+            t.bar.write(f"time limit reached at step {t.step}")
+            break
+        idx = t.rng.integers(0, len(t.train), size=config.batch_size)
+        logs = _step(t, VAEGAN.to_input(t.train[idx]).to(t.device))  # (B, C, S, S) in [-1, 1]
+        if t.step % config.log_every == 0 or t.step == 1:
+            for k, v in logs.items():
+                t.writer.add_scalar(k, v, t.step)
+            t.history.append({"step": t.step, **{k: round(v, 6) for k, v in logs.items()}})
+            t.bar.set_postfix(rec=f"{logs['loss/rec']:.4f}")
+        # evaluate at the AE phase's end too: the adversarial phase is judged against it
+        if (t.step % config.eval_every == 0 or t.step == config.steps
+                or (config.adversarial and t.step == config.disc_start)):
+            _evaluate_and_keep_best(t)
+        if t.step % config.save_every == 0:
+            _save(t)
+    t.bar.close()
+    return _finish(t, t0)
+
+
+def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str | None, frame_stride: int,
+           progress: bool, precision: str) -> _Training:
+    """Seed, build the model and optimisers, restore a saved state (or split the episodes), cache the frames.
+
+    The order of the steps is the RNG consumption order; a resumed run relies on it.
+    """
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from ldt.frames import EpisodeFrames, load_transformed
+    from ldt.frames import EpisodeFrames
     from ldt.vae.losses import VAEGANLoss
 
     check_ldt_dataset(resolved.root, "raw", where=f"dataset {resolved.repo_id}")
@@ -179,12 +238,7 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
         train_eps, hold_eps = split_episodes(source.num_episodes, config.holdout_fraction, split_seed)
         out.mkdir(parents=True, exist_ok=True)  # claimed (ldt.runs) by the caller, or a fresh folder
 
-    # Decoding is the cost: decode every episode once, keep transformed uint8 frames for the whole run.
-    train = load_transformed(source, config.obs_transform, train_eps, stride=frame_stride, progress=progress)
-    if config.max_train_frames and len(train) > config.max_train_frames:
-        train = train[_evenly(len(train), config.max_train_frames)]
-    hold_all = load_transformed(source, config.obs_transform, hold_eps, progress=progress) if hold_eps else train
-    hold = hold_all[_evenly(len(hold_all), config.eval_frames)]
+    train, hold_all, hold = _load_frames(source, config, train_eps, hold_eps, frame_stride, progress)
     if len(train) == 0:
         raise DataError(f"dataset {resolved.repo_id}: no training frames")
 
@@ -192,72 +246,82 @@ def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, d
     writer = SummaryWriter(str(out / "logs"))
     model.train()
     best = Best.restore(state, out, config, device) if resume else Best(config.select_metric)
-    amp = lambda: autocast(precision, device)  # noqa: E731  (weights and optimiser stay float32)
     bar = tqdm(total=config.steps, initial=step, desc="train-vae", unit="step", disable=not progress)
-    t0 = time.time()
-    while step < config.steps:
-        if time_limit_s is not None and time.time() - t0 > time_limit_s:
-            bar.write(f"time limit reached at step {step}")
-            break
-        idx = rng.integers(0, len(train), size=config.batch_size)
-        x = VAEGAN.to_input(train[idx]).to(device)  # (B, C, S, S) in [-1, 1]
+    return _Training(config, out, device, precision, model, opt_g, opt_d, rng, train_eps, hold_eps, train,
+                     hold_all, hold, loss_fn, writer, best, bar, step, history)
 
-        model.discriminator.requires_grad_(False)  # the generator step does not train the discriminator
-        with amp():
-            g_loss, xrec, logs = loss_fn.generator(model, x, step)
-        opt_g.zero_grad(set_to_none=True)
-        g_loss.backward()
-        opt_g.step()
-        model.discriminator.requires_grad_(True)
-        if config.adversarial and step >= config.disc_start:  # warm-up: no game until the autoencoder is decent
-            with amp():
-                d_loss, d_logs = loss_fn.discriminator(model, x, xrec)
-            opt_d.zero_grad(set_to_none=True)
-            d_loss.backward()
-            opt_d.step()
-            logs.update(d_logs)
-        step += 1
-        bar.update(1)
-        if not all(math.isfinite(v) for v in logs.values()):
-            # stop before any save: the last good checkpoint stays (NaN weights are never published)
-            bad = ", ".join(k for k, v in logs.items() if not math.isfinite(v))
-            raise NonFiniteLossError(step, what=f"loss ({bad})")
-        if step % config.log_every == 0 or step == 1:
-            for k, v in logs.items():
-                writer.add_scalar(k, v, step)
-            history.append({"step": step, **{k: round(v, 6) for k, v in logs.items()}})
-            bar.set_postfix(rec=f"{logs['loss/rec']:.4f}")
-        # evaluate at the AE phase's end too: the adversarial phase is judged against it
-        if step % config.eval_every == 0 or step == config.steps or (config.adversarial and step == config.disc_start):
-            last = evaluate(model, hold)
-            for k in ("psnr", "ssim", "rec_l1"):
-                writer.add_scalar(f"holdout/{k}", last[k], step)
-            if best.offer(step, last, model):
-                save_pretrained_atomic(model, out)  # the top-level checkpoint is always the best evaluation so far
-            bar.write(f"step {step}: holdout PSNR {last['psnr']:.2f} dB SSIM {last['ssim']:.4f}"
-                      f"{'  (best so far)' if best.step == step else f'  (best: step {best.step})'}")
-        if step % config.save_every == 0:
-            _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, best)
-    bar.close()
 
-    final_frames = hold_all[_evenly(len(hold_all), 4 * config.eval_frames)]
+def _load_frames(source, config: VAEGANConfig, train_eps, hold_eps, frame_stride: int,
+                 progress: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(train, hold_all, hold) transformed uint8 frames; without holdout episodes the training frames stand in."""
+    from ldt.frames import load_transformed
+
+    # Decoding is the cost: decode every episode once, keep transformed uint8 frames for the whole run.
+    train = load_transformed(source, config.obs_transform, train_eps, stride=frame_stride, progress=progress)
+    if config.max_train_frames and len(train) > config.max_train_frames:
+        train = train[_evenly(len(train), config.max_train_frames)]
+    hold_all = load_transformed(source, config.obs_transform, hold_eps, progress=progress) if hold_eps else train
+    return train, hold_all, hold_all[_evenly(len(hold_all), config.eval_frames)]
+
+
+def _step(t: _Training, x: torch.Tensor) -> dict:
+    """One generator update, then one discriminator update once the adversarial phase is on; the logs."""
+    model, config = t.model, t.config
+    model.discriminator.requires_grad_(False)  # the generator step does not train the discriminator
+    with t.amp():
+        g_loss, xrec, logs = t.loss_fn.generator(model, x, t.step)
+    t.opt_g.zero_grad(set_to_none=True)
+    g_loss.backward()
+    t.opt_g.step()
+    model.discriminator.requires_grad_(True)
+    if config.adversarial and t.step >= config.disc_start:  # warm-up: no game until the autoencoder is decent
+        with t.amp():
+            d_loss, d_logs = t.loss_fn.discriminator(model, x, xrec)
+        t.opt_d.zero_grad(set_to_none=True)
+        d_loss.backward()
+        t.opt_d.step()
+        logs.update(d_logs)
+    t.step += 1
+    t.bar.update(1)
+    if not all(math.isfinite(v) for v in logs.values()):
+        # stop before any save: the last good checkpoint stays (NaN weights are never published)
+        bad = ", ".join(k for k, v in logs.items() if not math.isfinite(v))
+        raise NonFiniteLossError(t.step, what=f"loss ({bad})")
+    return logs
+
+
+def _evaluate_and_keep_best(t: _Training) -> None:
+    """Evaluate on the holdout frames; the top-level checkpoint is always the best evaluation so far."""
+    last = evaluate(t.model, t.hold)
+    for k in ("psnr", "ssim", "rec_l1"):
+        t.writer.add_scalar(f"holdout/{k}", last[k], t.step)
+    if t.best.offer(t.step, last, t.model):
+        save_pretrained_atomic(t.model, t.out)
+    t.bar.write(f"step {t.step}: holdout PSNR {last['psnr']:.2f} dB SSIM {last['ssim']:.4f}"
+                f"{'  (best so far)' if t.best.step == t.step else f'  (best: step {t.best.step})'}")
+
+
+def _finish(t: _Training, t0: float) -> dict:
+    """The last state (to resume), then the chosen checkpoint's metrics.json, figures and card."""
+    model, config, best, step = t.model, t.config, t.best, t.step
+    final_frames = t.hold_all[_evenly(len(t.hold_all), 4 * config.eval_frames)]
     last_final = evaluate(model, final_frames)
-    if best.at(step) is None and best.offer(step, evaluate(model, hold), model):  # stopped between evaluations
-        save_pretrained_atomic(model, out)
-    _save(model, opt_g, opt_d, out, step, history, train_eps, hold_eps, rng, best)  # the last state, to resume
+    if best.at(step) is None and best.offer(step, evaluate(model, t.hold), model):  # stopped between evaluations
+        save_pretrained_atomic(model, t.out)
+    _save(t)  # the last state, to resume
     model.load_state_dict(best.state)  # from here on: the chosen checkpoint
     final = last_final if best.step == step else evaluate(model, final_frames)
-    metrics = {"holdout": final, "holdout_episodes": hold_eps, "train_episodes": len(train_eps),
-               "train_frames": int(len(train)), "steps": step, "train_seconds": round(time.time() - t0, 1),
+    metrics = {"holdout": final, "holdout_episodes": t.hold_eps, "train_episodes": len(t.train_eps),
+               "train_frames": int(len(t.train)), "steps": step, "train_seconds": round(time.time() - t0, 1),
                "checkpoint": {"step": best.step, "chosen_on": f"holdout {best.metric}", "evaluations": best.evals},
                "last_step": {"step": step, **last_final}, "ae_phase": best.at(config.disc_start)
-               if config.adversarial else None, "precision": resolve_precision(precision, device),
-               "history": history}
-    writer.add_scalar("holdout/psnr_final", final["psnr"], step)
-    writer.close()
-    save_figures(model, hold, out)
-    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    with atomic_files(out) as tmp:
+               if config.adversarial else None, "precision": resolve_precision(t.precision, t.device),
+               "history": t.history}
+    t.writer.add_scalar("holdout/psnr_final", final["psnr"], step)
+    t.writer.close()
+    save_figures(model, t.hold, t.out)
+    atomic_write_text(t.out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    with atomic_files(t.out) as tmp:
         write_model_card(tmp, config, metrics)
     return metrics
 
@@ -293,17 +357,18 @@ class Best:
         return best
 
 
-def _save(model, opt_g, opt_d, out: Path, step, history, train_eps, hold_eps, rng, best: "Best") -> None:
+def _save(t: _Training) -> None:
     """Everything needed to resume, under training_state/ (atomic); the top-level checkpoint is the best one."""
+    model, out, best = t.model, t.out, t.best
     (out / STATE_DIR).mkdir(exist_ok=True)
-    state = {"model": model.state_dict(), "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
-             "step": step, "history": history, "train_episodes": train_eps, "holdout_episodes": hold_eps,
-             "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state, "best": best.to_dict()}
+    state = {"model": model.state_dict(), "opt_g": t.opt_g.state_dict(), "opt_d": t.opt_d.state_dict(),
+             "step": t.step, "history": t.history, "train_episodes": t.train_eps, "holdout_episodes": t.hold_eps,
+             "torch_rng": torch.get_rng_state(), "numpy_rng": t.rng.bit_generator.state, "best": best.to_dict()}
     tmp = out / STATE_DIR / "state.pt.tmp"
     torch.save(state, tmp)
     tmp.replace(out / STATE_DIR / "state.pt")
     if best.step is not None:
-        write_model_card(out, model.config, {"holdout": best.record, "steps": step, "holdout_episodes": hold_eps,
+        write_model_card(out, model.config, {"holdout": best.record, "steps": t.step, "holdout_episodes": t.hold_eps,
                                              "checkpoint": {"step": best.step, "chosen_on": f"holdout {best.metric}",
                                                             "evaluations": best.evals}})
 
