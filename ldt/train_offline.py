@@ -6,7 +6,7 @@ import json
 import math
 import shutil
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -169,6 +169,24 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     )
 
 
+@dataclass
+class _Training:
+    """What one run trains with: built by `_setup`, stepped by `_update`, saved by `_save`."""
+
+    out: Path
+    state_dir: Path
+    config: object
+    episodes: object
+    accelerator: object
+    model: object        # as accelerate prepared it (DDP-wrapped when distributed): its parameters get stepped
+    unwrapped: object    # the bare model: the trainer's hooks, save_pretrained
+    forward: object      # the prepared model, or its torch.compile
+    optimizer: object
+    scheduler: object
+    sampler: _SamplerState
+    baseline: float      # a mean-action predictor's loss on the same data: the "chance" level of the curve
+
+
 def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper", overrides: dict | None = None,
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
           compile: bool = False, progress: bool = True, precision: str = "fp32",
@@ -178,24 +196,56 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     `precision` ("fp32", "bf16", "auto"; see ldt.precision) sets the autocast of forward and loss; the
     weights, the optimiser state and the checkpoint stay float32. A resumed run keeps its recorded one.
     """
-    from accelerate import Accelerator
-    from accelerate.utils import ProjectConfiguration, set_seed
     from tqdm.auto import tqdm
 
-    from ldt.windows import LatentEpisodes
-
-    from ldt import runs
-
     out = Path(out)
-    state_dir = out / STATE_DIR
-    model_cls, config_cls, _ = model_classes(model_type)
+    model_cls, _, _ = model_classes(model_type)
     if hasattr(model_cls, "train_checkpoint"):  # a model type with its own trainer (ldt.peers: d3rlpy's updates)
         return model_cls.train_checkpoint(model_type, dataset, out, preset=preset, overrides=overrides,
                                           policies=policies, target_return=target_return, resume=resume,
                                           progress=progress, top_percent=top_percent)
+    t = _setup(model_type, dataset, out, preset, overrides, policies, target_return, resume, compile, precision,
+               top_percent)
+    config, sampler = t.config, t.sampler
+    bar = tqdm(total=config.steps, initial=sampler.step, desc=f"train {model_type}", unit="step",
+               disable=not (progress and t.accelerator.is_main_process), dynamic_ncols=True,
+               mininterval=2.0)
+    t.model.train()
+    running, parts_running, t0, n0 = [], {}, time.perf_counter(), sampler.step
+    while sampler.step < config.steps:
+        batch = _next_batch(t)
+        try:
+            loss, parts, grad_norm = _update(t, batch)
+        except NonFiniteLossError:  # stop before any save: the last good checkpoint stays
+            bar.close()
+            raise
+        running.append(loss)
+        for name, value in parts.items():
+            parts_running.setdefault(name, []).append(value)
+        if sampler.step % config.log_every == 0 or sampler.step == config.steps:
+            rate = (sampler.step - n0) * config.batch_size * t.accelerator.num_processes / (time.perf_counter() - t0)
+            mean_loss = _log(t, running, parts_running, grad_norm, rate)
+            bar.set_postfix(loss=f"{mean_loss:.4f}", base=f"{t.baseline:.4f}", sps=f"{rate:.0f}")
+            running, parts_running = [], {}
+        bar.update(1)
+        if sampler.step % config.save_every == 0 and sampler.step < config.steps:
+            _save(t.accelerator, t.unwrapped, config, out, t.state_dir, sampler, t.episodes, t.baseline)
+    bar.close()
+    _finish(t, progress)
+    return out
+
+
+def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str, overrides: dict | None,
+              policies: list[int] | None, target_return: float | None, resume: bool, top_percent: float | None):
+    """Claim `out`, load the episodes and settle the config; (run, episodes, inputs, config). Writes nothing."""
+    from ldt.windows import LatentEpisodes
+
+    from ldt import runs
+
+    state_dir = out / STATE_DIR
     has_state = lambda d: (d / STATE_DIR / "config.json").is_file()  # noqa: E731
     # --out is owned (ldt.runs): a folder this verb did not make is refused before anything is read
-    # create=False: a bad dataset or flag found while reading leaves no folder behind (run.create() below)
+    # create=False: a bad dataset or flag found while reading leaves no folder behind (run.create() in _setup)
     run = runs.claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
     resume = run.resumed  # a run that died before its first save starts afresh
     if resume:
@@ -234,7 +284,22 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
             config = replace(config, dataset={**config.dataset, "top_percent": float(top_percent)})
     if not config.encoder:
         raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
+    return run, episodes, inputs, config
 
+
+def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dict | None,
+           policies: list[int] | None, target_return: float | None, resume: bool, compile: bool, precision: str,
+           top_percent: float | None) -> _Training:
+    """`_load_run`, then create the folder and build accelerator, model, optimizer; a resume restores its state."""
+    from accelerate import Accelerator
+    from accelerate.utils import ProjectConfiguration, set_seed
+
+    from ldt import runs
+
+    model_cls, config_cls, _ = model_classes(model_type)
+    run, episodes, inputs, config = _load_run(model_type, config_cls, dataset, out, preset, overrides, policies,
+                                              target_return, resume, top_percent)
+    resume, state_dir = run.resumed, out / STATE_DIR
     run.create()
     if not resume:
         run.record_inputs(**inputs)
@@ -244,6 +309,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         from ldt.precision import resolve_precision
 
         config = replace(config, precision=resolve_precision(precision, accelerator.device))
+    # the order below fixes what the seeded RNGs draw (model init after set_seed): keep it for bit-identical resumes
     set_seed(config.seed + accelerator.process_index)
     model = model_cls(config)
     mean, std = episodes.state_stats()
@@ -254,66 +320,71 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
     sampler = _SamplerState(config.seed, accelerator.process_index)
     accelerator.register_for_checkpointing(sampler)
-    if resume:
+    if resume:  # restores model, optimizer, scheduler, the RNGs and the sampler (step, history)
         runs.load_training_state(accelerator, state_dir)
     unwrapped = accelerator.unwrap_model(model)
     forward = torch.compile(model) if compile else model
     accelerator.init_trackers("train", config={k: v for k, v in asdict(config).items()
                                                if isinstance(v, (int, float, str, bool))})
-
-    # a mean-action predictor's loss on the same data: the "chance" level the curve is read against
     baseline = float(((episodes.actions - episodes.actions.mean(0)) ** 2).mean())
-    device = accelerator.device
-    bar = tqdm(total=config.steps, initial=sampler.step, desc=f"train {model_type}", unit="step",
-               disable=not (progress and accelerator.is_main_process), dynamic_ncols=True,
-               mininterval=2.0)
-    model.train()
+    return _Training(out=out, state_dir=state_dir, config=config, episodes=episodes, accelerator=accelerator,
+                     model=model, unwrapped=unwrapped, forward=forward, optimizer=optimizer, scheduler=scheduler,
+                     sampler=sampler, baseline=baseline)
+
+
+def _next_batch(t: _Training) -> dict:
+    """The next training batch on the device: windows from the sampler's RNG, then the model's augmentation."""
+    config, sampler = t.config, t.sampler
+    batch = t.episodes.sample(sampler.rng, config.batch_size, config.context, as_torch=True)
+    # a model's own augmentation draws from (seed, step): reproducible, and resumable with no extra state
+    aug = torch.Generator().manual_seed(config.seed * 1_000_003 + sampler.step)
+    batch = t.unwrapped.training_batch(batch, aug)
+    return {k: v.to(t.accelerator.device, non_blocking=True) for k, v in batch.items()}
+
+
+def _update(t: _Training, batch: dict) -> tuple[float, dict[str, float], torch.Tensor]:
+    """One gradient step, counted in t.sampler.step; (loss, its named parts, grad norm before clipping).
+
+    Raises NonFiniteLossError (after the step, before any save) where the loss is NaN or infinite.
+    """
     from ldt.precision import autocast
 
-    running, parts_running, t0, n0 = [], {}, time.perf_counter(), sampler.step
-    while sampler.step < config.steps:
-        batch = episodes.sample(sampler.rng, config.batch_size, config.context, as_torch=True)
-        # a model's own augmentation draws from (seed, step): reproducible, and resumable with no extra state
-        aug = torch.Generator().manual_seed(config.seed * 1_000_003 + sampler.step)
-        batch = unwrapped.training_batch(batch, aug)
-        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        with autocast(config.precision, device):
-            # loss from the wrapped model's forward, so DDP sees the call and syncs gradients
-            loss, parts = unwrapped.compute_loss(forward(batch, **unwrapped.forward_kwargs), batch)
-        for name, value in parts.items():
-            parts_running.setdefault(name, []).append(value)
-        optimizer.zero_grad(set_to_none=True)
-        accelerator.backward(loss)
-        grad_norm = accelerator.clip_grad_norm_(model.parameters(), config.grad_clip)
-        optimizer.step()
-        scheduler.step()
-        sampler.step += 1
-        running.append(loss.item())
-        if not math.isfinite(running[-1]):  # stop before any save: the last good checkpoint stays
-            bar.close()
-            raise NonFiniteLossError(sampler.step)
-        if sampler.step % config.log_every == 0 or sampler.step == config.steps:
-            mean_loss = float(np.mean(running))
-            rate = (sampler.step - n0) * config.batch_size * accelerator.num_processes / (time.perf_counter() - t0)
-            sampler.history.append((sampler.step, mean_loss))
-            accelerator.log({"train/loss": mean_loss, "train/loss_over_baseline": mean_loss / max(baseline, 1e-12),
-                             "train/lr": scheduler.get_last_lr()[0], "train/grad_norm": float(grad_norm),
-                             "train/samples_per_s": rate,
-                             **{f"train/{k}": float(np.mean(v)) for k, v in parts_running.items()}},
-                            step=sampler.step)
-            bar.set_postfix(loss=f"{mean_loss:.4f}", base=f"{baseline:.4f}", sps=f"{rate:.0f}")
-            running, parts_running = [], {}
-        bar.update(1)
-        if sampler.step % config.save_every == 0 and sampler.step < config.steps:
-            _save(accelerator, unwrapped, config, out, state_dir, sampler, episodes, baseline)
-    bar.close()
-    _save(accelerator, unwrapped, config, out, state_dir, sampler, episodes, baseline)
-    accelerator.end_training()
-    if accelerator.is_main_process and progress:
-        final = sampler.history[-1][1] if sampler.history else float("nan")
-        print(f"ldt train {model_type}: {sampler.step} steps, final loss {final:.4f} "
-              f"(mean-action predictor {baseline:.4f}), checkpoint {out}")
-    return out
+    accelerator, unwrapped = t.accelerator, t.unwrapped
+    with autocast(t.config.precision, accelerator.device):
+        # loss from the wrapped model's forward, so DDP sees the call and syncs gradients
+        loss, parts = unwrapped.compute_loss(t.forward(batch, **unwrapped.forward_kwargs), batch)
+    t.optimizer.zero_grad(set_to_none=True)
+    accelerator.backward(loss)
+    grad_norm = accelerator.clip_grad_norm_(t.model.parameters(), t.config.grad_clip)
+    t.optimizer.step()
+    t.scheduler.step()
+    t.sampler.step += 1
+    value = loss.item()
+    if not math.isfinite(value):
+        raise NonFiniteLossError(t.sampler.step)
+    return value, parts, grad_norm
+
+
+def _log(t: _Training, losses: list[float], parts: dict[str, list[float]], grad_norm, rate: float) -> float:
+    """Record the mean loss since the last log in the history and the trackers; returns it."""
+    mean_loss = float(np.mean(losses))
+    t.sampler.history.append((t.sampler.step, mean_loss))
+    t.accelerator.log({"train/loss": mean_loss, "train/loss_over_baseline": mean_loss / max(t.baseline, 1e-12),
+                       "train/lr": t.scheduler.get_last_lr()[0], "train/grad_norm": float(grad_norm),
+                       "train/samples_per_s": rate,
+                       **{f"train/{k}": float(np.mean(v)) for k, v in parts.items()}},
+                      step=t.sampler.step)
+    return mean_loss
+
+
+def _finish(t: _Training, progress: bool) -> None:
+    """The final save (state, weights, card, curve), the trackers closed, and a one-line summary."""
+    _save(t.accelerator, t.unwrapped, t.config, t.out, t.state_dir, t.sampler, t.episodes, t.baseline)
+    t.accelerator.end_training()
+    if t.accelerator.is_main_process and progress:
+        final = t.sampler.history[-1][1] if t.sampler.history else float("nan")
+        print(f"ldt train {t.config.model_type}: {t.sampler.step} steps, final loss {final:.4f} "
+              f"(mean-action predictor {t.baseline:.4f}), checkpoint {t.out}")
 
 
 def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
