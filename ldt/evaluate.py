@@ -97,7 +97,7 @@ class _Slots:
 
     def act(self, slots: list[int], obs: list[np.ndarray], envs: list) -> list[np.ndarray]:
         if self.batched:
-            return list(self.policy.act_batch(slots, np.stack(obs)))
+            return list(self.policy.act_batch(slots, np.stack(obs), envs))
         return [self.copies[i].act(o, env) for i, o, env in zip(slots, obs, envs)]
 
     def observe(self, slots: list[int], rewards: list[float]) -> None:

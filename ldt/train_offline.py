@@ -57,6 +57,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rtg-column", metavar="NAME",
                         help="dataset column the return tokens read (default return_to_go; e.g. one that "
                              "`ldt relabel` wrote)")
+    parser.add_argument("--use-state", action="store_true",
+                        help="also feed the car's telemetry (the dataset's observation.state: speed, wheel speeds, "
+                             "steering, angular velocity) with each latent; off by default (the paper's latent-only "
+                             "input)")
     parser.add_argument("--expectile", type=float, help="reinformer: tau of the max-return expectile (default 0.99)")
     parser.add_argument("--history-dropout", type=float,
                         help="reinformer: probability a training window keeps only its last L steps (Elastic DT)")
@@ -108,6 +112,8 @@ def run(args) -> int:
                                                "warmup_fraction", "hidden_size", "n_layer", "stack", "action_mode",
                                                "seed", "rtg_column", "expectile", "history_dropout")
                  if getattr(args, k, None) is not None}
+    if getattr(args, "use_state", False):
+        overrides["use_state"] = True
     if args.eval_contexts:
         overrides["eval_contexts"] = _parse_floats(args.eval_contexts, "--eval-contexts", int)
     candidates = _parse_floats(args.select_target, "--select-target")
@@ -160,7 +166,7 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     # the warm-up used is fixed here and recorded, so a resumed or lengthened run keeps its schedule
     config = replace(config, warmup_steps=config.resolved_warmup())
     return replace(
-        config, model_type=model_type, state_dim=episodes.latent_dim,
+        config, model_type=model_type, state_dim=episodes.input_dim, use_state=bool(episodes.telemetry_dim),
         dataset={"repo_id": episodes.repo_id, "revision": episodes.revision},
         encoder=dict(meta.get("encoder", {})), transform=dict(meta.get("transform", {})),
         # default conditioning: the best return seen in the training data (the DT paper's choice)
@@ -201,6 +207,9 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     out = Path(out)
     model_cls, _, _ = model_classes(model_type)
     if hasattr(model_cls, "train_checkpoint"):  # a model type with its own trainer (ldt.peers: d3rlpy's updates)
+        if (overrides or {}).get("use_state"):
+            raise ConfigError(f"--use-state: {model_type} does not take observation.state (dt, bc, bc-mlp and "
+                              "reinformer do)")
         return model_cls.train_checkpoint(model_type, dataset, out, preset=preset, overrides=overrides,
                                           policies=policies, target_return=target_return, resume=resume,
                                           progress=progress, top_percent=top_percent)
@@ -256,7 +265,8 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
         policies = saved.get("policies")
         top_percent = (saved.get("dataset") or {}).get("top_percent")
 
-    episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent)
+    use_state = bool(saved.get("use_state", False) if resume else (overrides or {}).get("use_state", False))
+    episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent, use_state=use_state)
     inputs = _inputs(episodes)
     if resume:
         # by content, not shape: another dataset or another encoder would silently mix into the run
@@ -275,8 +285,9 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
         # only the length of the run may change on resume
         if overrides and "steps" in overrides:
             config = replace(config, steps=int(overrides["steps"]), epochs=None)
-        if config.state_dim != episodes.latent_dim:
-            raise ContractError(f"{dataset}: latent dim {episodes.latent_dim} != the run's {config.state_dim}")
+        if config.state_dim != episodes.input_dim:
+            raise ContractError(f"{dataset}: input dim {episodes.input_dim} (latent {episodes.latent_dim}"
+                                f"{' + observation.state' if use_state else ''}) != the run's {config.state_dim}")
     else:
         config = build_config(model_type, episodes, preset, overrides, target_return)
         config = replace(config, policies=policies)
@@ -496,7 +507,7 @@ def write_card(out: Path, config, episodes, history, baseline: float) -> None:
             "reinformer": "Reinformer (conditioned on its own expectile max-return prediction)",
             }.get(config.model_type, config.model_type)
     hyper = ["model_type", "context", "hidden_size", "n_layer", "n_head", "dropout", "steps", "batch_size", "lr",
-             "weight_decay", "warmup_steps", "grad_clip", "action_mode", "precision"]
+             "weight_decay", "warmup_steps", "grad_clip", "action_mode", "precision", "use_state"]
     hyper += {"dt": ["return_scale", "target_return", "rtg_column"], "bc": ["tokens"], "bc-mlp": ["stack"],
               "reinformer": ["return_scale", "rtg_column", "expectile", "return_loss_weight", "history_dropout",
                              "eval_contexts"]}.get(config.model_type, [])

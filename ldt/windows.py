@@ -15,7 +15,8 @@ A batch holds, for B windows of K steps each (oldest first, the window's last st
 
 | key             | dtype, shape       | meaning                                                    |
 |-----------------|--------------------|------------------------------------------------------------|
-| `states`        | float32 (B, K, D)  | `observation.latent`                                       |
+| `states`        | float32 (B, K, D)  | `observation.latent` (D + 7 with `use_state`: the latent,  |
+|                 |                    | then the car's telemetry `observation.state`)              |
 | `actions`       | float32 (B, K, 3)  | `action` taken at each step                                |
 | `returns_to_go` | float32 (B, K, 1)  | the dataset's `return_to_go` column (never recomputed)     |
 | `timesteps`     | int64   (B, K)     | `frame_index` (step within the episode)                    |
@@ -39,7 +40,7 @@ import numpy as np
 import torch
 from torch.utils.data import IterableDataset
 
-from ldt.contracts import LATENT_KEY, ContractError, check_ldt_dataset, read_columns
+from ldt.contracts import LATENT_KEY, STATE_KEY, ContractError, check_ldt_dataset, read_columns
 from ldt.errors import ConfigError, DataError
 from ldt.hub import resolve_dataset
 
@@ -65,6 +66,7 @@ class LatentEpisodes:
     meta: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     all_seeds: list[int] = field(default_factory=list)  # env seeds of the whole dataset, before any filter
+    telemetry_dim: int = 0  # trailing columns of `states` that are observation.state (use_state), else 0
 
     def __post_init__(self):
         self.states = np.require(self.states, np.float32, ["C"])
@@ -88,8 +90,9 @@ class LatentEpisodes:
         Checked once at load: a single NaN latent, action or return-to-go would otherwise train, with
         exit 0, to an all-NaN checkpoint.
         """
-        for column, values in ((LATENT_KEY, self.states), ("action", self.actions),
-                               ("return_to_go", self.returns_to_go)):
+        d = self.latent_dim
+        for column, values in ((LATENT_KEY, self.states[:, :d]), (STATE_KEY, self.states[:, d:]),
+                               ("action", self.actions), ("return_to_go", self.returns_to_go)):
             bad = ~np.isfinite(values)
             if bad.ndim > 1:
                 bad = bad.any(axis=tuple(range(1, bad.ndim)))
@@ -102,9 +105,10 @@ class LatentEpisodes:
     # ---- loading ---------------------------------------------------------------------------
     @classmethod
     def load(cls, id_or_dir: str, policies: list[int] | None = None,
-             top_percent: float | None = None) -> "LatentEpisodes":
+             top_percent: float | None = None, use_state: bool = False) -> "LatentEpisodes":
         """Read a latent dataset (Hub id or folder) once; `policies` keeps only those behaviour policies,
-        `top_percent` only the best X% of (those) episodes by return (filtered "%BC", as in CORL)."""
+        `top_percent` only the best X% of (those) episodes by return (filtered "%BC", as in CORL);
+        `use_state` appends the car's telemetry (`observation.state`) to each latent in `states`."""
         from ldt.runs import read_json
 
         resolved = resolve_dataset(id_or_dir)
@@ -117,7 +121,10 @@ class LatentEpisodes:
             raise ContractError(f"{info_path}: no `features` object; not a LeRobotDataset's info.json")
         meta = check_ldt_dataset(root, "latent", str(id_or_dir))
         dim = int(info["features"][LATENT_KEY]["shape"][0])
-        raw = read_columns(root, list(_COLUMNS))
+        if use_state and STATE_KEY not in info["features"]:
+            raise ContractError(f"{id_or_dir}: has no {STATE_KEY!r} column, which use_state (--use-state) "
+                                "needs; collect and encode it again with this ldt, or train without the flag")
+        raw = read_columns(root, list(_COLUMNS) + ([STATE_KEY] if use_state else []))
         width = raw[LATENT_KEY].shape[1] if raw[LATENT_KEY].ndim == 2 else 1
         if len(raw[LATENT_KEY]) and width != dim:
             raise ContractError(f"{info_path}: {LATENT_KEY!r} has shape ({dim},) but the parquet rows hold "
@@ -131,6 +138,11 @@ class LatentEpisodes:
             "policy_index": raw["policy_index"].astype(np.int64, copy=False),
             "seeds": raw["seed"].astype(np.int64, copy=False),
         }
+        telemetry_dim = 0
+        if use_state:  # (N, D + 7): the model normalises both parts with one mean/std (state_stats)
+            tel = raw[STATE_KEY].reshape(len(cols["states"]), -1).astype(np.float32, copy=False)
+            telemetry_dim = int(tel.shape[1])
+            cols["states"] = np.concatenate([cols["states"], tel], axis=1)
         all_seeds = sorted(int(x) for x in np.unique(cols["seeds"]))
         if policies is not None:
             known = set(np.unique(cols["policy_index"]).tolist())
@@ -146,11 +158,16 @@ class LatentEpisodes:
                                                                top_percent))
             cols = {k: np.ascontiguousarray(v[keep]) for k, v in cols.items()}
         return cls(**cols, repo_id=resolved.repo_id, revision=resolved.revision, root=root, meta=meta, info=info,
-                   all_seeds=all_seeds)
+                   all_seeds=all_seeds, telemetry_dim=telemetry_dim)
 
     # ---- facts the trainer records ---------------------------------------------------------
     @property
     def latent_dim(self) -> int:
+        return int(self.states.shape[1]) - int(self.telemetry_dim)
+
+    @property
+    def input_dim(self) -> int:
+        """Width of `states`: the latent dim, plus the telemetry's where loaded with use_state."""
         return int(self.states.shape[1])
 
     @property
@@ -170,7 +187,8 @@ class LatentEpisodes:
         return sorted(int(s) for s in np.unique(self.seeds))
 
     def state_stats(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-dimension mean and std of the latents, for normalising the model's state input."""
+        """Per-dimension mean and std of `states` (latents, and telemetry with use_state), for normalising
+        the model's state input."""
         mean = self.states.mean(axis=0, dtype=np.float64)
         std = self.states.std(axis=0, dtype=np.float64)
         return mean.astype(np.float32), np.maximum(std, 1e-6).astype(np.float32)

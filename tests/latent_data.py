@@ -18,19 +18,19 @@ def target_actions(states: np.ndarray) -> np.ndarray:
 
 
 def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int = 0, policies=None,
-                         encoder: dict | None = None, hand_made: bool = False) -> Path:
+                         encoder: dict | None = None, hand_made: bool = False, state: bool = False) -> Path:
     """A latent dataset with one episode per entry of `lengths`.
 
     hand_made: latents are `100 * episode + t` in every dimension, actions `[t / 1000, 0.5, 0]`,
     rewards `episode + t` and a `return_to_go` column of `50 + 100 * episode - t` (deliberately not
     the rewards' sum, so a loader that recomputes it is caught), so windows can be checked by hand.
     Otherwise random latents with `target_actions(states)`. `policies[e]` is episode e's policy
-    index (default e % 2).
+    index (default e % 2). state: also an `observation.state` column (7 random telemetry floats per frame).
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(seed)
-    ds = LeRobotDataset.create("local/latent-test", fps=50, features=latent_features(dim), root=root,
+    ds = LeRobotDataset.create("local/latent-test", fps=50, features=latent_features(dim, state=state), root=root,
                                use_videos=False)
     for e, length in enumerate(lengths):
         if hand_made:
@@ -43,8 +43,10 @@ def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int
             rewards = rng.normal(size=length).astype(np.float32)
         rtg = (50.0 + 100 * e - np.arange(length)).astype(np.float32) if hand_made else return_to_go(rewards)
         pol = e % 2 if policies is None else policies[e]
+        telemetry = rng.normal(size=(length, 7)).astype(np.float32) if state else None
         for t in range(length):
             ds.add_frame({
+                **({"observation.state": telemetry[t]} if state else {}),
                 "observation.latent": states[t].astype(np.float32),
                 "action": actions[t].astype(np.float32),
                 "next.reward": rewards[t:t + 1],

@@ -176,3 +176,43 @@ def test_a_different_encoder_is_refused(vae_setup):
     with pytest.raises(ContractError, match="refusing to mix"):
         load_latent_policy(str(dt), encoder=str(base / "other_vae"))
     assert load_latent_policy(str(dt), encoder=str(base / "vae")).encoder.latent_dim == 256
+
+
+def test_use_state_appends_the_telemetry_and_is_off_by_default(vae_setup, dataset, tmp_path, capsys):
+    """`--use-state`: observation.state (7 floats) joins each latent, recorded in config.json and normalised with
+    it; a dataset without the column is refused in one line; the default run reads latents only; the checkpoint
+    evaluates online from the env's telemetry."""
+    from ldt.contracts import STATE_KEY
+
+    base, default_dt, _ = vae_setup
+    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
+    lat = write_latent_dataset(tmp_path / "lat_state", [40, 30], dim=256, encoder=encoder, state=True)
+    ck = tmp_path / "dt_state"
+    assert main(["train", "dt", "--dataset", str(lat), "--out", str(ck), "--preset", "tiny", "--steps", "3",
+                 "--context", "4", "--use-state"]) == 0
+    config = json.loads((ck / "config.json").read_text())
+    assert config["use_state"] is True and config["state_dim"] == 256 + 7
+    weights = load_file(str(ck / "model.safetensors"))
+    ep = LatentEpisodes.load(str(lat), use_state=True)
+    assert ep.latent_dim == 256 and ep.input_dim == 263
+    assert weights["state_mean"].shape == (263,)  # the telemetry's statistics travel with the latents'
+    np.testing.assert_allclose(weights["state_mean"].numpy(), ep.states.mean(0), rtol=1e-4, atol=1e-5)
+    model, _ = load_latent_model(str(ck))
+    assert model.embed["state"].in_features == 263
+    # the default: latents only, even on a dataset that has the state column
+    plain = train("dt", str(lat), tmp_path / "dt_plain", preset="tiny", overrides={"steps": 2, "context": 4},
+                  progress=False)
+    plain_config = json.loads((plain / "config.json").read_text())
+    assert plain_config["use_state"] is False and plain_config["state_dim"] == 256
+    assert LatentEpisodes.load(str(lat)).input_dim == 256
+    # a dataset without observation.state: one line naming it, and no checkpoint folder left behind
+    capsys.readouterr()
+    assert main(["train", "bc", "--dataset", str(dataset), "--out", str(tmp_path / "refused"), "--preset", "tiny",
+                 "--steps", "2", "--use-state"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and STATE_KEY in err[0] and str(dataset) in err[0]
+    assert not (tmp_path / "refused").exists()
+    # online: ldt eval builds latent + car_telemetry(env) per step
+    res = tmp_path / "eval.json"
+    assert main(["eval", "--policy", str(ck), "--episodes", "1", "--max-steps", "5", "--out", str(res)]) == 0
+    assert json.loads(res.read_text())["lengths"] == [5]

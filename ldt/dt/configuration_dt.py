@@ -17,7 +17,10 @@ class DTConfig:
 
     model_type: str = "dt"
     # --- model
-    state_dim: int = 256            # D of the latent dataset (set from the data)
+    state_dim: int = 256            # the model's per-step input: D of the latent dataset, + 7 with use_state
+    # the car's telemetry (observation.state, 7 floats) appended to each latent (`--use-state`); off by
+    # default: the paper's latent-only input. Normalised with the latents (state_mean/state_std hold D + 7)
+    use_state: bool = False
     act_dim: int = 3                # steer, gas, brake
     context: int = 20               # K: steps per window
     hidden_size: int = 128

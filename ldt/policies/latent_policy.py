@@ -145,12 +145,23 @@ class LatentPolicy(BehaviourPolicy):
             z = self.encoder.encode_frames(np.concatenate([frames, frames]) if lone else frames)
         return np.asarray(z[:len(frames)], dtype=np.float32)                                  # (B, D)
 
-    def act_batch(self, slots, frames: np.ndarray) -> np.ndarray:
-        """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames."""
+    def act_batch(self, slots, frames: np.ndarray, envs=None) -> np.ndarray:
+        """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames.
+
+        A checkpoint trained with `use_state` also reads each episode's env (`envs`, B of them): the car's
+        telemetry (`ldt.env.car_telemetry`) is appended to its latent, as the training windows did.
+        """
         from ldt.precision import autocast
 
         slots = np.asarray(slots, dtype=np.int64)
         states = self.encode(frames)                                                          # (B, D)
+        if getattr(self.config, "use_state", False):
+            from ldt.env import car_telemetry
+
+            if envs is None or len(envs) != len(slots):
+                raise ContractError("this policy was trained with use_state (observation.state): act_batch needs "
+                                    "the env of every slot to read the car's telemetry")
+            states = np.concatenate([states, np.stack([car_telemetry(e) for e in envs])], axis=1)  # (B, D + 7)
         # slide each window one step left and append "now"
         for arr in (self.states, self.actions, self.rtg, self.timesteps, self.mask):
             arr[slots, :-1] = arr[slots, 1:]
@@ -183,7 +194,7 @@ class LatentPolicy(BehaviourPolicy):
         self.start_batch(1)
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
-        return self.act_batch([0], np.asarray(obs)[None])[0]
+        return self.act_batch([0], np.asarray(obs)[None], None if env is None else [env])[0]
 
     def observe(self, reward: float) -> None:
         self.observe_batch([0], [float(reward)])
@@ -202,10 +213,14 @@ def load_latent_policy(path_or_id: str, encoder: str | None = None, target_retur
                        precision: str = "auto") -> LatentPolicy:
     """A latent-policy checkpoint (any `ldt.models` type) as a BehaviourPolicy, with the encoder its config
     records (or `encoder`, which must have the recorded content hash); `precision` as `--precision`."""
+    from ldt.contracts import TELEMETRY_NAMES
+
     model, resolved = load_latent_model(path_or_id)
     vae, _ = _load_encoder(model.config, encoder)
-    if int(vae.latent_dim) != int(model.config.state_dim):
-        raise ContractError(f"encoder latent dim {vae.latent_dim} != the policy's state dim {model.config.state_dim}")
+    extra = len(TELEMETRY_NAMES) if getattr(model.config, "use_state", False) else 0  # observation.state
+    if int(vae.latent_dim) + extra != int(model.config.state_dim):
+        raise ContractError(f"encoder latent dim {vae.latent_dim}{f' + {extra} telemetry' if extra else ''} != "
+                            f"the policy's state dim {model.config.state_dim}")
     return LatentPolicy(model, vae, spec=str(path_or_id), checkpoint_hash=folder_hash(resolved.root),
                         target_return=target_return, precision=precision)
 
