@@ -501,7 +501,6 @@ def write_card(out: Path, config, episodes, history, baseline: float) -> None:
 
     final = f"{history[-1][1]:.4f}" if history else "n/a"
     repo_id = config.dataset.get("repo_id", "")
-    datasets_yaml = f"datasets:\n- {repo_id}\n" if repo_id and not Path(repo_id).exists() else ""
     kind = {"dt": "Decision Transformer (return-conditioned)", "bc": "behaviour cloning (transformer, no returns)",
             "bc-mlp": "behaviour cloning (MLP on the current state)",
             "reinformer": "Reinformer (conditioned on its own expectile max-return prediction)",
@@ -520,12 +519,7 @@ def write_card(out: Path, config, episodes, history, baseline: float) -> None:
                     f"(validation means {search.get('means')})")
     text = f"""---
 library_name: ldt
-tags:
-- ldt
-- offline-rl
-- carracing
-- {config.model_type}
-{datasets_yaml}---
+---
 
 # ldt {config.model_type}: {kind} in a VAE-GAN's latent space (CarRacing-v3)
 

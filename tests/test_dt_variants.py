@@ -348,4 +348,5 @@ def test_bf16_training_ends_within_tolerance_of_fp32(dataset, tmp_path):
             finals[precision] = float(model.loss(batch))
     chance = float(((ep.actions - ep.actions.mean(0)) ** 2).mean())
     assert finals["fp32"] < 0.3 * chance and finals["bf16"] < 0.3 * chance
-    assert abs(finals["bf16"] - finals["fp32"]) <= 0.10 * finals["fp32"], finals
+    assert abs(finals["bf16"] - finals["fp32"]) <= 0.02 * finals["fp32"], finals  # measured: 0.1%
+    assert finals["bf16"] != finals["fp32"]  # the bf16 run really ran in bf16

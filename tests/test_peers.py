@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from huggingface_hub import ModelCard
 import torch
 from latent_data import target_actions, write_latent_dataset
 
@@ -47,8 +48,18 @@ def test_peer_trains_saves_loads_and_is_evaluated_by_ldt_eval(pinned, tmp_path, 
     episodes = LatentEpisodes.load(str(lat))
     np.testing.assert_allclose(cfg["state_mean"], episodes.state_stats()[0], rtol=1e-5, atol=1e-6)
     assert cfg["weights_sha256"] == sha256_file(ckpt / "model.d3")
-    assert folder_hash(ckpt) != folder_hash(base / "vae")  # the safetensors weights are in the checkpoint hash
-    assert "library_name: d3rlpy" in (ckpt / "README.md").read_text()
+    # the safetensors weights are in the checkpoint hash: one flipped byte changes it
+    weights = ckpt / "model.safetensors"
+    before, blob = folder_hash(ckpt), bytearray(weights.read_bytes())
+    blob[-1] ^= 0xFF
+    weights.write_bytes(bytes(blob))
+    assert folder_hash(ckpt) != before
+    blob[-1] ^= 0xFF
+    weights.write_bytes(bytes(blob))
+    assert folder_hash(ckpt) == before
+    card = ModelCard.load(ckpt / "README.md")  # the Hub's fields, filled as for every checkpoint
+    assert card.data.library_name == "d3rlpy" and card.data.pipeline_tag == "reinforcement-learning"
+    assert card.data.license and model_type in card.data.tags and "offline-rl" in card.data.tags
     assert cfg["context"] == (1 if model_type != "d3rlpy-dt" else 8)
 
     # d3rlpy alone loads the saved algorithm, and ldt's adapter acts exactly as it does

@@ -19,7 +19,7 @@ import math
 import pickle
 import random
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -216,10 +216,9 @@ _KIND = {"iql": "Implicit Q-Learning (Kostrikov et al. 2022)", "cql": "Conservat
 
 
 def write_card(out: Path, config: PeerConfig, episodes, history) -> None:
-    from huggingface_hub import ModelCard
+    from ldt.cards import save_model_card
 
     repo_id = config.dataset.get("repo_id", "")
-    datasets_yaml = f"datasets:\n- {repo_id}\n" if repo_id and not Path(repo_id).exists() else ""
     hyper = ["model_type", "context", "hidden_size", "n_layer", "steps", "batch_size", "lr", "gamma", "tau",
              "reward_scale", "seed"]
     hyper += {"iql": ["expectile", "weight_temp"], "cql": ["conservative_weight"], "td3bc": ["alpha"],
@@ -230,12 +229,7 @@ def write_card(out: Path, config: PeerConfig, episodes, history) -> None:
     subset = f", the top {config.dataset['top_percent']:g}% of episodes by return" if "top_percent" in config.dataset else ""
     text = f"""---
 library_name: d3rlpy
-tags:
-- ldt
-- offline-rl
-- carracing
-- {config.model_type}
-{datasets_yaml}---
+---
 
 # ldt {config.model_type}: {_KIND[config.model_type]} in a VAE-GAN's latent space (CarRacing-v3)
 
@@ -257,7 +251,7 @@ Final losses: {final}; curves in `{CURVE_PNG}`. `d3rlpy.load_learnable("{WEIGHTS
 `ldt eval --policy <this checkpoint> --episodes 20` (env seeds disjoint from the {len(config.train_seeds)}
 training seeds recorded in `config.json`).
 """
-    ModelCard(text).save(out / "README.md")
+    save_model_card(out, text, asdict(config))  # ldt.cards fills the Hub fields, as for every checkpoint
 
 
 def checkpoint_summary(out: Path) -> dict:

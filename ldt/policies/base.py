@@ -32,7 +32,15 @@ class BehaviourPolicy:
         """The reward the last action earned (a DT decrements its target return with it)."""
 
 
+_ACTION_LOW = np.array([-1.0, 0.0, 0.0])
+_ACTION_HIGH = np.array([1.0, 1.0, 1.0])
+
+
 def clip_action(action: np.ndarray) -> np.ndarray:
-    """Into CarRacing's box (steer [-1, 1], gas and brake [0, 1]), as float32: what the env is given."""
-    a = np.asarray(action, dtype=np.float64).reshape(3)
-    return np.array([np.clip(a[0], -1, 1), np.clip(a[1], 0, 1), np.clip(a[2], 0, 1)], dtype=np.float32)
+    """Into CarRacing's box (steer [-1, 1], gas and brake [0, 1]), as float32: what the env is given.
+
+    One action (any shape holding 3 values) -> (3,); a batch (B, 3) -> (B, 3), clipped in one call.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    a = a.reshape(3) if a.size == 3 else a.reshape(-1, 3)
+    return np.clip(a, _ACTION_LOW, _ACTION_HIGH).astype(np.float32)

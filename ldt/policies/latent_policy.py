@@ -179,7 +179,7 @@ class LatentPolicy(BehaviourPolicy):
                 self.rtg[slots, -1, 0] = used.float().cpu().numpy()
             else:
                 out = self.model.act(batch)
-        actions = np.stack([clip_action(a) for a in out.float().cpu().numpy()])              # (B, 3)
+        actions = clip_action(out.float().cpu().numpy()).reshape(-1, 3)                     # (B, 3)
         self.actions[slots, -1] = actions
         self.steps[slots] += 1
         return actions
