@@ -27,7 +27,7 @@ import numpy as np
 from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
 from ldt.errors import OutputFolderError, UsageError
-from ldt.runs import remove_stale_tmp_siblings, write_marker
+from ldt.runs import read_json, remove_stale_tmp_siblings, write_marker
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -108,16 +108,13 @@ def _open(resolved, root: Path | None = None):
 
 
 def _write_card(root: Path, repo_id: str, meta: dict) -> None:
-    if meta["kind"] == "raw":
-        from ldt.cards import write_raw_card
-        from ldt.collect import episode_summary
+    from ldt.cards import episode_summary, write_latent_card, write_raw_card
 
+    if meta["kind"] == "raw":
         write_raw_card(root, repo_id, meta, episode_summary(root))
     else:
-        from ldt.encode import write_card
-
-        info = json.loads((root / "meta" / "info.json").read_text())
-        write_card(root, repo_id, meta, info["total_episodes"], info["total_frames"])
+        info = read_json(root / "meta" / "info.json")
+        write_latent_card(root, repo_id, meta, info["total_episodes"], info["total_frames"])
 
 
 def _quiet() -> None:

@@ -21,7 +21,6 @@ import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -457,7 +456,3 @@ def _looks_corrupt(err: BaseException) -> bool:
 def _first_line(err: BaseException) -> str:
     text = str(err).strip().splitlines()
     return text[0] if text else type(err).__name__
-
-
-def make_temp_dir(prefix: str = "ldt-") -> Path:
-    return Path(tempfile.mkdtemp(prefix=prefix))

@@ -15,6 +15,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ldt.runs import atomic_write_text
 from ldt.errors import UsageError
 from ldt.hub import provenance
 from ldt.hub.card_compat import card_validation_by_commit
@@ -146,8 +147,7 @@ def _repoint_inputs(root: Path, stage: Path, kind: str, namespace: str, with_inp
     for inp in local:
         provenance.repoint(root, inp, namespace, push_input if with_inputs else None)
     path = provenance.metadata_file(stage, kind)
-    path.unlink()  # a copy in the stage, but unlink first in case it is ever a hard link
-    path.write_text(json.dumps(meta, indent=2) + "\n")
+    atomic_write_text(path, json.dumps(meta, indent=2) + "\n")  # a rename: never writes through a hard link
 
 
 def push(folder: str | Path, repo_id: str, private: bool = False, config: HubConfig | None = None,
