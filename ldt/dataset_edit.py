@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +25,7 @@ import numpy as np
 from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
 from ldt.errors import OutputFolderError, UsageError
-from ldt.runs import read_json, remove_stale_tmp_siblings, write_marker
+from ldt.runs import atomic_dir, read_json, remove_stale_tmp_siblings, write_marker
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,15 +86,10 @@ def _content_hash(root: Path) -> str:
     return folder_hash(root, SOURCE_HASH_PATTERNS)
 
 
-def _staging(out: Path) -> Path:
+def _refuse_existing(out: Path) -> None:
     remove_stale_tmp_siblings(out)  # a killed run's `.OUT.tmp-PID`
     if out.exists():
         raise OutputFolderError(f"--out {out} already exists; choose a new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    if staging.exists():
-        shutil.rmtree(staging)
-    return staging
 
 
 def _open(resolved, root: Path | None = None):
@@ -227,9 +220,10 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
                             "--seed, or pass --allow-reused-seeds to merge anyway")
 
     repo_id = repo_id or f"local/{out.name}"
-    staging = _staging(out)
+    _refuse_existing(out)
     _quiet()
-    try:
+    # written beside --out and swapped in whole at the end (ldt.runs): a kill never leaves half a dataset
+    with atomic_dir(out, create=False) as staging:
         aggregate_datasets(repo_ids=[f"local/{root.name}" for root in roots], aggr_repo_id=repo_id,
                            roots=roots, aggr_root=staging)
         # aggregate_datasets appends the sources' episodes in order: source k's episode e is offset_k + e
@@ -262,10 +256,6 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         _write_card(staging, repo_id, meta)
         check_ldt_dataset(staging, "raw")
         write_marker(staging, "merge")  # ldt.runs: the folder says which verb made it
-        staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return {"episodes": int(len(new_policy)), "frames": int(sum(i["total_frames"] for i in infos)),
             "policies": policies, "reused_seeds": reused}
 
@@ -353,9 +343,10 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
     n = json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
     plan = episode_splits(splits, n)
     prefix = repo_id or f"local/{out.name}"
-    staging = _staging(out)
+    _refuse_existing(out)
     _quiet()
-    try:
+    # written beside --out and swapped in whole at the end (ldt.runs): a kill never leaves half a dataset
+    with atomic_dir(out, create=False) as staging:
         dataset_tools.split_dataset(_open(resolved), splits=plan, output_dir=staging)
         of = {"repo_id": resolved.repo_id if not resolved.local else str(root), "revision": resolved.revision,
               "local": resolved.local, "content_hash": _content_hash(root)}
@@ -369,8 +360,4 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
             _write_card(part, split_meta["repo_id"], split_meta)
             check_ldt_dataset(part, kind)
         write_marker(staging, "split")  # ldt.runs: the folder says which verb made it
-        staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return plan

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import time
 from pathlib import Path
 
@@ -15,7 +13,7 @@ from ldt.argtypes import positive_int
 from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, folder_hash,
                            latent_features, write_ldt_meta)
 from ldt.precision import add_precision_argument, resolve_precision
-from ldt.runs import claim, write_marker
+from ldt.runs import atomic_dir, claim, write_marker
 
 SOURCE_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet", "videos/*/*/*.mp4")
 
@@ -134,12 +132,8 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
     order = _parquet_row_order(src.root)
     encode_s = time.time() - t0
 
-    # Write next to --out and rename at the end: a crash never leaves half a dataset at --out.
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
+    # Written next to --out and swapped in at the end (ldt.runs): a crash never leaves half a dataset at --out.
+    with atomic_dir(out, create=False) as tmp:
         source_ds = LeRobotDataset(f"local/{src.root.name}" if src.local else src.repo_id, root=src.root,
                                    revision=src.revision)
         spec = latent_features(model.latent_dim)[LATENT_KEY]
@@ -166,10 +160,6 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
         write_ldt_meta(tmp, meta)
         write_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
         write_marker(tmp, "encode")
-        os.replace(tmp, out)  # onto a missing or empty folder: atomic
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return {"frames": int(len(latents)), "episodes": int(new.meta.total_episodes), "latent_dim": model.latent_dim,
             "seconds": time.time() - t0, "encode_seconds": encode_s, "write_seconds": time.time() - t0 - encode_s,
             "precision": precision}

@@ -15,12 +15,15 @@ from ldt.env import ObsTransform
 
 def dataset_features(root: str | Path) -> dict:
     """The `features` of a LeRobotDataset folder's meta/info.json, without opening the dataset."""
-    import json
+    from ldt.runs import read_json
 
     path = Path(root) / "meta" / "info.json"
     if not path.exists():
         raise ContractError(f"{root}: no meta/info.json; not a LeRobotDataset")
-    return json.loads(path.read_text())["features"]
+    features = read_json(path).get("features")
+    if not isinstance(features, dict):
+        raise ContractError(f"{path}: no `features` object; not a LeRobotDataset")
+    return features
 
 
 def _meta(root: str | Path):

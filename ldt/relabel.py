@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,7 +25,7 @@ import torch
 import torch.nn as nn
 
 from ldt.contracts import ContractError, folder_hash, read_columns, read_ldt_meta, write_ldt_meta
-from ldt.runs import remove_stale_tmp_siblings, write_marker
+from ldt.runs import atomic_dir, remove_stale_tmp_siblings, write_marker
 from ldt.errors import OutputFolderError
 
 DEFAULT_COLUMN = "return_to_go_qdt"
@@ -220,10 +218,8 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
 
     src_meta = read_ldt_meta(root)
     repo_id = repo_id or f"local/{out.name}"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    try:
+    # written beside --out and swapped in whole at the end (ldt.runs): a kill never leaves half a dataset
+    with atomic_dir(out, create=False) as tmp:
         # read from the resolved folder (a local one, or the Hub snapshot already downloaded)
         source = LeRobotDataset(f"local/{root.name}", root=root)
         # add_features fills the column file by file in parquet row order; rows are in index order
@@ -245,10 +241,6 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
         write_ldt_meta(tmp, meta)
         _write_card(tmp, root, repo_id, meta, episodes, relabelled)
         write_marker(tmp, "relabel")  # ldt.runs: the folder says which verb made it
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     starts = episodes.episode_starts
     summary = {"frames": episodes.num_frames, "episodes": episodes.num_episodes, "column": column,
                "mean_return": float(episodes.returns_to_go[starts].mean()),

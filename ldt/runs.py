@@ -146,17 +146,20 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
 
 
 @contextlib.contextmanager
-def atomic_dir(path: Path) -> Iterator[Path]:
+def atomic_dir(path: Path, create: bool = True) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces `path` whole (the old one is removed after).
 
     A kill while the body runs leaves `path` untouched; a kill between the two renames leaves the old copy
     as `.NAME.old-PID-*`, which `recover_dir` (called by `remove_stale_tmp_siblings`) puts back.
+    `create=False` yields the path without making it, for writers that refuse an existing folder
+    (lerobot's dataset_tools create their `output_dir` themselves).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_tmp_siblings(path)
     tmp = tmp_sibling(path)
-    tmp.mkdir()
+    if create:
+        tmp.mkdir()
     try:
         yield tmp
     except BaseException:

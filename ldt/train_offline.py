@@ -408,6 +408,7 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
     """
     from ldt.collect import draw_seeds
     from ldt.evaluate import EvalConfig, evaluate
+    from ldt.runs import atomic_write_text, read_json
 
     out = Path(out)
     if not candidates:
@@ -426,15 +427,15 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
               "target_search": search}
     for path in (out / "config.json", out / STATE_DIR / "config.json"):
         if path.exists():
-            config = json.loads(path.read_text())
+            config = read_json(path)
             config.update(update)
-            path.write_text(json.dumps(config, indent=2) + "\n")
+            atomic_write_text(path, json.dumps(config, indent=2) + "\n")  # a kill keeps the old config whole
     card = out / "README.md"
     if card.exists():
-        card.write_text(card.read_text().rstrip() + "\n\n## Target return (chosen on validation seeds)\n\n"
-                        f"Candidates {search['candidates']} scored {means} (mean return over {episodes} episodes "
-                        f"on validation seeds {update['val_seeds']}); target return {update['target_return']:g}. "
-                        "`ldt eval` refuses these seeds.\n")
+        atomic_write_text(card, card.read_text().rstrip() + "\n\n## Target return (chosen on validation seeds)\n\n"
+                          f"Candidates {search['candidates']} scored {means} (mean return over {episodes} episodes "
+                          f"on validation seeds {update['val_seeds']}); target return {update['target_return']:g}. "
+                          "`ldt eval` refuses these seeds.\n")
     print(f"ldt train: target return {update['target_return']:g} chosen on {episodes} validation episodes "
           f"(means {dict(zip(search['candidates'], means))})")
     return update

@@ -107,6 +107,13 @@ def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_i
     assert table[0].startswith("| method | kind | seeds × episodes | return mean ± std | std of seed means | IQM")
     rows = {line.split("|")[1].strip(): line for line in table[2:]}
     assert set(rows) == {"random", "bc-mlp"} and "| 2 × 2 |" in rows["bc-mlp"] and "| 1 × 2 |" in rows["random"]
+    # each row holds its eval files' numbers: mean ± std pooled over the seeds' episodes, and each seed's mean
+    per_seed = [json.loads((first / "eval" / "bc-mlp" / f"seed{s}.json").read_text())["returns"] for s in range(2)]
+    pooled = np.concatenate(per_seed)
+    assert f"| {pooled.mean():.1f} ± {pooled.std():.1f} |" in rows["bc-mlp"]
+    assert f"| {np.mean(per_seed[0]):.0f}, {np.mean(per_seed[1]):.0f} |" in rows["bc-mlp"]
+    behaviour = json.loads(next((first / "eval" / "behaviour").glob("*.json")).read_text())["returns"]
+    assert f"| {np.mean(behaviour):.1f} ± {np.std(behaviour):.1f} |" in rows["random"]
     # the same test seeds for every row, behaviour included
     seeds = {json.dumps(json.loads(p.read_text())["seeds"]) for p in (first / "eval").rglob("*.json")}
     assert len(seeds) == 1

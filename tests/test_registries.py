@@ -135,6 +135,14 @@ def test_new_encoder_and_model_type_run_encode_train_eval(registered, tmp_path, 
     assert main(["eval", "--policy", str(ckpt), "--episodes", "1", "--max-steps", "5", "--out", str(out)]) == 0
     res = json.loads(out.read_text())
     assert res["episodes"] == 1 and res["lengths"] == [5] and np.isfinite(res["mean"])
+    # what eval drove is the registered pair, dispatched from config.json: the linear model on the pooling encoder
+    import ldt
+
+    policy = ldt.load_policy(str(ckpt))
+    assert isinstance(policy.behaviour.model, LinearPolicy) and isinstance(policy.behaviour.encoder, PoolEncoder)
+    frame = np.random.default_rng(0).integers(0, 256, (96, 96, 3), dtype=np.uint8)
+    action = policy.select_action(frame)
+    assert action.shape == (3,) and np.all(np.isfinite(action))
 
 
 def test_one_scheme_entry_checks_and_builds_a_spec():

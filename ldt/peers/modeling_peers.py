@@ -175,7 +175,10 @@ def read_config(folder: Path) -> PeerConfig:
     path = Path(folder) / "config.json"
     if not path.is_file():
         raise ContractError(f"{folder}: no config.json; not an ldt checkpoint")
-    values = json.loads(path.read_text())
+    from ldt.runs import check_config_types, read_json
+
+    values = read_json(path)  # a corrupt or mistyped file: one line naming it (ldt.runs)
+    check_config_types(values, PeerConfig, path)
     known = PeerConfig.__dataclass_fields__
     return PeerConfig(**{k: v for k, v in values.items() if k in known})
 
