@@ -50,6 +50,7 @@ class Method:
     batch_size: int = 64
     dataset: str = "latent"      # "latent", or "relabelled" (the QDT column's derivative dataset)
     curve: bool = False          # evaluate seed 0 at several target returns (return-conditioned models)
+    select: bool = False         # choose the target return on validation seeds after training (`--select-target`)
     weight: float = 1.0          # relative cost per step, only to start long cells first
 
 
@@ -58,8 +59,8 @@ Q_FAMILY = dict(batch_size=256)
 QDT_COLUMN = "return_to_go_qdt"
 
 METHODS: dict[str, Method] = {m.name: m for m in [
-    Method("dt", "dt", curve=True, weight=1.0, **DT_FAMILY),
-    Method("dt-qdt", "dt", ("--rtg-column", QDT_COLUMN), dataset="relabelled", curve=True, weight=1.0,
+    Method("dt", "dt", curve=True, select=True, weight=1.0, **DT_FAMILY),
+    Method("dt-qdt", "dt", ("--rtg-column", QDT_COLUMN), dataset="relabelled", curve=True, select=True, weight=1.0,
            **DT_FAMILY),
     Method("reinformer", "reinformer", weight=1.1, **DT_FAMILY),
     Method("bc", "bc", weight=0.7, **DT_FAMILY),
@@ -84,13 +85,18 @@ class BenchPreset:
     curve_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25)  # of the best return in the data
     curve_episodes: int = 10
     relabel_flags: tuple[str, ...] = ()
+    # `--select-target` candidates, as fractions of the best return in the data, and episodes per candidate
+    select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
+    val_episodes: int = 5
+    val_max_steps: int | None = None
 
 
 CPU_METHODS = [m for m in METHODS if m != "d3rlpy-dt"]
 PRESETS: dict[str, BenchPreset] = {
     "tiny": BenchPreset(data_preset="tiny", seeds=2, epochs=0.5, train_preset="tiny", eval_episodes=2,
                         eval_max_steps=40, curve_fractions=(0.5, 1.0), curve_episodes=1,
-                        relabel_flags=("--value-steps", "20")),
+                        relabel_flags=("--value-steps", "20"), select_fractions=(0.5, 1.0), val_episodes=1,
+                        val_max_steps=40),
     # sized for <= 3 h wall on 2 cores (estimate from measured per-step costs: ldt.benchmark's README
     # section); d3rlpy's DT (1.24x ldt's DT per step) is left out of the default rows to fit, `--methods` adds it
     "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0, methods=CPU_METHODS),
@@ -201,7 +207,7 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
     if any(m.dataset == "relabelled" for m in methods):
         cells.append(Cell("relabel", ["relabel", "--dataset", str(latent), "--out", str(relabelled),
                                       "--column", QDT_COLUMN, "--seed", "0", *preset.relabel_flags],
-                          output=relabelled, weight=0.5))
+                          output=relabelled, weight=float("inf")))  # first: three training runs wait on it
     for m in methods:
         data = relabelled if m.dataset == "relabelled" else latent
         steps = method_steps(m, preset, facts["frames"])
@@ -214,9 +220,21 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
                          deps=("relabel",) if m.dataset == "relabelled" else (), output=ckpt, resume_flag=True,
                          weight=m.weight * steps * m.batch_size)
             cells.append(train)
+            ready = train.id
+            if m.select:
+                # the finished run resumed for zero steps, then its target chosen on validation seeds (disjoint
+                # from the test seeds: checked in `run`); config.json records both, `ldt eval` then uses it
+                targets = ",".join(f"{round(f * facts['best_return'], 1):g}" for f in preset.select_fractions)
+                argv = [*train.argv, "--resume", "--select-target", targets,
+                        "--val-episodes", str(preset.val_episodes)]
+                if preset.val_max_steps:
+                    argv += ["--val-max-steps", str(preset.val_max_steps)]
+                cells.append(Cell(f"select/{m.name}/seed{s}", argv, deps=(train.id,),
+                                  weight=0.2 * len(preset.select_fractions)))
+                ready = f"select/{m.name}/seed{s}"
             cells.append(Cell(f"eval/{m.name}/seed{s}",
                               ["eval", "--policy", str(ckpt), *eval_common,
-                               "--out", str(out / "eval" / m.name / f"seed{s}.json")], deps=(train.id,), weight=0.3))
+                               "--out", str(out / "eval" / m.name / f"seed{s}.json")], deps=(ready,), weight=0.3))
         if m.curve:
             for frac in preset.curve_fractions:
                 target = round(frac * facts["best_return"], 1)
@@ -333,7 +351,7 @@ def run(args) -> int:
     from ldt.train_offline import DEFAULT_VAL_SEED
 
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
-    check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, 50))
+    check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
     cells = plan(out, preset, methods, facts, latent, args.test_seed)
     failed = execute(cells, out, workers, ledger, save_wall)
     save_wall()

@@ -127,8 +127,9 @@ def write_results(out: Path, preset, methods, facts: dict, ledger, wall_s: float
         plot_box(out / "returns_box.png", rows)
     lines += ["Every row on the same test seeds (`ldt eval --seed TEST_SEED`, disjoint from the data's and the "
               "validation seeds); offline methods: the last checkpoint of each training seed, "
-              f"{preset.eval_episodes} test episodes per seed; behaviour policies: the same {preset.eval_episodes} "
-              "seeds. Std over all episodes (ddof 0); std of the per-seed means (ddof 1); IQM with a 95% "
+              f"{preset.eval_episodes} test episodes per seed, return-conditioned ones (`dt`, `dt-qdt`) at the target "
+              "chosen on validation seeds (table below); behaviour policies: the same "
+              f"{preset.eval_episodes} seeds. Std over all episodes (ddof 0); std of the per-seed means (ddof 1); IQM with a 95% "
               "stratified-bootstrap CI (rliable; episodes resampled within each training seed).", ""]
     lines += table_lines(rows) if rows else ["(no finished rows yet)"]
     lines += ["", f"Sample budget: {preset.epochs:g} passes over the {facts['frames']} frames for every method "
@@ -136,6 +137,7 @@ def write_results(out: Path, preset, methods, facts: dict, ledger, wall_s: float
     for m in methods:
         lines.append(f"| {m.name} | `{' '.join([m.model, *m.flags])}` | {m.batch_size} | "
                      f"{method_steps(m, preset, facts['frames'])} |")
+    lines += _selection_lines(out, methods, preset.seeds)
     latent = Path(facts.get("latent", ""))
     if latent.is_dir():
         lines += ["", "The data (`latent/`):", ""] + _data_table(latent)
@@ -157,6 +159,24 @@ def write_results(out: Path, preset, methods, facts: dict, ledger, wall_s: float
     path = out / "results.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _selection_lines(out: Path, methods, seeds: int) -> list[str]:
+    """Each return-conditioned run's target, as `--select-target` chose it on validation seeds (its config.json)."""
+    rows, episodes = [], set()
+    for m in methods:
+        for s in range(seeds):
+            path = out / "runs" / m.name / f"seed{s}" / "config.json"
+            config = json.loads(path.read_text()) if path.is_file() else {}
+            if search := config.get("target_search"):
+                means = ", ".join(f"{c:g}: {v:.1f}" for c, v in zip(search["candidates"], search["means"]))
+                rows.append(f"| {m.name} | {s} | {means} | {config['target_return']:g} |")
+                episodes.add(search["episodes"])
+    if not rows:
+        return []
+    return ["", f"Target returns chosen on validation seeds (`ldt train --select-target`, {'/'.join(map(str, sorted(episodes)))} "
+            "episodes per candidate, seeds disjoint from the test seeds):", "",
+            "| method | training seed | validation mean per candidate target | chosen |", "|---|---|---|---|", *rows]
 
 
 def _preset_name(out: Path) -> str:

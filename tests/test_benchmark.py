@@ -14,7 +14,7 @@ import pytest
 import torch
 from latent_data import write_latent_dataset
 
-from ldt.benchmark import METHODS, PRESETS, check_test_seeds, method_steps
+from ldt.benchmark import METHODS, PRESETS, check_test_seeds, method_steps, plan
 from ldt.cli import main
 from ldt.contracts import folder_hash
 from ldt.errors import UsageError
@@ -64,6 +64,19 @@ def test_every_method_gets_the_same_sample_budget():
     assert PRESETS["cpu"].seeds >= 3 and PRESETS["cpu"].eval_episodes == 20
     for want in ("dt", "bc", "bc-10%", "iql", "cql", "td3bc", "reinformer", "dt-qdt"):
         assert want in PRESETS["cpu"].methods and want in PRESETS["cpu-best"].methods
+
+
+def test_return_conditioned_rows_choose_their_target_on_validation_seeds_before_the_test(tmp_path):
+    preset = PRESETS["cpu"]
+    facts = {"frames": 60_000, "best_return": 800.0, "behaviour": ["random"], "seeds": [1, 2]}
+    cells = {c.id: c for c in plan(tmp_path, preset, [METHODS["dt"], METHODS["bc"]], facts, tmp_path / "lat", 7)}
+    select = cells["select/dt/seed1"]
+    assert select.deps == ("train/dt/seed1",) and cells["eval/dt/seed1"].deps == ("select/dt/seed1",)
+    # the same run resumed (zero further steps), then the candidates: fractions of the data's best return
+    assert select.argv[:len(cells["train/dt/seed1"].argv)] == cells["train/dt/seed1"].argv
+    flags = select.argv[len(cells["train/dt/seed1"].argv):]
+    assert flags == ["--resume", "--select-target", "640,800,960,1120", "--val-episodes", "5"]
+    assert "select/bc/seed1" not in cells and cells["eval/bc/seed1"].deps == ("train/bc/seed1",)
 
 
 def test_test_seeds_that_overlap_data_or_validation_seeds_are_refused():
