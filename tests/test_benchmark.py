@@ -79,6 +79,20 @@ def test_return_conditioned_rows_choose_their_target_on_validation_seeds_before_
     assert "select/bc/seed1" not in cells and cells["eval/bc/seed1"].deps == ("train/bc/seed1",)
 
 
+def test_results_list_each_seeds_target_search(tmp_path):
+    from ldt.benchmark_report import _selection_lines
+
+    for seed, chosen in ((0, 960.0), (1, 800.0)):
+        run = tmp_path / "runs" / "dt" / f"seed{seed}"
+        run.mkdir(parents=True)
+        search = {"candidates": [640.0, 800.0, 960.0], "means": [500.0, 610.5, 640.25 - seed * 100], "episodes": 5}
+        (run / "config.json").write_text(json.dumps({"target_return": chosen, "target_search": search}))
+    lines = _selection_lines(tmp_path, [METHODS["dt"], METHODS["bc"]], seeds=2)
+    assert lines[-2:] == ["| dt | 0 | 640: 500.0, 800: 610.5, 960: 640.2 | 960 |",
+                          "| dt | 1 | 640: 500.0, 800: 610.5, 960: 540.2 | 800 |"]
+    assert "5 episodes per candidate" in lines[1]
+
+
 def test_test_seeds_that_overlap_data_or_validation_seeds_are_refused():
     check_test_seeds([1, 2], [3, 4], [5, 6])
     with pytest.raises(UsageError, match="dataset's episodes"):
