@@ -24,8 +24,8 @@ import numpy as np
 
 from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
-from ldt.errors import OutputFolderError, UsageError
-from ldt.runs import atomic_dir, read_json, remove_stale_tmp_siblings, write_marker
+from ldt.errors import UsageError
+from ldt.runs import atomic_dir, read_json, refuse_existing, write_marker
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -84,12 +84,6 @@ def _content_hash(root: Path) -> str:
     from ldt.encode import SOURCE_HASH_PATTERNS
 
     return folder_hash(root, SOURCE_HASH_PATTERNS)
-
-
-def _refuse_existing(out: Path) -> None:
-    remove_stale_tmp_siblings(out)  # a killed run's `.OUT.tmp-PID`
-    if out.exists():
-        raise OutputFolderError(f"--out {out} already exists; choose a new folder")
 
 
 def _open(resolved, root: Path | None = None):
@@ -220,7 +214,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
                             "--seed, or pass --allow-reused-seeds to merge anyway")
 
     repo_id = repo_id or f"local/{out.name}"
-    _refuse_existing(out)
+    refuse_existing(out)
     _quiet()
     # written beside --out and swapped in whole at the end (ldt.runs): a kill never leaves half a dataset
     with atomic_dir(out, create=False) as staging:
@@ -343,7 +337,7 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
     n = json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
     plan = episode_splits(splits, n)
     prefix = repo_id or f"local/{out.name}"
-    _refuse_existing(out)
+    refuse_existing(out)
     _quiet()
     # written beside --out and swapped in whole at the end (ldt.runs): a kill never leaves half a dataset
     with atomic_dir(out, create=False) as staging:

@@ -25,8 +25,7 @@ import torch
 import torch.nn as nn
 
 from ldt.contracts import ContractError, folder_hash, read_columns, read_ldt_meta, write_ldt_meta
-from ldt.runs import atomic_dir, remove_stale_tmp_siblings, write_marker
-from ldt.errors import OutputFolderError
+from ldt.runs import atomic_dir, refuse_existing, write_marker
 
 DEFAULT_COLUMN = "return_to_go_qdt"
 RETURN_SCALE = 1000.0  # V is fitted in these units (CarRacing returns are O(1000)), as DT's return tokens
@@ -191,9 +190,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     from ldt.windows import LatentEpisodes
 
     out = Path(out)
-    remove_stale_tmp_siblings(out)  # a killed run's `.OUT.tmp-PID`
-    if out.exists():
-        raise OutputFolderError(f"--out {out}: already exists; choose a new folder")
+    refuse_existing(out)  # before any work (ldt.runs)
     t0 = time.time()
     episodes = LatentEpisodes.load(dataset)
     root = Path(episodes.root)

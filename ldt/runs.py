@@ -84,6 +84,15 @@ def remove_stale_tmp_siblings(target: Path) -> list[Path]:
     return removed
 
 
+def refuse_existing(out: Path, flag: str = "--out") -> None:
+    """For verbs that only ever write a new folder (relabel, merge, split): a killed run's temporary siblings
+    are removed, an existing `out` is refused before any work starts."""
+    out = Path(out)
+    remove_stale_tmp_siblings(out)
+    if out.exists():
+        raise OutputFolderError(f"{flag} {out}: already exists; choose a new folder")
+
+
 def tidy(folder: Path) -> None:
     """Inside a run folder: put back what a kill cut mid-swap, remove stale temporary saves."""
     folder = Path(folder)
