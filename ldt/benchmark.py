@@ -222,13 +222,13 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
             cells.append(train)
             ready = train.id
             if m.select:
-                # the finished run resumed for zero steps, then its target chosen on validation seeds (disjoint
-                # from the test seeds: checked in `run`); config.json records both, `ldt eval` then uses it
+                # the finished checkpoint's target chosen on validation seeds (disjoint from the test seeds:
+                # checked in `run`); config.json records both, `ldt eval` then uses it
                 targets = ",".join(f"{round(f * facts['best_return'], 1):g}" for f in preset.select_fractions)
-                argv = [*train.argv, "--resume", "--select-target", targets,
-                        "--val-episodes", str(preset.val_episodes)]
+                argv = ["select-target", "--policy", str(ckpt), "--candidates", targets,
+                        "--episodes", str(preset.val_episodes)]
                 if preset.val_max_steps:
-                    argv += ["--val-max-steps", str(preset.val_max_steps)]
+                    argv += ["--max-steps", str(preset.val_max_steps)]
                 cells.append(Cell(f"select/{m.name}/seed{s}", argv, deps=(train.id,),
                                   weight=0.2 * len(preset.select_fractions)))
                 ready = f"select/{m.name}/seed{s}"

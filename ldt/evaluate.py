@@ -47,6 +47,7 @@ class EvalConfig:
     video_dir: Path | None = None
     video_episodes: int = 3  # rollouts saved under --video (the first ones)
     exclude_seeds: set[int] = field(default_factory=set)  # e.g. a dataset's seeds (reproduce)
+    validation: bool = False  # a target search (ldt.select_target): its own validation seeds are allowed
 
 
 def _policy_kwargs(target_return: float | None, encoder: str | None = None, precision: str = "auto") -> dict:
@@ -262,8 +263,9 @@ def evaluate(cfg: EvalConfig) -> dict:
     seeds = draw_seeds(cfg.seed, cfg.episodes)
     policy = load_eval_policy(cfg)
     check_disjoint(seeds, training_seeds(policy), f"the training data of {cfg.policy}")
-    check_disjoint(seeds, training_seeds(policy, "val_seeds"),
-                   f"the validation seeds {cfg.policy}'s target return was chosen on")
+    if not cfg.validation:
+        check_disjoint(seeds, training_seeds(policy, "val_seeds"),
+                       f"the validation seeds {cfg.policy}'s target return was chosen on")
     check_disjoint(seeds, cfg.exclude_seeds, "the excluded (dataset) seeds")
     jobs = [(s, str(cfg.video_dir / f"episode_{k:03d}_seed{s}.mp4")
              if cfg.video_dir and k < cfg.video_episodes else None) for k, s in enumerate(seeds)]

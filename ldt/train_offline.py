@@ -17,8 +17,8 @@ from ldt.contracts import ContractError
 from ldt.errors import ConfigError, NonFiniteLossError
 from ldt.models import MODEL_TYPES  # the registry of model types (ldt.models), a live view
 from ldt.precision import add_precision_argument
+from ldt.select_target import DEFAULT_VAL_SEED, select_target  # noqa: F401  (`--select-target`, re-exported)
 
-DEFAULT_VAL_SEED = 2_000_003  # draws validation seeds: not eval's default base, nor any collect default
 STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
 CURVE_PNG = "learning_curve.png"
 
@@ -396,49 +396,6 @@ def _finish(t: _Training, progress: bool) -> None:
         final = t.sampler.history[-1][1] if t.sampler.history else float("nan")
         print(f"ldt train {t.config.model_type}: {t.sampler.step} steps, final loss {final:.4f} "
               f"(mean-action predictor {t.baseline:.4f}), checkpoint {t.out}")
-
-
-def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
-                  max_steps: int | None = None, workers: int = 1) -> dict:
-    """Choose the checkpoint's evaluation target return among `candidates` on validation env seeds.
-
-    Each candidate drives `episodes` episodes on the seeds drawn from `seed` (refused where they meet the
-    training seeds); the best mean wins (ties: the first listed). config.json then records the target, the
-    validation seeds and the search, so `ldt eval` can refuse to report a test on the seeds it was tuned on.
-    """
-    from ldt.collect import draw_seeds
-    from ldt.evaluate import EvalConfig, evaluate
-    from ldt.runs import atomic_write_text, read_json
-
-    out = Path(out)
-    if not candidates:
-        raise ContractError("--select-target needs at least one candidate return")
-    if episodes < 1:
-        raise ContractError(f"--val-episodes must be >= 1, got {episodes}")
-    means = []
-    for target in candidates:
-        res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
-                                  max_steps=max_steps, workers=workers))
-        means.append(round(float(res["mean"]), 3))
-    best = int(np.argmax(means))  # argmax keeps the first of equal means
-    search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,
-              "seed": seed, "max_steps": max_steps}
-    update = {"target_return": float(candidates[best]), "val_seeds": draw_seeds(seed, episodes),
-              "target_search": search}
-    for path in (out / "config.json", out / STATE_DIR / "config.json"):
-        if path.exists():
-            config = read_json(path)
-            config.update(update)
-            atomic_write_text(path, json.dumps(config, indent=2) + "\n")  # a kill keeps the old config whole
-    card = out / "README.md"
-    if card.exists():
-        atomic_write_text(card, card.read_text().rstrip() + "\n\n## Target return (chosen on validation seeds)\n\n"
-                          f"Candidates {search['candidates']} scored {means} (mean return over {episodes} episodes "
-                          f"on validation seeds {update['val_seeds']}); target return {update['target_return']:g}. "
-                          "`ldt eval` refuses these seeds.\n")
-    print(f"ldt train: target return {update['target_return']:g} chosen on {episodes} validation episodes "
-          f"(means {dict(zip(search['candidates'], means))})")
-    return update
 
 
 def _inputs(episodes) -> dict:

@@ -2,15 +2,18 @@
 
     python scripts/encoder_ablation.py --dataset RAW --out runs/ablation [--preset cpu] [--seed 0]
         [--variants vaegan ae] [--threads 1] [--frame-stride 1]
-        [--downstream --dt-preset cpu --dt-seeds 0 1 2 --eval-episodes 20 --workers 2]
+        [--downstream [--bench-preset cpu] [--dt-seeds 3] [--workers 2] [--reuse-benchmark vaegan=BENCH_DIR]]
 
 Per variant, under OUT/VARIANT/: `vae/` (ldt train-vae), `latent/` (ldt encode), `probe/` (ldt probe, its
 table also written into the VAE's card, and the speed-traversal figure), `encode.json` (encode frames/s);
-with --downstream also `dt-S/` (ldt train dt, one per DT seed) and `dt-S/eval.json` (ldt eval over seeds
-disjoint from the dataset's, as `ldt reproduce` does). Every stage is skipped when its output is complete
-and resumed when it was interrupted, so the script can be killed and rerun. Writes OUT/ablation.md and
-OUT/ablation.json: holdout PSNR / SSIM, probe R²s, encode frames/s, the prior-sample figure of each
-variant, and (with --downstream) the DT return, mean ± std over the DT seeds' mean returns.
+with --downstream also `bench/`: `ldt benchmark --methods dt` on that latent set, i.e. the results table's
+plain-DT row with its protocol (steps, training seeds, target chosen on validation seeds, the same test
+seeds, the behaviour policies beside it). `--reuse-benchmark VARIANT=DIR` takes that row from a finished
+benchmark instead, after checking that its latents were encoded by this variant's encoder. Every stage is
+skipped when its output is complete and resumed when it was interrupted, so the script can be killed and
+rerun. Writes OUT/ablation.md and OUT/ablation.json: holdout PSNR / SSIM, probe R²s, encode frames/s, the
+prior-sample figure of each variant, and (with --downstream) the DT row: mean ± std over every test episode,
+the std of the seed means, IQM with its 95% CI, and the ratio to the best behaviour policy.
 """
 
 from __future__ import annotations
@@ -18,10 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-
-import numpy as np
-
-EVAL_SEED = 777_000_001  # ldt.reproduce's: evaluation seeds are drawn from here
 
 
 def _ldt(argv: list[str]) -> None:
@@ -58,23 +57,38 @@ def probe(latent: Path, vae: Path, out: Path) -> dict:
     return json.loads((out / "probes.json").read_text())
 
 
-def downstream(latent: Path, root: Path, dt_preset: str, seeds: list[int], episodes: int, workers: int,
-               dataset_seeds: set[int]) -> list[dict]:
-    from ldt.evaluate import EvalConfig, evaluate
+def downstream(latent: Path, bench: Path, preset: str, seeds: int, workers: int, reuse: Path | None) -> dict:
+    """The plain DT row of `ldt benchmark --methods dt` on this latent set: the results table's protocol (its
+    steps, training seeds, target chosen on validation seeds, test seeds), so the return compares with its `dt` row.
 
-    rows = []
-    for s in seeds:
-        ckpt = root / f"dt-{s}"
-        res_path = ckpt / "eval.json"
-        if not res_path.exists():
-            _ldt(["train", "dt", "--dataset", str(latent), "--out", str(ckpt), "--preset", dt_preset,
-                  "--seed", str(s), *(["--resume"] if ckpt.exists() else [])])
-            res = evaluate(EvalConfig(policy=str(ckpt), episodes=episodes, seed=EVAL_SEED, workers=workers,
-                                      exclude_seeds=dataset_seeds))
-            res_path.write_text(json.dumps(res, indent=2) + "\n")
-        res = json.loads(res_path.read_text())
-        rows.append({"seed": s, "mean": res["mean"], "std": res["std"], "episodes": len(res["returns"])})
-    return rows
+    `reuse` names a finished benchmark whose latent set was encoded by this variant's encoder (checked by the
+    encoder hash both datasets record), so the variant the results table already used is not trained again.
+    """
+    from ldt.benchmark import METHODS, _dataset_facts
+    from ldt.benchmark_report import collect_rows
+    from ldt.contracts import read_ldt_meta
+    from ldt.runs import read_json
+
+    if reuse is not None:
+        settings = read_json(reuse / "benchmark.json")["settings"]
+        used = Path(settings["dataset"]) if settings["dataset"] else reuse / "data" / "latent"
+        mine, theirs = read_ldt_meta(latent)["encoder"]["hash"], read_ldt_meta(used)["encoder"]["hash"]
+        if mine != theirs:
+            raise SystemExit(f"--reuse-benchmark {reuse}: its latents ({used}) come from encoder {theirs[:12]}, "
+                             f"not this variant's {mine[:12]} ({latent})")
+        if settings["seeds"] != seeds:
+            raise SystemExit(f"--reuse-benchmark {reuse}: {settings['seeds']} training seeds, not --dt-seeds {seeds}")
+        bench, latent = reuse, used
+    else:
+        _ldt(["benchmark", "--preset", preset, "--dataset", str(latent), "--methods", "dt", "--seeds", str(seeds),
+              "--out", str(bench), "--workers", str(workers)])
+    rows = collect_rows(bench, [METHODS["dt"]], _dataset_facts(latent), seeds)
+    dt = next((r for r in rows if r["name"] == "dt"), None)
+    if dt is None:
+        raise SystemExit(f"{bench}: the dt row is not evaluated for every seed; rerun to resume it")
+    best = max((r for r in rows if r["kind"] != "offline"), key=lambda r: r["summary"].mean)
+    return {"benchmark": str(bench), **dt["summary"].to_dict(), "target": dt["target"],
+            "best_behaviour": {"name": best["name"], "mean": best["summary"].mean}}
 
 
 def main() -> None:
@@ -88,18 +102,19 @@ def main() -> None:
     p.add_argument("--frame-stride", type=int, default=1)
     p.add_argument("--precision", default="auto", help="train-vae's and encode's compute precision")
     p.add_argument("--steps", type=int, default=None, help="override the VAE preset's steps")
-    p.add_argument("--downstream", action="store_true", help="also train and evaluate a DT on each latent set")
-    p.add_argument("--dt-preset", default="cpu")
-    p.add_argument("--dt-seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--downstream", action="store_true",
+                   help="also run `ldt benchmark --methods dt` on each latent set (OUT/VARIANT/bench)")
+    p.add_argument("--bench-preset", default="cpu", help="the benchmark preset of the downstream DT row")
+    p.add_argument("--dt-seeds", type=int, default=3, help="training seeds of the downstream DT row")
+    p.add_argument("--reuse-benchmark", action="append", default=[], metavar="VARIANT=DIR",
+                   help="take VARIANT's DT row from this finished benchmark (its latents must share the encoder)")
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args()
-    from ldt.cards import episode_summary
-    from ldt.hub import resolve_dataset
-
+    reuse = dict(kv.split("=", 1) for kv in args.reuse_benchmark)
+    if set(reuse) - set(args.variants):
+        p.error(f"--reuse-benchmark: {sorted(set(reuse) - set(args.variants))} not among --variants")
     extra = ["--threads", str(args.threads), "--frame-stride", str(args.frame_stride), "--precision", args.precision,
              *(["--steps", str(args.steps)] if args.steps else [])]
-    dataset_seeds = {int(e["seed"]) for e in episode_summary(resolve_dataset(args.dataset).root)}
     results = {}
     for v in args.variants:
         root = args.out / v
@@ -114,23 +129,24 @@ def main() -> None:
                       "prior_figure": str(root / "vae" / "fig5_prior_samples.png"),
                       "traversal_figure": str(root / "probe" / "fig_speed_traversal.png")}
         if args.downstream:
-            dt = downstream(root / "latent", root, args.dt_preset, args.dt_seeds, args.eval_episodes, args.workers,
-                            dataset_seeds)
-            means = np.array([r["mean"] for r in dt])
-            results[v]["dt"] = {"runs": dt, "mean": float(means.mean()),
-                                "std": float(means.std(ddof=1)) if len(means) > 1 else 0.0}
+            results[v]["dt"] = downstream(root / "latent", root / "bench", args.bench_preset, args.dt_seeds,
+                                          args.workers, Path(reuse[v]) if v in reuse else None)
 
     quantities = list(next(iter(results.values()))["r2"])
     head = ["variant", "holdout PSNR", "SSIM", "chosen step", *[f"R² {q}" for q in quantities], "encode frames/s"]
     if args.downstream:
-        head.append(f"DT return ({len(args.dt_seeds)} seeds × {args.eval_episodes} episodes)")
+        head += [f"DT return ({args.dt_seeds} seeds, mean ± std)", "std of seed means", "IQM [95% CI]",
+                 "DT / best behaviour"]
     lines = [f"Encoder ablation on `{args.dataset}` (VAE preset `{args.preset}`, seed {args.seed}, same holdout "
              "episodes for every variant)", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v, r in results.items():
         cells = [v, f"{r['psnr']:.2f}", f"{r['ssim']:.4f}", str(r["step"]), *[f"{r['r2'][q]:.3f}" for q in quantities],
                  f"{r['encode_fps']:.0f}"]
         if args.downstream:
-            cells.append(f"{r['dt']['mean']:.1f} ± {r['dt']['std']:.1f}")
+            d = r["dt"]
+            cells += [f"{d['mean']:.1f} ± {d['std']:.1f}", f"{d['seed_std']:.1f}" if d["seed_std"] is not None else "–",
+                      f"{d['iqm']:.1f} [{d['iqm_ci'][0]:.1f}, {d['iqm_ci'][1]:.1f}]",
+                      f"{d['mean'] / d['best_behaviour']['mean']:.2f}"]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", *[f"- {v}: prior samples `{r['prior_figure']}`, speed traversal `{r['traversal_figure']}`"
                     for v, r in results.items()]]

@@ -72,10 +72,10 @@ def test_return_conditioned_rows_choose_their_target_on_validation_seeds_before_
     cells = {c.id: c for c in plan(tmp_path, preset, [METHODS["dt"], METHODS["bc"]], facts, tmp_path / "lat", 7)}
     select = cells["select/dt/seed1"]
     assert select.deps == ("train/dt/seed1",) and cells["eval/dt/seed1"].deps == ("select/dt/seed1",)
-    # the same run resumed (zero further steps), then the candidates: fractions of the data's best return
-    assert select.argv[:len(cells["train/dt/seed1"].argv)] == cells["train/dt/seed1"].argv
-    flags = select.argv[len(cells["train/dt/seed1"].argv):]
-    assert flags == ["--resume", "--select-target", "640,800,960,1120", "--val-episodes", "5"]
+    # the trained checkpoint, then the candidates: fractions of the data's best return
+    ckpt = cells["train/dt/seed1"].argv[cells["train/dt/seed1"].argv.index("--out") + 1]
+    assert select.argv == ["select-target", "--policy", ckpt, "--candidates", "640,800,960,1120",
+                           "--episodes", str(preset.val_episodes)]
     assert "select/bc/seed1" not in cells and cells["eval/bc/seed1"].deps == ("train/bc/seed1",)
 
 

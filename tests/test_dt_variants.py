@@ -280,6 +280,33 @@ def test_target_chosen_on_validation_seeds_which_eval_then_refuses(vae_setup, tm
     assert main(["eval", "--policy", str(ck), "--seed", "78", "--episodes", "1", "--max-steps", "5"]) == 0
 
 
+def test_select_target_verb_on_a_finished_checkpoint(vae_setup, tmp_path, capsys):
+    from ldt.collect import draw_seeds
+
+    base, lat = vae_setup
+    ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
+    argv = ["select-target", "--policy", str(ck), "--candidates", "100,900", "--episodes", "1", "--seed", "91",
+            "--max-steps", "8"]
+    assert main(argv) == 0 and main(argv) == 0  # a second search replaces the first
+    config = json.loads((ck / "config.json").read_text())
+    assert config["val_seeds"] == draw_seeds(91, 1) and config["target_search"]["candidates"] == [100.0, 900.0]
+    assert config["target_return"] in (100.0, 900.0)
+    assert json.loads((ck / "training_state" / "config.json").read_text())["target_return"] == config["target_return"]
+    assert (ck / "README.md").read_text().count("## Target return (chosen on validation seeds)") == 1
+    assert main(["eval", "--policy", str(ck), "--seed", "91", "--episodes", "1", "--max-steps", "3"]) == 2
+    # bad input: a model without a target, a folder that is no checkpoint, candidates that are not numbers
+    bc = train("bc", str(lat), tmp_path / "bc", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
+    before = (bc / "config.json").read_bytes()
+    capsys.readouterr()
+    assert main(["select-target", "--policy", str(bc), "--candidates", "100"]) == 2
+    assert "'bc' is not conditioned on a target return" in capsys.readouterr().err
+    assert (bc / "config.json").read_bytes() == before
+    assert main(["select-target", "--policy", str(tmp_path), "--candidates", "100"]) == 2
+    assert "not a checkpoint folder" in capsys.readouterr().err
+    assert main(["select-target", "--policy", str(ck), "--candidates", "100,abc"]) == 2
+    assert "comma-separated numbers" in capsys.readouterr().err
+
+
 def test_eval_refusal_names_the_validation_seeds(vae_setup, tmp_path, capsys):
     base, lat = vae_setup
     ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)

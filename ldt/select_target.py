@@ -1,0 +1,112 @@
+"""`ldt select-target`: choose a return-conditioned checkpoint's target return on validation seeds.
+
+    ldt select-target --policy DIR --candidates 600,800,1000 [--episodes 20] [--seed S] [--max-steps T]
+
+Each candidate drives the same validation episodes (env seeds drawn from `--seed`, refused where they meet the
+training seeds); the best mean wins. config.json and the card record the target, the validation seeds and the
+search, and `ldt eval` then refuses to test on those seeds. `ldt train dt --select-target` does the same right
+after training; this verb does it on a finished checkpoint without loading its dataset again.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ldt.argtypes import nonneg_int, positive_int
+from ldt.contracts import ContractError
+
+DEFAULT_VAL_SEED = 2_000_003  # draws validation seeds: not eval's default base, nor any collect default
+STATE_DIR = "training_state"  # = ldt.train_offline.STATE_DIR: its config.json is what --resume reads
+CONDITIONED = ("dt",)          # model types that take a target return (reinformer predicts its own)
+
+
+def _checkpoint_config(out: Path) -> dict:
+    from ldt.runs import read_json
+
+    if not (out / "config.json").is_file():
+        raise ContractError(f"{out}: not a checkpoint folder (no config.json); select-target writes into a local "
+                            "checkpoint (pull a Hub one with `ldt pull` first)")
+    config = read_json(out / "config.json")
+    if config.get("model_type") not in CONDITIONED:
+        raise ContractError(f"{out}: model type {config.get('model_type')!r} is not conditioned on a target return "
+                            f"(select-target applies to {', '.join(CONDITIONED)})")
+    return config
+
+
+def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
+                  max_steps: int | None = None, workers: int = 1) -> dict:
+    """Choose the checkpoint's evaluation target return among `candidates` on validation env seeds.
+
+    Each candidate drives `episodes` episodes on the seeds drawn from `seed`; the best mean wins (ties: the
+    first listed). config.json (and the training state's copy, so --resume keeps it) then records the target,
+    the validation seeds and the search.
+    """
+    from ldt.collect import draw_seeds
+    from ldt.evaluate import EvalConfig, evaluate
+    from ldt.runs import atomic_write_text, read_json
+
+    out = Path(out)
+    if not candidates:
+        raise ContractError("--select-target needs at least one candidate return")
+    if episodes < 1:
+        raise ContractError(f"--val-episodes must be >= 1, got {episodes}")
+    _checkpoint_config(out)
+    means = []
+    for target in candidates:
+        res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
+                                  max_steps=max_steps, workers=workers, validation=True))
+        means.append(round(float(res["mean"]), 3))
+    best = int(np.argmax(means))  # argmax keeps the first of equal means
+    search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,
+              "seed": seed, "max_steps": max_steps}
+    update = {"target_return": float(candidates[best]), "val_seeds": draw_seeds(seed, episodes),
+              "target_search": search}
+    for path in (out / "config.json", out / STATE_DIR / "config.json"):
+        if path.exists():
+            config = read_json(path)
+            config.update(update)
+            atomic_write_text(path, json.dumps(config, indent=2) + "\n")  # a kill keeps the old config whole
+    card = out / "README.md"
+    if card.exists():
+        text = card.read_text()
+        heading = "\n\n## Target return (chosen on validation seeds)\n\n"
+        text = text.split(heading)[0].rstrip()  # a second search replaces the first one's section
+        atomic_write_text(card, text + heading +
+                          f"Candidates {search['candidates']} scored {means} (mean return over {episodes} episodes "
+                          f"on validation seeds {update['val_seeds']}); target return {update['target_return']:g}. "
+                          "`ldt eval` refuses these seeds.\n")
+    print(f"ldt select-target: target return {update['target_return']:g} chosen on {episodes} validation episodes "
+          f"(means {dict(zip(search['candidates'], means))})")
+    return update
+
+
+def parse_candidates(text: str, flag: str = "--candidates") -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ContractError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+    if not values or not all(np.isfinite(values)):
+        raise ContractError(f"{flag} needs finite candidate returns, got {text!r}")
+    return values
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--policy", required=True, type=Path, metavar="DIR", help="a local dt checkpoint folder")
+    parser.add_argument("--candidates", required=True, metavar="R1,R2,...", help="target returns to try")
+    parser.add_argument("--episodes", type=positive_int, default=5, help="validation episodes per candidate")
+    parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_VAL_SEED,
+                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
+    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
+    parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
+
+
+def run(args) -> int:
+    select_target(args.policy, parse_candidates(args.candidates), episodes=args.episodes, seed=args.seed,
+                  max_steps=args.max_steps, workers=args.workers)
+    return 0
+
+
+__all__ = ["select_target", "parse_candidates", "DEFAULT_VAL_SEED", "add_arguments", "run"]
