@@ -1,0 +1,62 @@
+"""The measurement scripts' own logic: the VAE seed band's verdicts and the ablation's reuse of a benchmark."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+from latent_data import write_latent_dataset
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_vae_seed_band_verdicts():
+    summarise = _script("vae_seeds").summarise
+    rows = [{"psnr": 32.0, "ssim": 0.95, "ae_phase_psnr": 31.5}, {"psnr": 32.6, "ssim": 0.94, "ae_phase_psnr": 32.0},
+            {"psnr": 31.4, "ssim": 0.93, "ae_phase_psnr": None}]
+    s = summarise(rows)
+    assert s["psnr_mean"] == pytest.approx(32.0) and s["psnr_std"] == pytest.approx(0.6)
+    assert s["within_1db_of_mean"] and s["never_1db_below_ae_phase"]
+    # one seed 1.5 dB under the mean, one 1.2 dB under its own AE phase: both bars fail
+    s = summarise([*rows[:2], {"psnr": 29.9, "ssim": 0.9, "ae_phase_psnr": 31.1}])
+    assert not s["within_1db_of_mean"] and not s["never_1db_below_ae_phase"]
+
+
+def test_ablation_reuses_a_benchmark_only_on_latents_of_the_same_encoder(tmp_path):
+    downstream = _script("encoder_ablation").downstream
+    mine = write_latent_dataset(tmp_path / "mine", [6, 6], encoder={"repo_id": "local/ae", "hash": "a" * 64})
+    other = write_latent_dataset(tmp_path / "other", [6, 6], encoder={"repo_id": "local/vaegan", "hash": "b" * 64})
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    (bench / "benchmark.json").write_text(json.dumps({"settings": {"dataset": str(other), "seeds": 3}, "wall_s": 1}))
+    with pytest.raises(SystemExit, match="come from encoder bbbbbbbbbbbb, not this variant's aaaaaaaaaaaa"):
+        downstream(mine, tmp_path / "unused", "cpu", 3, 1, bench)
+    # the same encoder but another number of training seeds: not the row asked for
+    (bench / "benchmark.json").write_text(json.dumps({"settings": {"dataset": str(mine), "seeds": 2}, "wall_s": 1}))
+    with pytest.raises(SystemExit, match="2 training seeds, not --dt-seeds 3"):
+        downstream(mine, tmp_path / "unused", "cpu", 3, 1, bench)
+    # the right benchmark whose dt row is unfinished: said so, nothing invented
+    (bench / "benchmark.json").write_text(json.dumps({"settings": {"dataset": str(mine), "seeds": 3}, "wall_s": 1}))
+    with pytest.raises(SystemExit, match="dt row is not evaluated for every seed"):
+        downstream(mine, tmp_path / "unused", "cpu", 3, 1, bench)
+    assert not (tmp_path / "unused").exists()
+    # finished: the dt row's statistics over every test episode, against the best behaviour row
+    for s, returns in enumerate(([100.0, 300.0], [200.0, 400.0], [300.0, 500.0])):
+        path = bench / "eval" / "dt" / f"seed{s}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"returns": returns, "seeds": [7, 8], "target_return": 900.0}))
+    (bench / "eval" / "behaviour").mkdir()
+    (bench / "eval" / "behaviour" / "random.json").write_text(json.dumps({"returns": [400.0, 600.0], "seeds": [7, 8]}))
+    row = downstream(mine, tmp_path / "unused", "cpu", 3, 1, bench)
+    assert row["mean"] == pytest.approx(300.0) and row["seed_means"] == [200.0, 300.0, 400.0]
+    assert row["seed_std"] == pytest.approx(100.0) and row["episodes"] == 6 and row["target"] == 900.0
+    assert row["best_behaviour"] == {"name": "random", "mean": 500.0} and row["benchmark"] == str(bench)
