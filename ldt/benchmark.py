@@ -5,7 +5,7 @@
 
 The work is a set of cells, each one `ldt` command run as its own process (its log in `OUT/logs/`):
 `data` (`ldt reproduce --data-only`: online policies, collect, VAE, encode), `relabel` (QDT's column),
-`train/METHOD/seedS`, `eval/METHOD/seedS`, `eval/behaviour/SPEC` and `curve/METHOD/target=R` (the DT's
+`train/METHOD/seedS`, `select/METHOD/seedS` (`ldt select-target`), `eval/METHOD/seedS`, `eval/behaviour/SPEC` and `curve/METHOD/target=R` (the DT's
 achieved-vs-target return). Cells run in parallel on `--workers` cores (default: every core), longest
 first, each on one torch thread; a cell is done once `OUT/cells/CELL.json` is written (after its command
 exited 0), so after an interruption the same command skips finished cells and continues a half-trained
@@ -14,7 +14,7 @@ one with `--resume`. Every stage is seeded and bounded by steps, so the same com
 Protocol (issue 10): every offline method is trained with `--seeds` training seeds on the same data and
 the same sample budget (`epochs` passes over the dataset's frames: steps = epochs × frames / batch), and
 the LAST checkpoint of each run is evaluated (no checkpoint or target is picked on test episodes; a DT
-that picks its target return does so on validation seeds, `ldt train --select-target`). Every row, the
+that picks its target return does so on validation seeds, `ldt select-target`). Every row, the
 behaviour policies included, is evaluated on the same test seeds (`ldt eval --seed TEST_SEED`), which are
 checked disjoint from the data's seeds and from the validation seeds before anything runs.
 """

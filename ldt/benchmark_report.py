@@ -174,7 +174,7 @@ def _selection_lines(out: Path, methods, seeds: int) -> list[str]:
                 episodes.add(search["episodes"])
     if not rows:
         return []
-    return ["", f"Target returns chosen on validation seeds (`ldt train --select-target`, {'/'.join(map(str, sorted(episodes)))} "
+    return ["", f"Target returns chosen on validation seeds (`ldt select-target`, {'/'.join(map(str, sorted(episodes)))} "
             "episodes per candidate, seeds disjoint from the test seeds):", "",
             "| method | training seed | validation mean per candidate target | chosen |", "|---|---|---|---|", *rows]
 
