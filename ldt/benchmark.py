@@ -348,7 +348,7 @@ def run(args) -> int:
     else:
         latent = args.dataset.resolve()
     facts = {**_dataset_facts(latent), "latent": str(latent)}
-    from ldt.train_offline import DEFAULT_VAL_SEED
+    from ldt.select_target import DEFAULT_VAL_SEED
 
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
