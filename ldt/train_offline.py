@@ -17,7 +17,7 @@ from ldt.contracts import ContractError
 from ldt.errors import ConfigError, NonFiniteLossError
 from ldt.models import MODEL_TYPES  # the registry of model types (ldt.models), a live view
 from ldt.precision import add_precision_argument
-from ldt.select_target import DEFAULT_VAL_SEED, select_target  # noqa: F401  (`--select-target`, re-exported)
+from ldt.select_target import DEFAULT_VAL_SEED, parse_candidates, select_target  # noqa: F401  (re-exported)
 
 STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
 CURVE_PNG = "learning_curve.png"
@@ -116,7 +116,7 @@ def run(args) -> int:
         overrides["use_state"] = True
     if args.eval_contexts:
         overrides["eval_contexts"] = _parse_floats(args.eval_contexts, "--eval-contexts", int)
-    candidates = _parse_floats(args.select_target, "--select-target")
+    candidates = parse_candidates(args.select_target, "--select-target") if args.select_target else None
     if candidates and args.model != "dt":  # bc ignores returns; reinformer predicts its own conditioning
         raise CliError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
     try:
