@@ -102,6 +102,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch threads of the training and encoding stages (on a shared 2-core machine one "
                              "thread measured up to 5x faster than two for the VAE's convolutions)")
+    # None keeps each verb's own default (train-vae / encode / eval: auto; train: fp32), so the default run is
+    # the one the README reports; `--precision fp32 --envs-per-worker 1` is the pre-bf16, one-env-at-a-time run
+    parser.add_argument("--precision", choices=["auto", "fp32", "bf16"], default=None,
+                        help="compute precision given to every torch stage (train-vae, encode, train, eval); "
+                             "default: each verb's own")
+    parser.add_argument("--envs-per-worker", type=int, default=None,
+                        help="envs stepped in lockstep per eval worker (ldt eval's default if not given)")
 
 
 def run(args) -> int:
@@ -137,7 +144,9 @@ def run(args) -> int:
     _run_stage(stages, "collect", argv + (["--resume"] if raw.exists() else []))
 
     threads = ["--threads", str(args.threads)]
-    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp, *threads]
+    precision = getattr(args, "precision", None)
+    prec = ["--precision", precision] if precision else []
+    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp, *threads, *prec]
     if preset.vae_steps:
         argv += ["--steps", str(preset.vae_steps)]
     _run_stage(stages, "train-vae", argv + (["--resume"] if vae.exists() else []))
@@ -145,14 +154,14 @@ def run(args) -> int:
     if not stages.done("encode") and latent.exists():
         stages.mark("encode", 0.0)  # encode renames a finished dataset into place: it exists only whole
     _run_stage(stages, "encode", ["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent),
-                                  "--repo-id", f"local/ldt-{args.preset}-latent", *threads])
+                                  "--repo-id", f"local/ldt-{args.preset}-latent", *threads, *prec])
     if getattr(args, "data_only", False):  # `ldt benchmark` trains and evaluates the methods itself
         print(f"[reproduce] data ready: {latent}")
         return 0
 
     for model in preset.offline:
         ckpt = out / model
-        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp, *threads]
+        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp, *threads, *prec]
         if preset.offline_steps:
             argv += ["--steps", str(preset.offline_steps)]
         _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))
@@ -167,7 +176,10 @@ def run(args) -> int:
         res_path = out / "eval" / f"{_slug(name)}.json"
         if res_path.exists():
             continue
-        _eval_row(spec, res_path, eval_episodes, preset.eval_max_steps, args.workers, dataset_seeds)
+        t0 = time.perf_counter()
+        _eval_row(spec, res_path, eval_episodes, preset.eval_max_steps, args.workers, dataset_seeds,
+                  precision=precision or "auto", envs_per_worker=getattr(args, "envs_per_worker", None))
+        stages.mark(f"eval:{name}", time.perf_counter() - t0)  # timing only: the row's JSON decides skipping
 
     write_results(out, rows, behaviour, args.preset, time.perf_counter() - t_start)
     print(f"[reproduce] results: {out / 'results.md'}")
@@ -179,12 +191,13 @@ def _slug(name: str) -> str:
 
 
 def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, workers: int,
-              dataset_seeds: set[int]) -> None:
-    from ldt.evaluate import EvalConfig, evaluate, plot_returns
+              dataset_seeds: set[int], precision: str = "auto", envs_per_worker: int | None = None) -> None:
+    from ldt.evaluate import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_returns
 
     print(f"[reproduce] eval {spec}", flush=True)
     res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=EVAL_SEED, workers=workers,
-                              max_steps=max_steps, exclude_seeds=dataset_seeds))
+                              max_steps=max_steps, exclude_seeds=dataset_seeds, precision=precision,
+                              envs_per_worker=envs_per_worker or DEFAULT_ENVS_PER_WORKER))
     tmp = res_path.with_suffix(".tmp")
     tmp.write_text(json.dumps(res, indent=2) + "\n")
     tmp.replace(res_path)

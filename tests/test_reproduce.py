@@ -101,3 +101,22 @@ def test_data_only_stops_after_the_latent_dataset(tiny, tmp_path):
     assert main(["reproduce", "--preset", "tiny", "--out", str(copy), "--data-only"]) == 0
     assert (copy / "latent" / "meta" / "info.json").exists()
     assert not (copy / "eval").exists() and not (copy / "results.md").exists()
+
+
+def test_precision_and_envs_per_worker_reach_the_eval_rows(tiny, tmp_path):
+    # the pre-bf16, one-env-at-a-time run of the README's before/after timing: the finished tiny run's
+    # evaluation redone with `--precision fp32 --envs-per-worker 1`, each row's time recorded
+    import shutil
+
+    copy = tmp_path / "tiny"
+    shutil.copytree(tiny, copy, symlinks=True)
+    shutil.rmtree(copy / "eval")
+    assert main(["reproduce", "--preset", "tiny", "--out", str(copy), "--precision", "fp32",
+                 "--envs-per-worker", "1"]) == 0
+    dt = json.loads((copy / "eval" / "dt.json").read_text())
+    assert dt["precision"] == "fp32" and dt["envs_per_worker"] == 1
+    done = json.loads((copy / "reproduce.json").read_text())["done"]
+    assert {f"eval:{m}" for m in PRESETS["tiny"].offline} <= set(done)
+    assert all(done[f"eval:{m}"]["seconds"] > 0 for m in PRESETS["tiny"].offline)
+    default = json.loads((tiny / "eval" / "dt.json").read_text())
+    assert default["seeds"] == dt["seeds"]  # the same test episodes, only the compute differs
