@@ -50,9 +50,10 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
 
     out = Path(out)
     if not candidates:
-        raise ContractError("--select-target needs at least one candidate return")
+        # worded for both callers: `ldt select-target --candidates/--episodes`, `ldt train --select-target/--val-episodes`
+        raise ContractError("the target search needs at least one candidate return")
     if episodes < 1:
-        raise ContractError(f"--val-episodes must be >= 1, got {episodes}")
+        raise ContractError(f"the target search needs at least 1 validation episode per candidate, got {episodes}")
     _checkpoint_config(out)
     means = []
     for target in candidates:

@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 
 from ldt.bc.configuration_bc import BCConfig
+from ldt.dt.dropout import PackedDropout
 from ldt.dt.modeling_dt import HUB_KWARGS, LatentPolicyModel, TokenSequenceModel
 from ldt.errors import ConfigError
 
@@ -45,7 +46,7 @@ class BCMLP(LatentPolicyModel, PyTorchModelHubMixin, **HUB_KWARGS):
         self._init_common(c.state_dim, c.hidden_size, c.act_dim, c.action_mode)
         layers, width = [], c.state_dim * c.stack
         for _ in range(max(1, c.n_layer)):
-            layers += [nn.Linear(width, c.hidden_size), nn.GELU(), nn.Dropout(c.dropout)]
+            layers += [nn.Linear(width, c.hidden_size), nn.GELU(), PackedDropout(c.dropout)]
             width = c.hidden_size
         self.mlp = nn.Sequential(*layers)
         self.apply(self._init_weights)

@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 
 from ldt.dt.configuration_dt import DTConfig
+from ldt.dt.dropout import PackedDropout, dropout
 from ldt.errors import ConfigError
 
 # CarRacing's own discrete action set (gymnasium car_racing.py: steer ±0.6, gas 0.2, brake 0.8),
@@ -71,18 +72,32 @@ class CausalSelfAttention(nn.Module):
         self.n_head, self.dropout = n_head, dropout
         self.qkv = nn.Linear(hidden, 3 * hidden)  # one fused matmul instead of three
         self.proj = nn.Linear(hidden, hidden)
-        self.resid_drop = nn.Dropout(dropout)
+        self.resid_drop = PackedDropout(dropout)
+
+    def _attend(self, q, k, v, mask: torch.Tensor | None) -> torch.Tensor:
+        """softmax(q k^T / sqrt(d)) v over (B, nh, T, hd), causal (mask None) or under a (Tq, T) bool mask."""
+        if not (self.training and self.dropout > 0):
+            if mask is None:
+                return F.scaled_dot_product_attention(q, k, v, is_causal=True)
+            return F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        # Training with attention dropout: SDPA's CPU path would draw a bernoulli per weight (ldt.dt.dropout
+        # says why that is slow); the same math, written out, takes the packed mask instead.
+        if mask is None:
+            tq, t = q.shape[-2], k.shape[-2]
+            mask = torch.ones(tq, t, dtype=torch.bool, device=q.device).tril(t - tq)
+        att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(q.shape[-1]))
+        att = att.masked_fill(~mask, float("-inf")).softmax(-1)
+        return dropout(att, self.dropout, True) @ v
 
     def forward(self, x: torch.Tensor, qpos: slice | None = None,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
         """Causal self-attention; with `qpos`, only those positions query (keys and values stay all)."""
         b, t, h = x.shape
         nh, hd = self.n_head, h // self.n_head
-        drop = self.dropout if self.training else 0.0
         if qpos is None:
             q, k, v = self.qkv(x).view(b, t, 3, nh, hd).unbind(2)                     # 3 x (B, T, nh, hd)
             q, k, v = (z.transpose(1, 2) for z in (q, k, v))                            # (B, nh, T, hd)
-            y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=drop)
+            y = self._attend(q, k, v, None)
             return self.resid_drop(self.proj(y.transpose(1, 2).reshape(b, t, h)))       # (B, T, H)
         # queries only where an output is read: a third of the Q matmul, same K / V
         q = F.linear(x[:, qpos], self.qkv.weight[:h], self.qkv.bias[:h])               # (B, Tq, H)
@@ -90,7 +105,7 @@ class CausalSelfAttention(nn.Module):
         k, v = F.linear(x, self.qkv.weight[h:], self.qkv.bias[h:]).view(b, t, 2, nh, hd).unbind(2)
         q = q.view(b, tq, nh, hd).transpose(1, 2)                                      # (B, nh, Tq, hd)
         k, v = k.transpose(1, 2), v.transpose(1, 2)                                    # (B, nh, T, hd)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=drop)
+        y = self._attend(q, k, v, mask)
         return self.resid_drop(self.proj(y.transpose(1, 2).reshape(b, tq, h)))         # (B, Tq, H)
 
 
@@ -103,7 +118,7 @@ class Block(nn.Module):
         self.attn = CausalSelfAttention(hidden, n_head, dropout)
         self.ln2 = nn.LayerNorm(hidden)
         self.mlp = nn.Sequential(nn.Linear(hidden, 4 * hidden), nn.GELU(), nn.Linear(4 * hidden, hidden),
-                                 nn.Dropout(dropout))
+                                 PackedDropout(dropout))
 
     def forward(self, x: torch.Tensor, qpos: slice | None = None,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -202,7 +217,7 @@ class TokenSequenceModel(LatentPolicyModel):
         # a learned per-step timestep table replaces GPT's position table (as in the DT paper)
         self.embed_timestep = nn.Embedding(c.max_ep_len, c.hidden_size)
         self.embed_ln = nn.LayerNorm(c.hidden_size)
-        self.drop = nn.Dropout(c.dropout)
+        self.drop = PackedDropout(c.dropout)
         self.blocks = nn.ModuleList(Block(c.hidden_size, c.n_head, c.dropout) for _ in range(c.n_layer))
         self.ln_f = nn.LayerNorm(c.hidden_size)
         self.apply(self._init_weights)
