@@ -154,12 +154,14 @@ class VAEGAN(nn.Module, PyTorchModelHubMixin, library_name="ldt", tags=["vae-gan
     def encode_transformed(self, obs: np.ndarray, batch_size: int = 256) -> np.ndarray:
         """Transformed frames (N, S, S, C) uint8 -> posterior means (N, D) float32, flattened as (c, h, w)."""
         was_training = self.training
-        self.eval()
+        if was_training:  # .eval() walks every submodule: ~3% of a lockstep eval step when called each step
+            self.eval()
         out = []
         for i in range(0, len(obs), batch_size):
             mean, _ = self.encode(self.to_input(obs[i:i + batch_size]).to(self._device()))
             out.append(mean.flatten(1).float().cpu().numpy())  # (B, c*h*w)
-        self.train(was_training)
+        if was_training:
+            self.train()
         if not out:
             return np.zeros((0, self.latent_dim), np.float32)
         return np.concatenate(out).astype(np.float32, copy=False)
