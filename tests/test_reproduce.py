@@ -120,3 +120,33 @@ def test_precision_and_envs_per_worker_reach_the_eval_rows(tiny, tmp_path):
     assert all(done[f"eval:{m}"]["seconds"] > 0 for m in PRESETS["tiny"].offline)
     default = json.loads((tiny / "eval" / "dt.json").read_text())
     assert default["seeds"] == dt["seeds"]  # the same test episodes, only the compute differs
+
+
+def test_bench_reproduce_runs_before_and_after_side_by_side(tiny, tmp_path):
+    # scripts/bench_reproduce.py on the tiny preset, its shared stages (PPO, collect) copied from the finished
+    # tiny run: both variants finish, their times are reported, and the scripted drivers' rows (no torch in
+    # them, the same test seeds) are identical before and after
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_reproduce.py"
+    spec = importlib.util.spec_from_file_location("bench_reproduce", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "bench"
+    result = bench.main(["--data", str(tiny), "--out", str(out), "--preset", "tiny"])
+    for v in ("before", "after"):
+        t = result["timing"][v]
+        assert t["rc"] == 0 and t["wall_s"] > 0 and t["cpu_s"] > 0 and not t["resumed"]
+        assert {"train-vae", "encode", "train-dt", "eval:dt"} <= set(result["stages"][v])
+        # the shared stages were copied, not rerun
+        assert result["stages"][v]["collect"] == json.loads((tiny / "reproduce.json").read_text())["done"]["collect"]
+    assert json.loads((out / "before" / "eval" / "dt.json").read_text())["precision"] == "fp32"
+    rows = result["rows"]
+    for spec_ in PRESETS["tiny"].behaviour:
+        assert rows["before"][spec_] == rows["after"][spec_], spec_
+    assert set(rows["before"]) == set(rows["after"]) and len(rows["before"]) == 4 + len(PRESETS["tiny"].offline)
+    text = (out / "bench_reproduce.md").read_text()
+    assert "| train-vae |" in text and "**all (CPU, process tree)**" in text
+    # a second run finds both finished and only reports
+    again = bench.main(["--data", str(tiny), "--out", str(out), "--preset", "tiny"])
+    assert again["timing"] == result["timing"]
