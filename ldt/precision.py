@@ -13,8 +13,6 @@ import contextlib
 import functools
 from typing import ContextManager
 
-import torch
-
 from ldt.errors import UsageError
 
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -33,6 +31,8 @@ def add_precision_argument(parser: argparse.ArgumentParser, default: str = "auto
 @functools.cache
 def _cpu_flags() -> frozenset[str]:
     """CPU feature flags: torch's own detection (cpuinfo) first, /proc/cpuinfo as a fallback."""
+    import torch  # here, not at the top: the flag's module is read by verbs' parsers that need no torch
+
     flags: set[str] = set()
     try:
         caps = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") \
@@ -53,6 +53,8 @@ def _cpu_flags() -> frozenset[str]:
 
 def native_bf16(device: torch.device | str) -> bool:
     """True where `device` has native bf16 matrix multiply hardware."""
+    import torch
+
     device = torch.device(device)
     if device.type == "cuda":
         if not torch.cuda.is_available():
@@ -75,6 +77,8 @@ def resolve_precision(name: str, device: torch.device | str) -> str:
 
 def autocast(precision: str, device: torch.device | str) -> ContextManager:
     """A context manager running torch compute at `precision` ("fp32", "bf16" or "auto") on `device`."""
+    import torch
+
     device = torch.device(device)
     if resolve_precision(precision, device) == "bf16":
         return torch.autocast(device_type=device.type, dtype=torch.bfloat16)

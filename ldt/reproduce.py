@@ -14,7 +14,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ldt.argtypes import positive_int
 from ldt.errors import UsageError as CliError  # library code does not import the CLI
+from ldt.precision import PRECISIONS
 
 
 @dataclass
@@ -104,10 +106,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "thread measured up to 5x faster than two for the VAE's convolutions)")
     # None keeps each verb's own default (train-vae / encode / eval: auto; train: fp32), so the default run is
     # the one the README reports; `--precision fp32 --envs-per-worker 1` is the pre-bf16, one-env-at-a-time run
-    parser.add_argument("--precision", choices=["auto", "fp32", "bf16"], default=None,
+    parser.add_argument("--precision", choices=PRECISIONS, default=None,
                         help="compute precision given to every torch stage (train-vae, encode, train, eval); "
                              "default: each verb's own")
-    parser.add_argument("--envs-per-worker", type=int, default=None,
+    # refused at parse time, not after an hour of training when the first eval row reads it
+    parser.add_argument("--envs-per-worker", type=positive_int, default=None,
                         help="envs stepped in lockstep per eval worker (ldt eval's default if not given)")
 
 

@@ -56,21 +56,27 @@ def run_both(out: Path, preset: str, workers: int) -> None:
             continue
         argv = [sys.executable, "-m", "ldt.cli", "reproduce", "--preset", preset, "--out", str(out / v),
                 "--workers", str(workers), *extra]
+        # a variant that already finished a stage of its own (an interrupted earlier run) is timed only in part
+        done = json.loads((out / v / "reproduce.json").read_text())["done"]
+        resumed = any(stage not in SHARED_STAGES for stage in done)
         log = open(out / f"{v}.log", "a")
-        procs[v] = (subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT), time.perf_counter(), log)
+        procs[v] = (subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT), time.perf_counter(), log, resumed)
         print(f"[bench_reproduce] {v}: {' '.join(argv[1:])} (log {out / f'{v}.log'})", flush=True)
     while procs:
         pid, status, ru = os.wait4(-1, 0)
-        v = next(k for k, (p, _, _) in procs.items() if p.pid == pid)
-        _, t0, log = procs.pop(v)
+        v = next(k for k, (p, *_) in procs.items() if p.pid == pid)
+        _, t0, log, resumed = procs.pop(v)
         log.close()
         rc = os.waitstatus_to_exitcode(status)
         timing = {"rc": rc, "wall_s": round(time.perf_counter() - t0, 1),
-                  "cpu_s": round(ru.ru_utime + ru.ru_stime, 1), "resumed": (out / f"{v}.timing.json").exists()}
+                  "cpu_s": round(ru.ru_utime + ru.ru_stime, 1), "resumed": resumed}
         (out / f"{v}.timing.json").write_text(json.dumps(timing, indent=2) + "\n")
         print(f"[bench_reproduce] {v}: exit {rc}, {timing['wall_s'] / 60:.1f} min wall, "
               f"{timing['cpu_s'] / 60:.1f} min CPU", flush=True)
         if rc != 0:
+            for proc, *_ in procs.values():  # the comparison is void: do not leave the other running
+                proc.terminate()
+                proc.wait()
             raise SystemExit(f"{v} failed (exit {rc}); see {out / f'{v}.log'}, rerun to resume")
 
 

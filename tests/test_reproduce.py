@@ -150,3 +150,11 @@ def test_bench_reproduce_runs_before_and_after_side_by_side(tiny, tmp_path):
     # a second run finds both finished and only reports
     again = bench.main(["--data", str(tiny), "--out", str(out), "--preset", "tiny"])
     assert again["timing"] == result["timing"]
+
+
+def test_reproduce_refuses_bad_eval_settings_before_any_stage(tmp_path, capsys):
+    # parse time, not after the training stages: nothing is created
+    for flag, value, says in (("--envs-per-worker", "0", "must be >= 1"), ("--precision", "fp16", "invalid choice")):
+        assert main(["reproduce", "--preset", "tiny", "--out", str(tmp_path / "r"), flag, value]) == 2
+        assert says in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
