@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 
+from ldt.blas import single_threaded_blas
 from ldt.errors import LdtError, UsageError
 
 # verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help): one module per verb,
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exit_:  # argparse printed its one-line error (or --help): in-process callers get the code
         return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
     args.verb = verb
+    single_threaded_blas()  # before any stage: see ldt/blas.py (a threaded SVD beside torch stalled reproduce)
     try:
         result = module.run(args)  # type: ignore[attr-defined]
     except LdtError as err:

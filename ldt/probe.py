@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.blas import single_threaded_blas
 from ldt.errors import ContractError, UsageError
 
 QUANTITIES = ("speed", "steering_angle", "angular_velocity", "lateral_offset", "heading_error")
@@ -150,9 +151,10 @@ def r2_score(y: np.ndarray, pred: np.ndarray) -> float:
 
 def _ridge_solve(x: np.ndarray, y: np.ndarray, alphas) -> list[np.ndarray]:
     """Weights of ridge on centred x (n, D), y (n,) for each alpha, from one eigendecomposition of x'x."""
-    evals, evecs = np.linalg.eigh(x.T @ x)                                # (D,), (D, D)
-    proj = evecs.T @ (x.T @ y)                                            # (D,)
-    return [evecs @ (proj / (evals + a)) for a in alphas]
+    with single_threaded_blas():  # threaded OpenBLAS beside torch's threads can stall: see ldt/blas.py
+        evals, evecs = np.linalg.eigh(x.T @ x)                            # (D,), (D, D)
+        proj = evecs.T @ (x.T @ y)                                        # (D,)
+        return [evecs @ (proj / (evals + a)) for a in alphas]
 
 
 def fit_ridge(z: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 5) -> dict:

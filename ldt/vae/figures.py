@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ldt.blas import single_threaded_blas
+
 BAR_ROWS = 1 / 8  # CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of the frame
 GAP = 6
 BG = 255
@@ -86,7 +88,8 @@ def fitted_gaussian_samples(latents: np.ndarray, n: int, seed: int = 0) -> np.nd
     """n draws from a full-covariance Gaussian fitted to encoded frames (the aggregate posterior), (n, D)."""
     z = np.asarray(latents, np.float64)
     cov = np.cov(z, rowvar=False) + 1e-6 * np.eye(z.shape[1])
-    return np.random.default_rng(seed).multivariate_normal(z.mean(0), cov, size=n).astype(np.float32)
+    with single_threaded_blas():  # its SVD, threaded beside torch's spinning threads, can stall: ldt/blas.py
+        return np.random.default_rng(seed).multivariate_normal(z.mean(0), cov, size=n).astype(np.float32)
 
 
 def save_prior_samples(model, path: Path, latents: np.ndarray | None = None, n: int = 16, scale: int = 2) -> None:

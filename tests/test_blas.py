@@ -1,0 +1,26 @@
+"""numpy's BLAS runs single-threaded in ldt (see ldt/blas.py: a threaded SVD beside torch stalled reproduce)."""
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ldt.blas import blas_threads, single_threaded_blas
+from ldt.cli import main
+from ldt.vae.figures import fitted_gaussian_samples
+
+
+def test_the_context_limits_blas_for_its_block_only():
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert blas_threads() and set(blas_threads()) == {2}
+        with single_threaded_blas():
+            assert set(blas_threads()) == {1}
+            z = fitted_gaussian_samples(np.random.default_rng(0).normal(size=(64, 32)), 16)
+        assert set(blas_threads()) == {2}
+    assert z.shape == (16, 32) and z.dtype == np.float32 and np.isfinite(z).all()
+
+
+def test_every_verb_runs_with_one_blas_thread(tmp_path, capsys):
+    with threadpool_limits(limits=2, user_api="blas"):
+        # a verb that fails on its input still passed the limit: it is set before the verb's own code runs
+        assert main(["probe", "--dataset", str(tmp_path / "missing"), "--out", str(tmp_path / "p")]) == 2
+        assert "missing" in capsys.readouterr().err
+        assert set(blas_threads()) == {1}
