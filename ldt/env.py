@@ -47,6 +47,16 @@ def env_id(fast: bool) -> str:
     return FAST_ENV_ID if fast else STOCK_ENV_ID
 
 
+# CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of every frame: rows
+# [84, 96) of 96, drawn in the bottom 5/40 of the 800-row window; the transform's resize keeps the fraction
+BAR_ROWS = 1 / 8
+
+
+def bar_rows(height: int) -> int:
+    """How many bottom rows of a `height`-row frame hold the indicator bar (at least one)."""
+    return max(1, round(height * BAR_ROWS))
+
+
 @dataclass(frozen=True)
 class ObsTransform:
     """Frame (96, 96, 3) uint8 RGB -> model input (size, size) uint8; the paper's 64x64 grayscale.

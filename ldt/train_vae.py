@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latent-channels", type=positive_int, help="channels c of z (D = c*h*w)")
     parser.add_argument("--variant", choices=["vaegan", "ae"], default=None,
                         help="vaegan (default) or ae: the same network and losses without the adversarial phase")
+    parser.add_argument("--bar-weight", type=positive_float, default=None,
+                        help="weight of the indicator bar's rows (speed, ABS, steering, gyro) in the reconstruction "
+                             "loss (default 1: a plain per-pixel mean)")
     parser.add_argument("--frame-stride", type=positive_int, default=1,
                         help="cache every k-th training frame (consecutive frames are near duplicates)")
     parser.add_argument("--seed", type=nonneg_int, default=0)
@@ -73,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
             overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
                                            "disc_start": args.disc_start, "latent_channels": args.latent_channels,
                                            "seed": args.seed, "variant": args.variant,
-                                           "split_seed": args.split_seed}.items() if v is not None}
+                                           "split_seed": args.split_seed, "bar_weight": args.bar_weight}.items()
+                         if v is not None}
             config = preset_config(args.preset, **overrides)
         if args.resume and args.steps is not None:
             config.steps = args.steps

@@ -1,7 +1,8 @@
-"""Encoder ablation: the VAE-GAN against the same network trained without its discriminator (`--variant ae`).
+"""Encoder ablation: the VAE-GAN against the same network trained without its discriminator (`--variant ae`)
+and against the VAE-GAN whose reconstruction loss weights the indicator bar's rows (`vaegan-bar`).
 
     python scripts/encoder_ablation.py --dataset RAW --out runs/ablation [--preset cpu] [--seed 0]
-        [--variants vaegan ae] [--threads 1] [--frame-stride 1]
+        [--variants vaegan ae vaegan-bar] [--bar-weight 10] [--threads 1] [--frame-stride 1]
         [--downstream [--bench-preset cpu] [--dt-seeds 3] [--workers 2] [--reuse-benchmark vaegan=BENCH_DIR]]
 
 Per variant, under OUT/VARIANT/: `vae/` (ldt train-vae), `latent/` (ldt encode), `probe/` (ldt probe, its
@@ -30,13 +31,18 @@ def _ldt(argv: list[str]) -> None:
         raise SystemExit(f"failed: ldt {' '.join(argv)}")
 
 
-def train_vae(dataset: str, out: Path, preset: str, seed: int, variant: str, extra: list[str]) -> dict:
+# each variant's train-vae flags; {bar} is --bar-weight
+VARIANTS = {"vaegan": ["--variant", "vaegan"], "ae": ["--variant", "ae"],
+            "vaegan-bar": ["--variant", "vaegan", "--bar-weight", "{bar}"]}
+
+
+def train_vae(dataset: str, out: Path, preset: str, seed: int, variant: list[str], extra: list[str]) -> dict:
     if not (out / "metrics.json").exists():
         if (out / "training_state" / "state.pt").exists():
             _ldt(["train-vae", "--dataset", dataset, "--out", str(out), "--resume", *extra])
         else:
             _ldt(["train-vae", "--dataset", dataset, "--out", str(out), "--preset", preset, "--seed", str(seed),
-                  "--split-seed", "0", "--variant", variant, *extra])
+                  "--split-seed", "0", *variant, *extra])
     return json.loads((out / "metrics.json").read_text())
 
 
@@ -97,7 +103,8 @@ def main() -> None:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--preset", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--variants", nargs="+", default=["vaegan", "ae"], choices=["vaegan", "ae"])
+    p.add_argument("--variants", nargs="+", default=["vaegan", "ae"], choices=list(VARIANTS))
+    p.add_argument("--bar-weight", type=float, default=10.0, help="vaegan-bar's weight of the indicator rows")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--frame-stride", type=int, default=1)
     p.add_argument("--precision", default="auto", help="train-vae's and encode's compute precision")
@@ -119,7 +126,8 @@ def main() -> None:
     for v in args.variants:
         root = args.out / v
         root.mkdir(parents=True, exist_ok=True)
-        m = train_vae(args.dataset, root / "vae", args.preset, args.seed, v, extra)
+        flags = [f.format(bar=args.bar_weight) for f in VARIANTS[v]]
+        m = train_vae(args.dataset, root / "vae", args.preset, args.seed, flags, extra)
         enc = encode(args.dataset, root / "vae", root / "latent", root / "encode.json", args.precision)
         pr = probe(root / "latent", root / "vae", root / "probe")
         results[v] = {"psnr": m["holdout"]["psnr"], "ssim": m["holdout"]["ssim"], "step": m["checkpoint"]["step"],

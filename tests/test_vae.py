@@ -188,3 +188,25 @@ def test_bf16_training_matches_fp32_within_tolerance(raw, tmp_path):
                 assert abs(x[k] - y[k]) <= 0.03 * abs(x[k]) + 1e-6, (x["step"], k, x[k], y[k])
     assert abs(a["holdout"]["psnr"] - b["holdout"]["psnr"]) < 0.3
     assert VAEGAN.from_pretrained(str(tmp_path / "bf16")).decoder.conv_out.weight.dtype == torch.float32
+
+
+def test_bar_weight_counts_the_indicator_rows_that_many_times(raw, tmp_path):
+    from ldt.vae.losses import reconstruction_loss
+
+    x = torch.zeros(2, 1, 64, 64)
+    in_bar, above = x.clone(), x.clone()
+    in_bar[..., 60, 3] = 1.0   # an error in the bottom eighth (rows 56-63 of 64): the speed bar's place
+    above[..., 40, 3] = 1.0    # the same error on the road
+    plain = reconstruction_loss(x, in_bar, "l1")
+    assert reconstruction_loss(x, above, "l1") == plain == 1 / (64 * 64)
+    mean_w = (56 + 8 * 10) / 64
+    assert torch.isclose(reconstruction_loss(x, in_bar, "l1", 10.0), plain * 10 / mean_w)
+    assert torch.isclose(reconstruction_loss(x, above, "l1", 10.0), plain / mean_w)
+    assert torch.isclose(reconstruction_loss(x, x + 0.5, "l2", 10.0), torch.tensor(0.25))  # uniform: unchanged
+    # the flag reaches config.json; a non-positive weight is refused at parse time
+    out = tmp_path / "vae"
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(out), "--preset", "tiny", "--steps", "2",
+                 "--threads", "1", "--bar-weight", "4"]) == 0
+    assert json.loads((out / "config.json").read_text())["bar_weight"] == 4.0
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v2"), "--bar-weight", "0"]) == 2
+    assert not (tmp_path / "v2").exists()

@@ -28,6 +28,8 @@ class VAEGANConfig:
 
     # --- losses (LDM's LPIPSWithDiscriminator, with Larsen's disc-feature loss as the perceptual term) ---
     rec_loss: str = "l1"  # "l1" | "l2", per-pixel mean on [-1, 1]
+    # weight of the indicator bar's rows (bottom eighth: speed, ABS, steering, gyro) in that mean; 1 = plain mean
+    bar_weight: float = 1.0
     kl_weight: float = 1e-4  # on KL summed over z / number of pixels (LDM's normalisation)
     perceptual: str = "disc"  # "disc" (Larsen et al.), "lpips" (local weights only), "none"
     perceptual_weight: float = 0.1
@@ -81,6 +83,8 @@ class VAEGANConfig:
                               ("select_metric", ("psnr", "ssim"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not self.bar_weight > 0:
+            raise ConfigError(f"bar_weight must be > 0, got {self.bar_weight}")
 
     @property
     def adversarial(self) -> bool:

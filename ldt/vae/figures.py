@@ -12,8 +12,8 @@ import numpy as np
 import torch
 
 from ldt.blas import single_threaded_blas
+from ldt.env import bar_rows
 
-BAR_ROWS = 1 / 8  # CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of the frame
 GAP = 6
 BG = 255
 
@@ -28,7 +28,7 @@ def upscale(img: np.ndarray, k: int) -> np.ndarray:
 
 def bar(img: np.ndarray) -> np.ndarray:
     """The indicator-bar rows of a (H, W, C) frame."""
-    return img[img.shape[0] - max(1, round(img.shape[0] * BAR_ROWS)):]
+    return img[img.shape[0] - bar_rows(img.shape[0]):]
 
 
 def _canvas(h: int, w: int) -> np.ndarray:
@@ -56,7 +56,7 @@ def save_reconstructions(gt: np.ndarray, rec: np.ndarray, path: Path, scale: int
     """One row per frame: input | reconstruction | |error| x4, each at `scale`, and both indicator bars at
     `bar_scale` (input above, reconstruction below). gt, rec: (N, S, S, C) uint8."""
     n, s = len(gt), gt.shape[1]
-    big, bh = s * scale, round(s * BAR_ROWS) * bar_scale
+    big, bh = s * scale, bar_rows(s) * bar_scale
     bw = s * bar_scale
     row_h = max(big, 2 * bh + GAP)
     width = 3 * (big + GAP) + bw

@@ -6,6 +6,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ldt.env import bar_rows
 from ldt.vae.configuration_vaegan import VAEGANConfig
 from ldt.vae.modeling_vaegan import VAEGAN
 
@@ -15,8 +16,16 @@ def kl_divergence(mean: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     return 0.5 * (mean.pow(2) + logvar.exp() - 1.0 - logvar).flatten(1).sum(1)
 
 
-def reconstruction_loss(x: torch.Tensor, xrec: torch.Tensor, kind: str) -> torch.Tensor:
-    return (x - xrec).abs().mean() if kind == "l1" else (x - xrec).pow(2).mean()
+def reconstruction_loss(x: torch.Tensor, xrec: torch.Tensor, kind: str, bar_weight: float = 1.0) -> torch.Tensor:
+    """Per-pixel L1 / L2 on (N, C, H, W); with bar_weight != 1 a weighted mean in which the indicator bar's rows
+    count bar_weight times (the speed bar is 1-3 px tall at 64x64: unweighted it is a rounding error of the loss)."""
+    err = (x - xrec).abs() if kind == "l1" else (x - xrec).pow(2)
+    if bar_weight == 1.0:
+        return err.mean()
+    h = x.shape[-2]
+    w = torch.ones(h, 1, dtype=err.dtype, device=err.device)
+    w[h - bar_rows(h):] = bar_weight
+    return (err * w).mean() / w.mean()  # still a mean per pixel: the losses' balance is unchanged elsewhere
 
 
 def feature_loss(real_feats: list[torch.Tensor], fake_feats: list[torch.Tensor]) -> torch.Tensor:
@@ -79,7 +88,7 @@ class VAEGANLoss:
     def generator(self, model: VAEGAN, x: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
         cfg = self.cfg
         xrec, mean, logvar = model(x)
-        rec = reconstruction_loss(x, xrec, cfg.rec_loss)
+        rec = reconstruction_loss(x, xrec, cfg.rec_loss, cfg.bar_weight)
         adversarial_on = cfg.adversarial and step >= cfg.disc_start
         need_disc = cfg.perceptual == "disc" or adversarial_on
         logits_fake = None
