@@ -429,6 +429,10 @@ def _probe_section(out: Path) -> str:
     return "\n## Latent probes (`ldt probe`)\n\n" + probe_table(json.loads(path.read_text())) + "\n"
 
 
+def _bar_words(config: VAEGANConfig) -> str:
+    return f" (the indicator bar's rows weighted {config.bar_weight:g}x)" if config.bar_weight != 1.0 else ""
+
+
 def write_model_card(out: Path, config: VAEGANConfig, metrics: dict) -> None:
     h = metrics["holdout"]
     ds = (config.dataset or {}).get("repo_id", "unknown")
@@ -463,7 +467,7 @@ model-index:
 
 Convolutional VAE-GAN (seed paper Sec. 4.2): observations {t.size}x{t.size} {"grayscale" if t.grayscale else "RGB"}
 -> latent z of shape {c}x{hh}x{w} (stored flat, D = {c * hh * w}), trained with {config.rec_loss.upper()}
-reconstruction + {config.perceptual} perceptual loss + KL (weight {config.kl_weight}){_adversarial_words(config)}.
+reconstruction{_bar_words(config)} + {config.perceptual} perceptual loss + KL (weight {config.kl_weight}){_adversarial_words(config)}.
 
 - Training data: `{ds}` (revision `{(config.dataset or {}).get('revision')}`)
 - Steps: {metrics.get('steps')}, batch size {config.batch_size}

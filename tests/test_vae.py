@@ -208,5 +208,6 @@ def test_bar_weight_counts_the_indicator_rows_that_many_times(raw, tmp_path):
     assert main(["train-vae", "--dataset", str(raw), "--out", str(out), "--preset", "tiny", "--steps", "2",
                  "--threads", "1", "--bar-weight", "4"]) == 0
     assert json.loads((out / "config.json").read_text())["bar_weight"] == 4.0
+    assert "indicator bar's rows weighted 4x" in (out / "README.md").read_text()
     assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v2"), "--bar-weight", "0"]) == 2
     assert not (tmp_path / "v2").exists()
