@@ -1,14 +1,16 @@
 """The VAE-GAN's seed band: train one preset with several seeds on one dataset and one holdout split.
 
     python scripts/vae_seeds.py --dataset RAW --out runs/vae-seeds [--preset cpu] [--seeds 0 1 2]
-        [--variant vaegan|ae] [--threads 1] [--frame-stride 1] [--precision auto]
+        [--variant vaegan|ae] [--bar-weight W] [--threads 1] [--frame-stride 1] [--precision auto] [--probe]
 
 Resumable: each seed trains into OUT/seed-S with `ldt train-vae`; a finished seed (metrics.json) is kept, an
 interrupted one is resumed from its training_state. Every seed uses the same holdout episodes (--split-seed
 0), so the band measures the training, not the draw of episodes. Writes OUT/seeds.md and OUT/seeds.json:
 per seed the chosen checkpoint's holdout PSNR / SSIM, its step, the AE phase's and the last step's PSNR;
 then mean ± std and whether every seed lies within ±1 dB of the mean and every chosen checkpoint within
-1 dB of its own AE phase (issue 15's bars).
+1 dB of its own AE phase (issue 15's bars). With --probe each seed's encoder also encodes the dataset
+(OUT/probe-S/latent, outside the checkpoint) and `ldt probe` fits the latent probes there (OUT/probe-S/probe): the
+table gains the held-out R² of each quantity per seed and their mean ± std.
 """
 
 from __future__ import annotations
@@ -33,6 +35,21 @@ def train_seed(dataset: str, out: Path, preset: str, seed: int, extra: list[str]
     return json.loads((out / "metrics.json").read_text())
 
 
+def probe_seed(dataset: str, vae: Path, out: Path, precision: str, threads: int) -> dict:
+    """Held-out R² per probed quantity of one seed's encoder (encode, then `ldt probe`; both skipped when done)."""
+    from ldt.cli import main as ldt
+
+    latent, probe = out / "latent", out / "probe"
+    if not (probe / "probes.json").exists():
+        if not latent.exists():  # encode writes atomically: a folder there is complete
+            if ldt(["encode", "--dataset", dataset, "--vae", str(vae), "--out", str(latent),
+                    "--threads", str(threads), "--precision", precision]) != 0:
+                raise SystemExit(f"encode failed for {vae}")
+        if ldt(["probe", "--dataset", str(latent), "--vae", str(vae), "--out", str(probe)]) != 0:
+            raise SystemExit(f"probe failed for {latent}")
+    return {q: v["r2_holdout"] for q, v in json.loads((probe / "probes.json").read_text())["probes"].items()}
+
+
 def summarise(rows: list[dict]) -> dict:
     ps = np.array([r["psnr"] for r in rows])
     mean = float(ps.mean())
@@ -41,18 +58,27 @@ def summarise(rows: list[dict]) -> dict:
             "within_1db_of_mean": bool(np.all(np.abs(ps - mean) <= 1.0)),
             "never_1db_below_ae_phase": all(r["ae_phase_psnr"] is None or r["psnr"] >= r["ae_phase_psnr"] - 1.0
                                             for r in rows),
-            "ssim_mean": float(np.mean([r["ssim"] for r in rows]))}
+            "ssim_mean": float(np.mean([r["ssim"] for r in rows])),
+            **({"r2_mean": {q: float(np.mean([r["r2"][q] for r in rows])) for q in rows[0]["r2"]},
+                "r2_std": {q: float(np.std([r["r2"][q] for r in rows], ddof=1)) if len(rows) > 1 else 0.0
+                           for q in rows[0]["r2"]}} if rows and "r2" in rows[0] else {})}
 
 
 def table(rows: list[dict], summary: dict, header: str) -> str:
+    quantities = list(rows[0].get("r2", {})) if rows else []
     lines = [header, "",
-             "| seed | holdout PSNR (dB) | SSIM | chosen step | AE-phase PSNR | last-step PSNR | train min |",
-             "|---|---|---|---|---|---|---|"]
+             "| seed | holdout PSNR (dB) | SSIM | chosen step | AE-phase PSNR | last-step PSNR | train min |"
+             + "".join(f" R² {q} |" for q in quantities),
+             "|---|---|---|---|---|---|---|" + "---|" * len(quantities)]
     for r in rows:
         ae = f"{r['ae_phase_psnr']:.2f}" if r["ae_phase_psnr"] is not None else "–"
         lines.append(f"| {r['seed']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {r['step']} | {ae} | "
-                     f"{r['last_psnr']:.2f} | {r['train_seconds'] / 60:.1f} |")
+                     f"{r['last_psnr']:.2f} | {r['train_seconds'] / 60:.1f} |"
+                     + "".join(f" {r['r2'][q]:.3f} |" for q in quantities))
     s = summary
+    if quantities:
+        lines += ["", "held-out R², mean ± std over seeds: " + ", ".join(
+            f"{q} {s['r2_mean'][q]:.3f} ± {s['r2_std'][q]:.3f}" for q in quantities)]
     lines += ["", f"PSNR {s['psnr_mean']:.2f} ± {s['psnr_std']:.2f} dB "
               f"(range {s['psnr_min']:.2f}–{s['psnr_max']:.2f}); "
               f"every seed within ±1 dB of the mean: {s['within_1db_of_mean']}; every chosen checkpoint within 1 dB "
@@ -67,13 +93,16 @@ def main() -> None:
     p.add_argument("--preset", default="cpu")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--variant", default="vaegan", choices=["vaegan", "ae"])
+    p.add_argument("--bar-weight", type=float, default=None, help="train-vae --bar-weight (default: the preset's)")
+    p.add_argument("--probe", action="store_true", help="also encode with each seed and fit the latent probes")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--frame-stride", type=int, default=1)
     p.add_argument("--precision", default="auto")
     p.add_argument("--steps", type=int, default=None, help="override the preset's steps (a shorter band)")
     args = p.parse_args()
     extra = ["--threads", str(args.threads), "--frame-stride", str(args.frame_stride), "--precision", args.precision,
-             "--variant", args.variant, *(["--steps", str(args.steps)] if args.steps else [])]
+             "--variant", args.variant, *(["--steps", str(args.steps)] if args.steps else []),
+             *(["--bar-weight", str(args.bar_weight)] if args.bar_weight is not None else [])]
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for seed in args.seeds:
@@ -82,8 +111,12 @@ def main() -> None:
                      "step": m["checkpoint"]["step"], "last_psnr": m["last_step"]["psnr"],
                      "ae_phase_psnr": (m.get("ae_phase") or {}).get("psnr"), "train_seconds": m["train_seconds"],
                      "holdout_episodes": m["holdout_episodes"]})
+        if args.probe:
+            rows[-1]["r2"] = probe_seed(args.dataset, args.out / f"seed-{seed}", args.out / f"probe-{seed}",
+                                        args.precision, args.threads)
     summary = summarise(rows)
-    header = (f"`{args.preset}` preset, variant `{args.variant}`, {len(rows)} seeds on `{args.dataset}` "
+    bar = f", indicator-bar weight {args.bar_weight:g}" if args.bar_weight is not None else ""
+    header = (f"`{args.preset}` preset, variant `{args.variant}`{bar}, {len(rows)} seeds on `{args.dataset}` "
               f"(holdout episodes {rows[0]['holdout_episodes']}, the same for every seed)")
     text = table(rows, summary, header)
     (args.out / "seeds.md").write_text(text + "\n")

@@ -31,6 +31,18 @@ def test_vae_seed_band_verdicts():
     assert not s["within_1db_of_mean"] and not s["never_1db_below_ae_phase"]
 
 
+def test_vae_seed_band_reports_the_probe_band():
+    vs = _script("vae_seeds")
+    rows = [{"seed": k, "psnr": 32.0, "ssim": 0.95, "ae_phase_psnr": None, "step": 900, "last_psnr": 32.0,
+             "train_seconds": 60.0, "r2": {"speed": r, "heading_error": 0.1}} for k, r in enumerate((0.96, 0.98, 0.97))]
+    s = vs.summarise(rows)
+    assert s["r2_mean"]["speed"] == pytest.approx(0.97) and s["r2_std"]["speed"] == pytest.approx(0.01)
+    text = vs.table(rows, s, "band")
+    assert "| R² speed | R² heading_error |" in text and "| 0.980 | 0.100 |" in text
+    assert "speed 0.970 ± 0.010" in text
+    assert "r2_mean" not in vs.summarise([{k: v for k, v in r.items() if k != "r2"} for r in rows])
+
+
 def test_ablation_reuses_a_benchmark_only_on_latents_of_the_same_encoder(tmp_path):
     downstream = _script("encoder_ablation").downstream
     mine = write_latent_dataset(tmp_path / "mine", [6, 6], encoder={"repo_id": "local/ae", "hash": "a" * 64})
