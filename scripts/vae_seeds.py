@@ -50,18 +50,24 @@ def probe_seed(dataset: str, vae: Path, out: Path, precision: str, threads: int)
     return {q: v["r2_holdout"] for q, v in json.loads((probe / "probes.json").read_text())["probes"].items()}
 
 
+def _std(x) -> float:
+    return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+
+
 def summarise(rows: list[dict]) -> dict:
     ps = np.array([r["psnr"] for r in rows])
     mean = float(ps.mean())
-    return {"psnr_mean": mean, "psnr_std": float(ps.std(ddof=1)) if len(ps) > 1 else 0.0,
+    out = {"psnr_mean": mean, "psnr_std": _std(ps),
             "psnr_min": float(ps.min()), "psnr_max": float(ps.max()),
             "within_1db_of_mean": bool(np.all(np.abs(ps - mean) <= 1.0)),
             "never_1db_below_ae_phase": all(r["ae_phase_psnr"] is None or r["psnr"] >= r["ae_phase_psnr"] - 1.0
                                             for r in rows),
-            "ssim_mean": float(np.mean([r["ssim"] for r in rows])),
-            **({"r2_mean": {q: float(np.mean([r["r2"][q] for r in rows])) for q in rows[0]["r2"]},
-                "r2_std": {q: float(np.std([r["r2"][q] for r in rows], ddof=1)) if len(rows) > 1 else 0.0
-                           for q in rows[0]["r2"]}} if rows and "r2" in rows[0] else {})}
+            "ssim_mean": float(np.mean([r["ssim"] for r in rows]))}
+    if "r2" in rows[0]:  # probed (--probe)
+        r2 = {q: [r["r2"][q] for r in rows] for q in rows[0]["r2"]}
+        out["r2_mean"] = {q: float(np.mean(v)) for q, v in r2.items()}
+        out["r2_std"] = {q: _std(v) for q, v in r2.items()}
+    return out
 
 
 def table(rows: list[dict], summary: dict, header: str) -> str:

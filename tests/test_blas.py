@@ -13,8 +13,23 @@ def test_the_context_limits_blas_for_its_block_only():
         assert blas_threads() and set(blas_threads()) == {2}
         with single_threaded_blas():
             assert set(blas_threads()) == {1}
-            z = fitted_gaussian_samples(np.random.default_rng(0).normal(size=(64, 32)), 16)
         assert set(blas_threads()) == {2}
+
+
+def test_the_figures_svd_runs_on_one_thread_even_outside_the_cli(monkeypatch):
+    # a library caller (no CLI) at 2 BLAS threads: the SVD inside multivariate_normal must still see 1
+    seen = []
+    real = np.linalg.svd
+
+    def recording_svd(*args, **kwargs):
+        seen.append(blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(np.linalg, "svd", recording_svd)
+    with threadpool_limits(limits=2, user_api="blas"):
+        z = fitted_gaussian_samples(np.random.default_rng(0).normal(size=(64, 32)), 16)
+        assert set(blas_threads()) == {2}  # the caller's setting is back afterwards
+    assert seen and all(set(t) == {1} for t in seen)
     assert z.shape == (16, 32) and z.dtype == np.float32 and np.isfinite(z).all()
 
 

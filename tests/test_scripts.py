@@ -6,6 +6,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from latent_data import write_latent_dataset
 
@@ -72,3 +73,32 @@ def test_ablation_reuses_a_benchmark_only_on_latents_of_the_same_encoder(tmp_pat
     assert row["mean"] == pytest.approx(300.0) and row["seed_means"] == [200.0, 300.0, 400.0]
     assert row["seed_std"] == pytest.approx(100.0) and row["episodes"] == 6 and row["target"] == 900.0
     assert row["best_behaviour"] == {"name": "random", "mean": 500.0} and row["benchmark"] == str(bench)
+
+
+def test_compare_benchmarks_pairs_by_training_seed_and_episode(tmp_path, capsys):
+    cmp = _script("compare_benchmarks")
+
+    def bench(name, per_seed):
+        d = tmp_path / name / "eval" / "dt"
+        d.mkdir(parents=True)
+        for s, returns in per_seed.items():
+            (d / f"seed{s}.json").write_text(json.dumps({"returns": returns, "seeds": [11, 12],
+                                                         "target_return": 700.0 + s}))
+        return tmp_path / name
+
+    a = bench("a", {0: [100.0, 200.0], 1: [300.0, 300.0]})
+    b = bench("b", {0: [110.0, 230.0], 1: [300.0, 340.0], 2: [0.0, 0.0]})  # seed 2 only in b: not compared
+    out = cmp.main([str(a), str(b)])
+    assert [s["diff"] for s in out["seeds"]] == [20.0, 20.0] and out["diff"] == 20.0
+    assert out["se_over_seeds"] == 0.0 and out["episodes"] == 4
+    assert out["se_over_episodes"] == pytest.approx(np.std([10, 30, 0, 40], ddof=1) / 2)
+    assert "B − A +20.0 ± 0.0 (SE over 2 training seeds)" in capsys.readouterr().out
+    # another evaluation's test seeds are refused, not paired
+    (b / "eval" / "dt" / "seed1.json").write_text(json.dumps({"returns": [1.0, 2.0], "seeds": [11, 13]}))
+    with pytest.raises(SystemExit, match="different test seeds"):
+        cmp.main([str(a), str(b)])
+    # latent distance: a set against itself is 0, against other latents it is not
+    la = write_latent_dataset(tmp_path / "la", [6, 6], seed=0)
+    lb = write_latent_dataset(tmp_path / "lb", [6, 6], seed=1)
+    assert cmp.latent_distance(la, la) == {"mean_abs_in_std": 0.0, "max_abs_in_std": 0.0, "relative_l2": 0.0}
+    assert cmp.latent_distance(la, lb)["relative_l2"] > 0.1
