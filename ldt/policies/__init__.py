@@ -15,7 +15,8 @@ from ldt.errors import UsageError
 from ldt.policies.base import BehaviourPolicy, clip_action
 
 SPEC_HELP = ("valid policy specs: 'random', 'pursuit:skill=S' (S in [0, 1]), 'ppo:PATH_OR_ID', "
-             "'ppo-lstm:PATH_OR_ID', or a dt/bc checkpoint folder or Hub id")
+             "'ppo-lstm:PATH_OR_ID', 'lerobot:PATH_OR_ID' (a LeRobot pretrained policy), or a dt/bc checkpoint "
+             "folder or Hub id")
 
 
 class PolicySpecError(UsageError, ValueError):
@@ -113,6 +114,15 @@ register_scheme("random", _validate_random, _make_random)
 register_scheme("pursuit", _validate_pursuit, _make_pursuit)
 register_scheme("ppo", _validate_sb3, _sb3_factory("ppo"))
 register_scheme("ppo-lstm", _validate_sb3, _sb3_factory("ppo-lstm"))
+
+
+def _make_lerobot(rest: str, spec: str, **kwargs) -> BehaviourPolicy:
+    from ldt.policies.lerobot_policy import load_lerobot_policy
+
+    return load_lerobot_policy(rest, **kwargs)
+
+
+register_scheme("lerobot", _validate_sb3, _make_lerobot)  # same check: `lerobot:` needs a checkpoint
 
 
 def _lookup(spec: str) -> tuple[str, tuple[Validate, Factory] | None]:

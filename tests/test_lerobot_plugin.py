@@ -1,0 +1,122 @@
+"""ldt inside LeRobot: `--env.type=ldt_carracing` (the lerobot_env_ldt plugin) in lerobot-train and lerobot-eval,
+and the same checkpoint in `ldt eval --policy lerobot:CKPT` and `ldt.load_policy`, on the same seed, same return."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ldt.cli import main
+from ldt.collect import draw_seeds
+
+BIN = Path(sys.executable).parent
+EPISODE = 80  # steps per evaluation episode: long enough for the policy's actions to move the return
+EVAL_SEED = 5  # `ldt eval --seed`; lerobot's --seed is the first env seed it draws
+TINY_ACT = ["--policy.type=act", "--policy.device=cpu", "--policy.pretrained_backbone_weights=null",
+            "--policy.push_to_hub=false", "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+            "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.use_vae=false",
+            "--policy.chunk_size=4", "--policy.n_action_steps=4"]
+
+
+def _env(tmp: Path) -> dict:
+    # a fresh HF_HOME: nothing cached helps, nothing is downloaded (offline)
+    return {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp / "hf_home"),
+            "HF_LEROBOT_HOME": str(tmp / "hf_home" / "lerobot"), "OMP_NUM_THREADS": "1"}
+
+
+def _run(cmd: list[str], tmp: Path) -> str:
+    proc = subprocess.run(cmd, env=_env(tmp), capture_output=True, text=True, timeout=600, cwd=tmp)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-4000:]
+    return log
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """ACT trained 4 steps by lerobot-train on an `ldt collect` dataset, evaluated in CarRacing by the run itself."""
+    tmp = tmp_path_factory.mktemp("lerobot_plugin")
+    data = tmp / "raw"
+    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "random", "--episodes", "2",
+                 "--max-steps", "16", "--seed", "4", "--out", str(data)]) == 0
+    seed = draw_seeds(EVAL_SEED, 1)[0]
+    log = _run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/raw", f"--dataset.root={data}", *TINY_ACT,
+                "--wandb.enable=false", "--steps=4", "--batch_size=2", "--num_workers=0", "--log_freq=1",
+                "--save_freq=4", f"--output_dir={tmp / 'act'}", f"--seed={seed}",
+                "--env.type=ldt_carracing", f"--env.episode_length={EPISODE}", "--env_eval_freq=4",
+                "--eval.n_episodes=1", "--eval.batch_size=1"], tmp)
+    found = re.findall(r"Suite overall aggregated: \{'avg_sum_reward': (-?[0-9.e+-]+)", log)
+    assert len(found) == 1, log[-4000:]
+    return {"tmp": tmp, "ckpt": tmp / "act" / "checkpoints" / "last" / "pretrained_model", "seed": seed,
+            "train_return": float(found[0])}
+
+
+def test_plugin_is_a_lerobot_env_distribution():
+    # lerobot imports installed distributions by this prefix (register_third_party_plugins); ldt imports none of it
+    assert importlib.metadata.distribution("lerobot_env_ldt").metadata["Name"].startswith("lerobot_env_")
+    ldt_root = Path(__import__("ldt").__file__).parent
+    imports = re.compile(r"^\s*(from|import)\s+lerobot_env_ldt", re.M)
+    assert not [p for p in ldt_root.rglob("*.py") if imports.search(p.read_text())]
+
+
+def test_train_eval_and_ldt_eval_give_the_same_return(trained, monkeypatch):
+    tmp, ckpt, seed = trained["tmp"], trained["ckpt"], trained["seed"]
+    assert trained["train_return"] != 0.0
+    _run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--policy.device=cpu", "--env.type=ldt_carracing",
+          f"--env.episode_length={EPISODE}", "--eval.n_episodes=1", "--eval.batch_size=1", f"--seed={seed}",
+          f"--output_dir={tmp / 'lerobot_eval'}"], tmp)
+    info = json.loads((tmp / "lerobot_eval" / "eval_info.json").read_text())
+    lerobot_return = info["overall"]["avg_sum_reward"]
+    assert info["per_task"][0]["metrics"]["successes"] == [False]  # an 80-step episode finishes no lap
+    # ldt eval with the plugin made unimportable (as if uninstalled): ldt needs none of it
+    monkeypatch.setitem(sys.modules, "lerobot_env_ldt", None)
+    out = tmp / "ldt_eval.json"
+    assert main(["eval", "--policy", f"lerobot:{ckpt}", "--episodes", "1", "--seed", str(EVAL_SEED),
+                 "--max-steps", str(EPISODE), "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["seeds"] == [seed] and res["lengths"] == [EPISODE] and res["policy"] == f"lerobot:{ckpt}"
+    assert out.with_suffix(".png").is_file()
+    assert res["returns"][0] == pytest.approx(lerobot_return, abs=1e-9)
+    assert res["returns"][0] == pytest.approx(trained["train_return"], abs=1e-9)
+
+
+def test_eval_refuses_the_seeds_the_policy_was_trained_on(trained, capsys):
+    # train_config.json names the dataset; its episodes' env seeds are draw_seeds(4)
+    assert main(["eval", "--policy", f"lerobot:{trained['ckpt']}", "--episodes", "1", "--seed", "4"]) == 2
+    assert "in the training data" in capsys.readouterr().err
+
+
+def test_load_policy_drives_a_plain_env_to_the_same_return(trained):
+    import ldt
+    from ldt.env import make_env
+
+    policy = ldt.load_policy(f"lerobot:{trained['ckpt']}")
+    env = make_env(fast=True, max_episode_steps=EPISODE)
+    obs, _ = env.reset(seed=trained["seed"])
+    policy.reset(seed=trained["seed"], env=env)
+    reward, done, total, actions = None, False, 0.0, []
+    while not done:
+        action = policy.select_action(obs, reward)
+        actions.append(action)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total, done = total + reward, terminated or truncated
+    assert np.std(np.stack(actions), axis=0).max() > 1e-4  # the policy reacts to what it sees
+    assert total == pytest.approx(trained["train_return"], abs=1e-9)
+
+
+def test_bad_lerobot_specs_are_one_line_errors(tmp_path, capsys):
+    assert main(["eval", "--policy", "lerobot:", "--episodes", "1"]) == 2
+    assert "needs a checkpoint" in capsys.readouterr().err
+    assert main(["eval", "--policy", f"lerobot:{tmp_path / 'missing'}", "--episodes", "1"]) == 2
+    assert "missing" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["eval", "--policy", f"lerobot:{tmp_path / 'empty'}", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "not a LeRobot pretrained policy" in err and len(err.strip().splitlines()) == 1
