@@ -50,4 +50,7 @@ if ! cat "${LOCKS[@]}" | cmp -s - .venv/.ldt-lock 2>/dev/null; then
   cat "${LOCKS[@]}" > .venv/.ldt-lock
 fi
 .venv/bin/pip install -q --no-deps -e . 2>/dev/null || .venv/bin/pip install --no-deps -e .
+# the LeRobot env plugin (`--env.type=ldt_carracing` in lerobot-train / lerobot-eval): a second, optional
+# distribution; lerobot imports it by its `lerobot_env_` name, ldt never imports it
+.venv/bin/pip install -q --no-deps -e plugins/lerobot_env_ldt 2>/dev/null || .venv/bin/pip install --no-deps -e plugins/lerobot_env_ldt
 echo "setup: ready (.venv/bin/ldt)" >&2
