@@ -8,6 +8,7 @@ import sys
 
 from ldt.blas import single_threaded_blas
 from ldt.errors import LdtError, UsageError
+from ldt.locks import scope
 
 # verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help): one module per verb,
 # all with the same two functions. Modules are imported only for the verb being run, so `ldt --help` stays fast.
@@ -72,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     args.verb = verb
     single_threaded_blas()  # before any stage: see ldt/blas.py (a threaded SVD beside torch stalled reproduce)
     try:
-        result = module.run(args)  # type: ignore[attr-defined]
+        with scope(f"ldt {' '.join(argv)}"):  # the --out locks this verb takes are released when it returns
+            result = module.run(args)  # type: ignore[attr-defined]
     except LdtError as err:
         print(f"ldt {verb}: error: {err}", file=sys.stderr)
         return 2

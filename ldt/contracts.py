@@ -136,7 +136,12 @@ def check_ldt_dataset(root: str | Path, kind: str, where: str | None = None) -> 
                                              for i, p in enumerate(policies)):
         raise ContractError(f"{root / LDT_META}: `policies` must be a list of {{index: i, spec: ...}} "
                             "in index order")
-    used = np.unique(read_columns(root, ["policy_index"])["policy_index"])
+    column = read_columns(root, ["policy_index"])["policy_index"]
+    if len(column) == 0:  # lerobot's reader fails on it deep in `datasets` (DatasetGenerationError)
+        from ldt.errors import DataError
+
+        raise DataError(f"{where}: no frames (0 rows in data/); nothing to read")
+    used = np.unique(column)
     unknown = sorted(int(i) for i in used if not 0 <= i < len(policies))
     if unknown:
         raise ContractError(f"{where}: policy_index {unknown} not in the {len(policies)} policies of {LDT_META}")

@@ -98,9 +98,12 @@ def load_encoder(id_or_dir: str, device: str | None = None, verify: Callable[[st
 
 
 def _load_vaegan(root: Path, device: str):
-    from ldt.runs import check_safetensors
-    from ldt.vae import VAEGAN
+    from ldt.config_types import check_config_types
+    from ldt.runs import check_safetensors, read_json
+    from ldt.vae import VAEGAN, VAEGANConfig
 
+    # `"latent_channels": "four"`: one line naming the file and field, not int()'s ValueError in from_pretrained
+    check_config_types(read_json(root / "config.json"), VAEGANConfig, root / "config.json")
     check_safetensors(root / "model.safetensors")  # truncated / corrupt weights: one line naming the file
 
     return VAEGAN.from_pretrained(str(root), strict=True).to(device).eval()

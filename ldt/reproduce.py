@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ldt.argtypes import positive_int
 from ldt.errors import UsageError as CliError  # library code does not import the CLI
+from ldt.locks import hold
 from ldt.precision import PRECISIONS
 
 
@@ -117,6 +118,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     preset = PRESETS[args.preset]
     out: Path = args.out.resolve()
+    hold(out)  # one reproduction per folder (ldt.locks); its stages lock their own sub-folders
     out.mkdir(parents=True, exist_ok=True)
     stages = Stages(out, args.preset)
     behaviour = list(args.behaviour or preset.behaviour)

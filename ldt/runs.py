@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
+from ldt.diskfull import guard
 from ldt.errors import ContractError, DataError, OutputFolderError
+from ldt.locks import hold
 
 MARKER = ".ldt_run.json"
 TMP_TAG = ".tmp-"
@@ -88,6 +90,7 @@ def refuse_existing(out: Path, flag: str = "--out") -> None:
     """For verbs that only ever write a new folder (relabel, merge, split): a killed run's temporary siblings
     are removed, an existing `out` is refused before any work starts."""
     out = Path(out)
+    hold(out, flag)  # one writer per folder (ldt.locks): a second process on this --out is refused here
     remove_stale_tmp_siblings(out)
     if out.exists():
         raise OutputFolderError(f"{flag} {out}: already exists; choose a new folder")
@@ -145,10 +148,11 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = tmp_sibling(path)
     try:
-        write(tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        with guard(path, tmp, kept=_kept(path)):  # a full disk: one line, `path` as it was
+            write(tmp)
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -167,14 +171,19 @@ def atomic_dir(path: Path, create: bool = True) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_tmp_siblings(path)
     tmp = tmp_sibling(path)
-    if create:
-        tmp.mkdir()
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    swap_in(tmp, path)
+    with guard(path, tmp, kept=_kept(path)):  # a full disk: one line, `path` as it was, the partial copy gone
+        if create:
+            tmp.mkdir()
+        try:
+            yield tmp
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        swap_in(tmp, path)
+
+
+def _kept(path: Path) -> str:
+    return f"the previous {path.name} is kept" if path.exists() else f"nothing was written to {path}"
 
 
 def staging_path(path: Path) -> Path:
@@ -211,13 +220,14 @@ def atomic_files(folder: Path) -> Iterator[Path]:
     tmp = tmp_sibling(folder)
     tmp.mkdir()
     try:
-        yield tmp
-        _fsync_tree(tmp)
-        for src in sorted(tmp.rglob("*")):
-            if src.is_file():
-                dst = folder / src.relative_to(tmp)
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(src, dst)
+        with guard(folder, tmp, kept=f"every file of the previous save in {folder} is kept"):
+            yield tmp
+            _fsync_tree(tmp)
+            for src in sorted(tmp.rglob("*")):
+                if src.is_file():
+                    dst = folder / src.relative_to(tmp)
+                    dst.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(src, dst)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -325,6 +335,7 @@ def claim(out: Path, kind: str, resume: bool, *, flag: str = "--out",
     and then calls `Run.create()`, so that a bad input leaves no folder behind.
     """
     out = Path(out)
+    hold(out, flag)  # one writer per folder (ldt.locks), before anything in it is judged or touched
     remove_stale_tmp_siblings(out)
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{flag} {out}: exists and is a file, not a folder")
@@ -367,6 +378,7 @@ def claim_file(path: Path, kind: str, force: bool = False, *, flag: str = "--out
     A file counts as ours when it is JSON whose top level has `"ldt_kind": kind`.
     """
     path = Path(path)
+    hold(path, flag)  # one writer per file too (ldt.locks)
     if path.is_dir():
         raise OutputFolderError(f"{flag} {path}: is a folder; give a file name (e.g. {path / 'eval.json'})")
     if not path.exists() or force:
@@ -398,32 +410,7 @@ def read_json(path: Path, kind: type = dict, what: str = "JSON") -> dict | list:
     return data
 
 
-_SIMPLE_TYPES = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
-
-
-def check_config_types(data: dict, config_cls, path: Path) -> None:
-    """Refuse a config.json value whose type is not its dataclass field's (e.g. `"context": "abc"`), naming both.
-
-    Only fields annotated with a plain int / float / bool / str (optionally `| None`) are checked; the
-    dataclass itself checks ranges.
-    """
-    import dataclasses
-
-    for f in dataclasses.fields(config_cls):
-        if f.name not in data:
-            continue
-        annotation = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-        parts = [p.strip() for p in annotation.split("|")]
-        optional = "None" in parts
-        parts = [p for p in parts if p != "None"]
-        if len(parts) != 1 or parts[0] not in _SIMPLE_TYPES:
-            continue
-        value = data[f.name]
-        if value is None and optional:
-            continue
-        numeric_bool = parts[0] in ("int", "float") and isinstance(value, bool)
-        if numeric_bool or not isinstance(value, _SIMPLE_TYPES[parts[0]]):
-            raise DataError(f"{path}: {f.name} must be {annotation}, got {value!r}")
+from ldt.config_types import check_config_types  # noqa: E402,F401 - re-exported: older callers import it here
 
 
 def check_safetensors(path: Path) -> None:

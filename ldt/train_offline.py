@@ -415,17 +415,20 @@ def _save(accelerator, model, config, out: Path, state_dir: Path, sampler, episo
     truncated optimizer.bin: it saves into a staging folder (one name for every rank) that is swapped in.
     """
     from ldt import runs
+    from ldt.diskfull import guard
 
     staging = runs.staging_path(state_dir)
     if accelerator.is_main_process:
         shutil.rmtree(staging, ignore_errors=True)
     accelerator.wait_for_everyone()
-    accelerator.save_state(str(staging))
-    accelerator.wait_for_everyone()
-    if not accelerator.is_main_process:
-        return
-    (staging / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
-    runs.swap_in(staging, state_dir)
+    # a full disk mid-save: one line, the staging copy removed, the previous state and weights untouched
+    with guard(state_dir, staging, kept="the previous training state and weights are kept"):
+        accelerator.save_state(str(staging))
+        accelerator.wait_for_everyone()
+        if not accelerator.is_main_process:
+            return
+        (staging / "config.json").write_text(json.dumps(asdict(config), indent=2) + "\n")
+        runs.swap_in(staging, state_dir)
     with runs.atomic_files(out) as tmp:
         model.save_pretrained(tmp, config=asdict(config))
         write_card(tmp, config, episodes, sampler.history, baseline)

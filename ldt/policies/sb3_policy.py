@@ -67,6 +67,9 @@ class SB3Policy(BehaviourPolicy):
             config = json.loads(config_path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             raise SB3CheckpointError(f"{config_path}: corrupt ({err})") from None
+        from ldt.ppo.config import check_config
+
+        check_config(config, config_path)  # `"frame_stack": "two"`: one line naming the file and field
         if config.get("algo") != scheme:
             raise SB3CheckpointError(f"{config_path}: holds a {config.get('algo')!r} policy, not {scheme!r}; "
                                      f"use '{config.get('algo')}:{path_or_id}'")

@@ -95,11 +95,37 @@ def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, fast
     return config
 
 
+@dataclass
+class _ConfigFile:
+    """The typed top-level fields of a train-policy config.json (its `hyperparameters` are a TrainPolicyConfig)."""
+
+    algo: str = "ppo"
+    model_file: str = MODEL_FILE
+    vecnormalize_file: str | None = None
+    frame_stack: int = 2
+    action_repeat: int = 1
+    transform: dict = field(default_factory=dict)
+    hyperparameters: dict = field(default_factory=dict)
+
+
+def check_config(config: dict, path: Path) -> dict:
+    """Refuse a mistyped field of a train-policy config.json (top level or hyperparameters) in one line."""
+    from ldt.config_types import check_config_types
+    from ldt.errors import DataError
+
+    if not isinstance(config, dict):
+        raise DataError(f"{path}: expected a JSON object, got {type(config).__name__}")
+    check_config_types(config, _ConfigFile, path)
+    check_config_types(config.get("hyperparameters") or {}, TrainPolicyConfig, f"{path} hyperparameters")
+    return config
+
+
 def read_config(out: Path) -> dict:
     path = out / "config.json"
     try:
-        return json.loads(path.read_text())
+        config = json.loads(path.read_text())
     except FileNotFoundError:
         raise ContractError(f"{path}: no config.json (not an ldt train-policy folder)") from None
     except json.JSONDecodeError as err:
         raise ContractError(f"{path}: corrupt config.json ({err})") from None
+    return check_config(config, path)

@@ -1,0 +1,130 @@
+"""One writer per folder: an exclusive `fcntl.flock` on a lock file beside each `--out`, naming its holder.
+
+Two `ldt` processes on one `--out` (two terminals, a re-submitted cluster job, one run resumed twice) would
+interleave their saves; `ldt.runs.claim` takes this lock first, so the second is refused at once, naming the
+first one's pid, verb and start time. The kernel drops a flock when its process dies, so a lock file left by a
+`kill -9` names a dead holder and blocks nothing: the next run takes it over. The lock file is the hidden
+sibling `.NAME.ldt-lock` (beside, not inside, because encode/pull/merge swap a whole new folder into place).
+
+Scope: `ldt.cli.main` runs each verb inside `scope()`, which releases the locks the verb took when it returns.
+Outside any scope (Python callers of the library functions) a lock is only checked, not kept, so a notebook
+never holds a folder against the terminal beside it; wrap the calls in `with ldt.locks.scope():` to hold.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+from ldt.errors import OutputFolderError
+
+LOCK_TAG = ".ldt-lock"
+
+_held: dict[str, int] = {}  # resolved folder -> fd of its locked file, in this process
+_scopes: list[tuple[str, list[str]]] = []  # (command, folders it locked) of each open scope(), innermost last
+
+
+def lock_path(folder: Path) -> Path:
+    folder = Path(folder).resolve()
+    return folder.parent / f".{folder.name}{LOCK_TAG}"
+
+
+def holder(folder: Path) -> dict | None:
+    """What the lock file of `folder` says about its (last) holder, or None."""
+    try:
+        data = json.loads(lock_path(folder).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _describe(info: dict | None) -> str:
+    if not info:
+        return "another process (it has not written its name yet)"
+    host = f" on {info['host']}" if info.get("host") and info["host"] != socket.gethostname() else ""
+    return f"pid {info.get('pid')}{host}, `{info.get('command', '?')}`, since {info.get('since', '?')}"
+
+
+def _open_locked(path: Path, flag: str, folder: Path) -> int:
+    """An fd of `path` holding its exclusive flock; OutputFolderError naming the holder if another has it."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(fd)
+            if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            raise OutputFolderError(f"{flag} {folder}: in use by another ldt process ({_describe(holder(folder))}); "
+                                    "wait for it to finish, or choose another folder") from None
+        try:  # a holder that released (and unlinked) the file between our open and flock: take the new file
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
+
+
+def hold(folder: Path, flag: str = "--out") -> None:
+    """Take `folder`'s lock for this process (re-entrant), or refuse naming the process that has it.
+
+    Inside a `scope()` the lock is kept until the scope ends; outside one it is only checked.
+    """
+    key = str(Path(folder).resolve())
+    if key in _held:
+        return
+    path = lock_path(folder)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = _open_locked(path, flag, Path(folder))
+    if not _scopes:
+        _drop(path, fd)
+        return
+    info = {"pid": os.getpid(), "host": socket.gethostname(), "command": _scopes[-1][0],
+            "since": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+    except OSError:  # a full disk: the lock holds all the same, only unnamed; the verb's own write says why
+        pass
+    _held[key] = fd
+    _scopes[-1][1].append(key)
+
+
+def _drop(path: Path, fd: int) -> None:
+    """Unlink, then unlock: a process waiting on the old file sees it gone and opens the new one."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    os.close(fd)
+
+
+def release(folder: Path) -> None:
+    key = str(Path(folder).resolve())
+    fd = _held.pop(key, None)
+    if fd is not None:
+        _drop(lock_path(Path(key)), fd)
+
+
+@contextlib.contextmanager
+def scope(command: str | None = None) -> Iterator[None]:
+    """Hold every lock taken inside the block until it ends (`ldt.cli.main` wraps each verb in one).
+
+    `command` is what the lock file names as its holder (default: this process's command line).
+    """
+    _scopes.append((command or " ".join(sys.argv), []))
+    try:
+        yield
+    finally:
+        for key in reversed(_scopes.pop()[1]):
+            release(Path(key))
+
+
+__all__ = ["hold", "release", "scope", "holder", "lock_path", "LOCK_TAG"]

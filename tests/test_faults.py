@@ -1,0 +1,291 @@
+"""Issue 26: faults at scale: empty inputs, mistyped configs, two writers on one folder, a full disk, cut transfers.
+
+Every case asserts the exit code, the one line, and that what existed before is byte-identical (or complete and
+loadable) afterwards.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import typing
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from bad_inputs import copy_tree, edit_json, tree_hash
+from latent_data import write_latent_dataset
+from raw_data import write_raw_dataset
+
+from ldt.cli import main
+
+REPO = Path(__file__).resolve().parent.parent
+DT_TINY = ["--preset", "tiny", "--threads", "1"]
+
+
+def cli(capsys, *argv) -> tuple[int, str]:
+    """Run `ldt ARGV` in-process: (exit code, the one stderr line saying "error:")."""
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "error:" in line]
+    assert len(lines) <= 1, lines
+    return rc, (lines[-1].strip() if lines else "")
+
+
+@pytest.fixture(scope="module")
+def latent(tmp_path_factory) -> Path:
+    return write_latent_dataset(tmp_path_factory.mktemp("lat") / "lat", [40, 30], dim=8)
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory) -> Path:
+    return write_raw_dataset(tmp_path_factory.mktemp("raw") / "raw", episodes=2, steps=12)
+
+
+@pytest.fixture(scope="module")
+def vae(raw, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("vae") / "vae"
+    assert main(["train-vae", "--dataset", str(raw), "--out", str(out), "--preset", "tiny", "--steps", "2",
+                 "--threads", "1"]) == 0
+    return out
+
+
+def emptied(src: Path, dst: Path) -> Path:
+    """A copy of a dataset with every parquet file cut to 0 rows and 0 episodes / frames in meta/info.json."""
+    copy_tree(src, dst)
+    for p in [*dst.glob("data/*/*.parquet"), *dst.glob("meta/episodes/*/*.parquet")]:
+        pd.read_parquet(p).iloc[:0].to_parquet(p, index=False)
+    edit_json(dst / "meta" / "info.json", lambda i: {**i, "total_episodes": 0, "total_frames": 0})
+    return dst
+
+
+# ---------------------------------------------------------------- 1. the three tracebacks, and every config type
+
+
+def test_an_encoder_config_with_a_mistyped_value_is_one_line(raw, vae, tmp_path, capsys):
+    bad = copy_tree(vae, tmp_path / "vae")
+    edit_json(bad / "config.json", lambda c: {**c, "latent_channels": "four"})
+    before = tree_hash(bad)
+    rc, err = cli(capsys, "encode", "--dataset", raw, "--vae", bad, "--out", tmp_path / "lat")
+    assert rc == 2 and err.endswith(f"{bad / 'config.json'}: latent_channels must be int, got 'four'"), err
+    assert tree_hash(bad) == before and not (tmp_path / "lat").exists()
+    edit_json(bad / "config.json", lambda c: {**c, "latent_channels": 4, "channels": [32, "64"]})
+    rc, err = cli(capsys, "encode", "--dataset", raw, "--vae", bad, "--out", tmp_path / "lat")
+    assert rc == 2 and f"{bad / 'config.json'}: channels must be tuple[int, ...], got [32, '64']" in err, err
+    assert not (tmp_path / "lat").exists()
+
+
+def test_an_empty_latent_dataset_is_one_line_in_train(latent, tmp_path, capsys):
+    empty = emptied(latent, tmp_path / "empty")
+    before = tree_hash(empty)
+    rc, err = cli(capsys, "train", "dt", "--dataset", empty, "--out", tmp_path / "dt", *DT_TINY, "--steps", "3")
+    assert rc == 2 and err.endswith(f"{empty}: no frames (0 rows in data/); nothing to read"), err
+    assert tree_hash(empty) == before and not (tmp_path / "dt").exists()
+
+
+def test_an_empty_raw_dataset_is_one_line_in_encode(raw, vae, tmp_path, capsys):
+    empty = emptied(raw, tmp_path / "empty")
+    before = tree_hash(empty)
+    rc, err = cli(capsys, "encode", "--dataset", empty, "--vae", vae, "--out", tmp_path / "lat")
+    assert rc == 2 and err.endswith(f"dataset {empty}: no frames (0 rows in data/); nothing to read"), err
+    assert tree_hash(empty) == before and not (tmp_path / "lat").exists()
+
+
+def _config_classes() -> dict:
+    from ldt.models import model_entry, model_types
+    from ldt.ppo.config import TrainPolicyConfig, _ConfigFile
+    from ldt.vae import VAEGANConfig
+
+    classes = {name: model_entry(name)[1] for name in model_types()}
+    return {**classes, "vaegan": VAEGANConfig, "train-policy": TrainPolicyConfig, "train-policy file": _ConfigFile}
+
+
+def _wrong_value(hint):
+    """A JSON value of the wrong type for a field annotated `hint` (a string where a number is, and so on)."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    base = typing.get_origin(args[0] if args else hint) or (args[0] if args else hint)
+    return 12 if base is str else "x"
+
+
+@pytest.mark.parametrize("name", list(_config_classes()))
+def test_every_field_of_every_checkpoint_config_is_type_checked(name):
+    """A default config round-tripped through JSON passes; each field set to a wrong-typed value is refused."""
+    from ldt.config_types import check_config_types
+    from ldt.errors import DataError
+
+    cls = _config_classes()[name]
+    good = json.loads(json.dumps(dataclasses.asdict(cls()), default=list))
+    check_config_types(good, cls, "config.json")
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        with pytest.raises(DataError, match=rf"^config.json: {f.name} must be "):
+            check_config_types({**good, f.name: _wrong_value(hints[f.name])}, cls, "config.json")
+
+
+def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(tmp_path):
+    from ldt.errors import DataError
+    from ldt.ppo.config import PRESETS, read_config, write_config
+
+    write_config(tmp_path, "ppo", "quick", PRESETS["quick"], fast=True)
+    read_config(tmp_path)
+    edit_json(tmp_path / "config.json", lambda c: {**c, "frame_stack": "two"})
+    with pytest.raises(DataError, match=r"config.json: frame_stack must be int, got 'two'$"):
+        read_config(tmp_path)
+    edit_json(tmp_path / "config.json", lambda c: {**c, "frame_stack": 2,
+                                                   "hyperparameters": {**c["hyperparameters"], "gamma": "0.99"}})
+    with pytest.raises(DataError, match=r"config.json hyperparameters: gamma must be float, got '0.99'$"):
+        read_config(tmp_path)
+
+
+# ---------------------------------------------------------------- 2. one writer per folder
+
+
+def _start_hung(argv: list, signal_file: Path, n: int = 1) -> subprocess.Popen:
+    """Start real `ldt ARGV` with its n-th torch.save hanging (tests/bad_inputs.py); return once it hangs there."""
+    proc = subprocess.Popen([sys.executable, str(REPO / "tests" / "bad_inputs.py"), "--hang-at-save", str(n),
+                             "--signal", str(signal_file), "--", *map(str, argv)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not signal_file.exists():
+        assert proc.poll() is None, f"ldt ended before its save {n}: {proc.stderr.read()[-2000:]}"
+        assert time.time() < deadline
+        time.sleep(0.1)
+    return proc
+
+
+def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_blocks_nothing(latent, tmp_path,
+                                                                                          capsys):
+    from ldt.locks import holder, lock_path
+
+    out = tmp_path / "dt"
+    argv = ["train", "dt", "--dataset", latent, *DT_TINY, "--steps", "30", "--out", out]
+    first = _start_hung(argv, tmp_path / "saving")  # alive, mid-save, holding --out
+    try:
+        before = tree_hash(out)
+        for again in (argv, [*argv, "--resume"]):  # a second terminal, or the same run resumed twice
+            rc, err = cli(capsys, *again)
+            assert rc == 2 and f"--out {out}: in use by another ldt process (pid {first.pid}, `ldt train dt" in err
+            assert "wait for it to finish, or choose another folder" in err, err
+        rc, err = cli(capsys, "encode", "--dataset", latent, "--vae", latent, "--out", out)  # any verb, any kind
+        assert rc == 2 and f"(pid {first.pid}, " in err, err
+        assert tree_hash(out) == before  # the refused runs touched nothing of the running one's
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    assert holder(out)["pid"] == first.pid  # kill -9 left its lock file behind ...
+    rc, _ = cli(capsys, *argv, "--resume")  # ... which blocks nothing: the kernel dropped the lock
+    assert rc == 0 and (out / "model.safetensors").is_file()
+    assert not lock_path(out).exists()  # released (and removed) when the verb returned
+
+
+# ---------------------------------------------------------------- 3. a full disk
+
+
+class SmallDisk:
+    """A 16 MiB tmpfs mounted for the test, filled on demand with a filler file.
+
+    Mounting needs root (CI runs as root). Where it is impossible, the disk is emulated, loudly: every fsync
+    (ldt fsyncs each save before renaming it into place) raises OSError(ENOSPC) while "full".
+    """
+
+    def __init__(self, root: Path, monkeypatch):
+        import errno
+        import os
+        import warnings
+
+        self.root, self.full = root, False
+        root.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(root)], capture_output=True,
+                              text=True) if os.geteuid() == 0 else None
+        self.real = done is not None and done.returncode == 0
+        if not self.real:
+            warnings.warn(f"cannot mount a tmpfs ({done.stderr.strip() if done else 'not root'}): a full disk is "
+                          "emulated by OSError(ENOSPC) from os.fsync")
+            real_fsync = os.fsync
+
+            def fsync(fd):
+                if self.full:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                return real_fsync(fd)
+
+            monkeypatch.setattr(os, "fsync", fsync)
+
+    def fill(self, leave: int = 0) -> None:
+        """Take all but `leave` bytes of the free space."""
+        import os
+
+        self.full = True
+        if self.real:
+            st = os.statvfs(self.root)
+            with open(self.root / "filler", "wb") as fh:
+                fh.truncate(0)
+                fh.write(b"\0" * max(0, st.f_bavail * st.f_frsize - leave))
+
+    def free(self) -> None:
+        self.full = False
+        (self.root / "filler").unlink(missing_ok=True)
+
+    def close(self) -> None:
+        if self.real:  # lazy: the test process may still map a file there (pyarrow)
+            subprocess.run(["umount", "-l", str(self.root)], check=True)
+
+
+@pytest.fixture
+def small_disk(tmp_path, monkeypatch):
+    disk = SmallDisk(tmp_path / "disk", monkeypatch)
+    yield disk
+    disk.close()
+
+
+def _hidden_leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob(".*") if ".tmp-" in p.name or ".old-" in p.name)
+
+
+def test_a_full_disk_during_a_checkpoint_save_keeps_the_previous_one(latent, small_disk, capsys):
+    from ldt.policies.latent_policy import load_latent_model
+
+    out = small_disk.root / "dt"
+    argv = ["train", "dt", "--dataset", latent, *DT_TINY, "--out", out]
+    assert cli(capsys, *argv, "--steps", "20")[0] == 0
+    saved = {k: v for k, v in tree_hash(out).items() if not k.startswith("logs/")}  # TensorBoard may append
+    small_disk.fill(leave=150_000)  # room for the run's logs, not for its ~0.6 MB save
+    rc, err = cli(capsys, *argv, "--steps", "40", "--resume")
+    assert rc == 2 and err.startswith(f"ldt train: error: {out}") and "no space left on the device" in err, err
+    assert "free some space and run the same command again" in err, err
+    assert {k: v for k, v in tree_hash(out).items() if not k.startswith("logs/")} == saved
+    assert not _hidden_leftovers(small_disk.root)  # the partial save is gone: it neither fills nor blocks
+    model, _ = load_latent_model(str(out))  # the previous checkpoint, complete
+    assert json.loads((out / "training_state" / "config.json").read_text())["steps"] == 20
+    small_disk.free()
+    assert cli(capsys, *argv, "--steps", "40", "--resume")[0] == 0
+    assert json.loads((out / "training_state" / "config.json").read_text())["steps"] == 40
+
+
+@pytest.mark.parametrize("verb", ["merge", "encode"])
+def test_a_full_disk_while_writing_a_dataset_leaves_the_inputs_and_nothing_else(raw, vae, small_disk, capsys,
+                                                                               verb):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    a, b = copy_tree(raw, small_disk.root / "a"), copy_tree(raw, small_disk.root / "b")
+    for d in (a, b):  # the merged card names the codec, as `ldt collect` records it (lerobot's default here)
+        edit_json(d / "meta" / "ldt.json", lambda m: {**m, "video": {"vcodec": "libsvtav1", "pix_fmt": "yuv420p"}})
+    out = small_disk.root / "new"
+    argv = (["merge", a, b, "--out", out, "--allow-reused-seeds"] if verb == "merge" else
+            ["encode", "--dataset", a, "--vae", vae, "--out", out])
+    before = {**tree_hash(a), **{f"b/{k}": v for k, v in tree_hash(b).items()}}
+    small_disk.fill()
+    rc, err = cli(capsys, *argv)
+    assert rc == 2 and err.startswith(f"ldt {verb}: error: {out}: no space left on the device"), err
+    assert f"nothing was written to {out}" in err, err
+    assert {**tree_hash(a), **{f"b/{k}": v for k, v in tree_hash(b).items()}} == before
+    assert sorted(p.name for p in small_disk.root.iterdir()) == ["a", "b", "filler"] if small_disk.real else True
+    assert not out.exists() and not _hidden_leftovers(small_disk.root)
+    small_disk.free()
+    assert cli(capsys, *argv)[0] == 0  # the same command, rerun, completes
+    assert LeRobotDataset("local/new", root=out).meta.total_episodes == (4 if verb == "merge" else 2)
