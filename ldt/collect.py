@@ -43,6 +43,7 @@ from ldt.contracts import (
     write_ldt_meta,
 )
 from ldt.env import FPS, car_telemetry, make_env
+from ldt.engine import add_engine_arguments, engine_options
 from ldt.runs import claim, write_marker
 
 # Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
@@ -280,13 +281,13 @@ def recover_swap(out: Path) -> None:
         shutil.rmtree(stale, ignore_errors=True)
 
 
-def publish(out: Path, parts: Path, meta: dict, repo_id: str) -> int:
+def publish(out: Path, parts: Path, meta: dict, repo_id: str, pattern: str = "ep-*") -> int:
     """Merge OUT and the finished parts into a new dataset and swap it in; returns episodes published."""
     from lerobot.datasets.aggregate import aggregate_datasets
 
     from ldt.cards import write_raw_card
 
-    part_dirs = sorted(p for p in parts.glob("ep-*") if p.is_dir())
+    part_dirs = sorted(p for p in parts.glob(pattern) if p.is_dir())  # shards too (ldt.collect_shards)
     if not part_dirs:
         return 0
     sources = ([out] if _is_dataset(out) else []) + part_dirs
@@ -326,6 +327,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--publish-every", type=positive_int, default=5,
                         help="merge finished episodes into OUT once this many, and as many as OUT holds, "
                              "are pending (a crash loses none either way)")
+    add_engine_arguments(parser)  # --executor/--tasks: episode shards as datatrove tasks (ldt.collect_shards)
 
 
 def _check_args(args) -> None:
@@ -348,6 +350,7 @@ def _check_args(args) -> None:
 
 def run(args) -> int:
     _check_args(args)
+    opts = engine_options(args)
     out: Path = args.out.resolve()
     parts = out.with_name(out.name + ".parts")
     recover_swap(out)
@@ -403,6 +406,8 @@ def run(args) -> int:
     })
 
     seeds = draw_seeds(args.seed, args.episodes)
+    if opts.sharded:
+        return _collect_sharded(opts, out, parts, meta, specs, seeds, args, repo_id)
     parts.mkdir(parents=True, exist_ok=True)
     (parts / "plan.json").write_text(json.dumps(meta, indent=2))
     for stale in parts.glob(".tmp-ep-*"):  # an episode a crash cut short: redone below
@@ -433,6 +438,18 @@ def run(args) -> int:
     for row in policy_table(summary, meta["policies"]):
         print(f"  [{row['index']}] {row['spec']}: {row['episodes']} episodes, "
               f"return {row['mean']:.1f} ± {row['std']:.1f}")
+    return 0
+
+
+def _collect_sharded(opts, out: Path, parts: Path, meta: dict, specs, seeds, args, repo_id: str) -> int:
+    from ldt.collect_shards import collect_sharded
+
+    if _is_dataset(out) or any(parts.glob("ep-*")):
+        raise CliError(f"{out} holds a collection already; --executor/--tasks write a new --out (extend this "
+                       "one with --resume and neither flag)")
+    if collect_sharded(opts, out, meta, specs, seeds, args.max_steps, not args.stock_env, repo_id):
+        summary = episode_summary(out)
+        print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
     return 0
 
 

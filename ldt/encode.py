@@ -13,6 +13,7 @@ from ldt.argtypes import positive_int
 from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, folder_hash,
                            latent_features, write_ldt_meta)
 from ldt.precision import add_precision_argument, resolve_precision
+from ldt.engine import add_engine_arguments, engine_options
 from ldt.runs import atomic_dir, claim, write_marker
 
 SOURCE_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet", "videos/*/*/*.mp4")
@@ -31,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # auto (bf16 on AMX / AVX512-BF16): the cpu-preset encoder at 1.15-1.21x the frames/s of fp32 here at load
     # ~5 (scripts/bench_vae.py; 0.80x at load ~14), and the same precision `ldt eval` encodes with online
     add_precision_argument(parser)
+    add_engine_arguments(parser, workers=True)  # episode-range shards as datatrove tasks (ldt.encode_shards)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,11 +45,14 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     try:
         info = encode_dataset(args.dataset, args.vae, args.out, batch_size=args.batch_size,
-                              repo_id=args.repo_id, device=args.device, precision=args.precision)
+                              repo_id=args.repo_id, device=args.device, precision=args.precision,
+                              engine=engine_options(args))
     except (ContractError, FileNotFoundError, FileExistsError) as err:
         raise CliError(str(err)) from None
     finally:
         torch.set_num_threads(threads)
+    if info.get("submitted"):
+        return 0
     print(f"encoded {info['frames']} frames of {info['episodes']} episodes to D={info['latent_dim']} latents "
           f"in {info['seconds']:.1f} s ({info['frames'] / max(info['seconds'], 1e-9):.0f} frames/s) -> {args.out}")
     return 0
@@ -61,24 +66,27 @@ def load_vae(vae: str, device: str | None = None):
 
 
 def encode_latents(source_root: Path, model, batch_size: int = 256, progress: bool = True,
-                   precision: str = "fp32") -> np.ndarray:
+                   precision: str = "fp32", episodes: range | None = None) -> np.ndarray:
     """Posterior means of every frame, (N, D) float32, row i = the frame with global `index` i.
 
     `precision` bf16 runs the encoder's convolutions under bf16 autocast; the latents are stored float32.
+    `episodes` (a range): only their frames, row 0 = the first one's first frame (an encode shard).
     """
     from ldt.frames import EpisodeFrames
     from ldt.precision import autocast
 
     frames = EpisodeFrames(source_root)
-    n = int(frames.meta.total_frames)
+    eps = range(int(frames.meta.total_episodes)) if episodes is None else episodes
+    base = int(frames.meta.episodes[eps[0]]["dataset_from_index"]) if len(eps) else 0
+    n = (int(frames.meta.episodes[eps[-1]]["dataset_to_index"]) - base) if len(eps) else 0
     out = np.empty((n, model.latent_dim), np.float32)
-    for ep, video in frames.iter_episodes(progress=progress, desc="encoding episodes"):
+    for ep, video in frames.iter_episodes(eps, progress=progress, desc="encoding episodes"):
         info = frames.meta.episodes[ep]
         lo, hi = int(info["dataset_from_index"]), int(info["dataset_to_index"])
         if hi - lo != len(video):
             raise ContractError(f"{source_root}: episode {ep} has {hi - lo} rows but {len(video)} video frames")
         with autocast(precision, _device_of(model)):
-            out[lo:hi] = model.encode_frames(video, batch_size=batch_size)
+            out[lo - base:hi - base] = model.encode_frames(video, batch_size=batch_size)
     return out
 
 
@@ -109,7 +117,8 @@ def _drop_image_episode_columns(root: Path) -> None:
 
 
 def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 256, repo_id: str | None = None,
-                   device: str | None = None, progress: bool = True, precision: str = "auto") -> dict:
+                   device: str | None = None, progress: bool = True, precision: str = "auto",
+                   engine=None) -> dict:
     """Write the latent derivative of raw `dataset` encoded with `vae` to `out`; returns a summary."""
     from lerobot.datasets.dataset_tools import modify_features, recompute_stats
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -127,8 +136,13 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
 
     t0 = time.time()
     precision = resolve_precision(precision, _device_of(model))
-    latents = encode_latents(src.root, model, batch_size=batch_size, progress=progress,
-                             precision=precision)  # (N, D) by index
+    if engine is not None and engine.sharded:
+        latents = _encode_sharded(engine, src, vae, out, batch_size, device, precision, model.latent_dim)
+        if latents is None:
+            return {"submitted": True}  # to Slurm: the same command, rerun, writes the dataset
+    else:
+        latents = encode_latents(src.root, model, batch_size=batch_size, progress=progress,
+                                 precision=precision)  # (N, D) by index
     order = _parquet_row_order(src.root)
     encode_s = time.time() - t0
 
@@ -160,9 +174,26 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
         write_ldt_meta(tmp, meta)
         write_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
         write_marker(tmp, "encode")
+    if engine is not None and engine.sharded:  # the dataset is in place: its shards are spent
+        import shutil
+
+        shutil.rmtree(out.resolve().with_name(out.name + ".shards"), ignore_errors=True)
     return {"frames": int(len(latents)), "episodes": int(new.meta.total_episodes), "latent_dim": model.latent_dim,
             "seconds": time.time() - t0, "encode_seconds": encode_s, "write_seconds": time.time() - t0 - encode_s,
             "precision": precision}
+
+
+def _encode_sharded(engine, src, vae: str, out: Path, batch_size: int, device, precision: str, latent_dim: int):
+    """The latents from episode-range shards run as datatrove tasks (ldt.encode_shards)."""
+    from ldt.encode_shards import EncodeShard, encode_sharded
+    from ldt.frames import EpisodeFrames
+
+    meta = EpisodeFrames(src.root).meta
+    shards = out.resolve().with_name(out.name + ".shards")
+    job = EncodeShard(str(src.root), vae, int(meta.total_episodes), batch_size, device, precision, str(shards))
+    plan = {"source": str(src.root), "vae": vae, "batch_size": batch_size, "precision": precision,
+            "source_hash": folder_hash(src.root, SOURCE_HASH_PATTERNS)}
+    return encode_sharded(engine, job, plan, int(meta.total_frames), latent_dim)
 
 
 def write_card(root: Path, repo_id: str, meta: dict, episodes: int, frames: int) -> None:

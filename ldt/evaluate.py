@@ -27,6 +27,7 @@ from ldt.collect import draw_seeds
 from ldt.env import FPS, env_id, make_env
 from ldt.runs import atomic_write_text, claim_file
 from ldt.precision import add_precision_argument
+from ldt.engine import EngineOptions, add_engine_arguments, engine_options
 
 DEFAULT_EVAL_SEED = 1_000_003  # a base no collection default uses, so eval seeds are fresh by default
 DEFAULT_ENVS_PER_WORKER = 16   # past ~16 the encoder's and the DT's per-frame cost stops falling (2-core CPU)
@@ -48,6 +49,8 @@ class EvalConfig:
     video_episodes: int = 3  # rollouts saved under --video (the first ones)
     exclude_seeds: set[int] = field(default_factory=set)  # e.g. a dataset's seeds (reproduce)
     validation: bool = False  # a target search (ldt.select_target): its own validation seeds are allowed
+    engine: EngineOptions | None = None  # --executor/--tasks: seed shards as datatrove tasks (ldt.eval_shards)
+    out: Path | None = None  # eval.json: its shards are kept beside it across a kill
 
 
 def _policy_kwargs(target_return: float | None, encoder: str | None = None, precision: str = "auto") -> dict:
@@ -282,7 +285,13 @@ def evaluate(cfg: EvalConfig) -> dict:
     t0 = time.perf_counter()
     pool = None
     try:
-        if workers == 1:
+        if cfg.engine is not None and cfg.engine.sharded:
+            n_envs = min(per_worker, len(jobs))
+            sharded = _eval_sharded(cfg, jobs, per_worker)
+            if sharded is None:
+                return {"submitted": True}  # to Slurm: the same command, rerun, merges
+            done(sharded)
+        elif workers == 1:
             import torch
 
             # small-matrix inference each step: extra threads only add synchronisation (measured ~7x slower
@@ -332,6 +341,23 @@ def evaluate(cfg: EvalConfig) -> dict:
     return out
 
 
+def _eval_sharded(cfg: EvalConfig, jobs: list, per_worker: int) -> list[dict] | None:
+    import shutil
+
+    from ldt.eval_shards import EvalShard, eval_sharded, shards_folder
+
+    shards, temporary = shards_folder(cfg.out)
+    kwargs = _policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision)
+    shard = EvalShard(cfg.policy, kwargs, cfg.fast_env, cfg.max_steps, per_worker, jobs, str(shards))
+    plan = {"policy": cfg.policy, "kwargs": kwargs, "jobs": jobs, "fast_env": cfg.fast_env,
+            "max_steps": cfg.max_steps, "per_task_envs": per_worker}
+    try:
+        return eval_sharded(cfg.engine, shard, plan)
+    finally:
+        if temporary:
+            shutil.rmtree(shards, ignore_errors=True)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", required=True, help="random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH, "
                                                        "or a dt/bc checkpoint folder or Hub id")
@@ -347,6 +373,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="environments each worker steps in lockstep, batching the encoder and the policy "
                              f"across them; 1 = one episode at a time (default: {DEFAULT_ENVS_PER_WORKER})")
     add_precision_argument(parser)
+    add_engine_arguments(parser)
     parser.add_argument("--max-steps", type=positive_int, default=None, help="cut episodes at T steps")
     parser.add_argument("--out", type=Path, default=None, help="results JSON (a return histogram PNG beside it)")
     parser.add_argument("--video", type=Path, default=None, help="folder for rollout videos")
@@ -361,7 +388,7 @@ def run(args) -> int:
                      target_return=args.target_return, workers=args.workers,
                      envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder,
                      fast_env=not args.stock_env, max_steps=args.max_steps, video_dir=args.video,
-                     video_episodes=args.video_episodes)
+                     video_episodes=args.video_episodes, engine=engine_options(args), out=args.out)
     if args.max_steps is not None and args.max_steps <= 0:
         raise CliError(f"--max-steps must be positive, got {args.max_steps}")
     if args.out:  # refused before any episode runs: a folder, or a file eval did not write (ldt.runs)
@@ -371,6 +398,8 @@ def run(args) -> int:
             raise OutputFolderError(f"--out {args.out}: would overwrite {png}, which `ldt eval` did not write "
                                     "(pass --force to overwrite)")
     res = evaluate(cfg)
+    if res.get("submitted"):
+        return 0
     print(f"{res['policy']}: {res['mean']:.1f} ± {res['std']:.1f} over {res['episodes']} episodes")
     from ldt.cards import record_eval_in_checkpoint
 

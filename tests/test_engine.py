@@ -1,0 +1,188 @@
+"""Issue 22: collect, encode and eval as datatrove shards (`--executor local --tasks N`): the same result, any N."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from bad_inputs import truncate
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from raw_data import write_raw_dataset
+
+from ldt.cli import main
+from ldt.collect import draw_seeds
+
+COLLECT = ["collect", "--policy", "random", "--policy", "pursuit:skill=0.7", "--episodes", "3", "--max-steps", "15",
+           "--seed", "11", "--repo-id", "local/engine"]
+EVAL = ["eval", "--policy", "pursuit:skill=0.6", "--episodes", "3", "--max-steps", "25", "--seed", "5"]
+
+
+def data_columns(root: Path) -> pd.DataFrame:
+    return pd.concat([pd.read_parquet(p) for p in sorted((root / "data").glob("*/*.parquet"))], ignore_index=True)
+
+
+def frames(root: Path) -> np.ndarray:
+    ds = LeRobotDataset("local/engine", root=root)  # lerobot's own reader decodes the video
+    return np.stack([ds[i]["observation.image"].numpy() for i in range(len(ds))])
+
+
+def assert_same_dataset(a: Path, b: Path) -> None:
+    pd.testing.assert_frame_equal(data_columns(a), data_columns(b), check_exact=True)
+    np.testing.assert_array_equal(frames(a), frames(b))
+    assert json.loads((a / "meta" / "ldt.json").read_text()) == json.loads((b / "meta" / "ldt.json").read_text())
+    assert (a / "README.md").read_text() == (b / "README.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def one_task(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("engine") / "one"
+    assert main([*COLLECT, "--out", str(out), "--tasks", "1"]) == 0
+    return out
+
+
+def test_collect_three_tasks_same_dataset_as_one(one_task, tmp_path):
+    out = tmp_path / "three"
+    assert main([*COLLECT, "--out", str(out), "--tasks", "3"]) == 0
+    assert_same_dataset(one_task, out)
+    cols = data_columns(out)
+    seeds = draw_seeds(11, 3)
+    by_ep = cols.groupby("episode_index").first()
+    assert by_ep["seed"].tolist() == seeds  # episode i keeps seed i and policy i % P whatever N is
+    assert by_ep["policy_index"].tolist() == [0, 1, 0]
+    assert len(cols) == 45 and not (tmp_path / "three.shards").exists()
+
+
+def test_collect_tasks_same_dataset_as_in_process_pool(one_task, tmp_path):
+    out = tmp_path / "pool"
+    assert main([*COLLECT, "--out", str(out)]) == 0  # today's path: no datatrove
+    assert_same_dataset(one_task, out)
+
+
+def test_collect_killed_task_rerun_keeps_finished_shards(one_task, tmp_path, capsys):
+    out = tmp_path / "killed"
+    logs = tmp_path / "logs"  # outside the shards folder, so it outlives the merge
+    args = [*COLLECT, "--out", str(out), "--tasks", "3", "--workers", "1", "--logging-dir", str(logs)]
+    cmd = [sys.executable, "-m", "ldt", *args]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    marker = logs / "completions" / "00000"
+    deadline = time.time() + 120
+    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the command and its task, after shard 0 completed
+    proc.wait()
+    assert marker.exists() and not (out / "meta" / "info.json").exists()
+    shard0 = tmp_path / "killed.shards" / "shard-00000"
+    inode = (shard0 / "meta" / "info.json").stat().st_ino
+    task0_log = (logs / "logs" / "task_00000.log").stat()
+
+    # another plan is refused before anything is touched
+    assert main([*COLLECT[:6], "4", *COLLECT[7:], "--out", str(out), "--tasks", "3", "--logging-dir", str(logs)]) == 2
+    assert "another plan (meta, seeds differ)" in capsys.readouterr().err
+    assert (shard0 / "meta" / "info.json").stat().st_ino == inode
+
+    assert main(args) == 0  # the same command
+    after = (logs / "logs" / "task_00000.log").stat()  # shard 0 did not run again (its completion marker)
+    assert (after.st_ino, after.st_mtime_ns) == (task0_log.st_ino, task0_log.st_mtime_ns)
+    assert sorted(p.name for p in (logs / "completions").iterdir()) == ["00000", "00001", "00002"]
+    assert_same_dataset(one_task, out)  # nothing lost or duplicated
+
+
+def test_eval_tasks_same_returns_per_seed(tmp_path):
+    results = {}
+    for name, extra in [("pool", []), ("one", ["--tasks", "1"]), ("three", ["--tasks", "3"])]:
+        out = tmp_path / f"{name}.json"
+        assert main([*EVAL, "--out", str(out), *extra]) == 0
+        results[name] = json.loads(out.read_text())
+        assert not (tmp_path / f"{name}.json.shards").exists()
+    assert results["one"]["seeds"] == draw_seeds(5, 3)
+    for name in ("one", "three"):
+        assert results[name]["seeds"] == results["pool"]["seeds"]
+        assert results[name]["returns"] == results["pool"]["returns"]
+        assert results[name]["lengths"] == results["pool"]["lengths"]
+
+
+@pytest.fixture(scope="module")
+def raw_and_vae(tmp_path_factory):
+    import torch
+
+    from ldt.vae import VAEGAN, preset_config
+
+    root = tmp_path_factory.mktemp("enc")
+    raw = write_raw_dataset(root / "raw", episodes=3, steps=20, seed=2)
+    torch.manual_seed(0)
+    VAEGAN(preset_config("tiny")).save_pretrained(root / "vae")
+    return raw, root / "vae"
+
+
+def test_encode_tasks_same_latent_dataset(raw_and_vae, tmp_path):
+    raw, vae = raw_and_vae
+    outs = {}
+    for name, extra in [("whole", []), ("one", ["--tasks", "1"]), ("three", ["--tasks", "3", "--workers", "1"])]:
+        outs[name] = tmp_path / name
+        assert main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(outs[name]),
+                     "--precision", "fp32", *extra]) == 0
+    for name in ("one", "three"):
+        pd.testing.assert_frame_equal(data_columns(outs["whole"]), data_columns(outs[name]), check_exact=True)
+        assert not (tmp_path / f"{name}.shards").exists()
+    lat = np.stack(data_columns(outs["three"])["observation.latent"].to_numpy())
+    assert lat.shape == (60, VAEGAN_DIM(vae)) and np.isfinite(lat).all() and lat.std() > 0
+
+
+def VAEGAN_DIM(vae: Path) -> int:
+    from ldt.vae import VAEGAN
+
+    return int(VAEGAN.from_pretrained(vae).latent_dim)
+
+
+def test_encode_bad_shard_fails_whole_command_naming_it(raw_and_vae, tmp_path, capsys):
+    raw, vae = raw_and_vae
+    bad = tmp_path / "bad_raw"
+    import shutil
+
+    shutil.copytree(raw, bad)
+    for mp4 in (bad / "videos").rglob("*.mp4"):
+        truncate(mp4, 0.3)
+    out = tmp_path / "lat"
+    rc = main(["encode", "--dataset", str(bad), "--vae", str(vae), "--out", str(out), "--tasks", "3",
+               "--workers", "1"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert rc == 2
+    assert err.startswith("ldt encode: error: shard 0 of 3 (episodes 0-0): ") and "video" in err
+    assert not out.exists()
+
+
+def test_slurm_sbatch_script_names_ldt_job_and_resources(tmp_path):
+    from ldt.collect_shards import CollectShard
+    from ldt.engine import EngineOptions, make_executor, shard_pipeline
+
+    opts = EngineOptions(executor="slurm", tasks=8, workers=4, cpus_per_task=2, gpus_per_task=1,
+                         partition="gpu", time="01:30:00")
+    job = CollectShard(["random"], draw_seeds(0, 8), 15, True, str(tmp_path / "x.shards"))
+    ex = make_executor(opts, shard_pipeline(job, tmp_path / "errors"), 8, tmp_path / "logs", "ldt-collect-x")
+    script = ex.get_launch_file_contents(ex.get_sbatch_args(8), "srun -l launch_pickled_pipeline executor.pik")
+    for line in ["#SBATCH --job-name=ldt-collect-x", "#SBATCH --partition=gpu", "#SBATCH --cpus-per-task=2",
+                 "#SBATCH --gres=gpu:1", "#SBATCH --time=01:30:00", "#SBATCH --array=0-7%4"]:
+        assert line in script, (line, script)
+
+
+def test_missing_engine_is_one_line_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    assert main([*EVAL, "--executor", "ray"]) == 2
+    assert capsys.readouterr().err.strip() == "ldt eval: error: --executor ray needs Ray: pip install 'ldt[ray]'"
+    assert main([*EVAL, "--executor", "slurm"]) == 2
+    assert "--executor slurm needs --partition" in capsys.readouterr().err
+    monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch here
+    assert main([*EVAL, "--executor", "slurm", "--partition", "cpu"]) == 2
+    assert "--executor slurm needs Slurm's sbatch on PATH" in capsys.readouterr().err
+    assert main([*EVAL, "--tasks", "4"]) == 2
+    assert "--tasks 4 is more than the 3 episodes" in capsys.readouterr().err
