@@ -4,14 +4,12 @@ import gymnasium as gym
 
 __version__ = "0.1.0"
 
-# `import ldt` registers the pixel-identical fast CarRacing (see ldt/fast_carracing.py).
-if "ldt/CarRacing-v3" not in gym.registry:
-    gym.register(
-        id="ldt/CarRacing-v3",
-        entry_point="ldt.fast_carracing:FastCarRacing",
-        max_episode_steps=1000,
-        reward_threshold=900,
-    )
+# `import ldt` registers its two CarRacing-v3 renderers: `exact`, pixel-identical to gymnasium's
+# (ldt/fast_carracing.py), and `fast`, drawn at the observation's resolution (ldt/lowres_carracing.py).
+for _id, _entry in (("ldt/CarRacing-v3", "ldt.fast_carracing:FastCarRacing"),
+                    ("ldt/CarRacingLowRes-v3", "ldt.lowres_carracing:LowResCarRacing")):
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point=_entry, max_episode_steps=1000, reward_threshold=900)
 
 
 def __getattr__(name: str):

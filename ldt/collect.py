@@ -42,7 +42,7 @@ from ldt.contracts import (
     return_to_go,
     write_ldt_meta,
 )
-from ldt.env import FPS, car_telemetry, make_env
+from ldt.env import FPS, add_renderer_argument, car_telemetry, make_env, meta_renderer, renderer_from_args
 from ldt.engine import add_engine_arguments, engine_options
 from ldt.runs import claim, write_marker
 
@@ -322,7 +322,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=nonneg_int, default=0, help="draws the distinct env seed of every episode")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="cut episodes at T steps (next.truncated)")
     parser.add_argument("--resume", action="store_true", help="complete an interrupted or shorter collection")
-    parser.add_argument("--stock-env", action="store_true", help="use gymnasium's CarRacing-v3, not ldt's fast one")
+    add_renderer_argument(parser)  # recorded in meta/ldt.json; --resume refuses another
     parser.add_argument("--repo-id", default=None, help="dataset repo id written in the metadata and card")
     parser.add_argument("--publish-every", type=positive_int, default=5,
                         help="merge finished episodes into OUT once this many, and as many as OUT holds, "
@@ -380,6 +380,9 @@ def run(args) -> int:
         specs = prior_specs
         if prior.get("collection", {}).get("seed", args.seed) != args.seed:
             raise CliError(f"--seed {args.seed} differs from the dataset's seed {prior['collection']['seed']}")
+        if meta_renderer(prior) != renderer_from_args(args):  # one dataset, one renderer's pixels
+            raise CliError(f"--renderer {renderer_from_args(args)} differs from the dataset's renderer "
+                           f"{meta_renderer(prior)}; resume with --renderer {meta_renderer(prior)}")
         if prior.get("collection", {}).get("max_steps") != args.max_steps:
             raise CliError(f"--max-steps {args.max_steps} differs from the dataset's "
                            f"{prior['collection'].get('max_steps')}")
@@ -397,7 +400,7 @@ def run(args) -> int:
     except (PolicySpecError, FileNotFoundError) as err:
         raise CliError(str(err)) from None
     repo_id = args.repo_id or (prior or {}).get("repo_id") or f"local/{out.name}"
-    meta = base_meta("raw", fast_env=not args.stock_env)
+    meta = base_meta("raw", fast_env=renderer_from_args(args))
     meta.update({
         "repo_id": repo_id,
         "policies": [{"index": i, **d} for i, d in enumerate(described)],
@@ -456,7 +459,7 @@ def _collect_sharded(opts, out: Path, parts: Path, meta: dict, specs, seeds, arg
 def _collect(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str, n_before: int) -> None:
     from tqdm import tqdm
 
-    fast = not args.stock_env
+    fast = renderer_from_args(args)  # a renderer's name (ldt.env.resolve_renderer)
     returns: dict[int, list[float]] = defaultdict(list)
     frames = 0
     t0 = time.perf_counter()

@@ -10,7 +10,7 @@ import gymnasium
 import numpy as np
 
 import ldt
-from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES
+from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES, resolve_renderer
 
 LDT_META = "meta/ldt.json"
 TASK = "drive a lap of CarRacing"  # lerobot wants a task string per frame; ours is always the same
@@ -156,8 +156,9 @@ def write_ldt_meta(root: str | Path, meta: dict) -> None:
     tmp.replace(path)  # atomic: a crash never leaves half a file
 
 
-def base_meta(kind: str, fast_env: bool | None = None) -> dict:
-    """Fields every ldt.json carries: what wrote it and against which env."""
+def base_meta(kind: str, fast_env: bool | str | None = None) -> dict:
+    """Fields every ldt.json carries: what wrote it and against which env (`fast_env`: a renderer's name
+    or the older flag, see ldt.env.resolve_renderer; recorded as `renderer` and the `fast_env` flag)."""
     meta = {
         "kind": kind,
         "ldt_version": ldt.__version__,
@@ -166,7 +167,8 @@ def base_meta(kind: str, fast_env: bool | None = None) -> dict:
         "fps": FPS,
     }
     if fast_env is not None:
-        meta["fast_env"] = bool(fast_env)
+        meta["renderer"] = resolve_renderer(fast_env)
+        meta["fast_env"] = meta["renderer"] != "stock"
     return meta
 
 

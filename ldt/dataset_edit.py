@@ -24,6 +24,7 @@ import numpy as np
 
 from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
+from ldt.env import meta_renderer
 from ldt.errors import UsageError
 from ldt.runs import atomic_dir, read_json, refuse_existing, write_marker
 
@@ -201,6 +202,10 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         if len(values) > 1:
             raise ContractError(f"the datasets were written with different {key!r} settings in {LDT_META}: "
                                 f"{sorted(values)}")
+    renderers = sorted({meta_renderer(m) for m in metas})
+    if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.RENDERERS)
+        raise ContractError(f"the datasets were drawn by different renderers ({', '.join(renderers)}); "
+                            "merge only datasets of one renderer")
 
     policies, maps = unify_policies([m["policies"] for m in metas])
     episodes = [_episodes(root) for root in roots]
@@ -244,6 +249,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         fast = {m.get("fast_env") for m in metas}
         if len(fast) == 1 and None not in fast:
             meta["fast_env"] = fast.pop()
+        meta["renderer"] = renderers[0]
         if reused:
             meta["reused_seeds"] = reused
         write_ldt_meta(staging, meta)

@@ -168,7 +168,7 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
             "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
             "policies": src_meta.get("policies", []),
         }
-        for key in ("seeds", "fast_env"):
+        for key in ("seeds", "fast_env", "renderer"):
             if key in src_meta:
                 meta[key] = src_meta[key]
         write_ldt_meta(tmp, meta)

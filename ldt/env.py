@@ -10,6 +10,11 @@ import numpy as np
 
 STOCK_ENV_ID = "CarRacing-v3"
 FAST_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical to STOCK_ENV_ID
+LOWRES_ENV_ID = "ldt/CarRacingLowRes-v3"  # registered on `import ldt`; same physics, frames drawn at 4x96
+# Which code draws the frames (physics, rewards and tracks are gymnasium's in all three):
+# gymnasium's own, ldt's pixel-identical faster copy (the default), or ldt's drawing at the model's scale.
+RENDERERS = {"stock": STOCK_ENV_ID, "exact": FAST_ENV_ID, "fast": LOWRES_ENV_ID}
+DEFAULT_RENDERER = "exact"
 FPS = 50  # CarRacing's own metadata["render_fps"]
 ACTION_NAMES = ["steer", "gas", "brake"]
 FRAME_SHAPE = (96, 96, 3)
@@ -18,12 +23,52 @@ TELEMETRY_NAMES = ["speed", "wheel_omega_0", "wheel_omega_1", "wheel_omega_2", "
                    "steering_angle", "angular_velocity"]
 
 
-def make_env(fast: bool = True, render_mode: str | None = None, max_episode_steps: int | None = None,
-             **kwargs) -> gym.Env:
-    """CarRacing with continuous actions. `fast` picks ldt's pixel-identical faster env."""
-    env_id = FAST_ENV_ID if fast else STOCK_ENV_ID
-    return gym.make(env_id, render_mode=render_mode, max_episode_steps=max_episode_steps,
-                    continuous=True, **kwargs)
+def resolve_renderer(fast: bool | str = True, renderer: str | None = None) -> str:
+    """The renderer's name (a key of RENDERERS).
+
+    `fast` is the older flag every stage passes along (True: exact, False: stock) or a renderer's name,
+    so one value travels from the command line to each worker's env; `renderer`, if given, wins."""
+    if renderer is None and not isinstance(fast, str):
+        return DEFAULT_RENDERER if fast else "stock"
+    name = renderer if renderer is not None else fast
+    if name not in RENDERERS:
+        raise ValueError(f"unknown renderer {name!r}: choose one of {', '.join(RENDERERS)}")
+    return name
+
+
+def add_renderer_argument(parser) -> None:
+    """`--renderer` (and the older `--stock-env`, the same as `--renderer stock`) on a verb's parser."""
+    parser.add_argument("--renderer", choices=list(RENDERERS), default=None,
+                        help="what draws the frames: exact (default; pixel-identical to gymnasium's CarRacing-v3, "
+                             "faster), fast (the same physics, drawn at the frame's resolution: other pixels, "
+                             "~8x stock), stock (gymnasium's own)")
+    parser.add_argument("--stock-env", action="store_true", help="the same as --renderer stock")
+
+
+def renderer_from_args(args) -> str:
+    """The renderer a verb's `--renderer` / `--stock-env` name; both at once must agree."""
+    renderer = getattr(args, "renderer", None)
+    if getattr(args, "stock_env", False):
+        if renderer not in (None, "stock"):
+            from ldt.errors import UsageError
+
+            raise UsageError(f"--stock-env contradicts --renderer {renderer}: give one of them")
+        return "stock"
+    return resolve_renderer(True, renderer)
+
+
+def meta_renderer(meta: dict) -> str:
+    """The renderer that made a dataset, from its meta/ldt.json (older datasets: their `fast_env` flag)."""
+    if "renderer" in meta:
+        return resolve_renderer(True, meta["renderer"])
+    return resolve_renderer(bool(meta.get("fast_env", True)))
+
+
+def make_env(fast: bool | str = True, render_mode: str | None = None, max_episode_steps: int | None = None,
+             renderer: str | None = None, **kwargs) -> gym.Env:
+    """CarRacing with continuous actions, drawn by a renderer (see `resolve_renderer`; default exact)."""
+    return gym.make(RENDERERS[resolve_renderer(fast, renderer)], render_mode=render_mode,
+                    max_episode_steps=max_episode_steps, continuous=True, **kwargs)
 
 
 def car_telemetry(env: gym.Env) -> np.ndarray:
@@ -43,8 +88,8 @@ def car_telemetry(env: gym.Env) -> np.ndarray:
                      car.hull.angularVelocity], dtype=np.float32)
 
 
-def env_id(fast: bool) -> str:
-    return FAST_ENV_ID if fast else STOCK_ENV_ID
+def env_id(fast: bool | str, renderer: str | None = None) -> str:
+    return RENDERERS[resolve_renderer(fast, renderer)]
 
 
 # CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of every frame: rows

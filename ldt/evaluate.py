@@ -24,7 +24,7 @@ from ldt.argtypes import finite_float, nonneg_int, positive_int
 from ldt.errors import UsageError as CliError  # library code does not import the CLI
 from ldt.errors import OutputFolderError
 from ldt.collect import draw_seeds
-from ldt.env import FPS, env_id, make_env
+from ldt.env import FPS, add_renderer_argument, env_id, make_env, renderer_from_args, resolve_renderer
 from ldt.runs import atomic_write_text, claim_file
 from ldt.precision import add_precision_argument
 from ldt.engine import EngineOptions, add_engine_arguments, engine_options
@@ -43,7 +43,7 @@ class EvalConfig:
     envs_per_worker: int = DEFAULT_ENVS_PER_WORKER  # envs stepped in lockstep per worker; 1 = one at a time
     precision: str = "auto"       # encoder + model inference: auto | fp32 | bf16 (ldt.precision)
     encoder: str | None = None    # a latent policy's encoder, instead of the one its config records (hash-checked)
-    fast_env: bool = True
+    fast_env: bool | str = True  # a renderer's name, or the older flag (ldt.env.resolve_renderer)
     max_steps: int | None = None
     video_dir: Path | None = None
     video_episodes: int = 3  # rollouts saved under --video (the first ones)
@@ -329,6 +329,7 @@ def evaluate(cfg: EvalConfig) -> dict:
         "seeds": [int(r["seed"]) for r in results],
         "lengths": [int(r["length"]) for r in results],
         "env_id": env_id(cfg.fast_env),
+        "renderer": resolve_renderer(cfg.fast_env),
         "max_steps": cfg.max_steps,
         "workers": workers,
         "envs_per_worker": n_envs,
@@ -378,7 +379,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="results JSON (a return histogram PNG beside it)")
     parser.add_argument("--video", type=Path, default=None, help="folder for rollout videos")
     parser.add_argument("--video-episodes", type=nonneg_int, default=3, help="how many rollouts --video saves")
-    parser.add_argument("--stock-env", action="store_true", help="gymnasium's CarRacing-v3, not ldt's fast one")
+    add_renderer_argument(parser)  # recorded in eval.json
     parser.add_argument("--force", action="store_true",
                         help="overwrite an --out file that `ldt eval` did not write")
 
@@ -387,7 +388,7 @@ def run(args) -> int:
     cfg = EvalConfig(policy=args.policy, episodes=args.episodes, seed=args.seed,
                      target_return=args.target_return, workers=args.workers,
                      envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder,
-                     fast_env=not args.stock_env, max_steps=args.max_steps, video_dir=args.video,
+                     fast_env=renderer_from_args(args), max_steps=args.max_steps, video_dir=args.video,
                      video_episodes=args.video_episodes, engine=engine_options(args), out=args.out)
     if args.max_steps is not None and args.max_steps <= 0:
         raise CliError(f"--max-steps must be positive, got {args.max_steps}")

@@ -282,7 +282,18 @@ class FastCarRacing(CarRacing):
 
     # -- the stock `Car.draw(..., draw_particles=False)`, vectorised ------------------------------
     def _draw_car(self, zoom, translation, angle):
-        """Box2D's `transform * vertex` is float32 `(c*x - s*y) + px`, `(s*x + c*y) + py`: done here in
+        """The car's polygons in the stock drawing order, with `pygame.draw.polygon` as stock."""
+        screen, counts, colors = self._car_polygons(zoom, translation, angle)
+        screen = screen.tolist()
+        start = 0
+        for n, color in zip(counts, colors):
+            pygame.draw.polygon(self.surf, color=color, points=screen[start:start + n])
+            start += n
+
+    def _car_polygons(self, zoom, translation, angle) -> tuple[np.ndarray, list[int], list]:
+        """([V, 2] screen vertices, vertices per polygon, colours), polygons in the stock drawing order.
+
+        Box2D's `transform * vertex` is float32 `(c*x - s*y) + px`, `(s*x + c*y) + py`: done here in
         numpy float32 for all vertices at once (same rounding), then the road's screen transform."""
         car = self.car
         if self._car is None or self._car[0] is not car:
@@ -323,11 +334,7 @@ class FastCarRacing(CarRacing):
         world = np.empty_like(v)
         world[:, 0] = (tf[:, 0] * v[:, 0] - tf[:, 1] * v[:, 1]) + tf[:, 2]
         world[:, 1] = (tf[:, 1] * v[:, 0] + tf[:, 0] * v[:, 1]) + tf[:, 3]
-        screen = to_screen(world.astype(np.float64), zoom, translation, angle).tolist()
-        start = 0
-        for n, color in zip(counts, colors):
-            pygame.draw.polygon(self.surf, color=color, points=screen[start:start + n])
-            start += n
+        return to_screen(world.astype(np.float64), zoom, translation, angle), counts, colors
 
     # -- the stock `_render_road`, vectorised -----------------------------------------------------
     def _render_road(self, zoom, translation, angle):

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.env import meta_renderer
 from ldt.blas import single_threaded_blas
 from ldt.errors import ContractError, UsageError
 
@@ -115,7 +116,7 @@ def on_road_mask(lateral_offset: np.ndarray, frame_index: np.ndarray) -> np.ndar
 
 
 def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarray, starts: np.ndarray,
-                      ends: np.ndarray, fast: bool = True, progress: bool = True) -> dict[str, np.ndarray]:
+                      ends: np.ndarray, fast: bool | str = True, progress: bool = True) -> dict[str, np.ndarray]:
     """Every frame's QUANTITIES by replaying each episode's actions from its seed; float32 (N,) each."""
     from tqdm import tqdm
 
@@ -242,7 +243,7 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
         raise ContractError(f"dataset {src.repo_id}: {len(episodes)} episode(s); the probe needs at least 2 "
                             "(training and holdout episodes)")
     targets = replay_quantities(cols["seed"], cols["action"].astype(np.float32), cols["next.reward"],
-                                starts, ends, fast=bool(meta.get("fast_env", True)), progress=progress)
+                                starts, ends, fast=meta_renderer(meta), progress=progress)
     source = {q: "replay" for q in QUANTITIES}
     if has_state:
         from ldt.env import TELEMETRY_NAMES

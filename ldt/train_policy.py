@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ldt.argtypes import nonneg_int, positive_float, positive_int
+from ldt.env import add_renderer_argument, renderer_from_args
 from ldt.errors import UsageError
 from ldt.ppo import (ALGOS, CKPT_DIR, CURVE_PNG, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                      ActionRepeat, TrainPolicyConfig, activation, algo_class, build_model, evaluate,
@@ -34,7 +35,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--episode-steps", type=positive_int, help="cut training episodes at this many env frames")
     parser.add_argument("--time-limit-min", type=positive_float, help="stop training after this many minutes (then save, eval)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--stock-env", action="store_true", help="train on gymnasium's CarRacing-v3, not ldt's fast copy")
+    add_renderer_argument(parser)  # recorded in config.json (env_id, renderer)
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="SB3's own training log")
 
@@ -55,7 +56,7 @@ def run(args) -> int:
     if cfg is not None and cfg.n_envs * cfg.n_steps % cfg.batch_size and not args.resume:
         print(f"note: rollout size {cfg.n_envs * cfg.n_steps} is not a multiple of batch size {cfg.batch_size}")
     # train raises ldt.errors for bad input (cli.main prints them); anything else is a bug with its traceback
-    config = train(args.algo, args.out, args.preset, cfg, resume=args.resume, fast=not args.stock_env,
+    config = train(args.algo, args.out, args.preset, cfg, resume=args.resume, fast=renderer_from_args(args),
                    subproc=args.subproc, verbose=args.verbose, timesteps=args.timesteps,
                    time_limit_min=args.time_limit_min)
     ev = config.get("eval")

@@ -1,12 +1,12 @@
-"""Steps/s of gymnasium's CarRacing-v3 vs ldt's pixel-identical ldt/CarRacing-v3, on one core.
+"""Steps/s of gymnasium's CarRacing-v3 vs ldt's two renderers (exact: pixel-identical; fast: drawn at 4x96), one core.
 
-    python scripts/bench_env.py                 # stock vs fast, median of alternating repeats
-    python scripts/bench_env.py --profile       # + where the fast env's time goes (cProfile)
+    python scripts/bench_env.py                 # stock vs exact vs fast, median of rotating repeats
+    python scripts/bench_env.py --profile       # + where the exact env's time goes (cProfile)
     python scripts/bench_env.py --drivers       # + closed-loop drivers: on-road, grass, leaving the playfield
 
-Both envs replay the same recorded actions (a centre-line follower with noise: on-road driving,
-the regime collection and training run in), so both render exactly the same frames. Each repeat
-times every seed's full episode, reset included; the order of the two envs alternates per repeat.
+Every env replays the same recorded actions (a centre-line follower with noise: on-road driving,
+the regime collection and training run in); physics are identical, so all drive the same episode. Each
+repeat times every seed's full episode, reset included; the order of the envs rotates per repeat.
 The stock env's rate depends strongly on what the camera sees, so `--drivers` also times both envs
 under closed-loop drivers (actions computed from the car's state at every step, not replayed) that
 keep the car on the road, on the grass beside it, or drive it off the playfield, and reports the
@@ -31,7 +31,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ldt  # noqa: E402, F401  (registers ldt/CarRacing-v3)
-from ldt.env import env_id, make_env  # noqa: E402
+from ldt.env import RENDERERS, env_id, make_env  # noqa: E402
+
+NAMES = list(RENDERERS)  # stock, exact, fast
 
 
 ALL_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
@@ -66,9 +68,9 @@ def record_actions(seed: int, steps: int) -> list[np.ndarray]:
     return actions
 
 
-def run_episodes(fast: bool, episodes: list[tuple[int, list[np.ndarray]]]) -> tuple[int, float, float]:
+def run_episodes(renderer: str, episodes: list[tuple[int, list[np.ndarray]]]) -> tuple[int, float, float]:
     """(steps, wall seconds, CPU seconds of this process) for resetting and replaying every episode."""
-    env = make_env(fast=fast)
+    env = make_env(renderer=renderer)
     steps, wall, cpu = 0, time.perf_counter(), time.process_time()
     for seed, actions in episodes:
         env.reset(seed=seed)
@@ -84,21 +86,23 @@ def run_episodes(fast: bool, episodes: list[tuple[int, list[np.ndarray]]]) -> tu
 def bench_step_rate(episodes, repeats: int) -> dict[str, dict[str, float]]:
     """Median steps/s per env, by wall clock and by this process's CPU time (the steadier of the
     two on a shared machine: other processes on the core stretch wall time, not CPU time)."""
-    rates = {clock: {False: [], True: []} for clock in ("wall", "cpu")}
+    rates = {clock: {n: [] for n in NAMES} for clock in ("wall", "cpu")}
     for r in range(repeats):
-        for fast in ((False, True) if r % 2 == 0 else (True, False)):
-            steps, wall, cpu = run_episodes(fast, episodes)
-            rates["wall"][fast].append(steps / wall)
-            rates["cpu"][fast].append(steps / cpu)
+        for name in NAMES[r % 3:] + NAMES[:r % 3]:
+            steps, wall, cpu = run_episodes(name, episodes)
+            rates["wall"][name].append(steps / wall)
+            rates["cpu"][name].append(steps / cpu)
         w, c = rates["wall"], rates["cpu"]
-        print(f"  repeat {r + 1}/{repeats}: stock {w[False][-1]:6.1f} steps/s ({c[False][-1]:6.1f} per CPU s)"
-              f"   fast {w[True][-1]:6.1f} steps/s ({c[True][-1]:6.1f} per CPU s)"
-              f"   ratio {w[True][-1] / w[False][-1]:.2f} ({c[True][-1] / c[False][-1]:.2f})")
+        print(f"  repeat {r + 1}/{repeats}: " + "   ".join(
+            f"{n} {w[n][-1]:6.1f} steps/s ({c[n][-1]:6.1f} per CPU s, {c[n][-1] / c['stock'][-1]:.2f}x)"
+            for n in NAMES))
     result = {}
     for clock, by_env in rates.items():
-        stock, fast = statistics.median(by_env[False]), statistics.median(by_env[True])
-        pair = statistics.median(f / s for s, f in zip(by_env[False], by_env[True]))
-        result[clock] = {"stock": stock, "fast": fast, "ratio": fast / stock, "pair_ratio": pair}
+        result[clock] = {n: statistics.median(by_env[n]) for n in NAMES}
+        for n in NAMES[1:]:
+            pairs = [x / s for s, x in zip(by_env["stock"], by_env[n])]
+            result[clock][f"{n}_ratio"] = statistics.median(pairs)
+            result[clock][f"{n}_spread"] = (min(pairs), max(pairs))
     return result
 
 
@@ -185,6 +189,22 @@ def profile_fast(episodes, top: int) -> None:
     pstats.Stats(prof).sort_stats("tottime").print_stats(top)
 
 
+def profile_renderer(renderer: str, episodes, top: int) -> None:
+    """cProfile's top functions over replaying every episode with one renderer."""
+    env = make_env(renderer=renderer)
+    prof = cProfile.Profile()
+    prof.enable()
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        for a in actions:
+            if any(env.step(a)[2:4]):
+                break
+    prof.disable()
+    env.close()
+    print(f"\ncProfile of the {renderer} renderer:")
+    pstats.Stats(prof).sort_stats("tottime").print_stats(top)
+
+
 # ---------------------------------------------------------------- closed-loop drivers, one per regime
 
 
@@ -234,10 +254,10 @@ def drive_off_playfield(env) -> np.ndarray:
 DRIVERS = {"on-road": drive_on_road, "grass": drive_on_grass, "off-playfield": drive_off_playfield}
 
 
-def run_driver(fast: bool, driver, seeds: list[int], steps: int) -> tuple[int, float]:
+def run_driver(renderer: str, driver, seeds: list[int], steps: int) -> tuple[int, float]:
     """(steps, CPU seconds of this thread inside env.reset/env.step only): the driver's own time is not the
     env's, and CPU time, unlike wall time, is not stretched by other processes on a shared core"""
-    env = make_env(fast=fast, max_episode_steps=steps)
+    env = make_env(renderer=renderer, max_episode_steps=steps)
     n, spent = 0, 0.0
     for seed in seeds:
         t = time.thread_time()
@@ -258,18 +278,17 @@ def run_driver(fast: bool, driver, seeds: list[int], steps: int) -> tuple[int, f
 def bench_drivers(seeds: list[int], steps: int, repeats: int) -> None:
     print(f"\nclosed-loop drivers (seeds {seeds}, <= {steps} steps each; env CPU time only; {repeats} repeats):")
     for name, driver in DRIVERS.items():
-        ratios, stock, fast = [], [], []
+        rates = {n: [] for n in NAMES}
         for r in range(repeats):
-            rate = {}
-            for is_fast in ((False, True) if r % 2 == 0 else (True, False)):
-                n, spent = run_driver(is_fast, driver, seeds, steps)
-                rate[is_fast] = n / spent
-            stock.append(rate[False])
-            fast.append(rate[True])
-            ratios.append(rate[True] / rate[False])
-        print(f"  {name:>13}: {n} steps; stock {statistics.median(stock):6.1f}, fast {statistics.median(fast):6.1f} "
-              f"steps per CPU s; ratio median {statistics.median(ratios):.2f}x (min {min(ratios):.2f}, "
-              f"max {max(ratios):.2f})")
+            for renderer in NAMES[r % 3:] + NAMES[:r % 3]:
+                n, spent = run_driver(renderer, driver, seeds, steps)
+                rates[renderer].append(n / spent)
+        line = f"  {name:>13}: {n} steps; stock {statistics.median(rates['stock']):6.1f} steps per CPU s"
+        for renderer in NAMES[1:]:
+            ratios = [x / y for x, y in zip(rates[renderer], rates["stock"])]
+            line += (f"; {renderer} {statistics.median(rates[renderer]):6.1f}, {statistics.median(ratios):.2f}x "
+                     f"(min {min(ratios):.2f}, max {max(ratios):.2f})")
+        print(line)
 
 
 def main() -> None:
@@ -277,10 +296,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=1000, help="steps per episode at most")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--profile", action="store_true")
+    parser.add_argument("--profile", action="store_true", help="where the exact renderer's step time goes")
+    parser.add_argument("--profile-fast", action="store_true", help="cProfile of the fast renderer's steps")
     parser.add_argument("--top", type=int, default=15, help="functions listed by --profile")
     parser.add_argument("--drivers", action="store_true",
-                        help="also time both envs under closed-loop on-road / grass / off-playfield drivers")
+                        help="also time every env under closed-loop on-road / grass / off-playfield drivers")
     parser.add_argument("--driver-steps", type=int, default=1000, help="steps per driver episode at most")
     args = parser.parse_args()
 
@@ -289,18 +309,24 @@ def main() -> None:
     import pygame
 
     print(f"envs: {env_id(False)} (gymnasium {gymnasium.__version__}, pygame-ce {pygame.version.ver}) "
-          f"vs {env_id(True)}; {pinned}")
+          f"vs {env_id(True)} (exact) vs {env_id(True, 'fast')} (fast); {pinned}")
     episodes = [(seed, record_actions(seed, args.steps)) for seed in args.seeds]
     print(f"episodes: seeds {args.seeds}, {sum(len(a) for _, a in episodes)} steps per repeat")
-    run_episodes(True, episodes[:1])  # warm-up: imports, fonts, caches
+    for name in NAMES:
+        run_episodes(name, episodes[:1])  # warm-up: imports, fonts, caches
     result = bench_step_rate(episodes, args.repeats)
     print()
     for clock, what in (("wall", "steps/s"), ("cpu", "steps per CPU second")):
         r = result[clock]
-        print(f"{what:>20}: stock {r['stock']:6.1f}, fast {r['fast']:6.1f} (medians of {args.repeats}): "
-              f"ratio {r['ratio']:.2f}x (median of per-repeat ratios {r['pair_ratio']:.2f}x)")
+        print(f"{what:>20}: " + ", ".join(f"{n} {r[n]:6.1f}" for n in NAMES) + f" (medians of {args.repeats})")
+        for n in NAMES[1:]:
+            lo, hi = r[f"{n}_spread"]
+            print(f"{'':>20}  {n} / stock: {r[f'{n}_ratio']:.2f}x (median of per-repeat ratios; "
+                  f"min {lo:.2f}, max {hi:.2f})")
     if args.profile:
         profile_fast(episodes, args.top)
+    if args.profile_fast:
+        profile_renderer("fast", episodes, args.top)
     if args.drivers:
         bench_drivers(args.seeds, args.driver_steps, args.repeats)
 

@@ -17,6 +17,8 @@ import ldt  # noqa: F401  (registers ldt/CarRacing-v3)
 from ldt import fast_carracing as fc
 from ldt.env import make_env
 
+from drives import actions as drive_actions  # noqa: E402  (tests/ is on the path)
+
 
 def test_gymnasium_is_the_verified_version():
     # a gymnasium upgrade must come with a fresh run of this file and a new VERIFIED_GYMNASIUM
@@ -43,63 +45,7 @@ def test_registered_on_import_with_stock_spec():
     assert env.action_space == make_env(fast=False).action_space
 
 
-# ---- the driver: a seeded mix of closed-loop driving, random actions, sweeps, skids and exits ----
-
-def _follow_track(u, lookahead: int = 6, speed: float = 45.0) -> np.ndarray:
-    """Steer towards a point `lookahead` tiles ahead on the centre line, holding `speed`."""
-    x, y = u.car.hull.position
-    track = np.asarray([t[2:4] for t in u.track])
-    i = int(np.argmin(np.square(track[:, 0] - x) + np.square(track[:, 1] - y)))
-    tx, ty = track[(i + lookahead) % len(track)]
-    heading = u.car.hull.angle + math.pi / 2
-    err = (math.atan2(ty - y, tx - x) - heading + math.pi) % (2 * math.pi) - math.pi
-    v = math.hypot(*u.car.hull.linearVelocity)
-    return np.array([np.clip(-2.0 * err, -1, 1), 0.5 if v < speed else 0.0, 0.0])
-
-
-def _drive_out(u, speed: float = 40.0) -> np.ndarray:
-    """Head radially away from the track's centre until the car leaves the playfield."""
-    x, y = u.car.hull.position
-    err = (math.atan2(y, x) - (u.car.hull.angle + math.pi / 2) + math.pi) % (2 * math.pi) - math.pi
-    v = math.hypot(*u.car.hull.linearVelocity)
-    return np.array([np.clip(-2.0 * err, -1, 1), 0.4 if v < speed else 0.0, 0.0])
-
-
-def _segments(seed: int, rng: np.random.Generator):
-    """Per seed, a schedule of (kind, length): seeds 0 and 1 mix everything for the full 1000 steps,
-    seed 2 drives off the playfield (-100, terminated), seed 3 finishes a lap (terminated)."""
-    if seed == 2:
-        return [("follow", 80), ("out", 2000)]
-    if seed == 3:
-        return [("lap", 2000)]
-    kinds = ["follow", "random", "follow", "sweep", "follow", "brake", "follow", "grass"]
-    return [(kind, int(rng.integers(100, 200) if kind == "follow" else rng.integers(15, 50)))
-            for kind in kinds * 5]
-
-
-def _actions(seed: int):
-    """One function per step, (unwrapped env) -> action; both envs get the action it returns for
-    the stock env (their states are equal, as the test asserts frame by frame)."""
-    rng = np.random.default_rng(1000 + seed)
-    for kind, length in _segments(seed, rng):
-        phase, side = rng.uniform(0, 2 * np.pi), rng.choice([-1.0, 1.0])
-        for k in range(length):
-            if kind == "follow":
-                yield lambda u: _follow_track(u)
-            elif kind == "lap":
-                yield lambda u: _follow_track(u, speed=60.0)
-            elif kind == "random":
-                a = rng.uniform([-1, 0, 0], [1, 1, 1])
-                yield lambda u, a=a: a
-            elif kind == "sweep":  # full-lock steering sweeps with gas
-                yield lambda u, s=math.sin(phase + 0.15 * k): np.array([s, 0.6, 0.0])
-            elif kind == "brake":
-                yield lambda u, b=0.8 if k % 20 < 10 else 1.0: np.array([0.0, 0.0, b])
-            elif kind == "grass":  # veer off the road and skid on the grass
-                yield lambda u: np.array([side * 0.7, 1.0, 0.0])
-            else:  # out of the playfield
-                yield _drive_out
-
+# ---- the driver: tests/drives.py ----
 
 def _episode_pair(seed: int, max_steps: int = 1000, **kwargs):
     """Steps stock and fast side by side; yields (step, stock result, fast result, stock, fast)."""
@@ -107,7 +53,7 @@ def _episode_pair(seed: int, max_steps: int = 1000, **kwargs):
     obs_s, info_s = stock.reset(seed=seed)
     obs_f, info_f = fast.reset(seed=seed)
     yield 0, (obs_s, 0.0, False, False, info_s), (obs_f, 0.0, False, False, info_f), stock, fast
-    actions = _actions(seed)
+    actions = drive_actions(seed)
     for step in range(1, max_steps + 1):
         action = np.asarray(next(actions)(stock.unwrapped), dtype=np.float32)
         rs, rf = stock.step(action), fast.step(action)

@@ -7,7 +7,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ldt.env import ObsTransform, env_id
+from ldt.env import ObsTransform, env_id, resolve_renderer
 from ldt.errors import ContractError
 
 ALGOS = ("ppo", "ppo-lstm")
@@ -83,6 +83,7 @@ def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, fast
         "policy": "CnnLstmPolicy" if algo == "ppo-lstm" else "CnnPolicy",
         "preset": preset,
         "env_id": env_id(fast),
+        "renderer": resolve_renderer(fast),
         "transform": cfg.transform,
         "frame_stack": cfg.frame_stack,
         "action_repeat": cfg.action_repeat,
