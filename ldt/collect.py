@@ -450,7 +450,7 @@ def _collect_sharded(opts, out: Path, parts: Path, meta: dict, specs, seeds, arg
     if _is_dataset(out) or any(parts.glob("ep-*")):
         raise CliError(f"{out} holds a collection already; --executor/--tasks write a new --out (extend this "
                        "one with --resume and neither flag)")
-    if collect_sharded(opts, out, meta, specs, seeds, args.max_steps, not args.stock_env, repo_id):
+    if collect_sharded(opts, out, meta, specs, seeds, args.max_steps, renderer_from_args(args), repo_id):
         summary = episode_summary(out)
         print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
     return 0
