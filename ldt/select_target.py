@@ -17,6 +17,7 @@ import numpy as np
 
 from ldt.argtypes import nonneg_int, positive_int
 from ldt.contracts import ContractError
+from ldt.env import add_renderer_argument, renderer_from_args
 
 DEFAULT_VAL_SEED = 2_000_003  # draws validation seeds: not eval's default base, nor any collect default
 STATE_DIR = "training_state"  # = ldt.train_offline.STATE_DIR: its config.json is what --resume reads
@@ -37,12 +38,12 @@ def _checkpoint_config(out: Path) -> dict:
 
 
 def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
-                  max_steps: int | None = None, workers: int = 1) -> dict:
+                  max_steps: int | None = None, workers: int = 1, renderer: str = "exact") -> dict:
     """Choose the checkpoint's evaluation target return among `candidates` on validation env seeds.
 
     Each candidate drives `episodes` episodes on the seeds drawn from `seed`; the best mean wins (ties: the
     first listed). config.json (and the training state's copy, so --resume keeps it) then records the target,
-    the validation seeds and the search.
+    the validation seeds and the search, with the renderer its episodes were drawn by (ldt.env.RENDERERS).
     """
     from ldt.collect import draw_seeds
     from ldt.evaluate import EvalConfig, evaluate
@@ -58,11 +59,11 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
     means = []
     for target in candidates:
         res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
-                                  max_steps=max_steps, workers=workers, validation=True))
+                                  max_steps=max_steps, workers=workers, validation=True, fast_env=renderer))
         means.append(round(float(res["mean"]), 3))
     best = int(np.argmax(means))  # argmax keeps the first of equal means
     search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,
-              "seed": seed, "max_steps": max_steps}
+              "seed": seed, "max_steps": max_steps, "renderer": renderer}
     update = {"target_return": float(candidates[best]), "val_seeds": draw_seeds(seed, episodes),
               "target_search": search}
     for path in (out / "config.json", out / STATE_DIR / "config.json"):
@@ -102,11 +103,12 @@ def add_arguments(parser) -> None:
                         help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
     parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
+    add_renderer_argument(parser)  # recorded in config.json's target_search
 
 
 def run(args) -> int:
     select_target(args.policy, parse_candidates(args.candidates), episodes=args.episodes, seed=args.seed,
-                  max_steps=args.max_steps, workers=args.workers)
+                  max_steps=args.max_steps, workers=args.workers, renderer=renderer_from_args(args))
     return 0
 
 

@@ -11,6 +11,7 @@ trained one). Modes, all on the same seeds and `--workers` processes:
   batched-fp32      --envs-per-worker N --precision fp32
   sequential-auto   --envs-per-worker 1 --precision auto   (bf16 where the CPU has AMX / AVX512-BF16)
   batched-auto      --envs-per-worker N --precision auto   (ldt eval's default)
+  batched-auto-fast the same with --renderer fast (CarRacing drawn at the frame's resolution, ldt/lowres_carracing.py)
 
 Modes are interleaved round by round, so load from other processes hits them alike; each mode's episodes/s per
 round and its ratio to the first mode given (`before`) in the same round (median, min–max over rounds) are
@@ -33,9 +34,10 @@ import tempfile
 import time
 from pathlib import Path
 
-# mode -> (envs per worker, None = --envs-per-worker; precision; LDT_UNPADDED_FP32, see LatentPolicy)
-MODES = {"before": (1, "fp32", "1"), "sequential-fp32": (1, "fp32", "0"), "batched-fp32": (None, "fp32", "0"),
-         "sequential-auto": (1, "auto", "0"), "batched-auto": (None, "auto", "0")}
+# mode -> (envs per worker, None = --envs-per-worker; precision; LDT_UNPADDED_FP32, see LatentPolicy; renderer)
+MODES = {"before": (1, "fp32", "1", "exact"), "sequential-fp32": (1, "fp32", "0", "exact"),
+         "batched-fp32": (None, "fp32", "0", "exact"), "sequential-auto": (1, "auto", "0", "exact"),
+         "batched-auto": (None, "auto", "0", "exact"), "batched-auto-fast": (None, "auto", "0", "fast")}
 
 
 def make_checkpoint(root: Path) -> Path:
@@ -91,11 +93,11 @@ def main() -> int:
     returns: dict[str, list[float]] = {}
     for r in range(args.rounds):
         for mode in modes:
-            envs, precision, unpadded = MODES[mode]
+            envs, precision, unpadded, renderer = MODES[mode]
             os.environ["LDT_UNPADDED_FP32"] = unpadded  # read by the policy in every worker process
             cfg = EvalConfig(policy=policy, episodes=args.episodes, seed=args.seed, workers=args.workers,
                              envs_per_worker=envs or args.envs_per_worker, precision=precision,
-                             max_steps=args.max_steps)
+                             max_steps=args.max_steps, fast_env=renderer)
             t0 = time.perf_counter()
             res = evaluate(cfg)
             wall = time.perf_counter() - t0
@@ -110,7 +112,8 @@ def main() -> int:
     table = {}
     for mode in modes:
         ratios = [a / b for a, b in zip(rates[mode], rates[base])]
-        ref = "sequential-" + mode.split("-", 1)[1] if "-" in mode else None
+        # the fast renderer draws other pixels: its returns may differ, so none is compared
+        ref = "sequential-" + mode.split("-", 1)[1] if "-" in mode and MODES[mode][3] == "exact" else None
         row = {"episodes_per_s": rates[mode], "ratios": ratios}
         check = "–"
         if ref in returns and ref != mode:
