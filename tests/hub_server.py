@@ -27,6 +27,10 @@ writing is a 403; a private repo read anonymously is a 401 and by another user a
 `X-Error-Code: RepoNotFound` (as the Hub answers, so the client raises RepositoryNotFoundError).
 Tokens live in `HubState.tokens` (token -> (user, can_write)); tests may add or remove some.
 `fail_next(n, status, path_contains)` makes the next n matching requests fail, to test retries.
+`cut_next(n, after_bytes, path_contains, method, skip)` drops the connection of the next n matching requests
+(after `skip` of them went through): an upload is read for `after_bytes` of its body and never answered (so
+nothing is committed), a download sends its headers and `after_bytes` of the file, then the socket closes.
+`corrupt_next(n, path_contains)` serves the next n matching downloads with their bytes flipped (same size).
 """
 
 from __future__ import annotations
@@ -92,11 +96,53 @@ class HubState:
         self.repos: dict[tuple[str, str], Repo] = {}
         self.tokens: dict[str, tuple[str, bool]] = {WRITE_TOKEN: ("ldt-user", True), READ_TOKEN: ("ldt-user", False)}
         self.failures: list[list] = []  # [remaining, status, path_contains]
+        self.cuts: list[dict] = []  # {n, after_bytes, path_contains, method, skip} (see cut_next)
+        self.corruptions: list[list] = []  # [remaining, path_contains]
         self.log: list[tuple[str, str, int]] = []  # (method, path, status) of every request
 
     def fail_next(self, n: int = 1, status: int = 503, path_contains: str = "") -> None:
         with self.lock:
             self.failures.append([n, status, path_contains])
+
+    def cut_next(self, n: int = 1, after_bytes: int = 0, path_contains: str = "", method: str | None = None,
+                 skip: int = 0) -> None:
+        with self.lock:
+            self.cuts.append({"n": n, "after_bytes": after_bytes, "path_contains": path_contains, "method": method,
+                              "skip": skip})
+
+    def corrupt_next(self, n: int = 1, path_contains: str = "") -> None:
+        with self.lock:
+            self.corruptions.append([n, path_contains])
+
+    def clear_faults(self) -> None:
+        with self.lock:
+            self.failures.clear()
+            self.cuts.clear()
+            self.corruptions.clear()
+
+    def take_cut(self, method: str, path: str) -> int | None:
+        """`after_bytes` of the first pending cut matching this request (consuming it), else None."""
+        with self.lock:
+            for cut in self.cuts:
+                if cut["n"] > 0 and cut["path_contains"] in path and cut["method"] in (None, method):
+                    if cut["skip"] > 0:
+                        cut["skip"] -= 1
+                        return None
+                    cut["n"] -= 1
+                    return cut["after_bytes"]
+        return None
+
+    def take_corruption(self, path: str) -> bool:
+        with self.lock:
+            for item in self.corruptions:
+                if item[0] > 0 and item[1] in path:
+                    item[0] -= 1
+                    return True
+        return False
+
+
+class ConnectionCut(Exception):
+    """Raised inside the handler once it has dropped the connection: nothing more is sent."""
 
 
 class HubError(Exception):
@@ -169,9 +215,29 @@ class Handler(BaseHTTPRequestHandler):
             raise HubError(404, f"Invalid rev id: {rev}", "RevisionNotFound")
         return commit
 
+    def _cut(self, data: bytes = b"") -> None:
+        """Drop the connection after sending `data` (the start of a response), as a broken network does."""
+        import socket
+
+        if data:
+            self.wfile.write(data)
+            self.wfile.flush()
+        self.close_connection = True
+        try:
+            self.connection.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        raise ConnectionCut()
+
     def _dispatch(self) -> None:
         url = urlsplit(self.path)
         path, query = unquote(url.path), parse_qs(url.query)
+        if "/resolve/" not in path:  # downloads are cut mid-body in _resolve
+            after = self.state.take_cut(self.command, path)
+            if after is not None:
+                n = int(self.headers.get("Content-Length") or 0)
+                self.rfile.read(min(after, n))
+                self._cut()
         with self.state.lock:
             for failure in self.state.failures:
                 if failure[0] > 0 and failure[2] in path:
@@ -190,6 +256,9 @@ class Handler(BaseHTTPRequestHandler):
         status = 200
         try:
             self._dispatch()
+        except ConnectionCut:
+            self.state.log.append((self.command, self.path, 0))  # 0: no answer, the connection was dropped
+            return
         except HubError as err:
             status = err.status
             headers = {"X-Error-Message": err.message}
@@ -337,6 +406,13 @@ class Handler(BaseHTTPRequestHandler):
                 raise HubError(404, "Entry not found", "EntryNotFound")
             data = commit.files[file_path]
         oid = git_blob_oid(data)
+        after = self.state.take_cut(self.command, self.path) if self.command == "GET" else None
+        if self.command == "GET" and self.state.take_corruption(self.path):
+            data = bytes(b ^ 0xFF for b in data)  # same size, wrong bytes: only a hash check can tell
+        if after is not None:  # headers promise the whole file; the body stops after `after` bytes
+            head = (f"HTTP/1.1 200 OK\r\nContent-Type: application/octet-stream\r\nContent-Length: {len(data)}\r\n"
+                    f"X-Repo-Commit: {commit.oid}\r\nETag: \"{oid}\"\r\nX-Linked-Size: {len(data)}\r\n\r\n").encode()
+            self._cut(head + data[:after])
         self._send(200, data, {"X-Repo-Commit": commit.oid, "ETag": f'"{oid}"', "X-Linked-Size": len(data),
                                "Content-Length": len(data), "Accept-Ranges": "bytes"},
                    ctype="application/octet-stream")
@@ -378,3 +454,10 @@ class LoopbackHub:
 
     def fail_next(self, n: int = 1, status: int = 503, path_contains: str = "") -> None:
         self.state.fail_next(n, status, path_contains)
+
+    def cut_next(self, n: int = 1, after_bytes: int = 0, path_contains: str = "", method: str | None = None,
+                 skip: int = 0) -> None:
+        self.state.cut_next(n, after_bytes, path_contains, method, skip)
+
+    def corrupt_next(self, n: int = 1, path_contains: str = "") -> None:
+        self.state.corrupt_next(n, path_contains)

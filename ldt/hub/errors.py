@@ -57,7 +57,8 @@ def is_transient(err: BaseException) -> bool:
     import httpx
 
     err = root_cause(err)
-    if isinstance(err, (httpx.ConnectError, httpx.TimeoutException, httpx.RemoteProtocolError)):
+    if isinstance(err, (httpx.ConnectError, httpx.TimeoutException, httpx.RemoteProtocolError, httpx.ReadError,
+                        httpx.WriteError)):
         return True
     status = status_of(err)
     return status is not None and (status >= 500 or status == 429)
@@ -89,6 +90,8 @@ def hub_error(err: BaseException, repo_id: str, repo_type: str, action: str) -> 
         RevisionNotFoundError,
     )
 
+    import httpx
+
     where = f"{repo_type} {repo_id!r}"
     cause = root_cause(err)
     status = status_of(cause)
@@ -113,6 +116,11 @@ def hub_error(err: BaseException, repo_id: str, repo_type: str, action: str) -> 
                              f"with network, fetch it first: ldt pull {repo_id}")
     if isinstance(cause, HfHubHTTPError) and status is not None:
         return HubError(f"{action} {where}: Hub error {status}: {one_line(cause)}")
+    if isinstance(cause, (httpx.RemoteProtocolError, httpx.ReadError, httpx.WriteError)):  # dropped mid-transfer
+        again = "`ldt push`" if action == "pushing" else "command"
+        return HubError(f"{action} {where}: the connection to the Hub was lost mid-transfer ({type(cause).__name__}), "
+                        f"on every retry; the Hub takes only whole commits and ldt copies only whole folders: run the "
+                        f"same {again} again")
     if is_transient(cause):  # connection refused / timed out, after the retries
         from huggingface_hub import constants
 

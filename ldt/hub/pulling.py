@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 from ldt.errors import UsageError
-from ldt.hub.errors import NotFoundError, hub_error, offline, with_retries
+from ldt.hub.errors import HubError, NotFoundError, hub_error, offline, with_retries
 from ldt.hub.ids import Resolved, download, is_repo_id, parse_id
 
 
@@ -26,6 +26,8 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
     if repo_type is None:
         repo_type = guess_repo_type(repo_id)
     resolved = download(repo_id, repo_type, revision)
+    if not offline():  # a download cut or garbled on the way is refused here, before anything reaches --out
+        verify_snapshot(repo_id, repo_type, Path(resolved.root), resolved.revision)
     if out is None:
         return resolved
     from ldt.runs import MARKER, atomic_dir, write_marker
@@ -37,6 +39,45 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
                         ignore=shutil.ignore_patterns(MARKER))
         write_marker(tmp, "pull")
     return Resolved(repo_id=repo_id, root=Path(out).resolve(), revision=resolved.revision, local=False)
+
+
+def _git_blob_sha1(path: Path) -> str:
+    import hashlib
+
+    data = path.read_bytes()
+    return hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
+
+
+def verify_snapshot(repo_id: str, repo_type: str, root: Path, revision: str) -> None:
+    """Check every file of a downloaded snapshot against the Hub's own hash of it at `revision`.
+
+    huggingface_hub checks a download's size only; a file of the right size with wrong bytes (a broken
+    proxy, a bad disk) would be copied as is. The Hub lists each file's git blob sha1, and the sha256 of
+    LFS files. A file that fails is removed from the cache, so the same `ldt pull` fetches it again.
+    """
+    from huggingface_hub import HfApi
+    from huggingface_hub.hf_api import RepoFile
+
+    from ldt.contracts import sha256_file
+
+    where = f"pulling {repo_type} {repo_id!r}"
+    try:
+        entries = with_retries(lambda: list(HfApi().list_repo_tree(repo_id, repo_type=repo_type, revision=revision,
+                                                                    recursive=True)), f"file list of {repo_id}")
+    except Exception as err:  # noqa: BLE001 - mapped to one line naming the cause
+        raise hub_error(err, repo_id, repo_type, "pulling") from err
+    for entry in (e for e in entries if isinstance(e, RepoFile)):
+        path = root / entry.path
+        if not path.is_file():
+            raise HubError(f"{where}: {entry.path} is missing from the download; run the same `ldt pull` again")
+        got, want = ((sha256_file(path), entry.lfs.sha256) if entry.lfs else (_git_blob_sha1(path), entry.blob_id))
+        if got != want:
+            blob = path.resolve()
+            path.unlink()
+            blob.unlink(missing_ok=True)
+            raise HubError(f"{where}: {entry.path} does not match the Hub's hash ({got[:12]}… vs {want[:12]}…), "
+                           "a download garbled on the way; it was dropped from the cache and nothing was copied: "
+                           "run the same `ldt pull` again")
 
 
 def guess_repo_type(repo_id: str) -> str:

@@ -1,0 +1,136 @@
+"""Issue 26: Hub transfers cut half-way (the loopback Hub drops the connection), then the same command rerun.
+
+A push cut at any request leaves the Hub at the previous complete revision (or, cut between lerobot's tag
+delete and create, untagged: refused in one line, never half-read); the rerun completes. A pull cut or garbled
+mid-file leaves nothing at --out; the rerun gives every file, checked against the Hub's hashes.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from bad_inputs import edit_json, tree_hash
+from latent_data import write_latent_dataset
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+import ldt.hub.errors as hub_errors
+from ldt.cli import main
+from ldt.hub import DATASET_TAG, HubConfig
+
+USER = "ldt-user"
+REPO_ID = f"{USER}/lat"
+CARD = "---\nlicense: mit\n---\n\n# Tiny latent dataset\n"
+
+
+def cli(capsys, *argv) -> tuple[int, str]:
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "error:" in line]
+    assert len(lines) <= 1, lines
+    return rc, (lines[-1].strip() if lines else "")
+
+
+def dataset(root: Path, lengths: list[int], seed: int) -> Path:
+    """A latent dataset whose recorded inputs are Hub ids (so `ldt push` needs no --with-inputs)."""
+    write_latent_dataset(root, lengths, dim=8, seed=seed)
+    edit_json(root / "meta" / "ldt.json", lambda m: {
+        **m, "source": {"repo_id": f"{USER}/raw", "revision": "0" * 40, "content_hash": "ab" * 32},
+        "encoder": {"repo_id": f"{USER}/vae", "hash": "cd" * 32}})
+    (root / "README.md").write_text(CARD)
+    return root
+
+
+class _NoWait:
+    """The `time` module as huggingface_hub's retry loops see it, without the waits (up to 23 s per request)."""
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+    @staticmethod
+    def sleep(seconds: float) -> None:
+        pass
+
+
+@pytest.fixture
+def hub(loopback_hub, monkeypatch):
+    """The loopback Hub, with every retry of ldt (2 after the first) and of huggingface_hub kept, minus the waits."""
+    import huggingface_hub.file_download
+    import huggingface_hub.utils._http
+
+    monkeypatch.setattr(hub_errors, "DEFAULT_CONFIG", HubConfig(retries=2, backoff_s=0.01))
+    monkeypatch.setattr(huggingface_hub.utils._http, "time", _NoWait())
+    monkeypatch.setattr(huggingface_hub.file_download, "time", _NoWait())
+    return loopback_hub
+
+
+def assert_same_frames(hub_ds: LeRobotDataset, local: Path) -> None:
+    ref = LeRobotDataset("local/lat", root=local)
+    assert hub_ds.num_episodes == ref.num_episodes and len(hub_ds) == len(ref)
+    for i in range(len(ref)):
+        assert torch.equal(hub_ds[i]["observation.latent"], ref[i]["observation.latent"]), i
+
+
+@pytest.mark.parametrize("where,method", [("/commit/", None), ("/tag/", "DELETE"), ("/tag/", "POST")],
+                         ids=["mid-upload", "tag-delete", "tag-create"])
+def test_a_push_cut_half_way_leaves_a_complete_revision_and_the_rerun_completes(hub, tmp_path, capsys, where,
+                                                                                 method):
+    v1, v2 = dataset(tmp_path / "v1", [20, 15], seed=0), dataset(tmp_path / "v2", [20, 15, 10], seed=1)
+    assert cli(capsys, "push", v1, "--repo-id", REPO_ID)[0] == 0
+    repo = hub.repo(REPO_ID, "dataset")
+    old_head, old_commits, before = repo.branches["main"], len(repo.commits), tree_hash(v2)
+    hub.cut_next(100, after_bytes=4096, path_contains=where, method=method)  # the network stays down there
+    rc, err = cli(capsys, "push", v2, "--repo-id", REPO_ID)
+    assert rc == 2 and err.startswith(f"ldt push: error: pushing dataset {REPO_ID!r}: the connection to the Hub "
+                                      "was lost"), err
+    assert "run the same `ldt push` again" in err, err
+    assert tree_hash(v2) == before  # the local folder is untouched (no push marker either)
+    if where == "/commit/":  # nothing was committed: the previous revision, whole, under the tag
+        assert repo.branches["main"] == old_head and len(repo.commits) == old_commits
+    if method != "POST":  # the tag still names the previous complete commit: lerobot loads that one
+        assert repo.tags[DATASET_TAG] == old_head
+        assert_same_frames(LeRobotDataset(REPO_ID, root=tmp_path / "read-after-cut"), v1)
+    else:  # cut between lerobot's tag delete and create: untagged, which every reader refuses in one line
+        assert DATASET_TAG not in repo.tags
+        rc, err = cli(capsys, "pull", REPO_ID, "--out", tmp_path / "pulled")
+        assert rc == 2 and "v3.0" in err and not (tmp_path / "pulled").exists(), err
+    hub.state.clear_faults()
+    assert cli(capsys, "push", v2, "--repo-id", REPO_ID)[0] == 0  # the same command, rerun
+    assert repo.tags[DATASET_TAG] == repo.branches["main"] != old_head
+    assert_same_frames(LeRobotDataset(REPO_ID, root=tmp_path / "read-after-rerun"), v2)
+
+
+def _hub_files(hub, repo_id: str) -> dict[str, bytes]:
+    repo = hub.repo(repo_id, "dataset")
+    return repo.commits[repo.tags[DATASET_TAG]].files
+
+
+@pytest.mark.parametrize("fault", ["cut", "garbled"])
+def test_a_pull_cut_or_garbled_mid_file_leaves_nothing_and_the_rerun_is_complete_and_hash_checked(
+        hub, tmp_path, capsys, fault):
+    assert cli(capsys, "push", dataset(tmp_path / "v1", [20, 15], seed=0), "--repo-id", REPO_ID)[0] == 0
+    out = tmp_path / "pulled"
+    if fault == "cut":  # every download of the data file stops 100 bytes in, on every retry
+        hub.cut_next(1000, after_bytes=100, path_contains="data/chunk-000", method="GET")
+    else:  # the right size, the wrong bytes: only a hash check can tell
+        hub.corrupt_next(1, path_contains="data/chunk-000")
+    rc, err = cli(capsys, "pull", REPO_ID, "--out", out)
+    expected = ("the connection to the Hub was lost" if fault == "cut" else
+                "data/chunk-000/file-000.parquet does not match the Hub's hash")
+    assert rc == 2 and expected in err and "again" in err, err
+    assert not out.exists() and not list(tmp_path.glob(".pulled*"))  # nothing half-copied beside it either
+    hub.state.clear_faults()
+    assert cli(capsys, "pull", REPO_ID, "--out", out)[0] == 0
+    want = _hub_files(hub, REPO_ID)
+    got = {k: v for k, v in tree_hash(out).items() if k != ".ldt_run.json"}
+    assert got == {k: tree_hash_bytes(v) for k, v in want.items()}  # every file, byte for byte
+    LeRobotDataset(REPO_ID, root=out)  # and lerobot reads it
+
+
+def tree_hash_bytes(data: bytes) -> str:
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()
