@@ -136,6 +136,7 @@ class ShardStep(PipelineStep):
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         err_file = Path(self.errors) / f"shard-{rank:05d}.txt"
         err_file.unlink(missing_ok=True)
+        _log_where(rank)
         try:
             with self.track_time(unit="shard"):  # datatrove's stats then show each shard's real runtime
                 self.job(rank, world_size)
@@ -145,6 +146,21 @@ class ShardStep(PipelineStep):
             err_file.write_text(msg + "\n")
             raise ShardError(msg) from None
         return None
+
+
+def _log_where(rank: int) -> None:
+    """Name the machine (and the Ray node) that runs a shard in its task log under --logging-dir."""
+    import os
+    import socket
+
+    from datatrove.utils.logging import logger
+
+    where = f"host {socket.gethostname()} pid {os.getpid()}"
+    if os.environ.get("DATATROVE_EXECUTOR") == "RAY":
+        import ray
+
+        where += f" ray node {ray.get_runtime_context().get_node_id()}"
+    logger.info(f"ldt shard {rank} runs on {where}")
 
 
 def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: Path, job_name: str,

@@ -42,11 +42,12 @@ fi
 # the lock holds every package at an exact version (torch 2.11 from PyPI: lerobot 0.6.1 needs < 2.12);
 # requirements-nodeps.lock (d3rlpy, whose gymnasium==1.0.0 pin is for online helpers ldt does not use)
 # goes in a second step without its dependencies, which are all pinned in requirements.lock
-LOCKS=(requirements.lock requirements-nodeps.lock)
+LOCKS=(requirements.lock requirements-nodeps.lock requirements-ray.lock)
 if ! cat "${LOCKS[@]}" | cmp -s - .venv/.ldt-lock 2>/dev/null; then
   .venv/bin/pip install -q --upgrade pip
   .venv/bin/pip install -q -r requirements.lock
   .venv/bin/pip install -q --no-deps -r requirements-nodeps.lock
+  .venv/bin/pip install -q -r requirements-ray.lock  # ldt[ray], for tests/test_engine_ray.py
   cat "${LOCKS[@]}" > .venv/.ldt-lock
 fi
 .venv/bin/pip install -q --no-deps -e . 2>/dev/null || .venv/bin/pip install --no-deps -e .

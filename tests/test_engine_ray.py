@@ -1,0 +1,107 @@
+"""Issue 22: `--executor ray` on a real two-node Ray cluster started here (`ray start` twice, one CPU each)."""
+
+from __future__ import annotations
+
+import json
+import re
+import secrets
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from test_engine import COLLECT, EVAL, assert_same_dataset
+
+from ldt.cli import main
+
+ray = pytest.importorskip("ray", reason="the Ray tests need ldt[ray] (scripts/setup.sh installs it)")
+psutil = pytest.importorskip("psutil")
+RAY = str(Path(sys.executable).with_name("ray"))
+
+
+def _raylets() -> set[int]:
+    return {p.pid for p in psutil.process_iter(["name"]) if p.info["name"] == "raylet"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A head node and a worker node on this machine; `ray stop` on the way out, whatever happened."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))  # Ray 2.61 refuses a cluster without one
+    port = _free_port()
+    before = _raylets()
+    try:
+        subprocess.run([RAY, "start", "--head", f"--port={port}", "--num-cpus=1", "--include-dashboard=false",
+                        "--disable-usage-stats"], check=True, capture_output=True, timeout=120)
+        head = _raylets() - before
+        subprocess.run([RAY, "start", f"--address=127.0.0.1:{port}", "--num-cpus=1", "--disable-usage-stats"],
+                       check=True, capture_output=True, timeout=120)
+        (worker,) = _raylets() - before - head
+        yield {"address": f"127.0.0.1:{port}", "worker_raylet": worker}
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
+        mp.undo()
+
+
+def _ray_args(cluster, logs: Path) -> list[str]:
+    return ["--executor", "ray", "--ray-address", cluster["address"], "--tasks", "2", "--workers", "2",
+            "--mem-per-cpu-gb", "0.5", "--logging-dir", str(logs)]
+
+
+def _nodes_of(logs: Path) -> set[str]:
+    text = "".join(p.read_text() for p in (logs / "logs").glob("task_*.log"))
+    return set(re.findall(r"ray node ([0-9a-f]+)", text))
+
+
+def test_ray_collect_spread_over_both_nodes_same_dataset(cluster, tmp_path):
+    one = tmp_path / "one"
+    assert main([*COLLECT, "--out", str(one), "--tasks", "1"]) == 0
+    out, logs = tmp_path / "ray", tmp_path / "ray-logs"
+    assert main([*COLLECT, "--out", str(out), *_ray_args(cluster, logs)]) == 0
+    assert len(_nodes_of(logs)) == 2  # one shard on each node
+    assert_same_dataset(one, out)
+
+
+def _kill_worker_node_once_busy(raylet_pid: int, killed: list) -> None:
+    """Kill the worker node's raylet and everything under it once a shard runs there."""
+    deadline = time.time() + 90
+    raylet = psutil.Process(raylet_pid)
+    while time.time() < deadline:
+        procs = raylet.children(recursive=True)
+        if any("RankWorker" in " ".join(p.cmdline()) for p in procs if p.is_running()):
+            time.sleep(1.0)  # mid-episode
+            for p in [raylet, *raylet.children(recursive=True)]:
+                try:
+                    p.kill()
+                except psutil.NoSuchProcess:
+                    pass
+            killed.append(time.time())
+            return
+        time.sleep(0.05)
+
+
+def test_ray_eval_survives_worker_node_killed_mid_run(cluster, tmp_path, capsys):
+    ref = tmp_path / "local.json"
+    assert main([*EVAL, "--out", str(ref)]) == 0
+    out, logs = tmp_path / "ray.json", tmp_path / "ray-logs"
+    killed: list = []
+    killer = threading.Thread(target=_kill_worker_node_once_busy, args=(cluster["worker_raylet"], killed))
+    killer.start()
+    first = main([*EVAL, "--out", str(out), *_ray_args(cluster, logs)])
+    killer.join()
+    assert killed, "the worker node never ran a shard"
+    # datatrove resubmits a task whose actor died (RayActorError) on the node that is left
+    assert first == 0
+    a, b = json.loads(ref.read_text()), json.loads(out.read_text())
+    assert b["seeds"] == a["seeds"] and b["returns"] == a["returns"] and b["lengths"] == a["lengths"]
