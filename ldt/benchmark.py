@@ -52,6 +52,8 @@ class Method:
     curve: bool = False          # evaluate seed 0 at several target returns (return-conditioned models)
     select: bool = False         # choose the target return on validation seeds after training (`--select-target`)
     weight: float = 1.0          # relative cost per step, only to start long cells first
+    trainer: str = "ldt"         # "ldt" (`ldt train MODEL` on the latent data) or "lerobot" (`ldt train-lerobot
+                                 # MODEL`: lerobot-train on the raw frames + observation.state, `lerobot:` eval)
 
 
 DT_FAMILY = dict(batch_size=64)
@@ -70,7 +72,11 @@ METHODS: dict[str, Method] = {m.name: m for m in [
     Method("iql", "iql", weight=0.6, **Q_FAMILY),
     Method("cql", "cql", weight=2.5, **Q_FAMILY),
     Method("td3bc", "td3bc", weight=0.5, **Q_FAMILY),
+    # LeRobot's ACT on the pixels the latent methods never see (ldt.train_lerobot's sizes); its cost per step is
+    # WEIGHT x a DT step (measured: ldt benchmark's README row). Not in the presets' default rows: `--methods act`
+    Method("act", "act", batch_size=64, trainer="lerobot", weight=12.0),
 ]}
+LDT_METHODS = [m for m in METHODS if METHODS[m].trainer == "ldt"]
 
 
 @dataclass
@@ -79,7 +85,7 @@ class BenchPreset:
     seeds: int = 3
     epochs: float = 3.0                    # passes over the dataset's frames, every method alike
     train_preset: str = "cpu"              # `ldt train --preset`
-    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    methods: list[str] = field(default_factory=lambda: list(LDT_METHODS))
     eval_episodes: int = 20
     eval_max_steps: int | None = None
     curve_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25)  # of the best return in the data
@@ -91,7 +97,7 @@ class BenchPreset:
     val_max_steps: int | None = None
 
 
-CPU_METHODS = [m for m in METHODS if m != "d3rlpy-dt"]
+CPU_METHODS = [m for m in LDT_METHODS if m != "d3rlpy-dt"]
 PRESETS: dict[str, BenchPreset] = {
     "tiny": BenchPreset(data_preset="tiny", seeds=2, epochs=0.5, train_preset="tiny", eval_episodes=2,
                         eval_max_steps=40, curve_fractions=(0.5, 1.0), curve_episodes=1,
@@ -213,8 +219,10 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
         steps = method_steps(m, preset, facts["frames"])
         for s in range(preset.seeds):
             ckpt = out / "runs" / m.name / f"seed{s}"
+            verb, data = ("train-lerobot", Path(facts["raw"])) if m.trainer == "lerobot" else ("train", data)
             train = Cell(f"train/{m.name}/seed{s}",
-                         ["train", m.model, "--dataset", str(data), "--out", str(ckpt), "--preset", preset.train_preset,
+                         [verb, m.model, "--dataset", str(data), "--out", str(ckpt), "--preset",
+                          _lerobot_preset(preset) if m.trainer == "lerobot" else preset.train_preset,
                           "--steps", str(steps), "--batch-size", str(m.batch_size), "--seed", str(s),
                           "--threads", "1", *m.flags],
                          deps=("relabel",) if m.dataset == "relabelled" else (), output=ckpt, resume_flag=True,
@@ -233,7 +241,8 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
                                   weight=0.2 * len(preset.select_fractions)))
                 ready = f"select/{m.name}/seed{s}"
             cells.append(Cell(f"eval/{m.name}/seed{s}",
-                              ["eval", "--policy", str(ckpt), *eval_common,
+                              ["eval", "--policy", f"lerobot:{ckpt}" if m.trainer == "lerobot" else str(ckpt),
+                               *eval_common,
                                "--out", str(out / "eval" / m.name / f"seed{s}.json")], deps=(ready,), weight=0.3))
         if m.curve:
             for frac in preset.curve_fractions:
@@ -246,6 +255,24 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
                 cells.append(Cell(f"curve/{m.name}/target={target:g}", argv, deps=(f"train/{m.name}/seed0",),
                                   weight=0.1))
     return cells
+
+
+def _lerobot_preset(preset: BenchPreset) -> str:
+    """ldt.train_lerobot's size for this benchmark preset (tiny or cpu)."""
+    return "tiny" if preset.train_preset == "tiny" else "cpu"
+
+
+def raw_source(latent: Path) -> Path:
+    """The raw dataset a latent one was encoded from (its meta/ldt.json `source`): LeRobot's rows train on it."""
+    from ldt.contracts import read_ldt_meta
+    from ldt.hub import resolve_dataset
+
+    src = read_ldt_meta(latent).get("source") or {}
+    if not src.get("repo_id"):
+        raise DataError(f"{latent}: meta/ldt.json names no source dataset; LeRobot rows need the raw frames")
+    rev = src.get("revision")
+    return Path(resolve_dataset(src["repo_id"] if not rev or Path(src["repo_id"]).is_dir()
+                                else f"{src['repo_id']}@{rev}").root)
 
 
 def execute(cells: list[Cell], out: Path, workers: int, ledger: Ledger, on_done=None) -> list[str]:
@@ -348,6 +375,8 @@ def run(args) -> int:
     else:
         latent = args.dataset.resolve()
     facts = {**_dataset_facts(latent), "latent": str(latent)}
+    if any(m.trainer == "lerobot" for m in methods):
+        facts["raw"] = str(raw_source(latent))
     from ldt.select_target import DEFAULT_VAL_SEED
 
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))

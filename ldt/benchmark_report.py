@@ -133,10 +133,16 @@ def write_results(out: Path, preset, methods, facts: dict, ledger, wall_s: float
               "stratified-bootstrap CI (rliable; episodes resampled within each training seed).", ""]
     lines += table_lines(rows) if rows else ["(no finished rows yet)"]
     lines += ["", f"Sample budget: {preset.epochs:g} passes over the {facts['frames']} frames for every method "
-              "(steps = passes × frames / batch):", "", "| method | ldt train | batch | steps |", "|---|---|---|---|"]
+              "(steps = passes × frames / batch); training time per seed: the cells' wall time on one torch thread "
+              "(≈ CPU time when the cores are not oversubscribed):", "",
+              "| method | ldt command | batch | steps | train min per seed |", "|---|---|---|---|---|"]
+    secs = ledger.seconds()
     for m in methods:
-        lines.append(f"| {m.name} | `{' '.join([m.model, *m.flags])}` | {m.batch_size} | "
-                     f"{method_steps(m, preset, facts['frames'])} |")
+        verb = "train-lerobot" if getattr(m, "trainer", "ldt") == "lerobot" else "train"
+        train_s = [secs[f"train/{m.name}/seed{s}"] for s in range(preset.seeds) if f"train/{m.name}/seed{s}" in secs]
+        minutes = f"{np.mean(train_s) / 60:.1f} ({len(train_s)} seeds)" if train_s else "–"
+        lines.append(f"| {m.name} | `{' '.join([verb, m.model, *m.flags])}` | {m.batch_size} | "
+                     f"{method_steps(m, preset, facts['frames'])} | {minutes} |")
     lines += _selection_lines(out, methods, preset.seeds)
     latent = Path(facts.get("latent", ""))
     if latent.is_dir():

@@ -20,6 +20,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "probe": ("ldt.probe", "linear probes from a latent dataset to speed, steering and pose: R² on holdout"),
     "relabel": ("ldt.relabel", "QDT-style: a latent dataset with a value-relabelled return-to-go column"),
     "train": ("ldt.train_offline", "train a Decision Transformer or BC policy on a latent dataset"),
+    "train-lerobot": ("ldt.train_lerobot", "train a LeRobot policy (ACT) with lerobot-train on a raw dataset"),
     "select-target": ("ldt.select_target", "choose a dt checkpoint's target return on validation seeds"),
     "eval": ("ldt.evaluate", "evaluate any policy in CarRacing: mean ± std return"),
     "merge": ("ldt.merge", "merge raw ldt datasets: one policy table, reused seeds refused"),

@@ -120,3 +120,26 @@ def test_bad_lerobot_specs_are_one_line_errors(tmp_path, capsys):
     assert main(["eval", "--policy", f"lerobot:{tmp_path / 'empty'}", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert "not a LeRobot pretrained policy" in err and len(err.strip().splitlines()) == 1
+
+
+def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys):
+    from ldt.benchmark import METHODS, PRESETS, plan
+    from ldt.policies.lerobot_policy import load_lerobot_policy
+
+    data, out = trained["tmp"] / "raw", tmp_path / "act"
+    assert main(["train-lerobot", "act", "--dataset", str(data), "--out", str(out), "--preset", "tiny",
+                 "--steps", "2", "--batch-size", "2", "--threads", "1"]) == 0
+    policy = load_lerobot_policy(str(out))  # the output dir means its last checkpoint
+    assert policy.config.dim_model == 32 and policy.config.chunk_size == 4
+    assert main(["train-lerobot", "act", "--dataset", str(data), "--out", str(out), "--steps", "2"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train-lerobot", "act", "--dataset", str(tmp_path), "--out", str(tmp_path / "x"), "--steps", "2"]) == 2
+    assert "not a LeRobotDataset" in capsys.readouterr().err
+    # the benchmark's ACT row: lerobot-train on the raw data, scored by `ldt eval --policy lerobot:` on the test seeds
+    facts = {"frames": 32, "seeds": [1], "best_return": 10.0, "behaviour": [], "raw": str(data)}
+    cells = {c.id: c for c in plan(tmp_path / "bench", PRESETS["tiny"], [METHODS["act"]], facts, tmp_path, 7)}
+    train, ev = cells["train/act/seed1"].argv, cells["eval/act/seed1"].argv
+    assert train[:2] == ["train-lerobot", "act"] and train[train.index("--dataset") + 1] == str(data)
+    assert train[train.index("--preset") + 1] == "tiny" and train[train.index("--seed") + 1] == "1"
+    assert ev[ev.index("--policy") + 1] == f"lerobot:{tmp_path / 'bench' / 'runs' / 'act' / 'seed1'}"
+    assert "act" not in PRESETS["cpu"].methods and "act" not in PRESETS["tiny"].methods  # opt-in: --methods act

@@ -1,0 +1,105 @@
+"""`ldt train-lerobot act`: LeRobot's own trainer (`lerobot-train`) on a raw ldt dataset, at a preset size.
+
+It runs the unchanged `lerobot-train` command (printed first), with ldt's sizes for a CPU and no network
+(no pretrained backbone, no wandb, no Hub push); the result is a LeRobot checkpoint that
+`ldt eval --policy lerobot:OUT` scores in ldt's protocol. `ldt benchmark` trains its LeRobot rows with it.
+`--resume` continues from the last saved checkpoint (lerobot-train's own `--resume`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from ldt.argtypes import positive_int
+from ldt.errors import DataError, OutputFolderError, UsageError
+
+# Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; on 2 CPU
+# cores a 1,875-step benchmark cell must fit in about an hour (scripts' measurement: ldt benchmark's README row).
+# The backbone is ACT's ResNet-18 trained from scratch: pretrained ImageNet weights would be a download.
+PRESETS: dict[str, dict[str, dict[str, str]]] = {
+    "act": {
+        "tiny": {"dim_model": "32", "n_heads": "2", "dim_feedforward": "64", "n_encoder_layers": "1",
+                 "n_decoder_layers": "1", "use_vae": "false", "chunk_size": "4", "n_action_steps": "4"},
+        "cpu": {"dim_model": "256", "n_heads": "8", "dim_feedforward": "1024", "n_encoder_layers": "2",
+                "n_decoder_layers": "1", "use_vae": "true", "chunk_size": "20", "n_action_steps": "10"},
+    },
+}
+CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
+
+
+def lerobot_train_command(policy: str, dataset: Path, out: Path, steps: int, batch_size: int, seed: int,
+                          preset: str, extra: list[str]) -> list[str]:
+    """The `lerobot-train` argv (fresh run): the dataset as a local LeRobotDataset, the preset's policy sizes."""
+    sizes = [f"--policy.{k}={v}" for k, v in PRESETS[policy][preset].items()]
+    return [str(Path(sys.executable).parent / "lerobot-train"), f"--dataset.repo_id=local/{dataset.name}",
+            f"--dataset.root={dataset}", f"--policy.type={policy}", "--policy.device=cpu",
+            "--policy.pretrained_backbone_weights=null", "--policy.push_to_hub=false", "--wandb.enable=false",
+            *sizes, f"--steps={steps}", f"--batch_size={batch_size}", f"--seed={seed}", "--num_workers=0",
+            f"--save_freq={max(1, steps // 4)}", "--env_eval_freq=0", f"--log_freq={max(1, min(200, steps // 10))}",
+            f"--output_dir={out}", *extra]
+
+
+def _check_dataset(dataset: Path) -> None:
+    import json
+
+    from ldt.contracts import STATE_KEY, check_ldt_dataset
+
+    check_ldt_dataset(dataset, "raw")  # an ldt raw dataset (video frames), refused with one line otherwise
+    features = json.loads((dataset / "meta" / "info.json").read_text())["features"]
+    if STATE_KEY not in features:  # LeRobot's policies index batch["observation.state"]
+        raise DataError(f"{dataset}: no {STATE_KEY}; collected before ldt recorded telemetry, lerobot-train "
+                        "cannot train on it (collect it again)")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("policy", choices=list(PRESETS), help="LeRobot policy type")
+    parser.add_argument("--dataset", type=Path, required=True, help="a raw ldt dataset folder (`ldt collect`)")
+    parser.add_argument("--out", type=Path, required=True, help="lerobot-train's output dir")
+    parser.add_argument("--steps", type=positive_int, required=True)
+    parser.add_argument("--batch-size", type=positive_int, default=64)
+    parser.add_argument("--seed", type=int, default=0, help="lerobot-train's --seed (init, sampling)")
+    parser.add_argument("--preset", choices=["tiny", "cpu"], default="cpu", help="the policy's size")
+    parser.add_argument("--threads", type=positive_int, default=None, help="torch threads (OMP_NUM_THREADS)")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT's last checkpoint")
+    parser.add_argument("--lerobot-arg", action="append", default=[], metavar="--KEY=VALUE",
+                        help="one more lerobot-train argument (repeatable), e.g. --lerobot-arg=--policy.kl_weight=1")
+
+
+def run(args) -> int:
+    import os
+
+    dataset, out = args.dataset.resolve(), args.out.resolve()
+    if not (dataset / "meta" / "info.json").is_file():
+        raise UsageError(f"--dataset {args.dataset}: not a LeRobotDataset folder (no meta/info.json)")
+    _check_dataset(dataset)
+    bad = [a for a in args.lerobot_arg if not a.startswith("--")]
+    if bad:
+        raise UsageError(f"--lerobot-arg {bad[0]!r}: expected --KEY=VALUE")
+    last = out / CHECKPOINT / "train_config.json"
+    if out.exists() and not args.resume:
+        raise OutputFolderError(f"--out {out} exists; pass --resume to continue it, or choose another folder")
+    if args.resume and last.is_file():
+        cmd = [str(Path(sys.executable).parent / "lerobot-train"), f"--config_path={last}", "--resume=true"]
+    else:
+        if out.exists():  # killed before its first checkpoint: nothing to resume, lerobot refuses the folder
+            shutil.rmtree(out)
+        cmd = lerobot_train_command(args.policy, dataset, out, args.steps, args.batch_size, args.seed, args.preset,
+                                    args.lerobot_arg)
+    env = dict(os.environ)
+    if args.threads:
+        env.update(OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
+    print("$ " + " ".join(cmd), flush=True)
+    rc = subprocess.call(cmd, env=env)
+    if rc != 0:
+        raise DataError(f"lerobot-train exited {rc}; its log is above (the command is its first line)")
+    if not (out / CHECKPOINT / "model.safetensors").is_file():
+        raise DataError(f"lerobot-train finished but wrote no {out / CHECKPOINT}")
+    print(f"[train-lerobot] {args.policy}: {out / CHECKPOINT} (ldt eval --policy lerobot:{out})")
+    return 0
+
+
+__all__ = ["PRESETS", "lerobot_train_command", "add_arguments", "run"]
