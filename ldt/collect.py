@@ -44,6 +44,7 @@ from ldt.contracts import (
 )
 from ldt.env import FPS, add_renderer_argument, car_telemetry, make_env, meta_renderer, renderer_from_args
 from ldt.engine import add_engine_arguments, engine_options
+from ldt.locks import publishing
 from ldt.runs import claim, write_marker
 
 # Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
@@ -300,9 +301,10 @@ def publish(out: Path, parts: Path, meta: dict, repo_id: str, pattern: str = "ep
     write_marker(staging, "collect")  # the published folder stays owned by collect (ldt.runs)
     write_raw_card(staging, repo_id, meta, episode_summary(staging))
     old = out.with_name(out.name + ".old")
-    if out.exists():
-        out.rename(old)
-    staging.rename(out)
+    with publishing(out):  # readers of OUT (ldt.locks) finish loading the old copy first; none sees a mix
+        if out.exists():
+            out.rename(old)
+        staging.rename(out)
     if old.exists():
         shutil.rmtree(old)
     for p in part_dirs:  # only now: until the swap, the parts were the only copy

@@ -6,6 +6,10 @@ first one's pid, verb and start time. The kernel drops a flock when its process 
 `kill -9` names a dead holder and blocks nothing: the next run takes it over. The lock file is the hidden
 sibling `.NAME.ldt-lock` (beside, not inside, because encode/pull/merge swap a whole new folder into place).
 
+Readers: a dataset folder a verb reads is held with a shared flock on `.NAME.ldt-publish` until the verb has
+loaded it; `publishing` (collect's swap of a new copy into place) takes that lock exclusively, so a reader gets
+the old copy whole or the new one, never a mix.
+
 Scope: `ldt.cli.main` runs each verb inside `scope()`, which releases the locks the verb took when it returns.
 Outside any scope (Python callers of the library functions) a lock is only checked, not kept, so a notebook
 never holds a folder against the terminal beside it; wrap the calls in `with ldt.locks.scope():` to hold.
@@ -83,8 +87,16 @@ def hold(folder: Path, flag: str = "--out") -> None:
     if key in _held:
         return
     path = lock_path(folder)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = _open_locked(path, flag, Path(folder))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = _open_locked(path, flag, Path(folder))
+    except OSError as err:  # a read-only parent, a full disk: say so in one line, before any work
+        if err.errno in (errno.ENOSPC, errno.EDQUOT):
+            from ldt.diskfull import DiskFullError
+
+            raise DiskFullError(f"{flag} {folder}: no space left on the device for its lock file {path.name}; "
+                                "free some space and run the same command again") from None
+        raise OutputFolderError(f"{flag} {folder}: cannot create its lock file {path} ({err.strerror})") from None
     if not _scopes:
         _drop(path, fd)
         return
@@ -124,7 +136,91 @@ def scope(command: str | None = None) -> Iterator[None]:
         yield
     finally:
         for key in reversed(_scopes.pop()[1]):
-            release(Path(key))
+            release_read(Path(key[5:])) if key.startswith("read:") else release(Path(key))
 
 
-__all__ = ["hold", "release", "scope", "holder", "lock_path", "LOCK_TAG"]
+# ---- readers and the publish: a dataset republished in place (collect) is read whole, old or new ---------------
+# A reader takes a shared flock on `.NAME.ldt-publish` before it opens anything of NAME and drops it once it has
+# read what it needs (trainers: after loading the data; other verbs: when they return); `publishing` takes it
+# exclusively for the renames that swap a new copy in. So a reader never sees half of each copy, and a publish
+# waits at most for the readers' loading, never for their training.
+
+PUBLISH_TAG = ".ldt-publish"
+_reading: dict[str, int] = {}  # resolved folder -> fd holding a shared flock on its publish lock
+
+
+def publish_lock_path(folder: Path) -> Path:
+    folder = Path(folder).resolve()
+    return folder.parent / f".{folder.name}{PUBLISH_TAG}"
+
+
+def _flock(path: Path, mode: int) -> int:
+    """An fd of `path` holding flock `mode` (blocking unless LOCK_NB), on the file that is at `path` now."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, mode)
+        except OSError:
+            os.close(fd)
+            raise
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)  # the last holder removed it meanwhile: lock the new one
+
+
+def _unlock(path: Path, fd: int) -> None:
+    """Drop a flock, removing the lock file when no other process holds or awaits it."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+    except OSError:
+        pass  # someone else holds it: they remove it
+    finally:
+        os.close(fd)
+
+
+def read_lock(folder: Path) -> None:
+    """Hold `folder` against a republish while this verb reads it (inside a `scope()`; re-entrant)."""
+    key = str(Path(folder).resolve())
+    if not _scopes or key in _reading:
+        return
+    try:
+        fd = _flock(publish_lock_path(folder), fcntl.LOCK_SH)  # waits only while a publish renames
+    except OSError:
+        return  # a read-only place (the Hub cache, a mount): nothing there is republished by ldt
+    _reading[key] = fd
+    _scopes[-1][1].append("read:" + key)
+
+
+def release_read(folder: Path) -> None:
+    """The reader has what it needs in memory: a publish may swap the folder now."""
+    key = str(Path(folder).resolve())
+    fd = _reading.pop(key, None)
+    if fd is not None:
+        _unlock(publish_lock_path(Path(key)), fd)
+
+
+@contextlib.contextmanager
+def publishing(folder: Path) -> Iterator[None]:
+    """Swap a new copy of `folder` in inside this block: it waits for the current readers to finish loading."""
+    release_read(folder)  # this process reading it too would wait on itself
+    path = publish_lock_path(folder)
+    try:
+        fd = _flock(path, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        print(f"ldt: {folder}: waiting for the ldt processes reading it to finish loading before publishing",
+              file=sys.stderr, flush=True)
+        fd = _flock(path, fcntl.LOCK_EX)
+    try:
+        yield
+    finally:
+        _unlock(path, fd)
+
+
+__all__ = ["hold", "release", "scope", "holder", "lock_path", "LOCK_TAG", "read_lock", "release_read", "publishing",
+           "publish_lock_path"]

@@ -268,6 +268,9 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
     use_state = bool(saved.get("use_state", False) if resume else (overrides or {}).get("use_state", False))
     episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent, use_state=use_state)
     inputs = _inputs(episodes)
+    from ldt.locks import release_read
+
+    release_read(episodes.root)  # the data is in memory: a republish of the folder may go ahead (ldt.locks)
     if resume:
         # by content, not shape: another dataset or another encoder would silently mix into the run
         run.check_inputs(**{k: {"hash": v["hash"]} for k, v in inputs.items()})

@@ -243,6 +243,9 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
         out.mkdir(parents=True, exist_ok=True)  # claimed (ldt.runs) by the caller, or a fresh folder
 
     train, hold_all, hold = _load_frames(source, config, train_eps, hold_eps, frame_stride, progress)
+    from ldt.locks import release_read
+
+    release_read(resolved.root)  # the frames are in memory: a republish of the folder may go ahead (ldt.locks)
     if len(train) == 0:
         raise DataError(f"dataset {resolved.repo_id}: no training frames")
 

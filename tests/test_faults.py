@@ -289,3 +289,46 @@ def test_a_full_disk_while_writing_a_dataset_leaves_the_inputs_and_nothing_else(
     small_disk.free()
     assert cli(capsys, *argv)[0] == 0  # the same command, rerun, completes
     assert LeRobotDataset("local/new", root=out).meta.total_episodes == (4 if verb == "merge" else 2)
+
+
+# ---------------------------------------------------------------- 5. a reader while collect --resume republishes
+
+
+def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_it(tmp_path, capsys, monkeypatch):
+    """train-vae is paused mid-read (after its hash and the first episode's frames); a real `collect --resume`
+    then reaches its publish and waits; the reader finishes on the old copy, and only then is the new one
+    swapped in."""
+    import ldt.frames
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    raw = tmp_path / "raw"
+    collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
+    assert cli(capsys, *collect, "--episodes", "1")[0] == 0
+    from ldt.train_vae import _dataset_hash
+
+    old, old_hash = tree_hash(raw), _dataset_hash(raw)
+    writer: list[subprocess.Popen] = []
+    real_episode = ldt.frames.EpisodeFrames.episode
+
+    def episode(self, ep):  # the reader, mid-read: start the republish and let it reach its swap
+        frames = real_episode(self, ep)
+        if not writer:
+            writer.append(subprocess.Popen([sys.executable, "-m", "ldt", *map(str, collect), "--episodes", "2",
+                                            "--resume"], cwd=REPO, stderr=subprocess.PIPE, text=True))
+            for line in writer[0].stderr:  # blocks until collect says it waits for us (or ends)
+                if "waiting for the ldt processes reading it" in line:
+                    break
+            assert writer[0].poll() is None, "collect published without waiting for the reader"
+            assert tree_hash(raw) == old  # not swapped while this read is under way
+        return frames
+
+    monkeypatch.setattr(ldt.frames.EpisodeFrames, "episode", episode)
+    vae = tmp_path / "vae"
+    assert cli(capsys, "train-vae", "--dataset", raw, "--out", vae, "--preset", "tiny", "--steps", "2",
+               "--threads", "1")[0] == 0
+    assert writer, "train-vae never read a frame"
+    assert writer[0].wait(timeout=300) == 0, writer[0].stderr.read()[-2000:]
+    recorded = json.loads((vae / ".ldt_run.json").read_text())["inputs"]["dataset"]["hash"]
+    assert json.loads((vae / "metrics.json").read_text())["holdout_episodes"] == []  # the old copy: one episode
+    assert recorded == old_hash != _dataset_hash(raw)  # trained on the old copy, and recorded that one ...
+    assert LeRobotDataset("local/raw", root=raw).meta.total_episodes == 2  # ... and the new one is whole

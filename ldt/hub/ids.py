@@ -105,7 +105,15 @@ def _resolve(id_or_dir: str, repo_type: str, noun: str) -> Resolved:
 
 
 def resolve_dataset(id_or_dir: str) -> Resolved:
-    """A local dataset folder, or a Hub dataset id (`user/name[@rev]`, default lerobot's v3.0 tag) in the cache."""
+    """A local dataset folder, or a Hub dataset id (`user/name[@rev]`, default lerobot's v3.0 tag) in the cache.
+
+    A local folder is read-locked first (ldt.locks): a republish (`collect --resume`) waits until this verb has
+    read it, so it reads the old copy whole or the new one, never a mix.
+    """
+    if Path(id_or_dir).exists() or not is_repo_id(id_or_dir):
+        from ldt.locks import read_lock
+
+        read_lock(Path(id_or_dir))
     return _resolve(id_or_dir, "dataset", "dataset")
 
 
