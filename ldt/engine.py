@@ -186,9 +186,13 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
         return RayPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
                                    depends=depends, cpus_per_task=opts.cpus_per_task,
                                    gpus_per_task=opts.gpus_per_task, mem_per_cpu_gb=opts.mem_per_cpu_gb)
+    import sys
+
     from datatrove.executor import SlurmPipelineExecutor
 
+    activate = Path(sys.prefix) / "bin" / "activate"  # the tasks run in this environment (a shared filesystem)
     return SlurmPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
+                                 venv_path=str(activate) if activate.exists() else None,
                                  depends=depends, job_name=job_name, partition=opts.partition,
                                  time=opts.time or "24:00:00", cpus_per_task=opts.cpus_per_task,
                                  mem_per_cpu_gb=opts.mem_per_cpu_gb,

@@ -171,7 +171,8 @@ def test_slurm_sbatch_script_names_ldt_job_and_resources(tmp_path):
     ex = make_executor(opts, shard_pipeline(job, tmp_path / "errors"), 8, tmp_path / "logs", "ldt-collect-x")
     script = ex.get_launch_file_contents(ex.get_sbatch_args(8), "srun -l launch_pickled_pipeline executor.pik")
     for line in ["#SBATCH --job-name=ldt-collect-x", "#SBATCH --partition=gpu", "#SBATCH --cpus-per-task=2",
-                 "#SBATCH --gres=gpu:1", "#SBATCH --time=01:30:00", "#SBATCH --array=0-7%4"]:
+                 "#SBATCH --gres=gpu:1", "#SBATCH --time=01:30:00", "#SBATCH --array=0-7%4",
+                 f"source {Path(sys.prefix) / 'bin' / 'activate'}", "launch_pickled_pipeline"]:
         assert line in script, (line, script)
 
 
