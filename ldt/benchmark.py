@@ -72,9 +72,10 @@ METHODS: dict[str, Method] = {m.name: m for m in [
     Method("iql", "iql", weight=0.6, **Q_FAMILY),
     Method("cql", "cql", weight=2.5, **Q_FAMILY),
     Method("td3bc", "td3bc", weight=0.5, **Q_FAMILY),
-    # LeRobot's ACT on the pixels the latent methods never see (ldt.train_lerobot's sizes); its cost per step is
-    # WEIGHT x a DT step (measured: ldt benchmark's README row). Not in the presets' default rows: `--methods act`
-    Method("act", "act", batch_size=64, trainer="lerobot", weight=12.0),
+    # LeRobot's ACT on the pixels the latent methods never see (ldt.train_lerobot's sizes): ~9 CPU s per batch-64
+    # step on one thread (ResNet-18 on 96x96 frames + video decoding) against ~0.33 s for the DT, so ~28x; at the
+    # cpu preset's budget a seed is ~5 CPU hours. Not in the presets' default rows: `--methods act` adds it
+    Method("act", "act", batch_size=64, trainer="lerobot", weight=28.0),
 ]}
 LDT_METHODS = [m for m in METHODS if METHODS[m].trainer == "ldt"]
 

@@ -17,9 +17,10 @@ from pathlib import Path
 from ldt.argtypes import positive_int
 from ldt.errors import DataError, OutputFolderError, UsageError
 
-# Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; on 2 CPU
-# cores a 1,875-step benchmark cell must fit in about an hour (scripts' measurement: ldt benchmark's README row).
-# The backbone is ACT's ResNet-18 trained from scratch: pretrained ImageNet weights would be a download.
+# Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
+# the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
+# of driving). Its ResNet-18, trained from scratch (ImageNet weights would be a download), is most of the cost:
+# ~8.3 CPU s per batch-64 step on one thread in float32 (bf16 autocast was slower on this CPU).
 PRESETS: dict[str, dict[str, dict[str, str]]] = {
     "act": {
         "tiny": {"dim_model": "32", "n_heads": "2", "dim_feedforward": "64", "n_encoder_layers": "1",

@@ -143,3 +143,19 @@ def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys)
     assert train[train.index("--preset") + 1] == "tiny" and train[train.index("--seed") + 1] == "1"
     assert ev[ev.index("--policy") + 1] == f"lerobot:{tmp_path / 'bench' / 'runs' / 'act' / 'seed1'}"
     assert "act" not in PRESETS["cpu"].methods and "act" not in PRESETS["tiny"].methods  # opt-in: --methods act
+
+
+def test_lockstep_episodes_keep_their_own_action_queues(trained):
+    # side by side, each env's copy of the policy has its own ACT chunk queue (weights shared): the same actions
+    from ldt.env import make_env
+    from ldt.evaluate import run_lockstep
+    from ldt.policies import make_policy
+
+    policy = make_policy(f"lerobot:{trained['ckpt']}")
+    jobs = [(s, None) for s in draw_seeds(EVAL_SEED, 3)]
+    envs = [make_env(fast=True, max_episode_steps=30) for _ in jobs]
+    side_by_side = run_lockstep(envs, policy, jobs, record_actions=True)
+    one_by_one = [run_lockstep(envs[:1], policy, [job], record_actions=True)[0] for job in jobs]
+    for a, b in zip(side_by_side, one_by_one):
+        assert a["seed"] == b["seed"] and np.array_equal(a["actions"], b["actions"])
+    assert not np.array_equal(side_by_side[0]["actions"], side_by_side[1]["actions"])
