@@ -1,4 +1,4 @@
-"""The dataset contracts of DESIGN.md: raw and latent features, `meta/ldt.json`, and their checks."""
+"""The dataset contracts of docs/datasets.md: raw and latent features, `meta/ldt.json`, and their checks."""
 
 from __future__ import annotations
 

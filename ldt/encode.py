@@ -1,4 +1,4 @@
-"""`ldt encode`: a raw dataset through the VAE-GAN encoder into the latent derivative dataset of DESIGN.md."""
+"""`ldt encode`: a raw dataset through the VAE-GAN encoder into the latent derivative dataset of docs/datasets.md."""
 
 from __future__ import annotations
 

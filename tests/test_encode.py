@@ -1,4 +1,4 @@
-"""Issue 5: `ldt encode` writes the latent derivative dataset of DESIGN.md."""
+"""Issue 5: `ldt encode` writes the latent derivative dataset of docs/datasets.md."""
 
 from __future__ import annotations
 
