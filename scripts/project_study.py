@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 # per-cell seconds of the `cpu` preset (60 episodes x 1000 frames), two cells at a time on this machine:
-# docs/bench_reproduce_results.md, "after" column
+# docs/results/bench_reproduce_results.md, "after" column
 CPU_PRESET = {"train-vae": 919.9, "encode": 206.9, "train-dt": 1253.4, "train-bc": 932.8, "train-bc-mlp": 113.2,
               "eval-dt": 238.7, "eval-bc": 177.3, "eval-bc-mlp": 198.4}
 CPU_EPISODES, PAPER_EPISODES = 60, 303  # the paper's dataset: 303 episodes of 1000 frames
