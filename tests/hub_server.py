@@ -29,7 +29,8 @@ Tokens live in `HubState.tokens` (token -> (user, can_write)); tests may add or 
 `fail_next(n, status, path_contains)` makes the next n matching requests fail, to test retries.
 `cut_next(n, after_bytes, path_contains, method, skip)` drops the connection of the next n matching requests
 (after `skip` of them went through): an upload is read for `after_bytes` of its body and never answered (so
-nothing is committed), a download sends its headers and `after_bytes` of the file, then the socket closes.
+nothing is committed), a download sends its headers and `after_bytes` of the file, then the socket closes
+(`stall_s` first holds it open that long, with `state.stalled` set: a transfer in progress, to kill a client in).
 `corrupt_next(n, path_contains)` serves the next n matching downloads with their bytes flipped (same size).
 """
 
@@ -98,6 +99,7 @@ class HubState:
         self.failures: list[list] = []  # [remaining, status, path_contains]
         self.cuts: list[dict] = []  # {n, after_bytes, path_contains, method, skip} (see cut_next)
         self.corruptions: list[list] = []  # [remaining, path_contains]
+        self.stalled = threading.Event()  # set while a cut download holds its connection open (stall_s)
         self.log: list[tuple[str, str, int]] = []  # (method, path, status) of every request
 
     def fail_next(self, n: int = 1, status: int = 503, path_contains: str = "") -> None:
@@ -105,10 +107,10 @@ class HubState:
             self.failures.append([n, status, path_contains])
 
     def cut_next(self, n: int = 1, after_bytes: int = 0, path_contains: str = "", method: str | None = None,
-                 skip: int = 0) -> None:
+                 skip: int = 0, stall_s: float = 0.0) -> None:
         with self.lock:
             self.cuts.append({"n": n, "after_bytes": after_bytes, "path_contains": path_contains, "method": method,
-                              "skip": skip})
+                              "skip": skip, "stall_s": stall_s})
 
     def corrupt_next(self, n: int = 1, path_contains: str = "") -> None:
         with self.lock:
@@ -120,8 +122,8 @@ class HubState:
             self.cuts.clear()
             self.corruptions.clear()
 
-    def take_cut(self, method: str, path: str) -> int | None:
-        """`after_bytes` of the first pending cut matching this request (consuming it), else None."""
+    def take_cut(self, method: str, path: str) -> dict | None:
+        """The first pending cut matching this request (consuming it), else None."""
         with self.lock:
             for cut in self.cuts:
                 if cut["n"] > 0 and cut["path_contains"] in path and cut["method"] in (None, method):
@@ -129,7 +131,7 @@ class HubState:
                         cut["skip"] -= 1
                         return None
                     cut["n"] -= 1
-                    return cut["after_bytes"]
+                    return cut
         return None
 
     def take_corruption(self, path: str) -> bool:
@@ -233,10 +235,10 @@ class Handler(BaseHTTPRequestHandler):
         url = urlsplit(self.path)
         path, query = unquote(url.path), parse_qs(url.query)
         if "/resolve/" not in path:  # downloads are cut mid-body in _resolve
-            after = self.state.take_cut(self.command, path)
-            if after is not None:
+            cut = self.state.take_cut(self.command, path)
+            if cut is not None:
                 n = int(self.headers.get("Content-Length") or 0)
-                self.rfile.read(min(after, n))
+                self.rfile.read(min(cut["after_bytes"], n))
                 self._cut()
         with self.state.lock:
             for failure in self.state.failures:
@@ -406,13 +408,19 @@ class Handler(BaseHTTPRequestHandler):
                 raise HubError(404, "Entry not found", "EntryNotFound")
             data = commit.files[file_path]
         oid = git_blob_oid(data)
-        after = self.state.take_cut(self.command, self.path) if self.command == "GET" else None
+        cut = self.state.take_cut(self.command, self.path) if self.command == "GET" else None
         if self.command == "GET" and self.state.take_corruption(self.path):
             data = bytes(b ^ 0xFF for b in data)  # same size, wrong bytes: only a hash check can tell
-        if after is not None:  # headers promise the whole file; the body stops after `after` bytes
+        if cut is not None:  # headers promise the whole file; the body stops after `after_bytes`
             head = (f"HTTP/1.1 200 OK\r\nContent-Type: application/octet-stream\r\nContent-Length: {len(data)}\r\n"
                     f"X-Repo-Commit: {commit.oid}\r\nETag: \"{oid}\"\r\nX-Linked-Size: {len(data)}\r\n\r\n").encode()
-            self._cut(head + data[:after])
+            if cut["stall_s"]:
+                self.wfile.write(head + data[:cut["after_bytes"]])
+                self.wfile.flush()
+                self.state.stalled.set()
+                time.sleep(cut["stall_s"])
+                head, data = b"", b""
+            self._cut(head + data[:cut["after_bytes"]])
         self._send(200, data, {"X-Repo-Commit": commit.oid, "ETag": f'"{oid}"', "X-Linked-Size": len(data),
                                "Content-Length": len(data), "Accept-Ranges": "bytes"},
                    ctype="application/octet-stream")
@@ -430,13 +438,22 @@ class Handler(BaseHTTPRequestHandler):
                              for p, b in sorted(commit.files.items())]}
 
 
+class _Server(ThreadingHTTPServer):
+    def handle_error(self, request, client_address) -> None:
+        import sys
+
+        if isinstance(sys.exc_info()[1], OSError):  # a client the test killed, or a connection it cut
+            return
+        super().handle_error(request, client_address)
+
+
 class LoopbackHub:
     """A HubState served on 127.0.0.1 at a random port from a daemon thread; use as a context manager."""
 
     def __init__(self) -> None:
         self.state = HubState()
         handler = type("BoundHandler", (Handler,), {"state": self.state})
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self.server = _Server(("127.0.0.1", 0), handler)
         self.server.daemon_threads = True
         self.endpoint = f"http://127.0.0.1:{self.server.server_address[1]}"
         self.thread = threading.Thread(target=self.server.serve_forever, name="loopback-hub", daemon=True)
@@ -456,8 +473,8 @@ class LoopbackHub:
         self.state.fail_next(n, status, path_contains)
 
     def cut_next(self, n: int = 1, after_bytes: int = 0, path_contains: str = "", method: str | None = None,
-                 skip: int = 0) -> None:
-        self.state.cut_next(n, after_bytes, path_contains, method, skip)
+                 skip: int = 0, stall_s: float = 0.0) -> None:
+        self.state.cut_next(n, after_bytes, path_contains, method, skip, stall_s)
 
     def corrupt_next(self, n: int = 1, path_contains: str = "") -> None:
         self.state.corrupt_next(n, path_contains)

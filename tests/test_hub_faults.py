@@ -134,3 +134,27 @@ def tree_hash_bytes(data: bytes) -> str:
     import hashlib
 
     return hashlib.sha256(data).hexdigest()
+
+
+def test_a_pull_killed_mid_download_then_rerun_gives_a_complete_hash_checked_folder(hub, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    assert cli(capsys, "push", dataset(tmp_path / "v1", [20, 15], seed=0), "--repo-id", REPO_ID)[0] == 0
+    out = tmp_path / "pulled"
+    hub.cut_next(1, after_bytes=100, path_contains="data/chunk-000", method="GET", stall_s=60)
+    proc = subprocess.Popen([sys.executable, "-m", "ldt", "pull", REPO_ID, "--out", str(out)], env=hub.env,
+                            cwd=Path(__file__).resolve().parent.parent, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        assert hub.state.stalled.wait(120), "the pull never reached the data file"
+    finally:
+        proc.kill()  # kill -9 while the file is half-downloaded
+        proc.wait()
+    # nothing at --out, no partial copy beside it; only the dead pull's lock file, which blocks nothing
+    assert not out.exists() and [p.name for p in tmp_path.glob(".pulled*")] == [".pulled.ldt-lock"]
+    hub.state.clear_faults()
+    assert cli(capsys, "pull", REPO_ID, "--out", out)[0] == 0  # the same command, rerun
+    assert not list(tmp_path.glob(".pulled*"))
+    got = {k: v for k, v in tree_hash(out).items() if k != ".ldt_run.json"}
+    assert got == {k: tree_hash_bytes(v) for k, v in _hub_files(hub, REPO_ID).items()}
