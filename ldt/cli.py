@@ -79,6 +79,15 @@ def main(argv: list[str] | None = None) -> int:
     except LdtError as err:
         print(f"ldt {verb}: error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:  # a full disk outside ldt's guarded saves (a log, a worker's part): still one line
+        from ldt.diskfull import is_disk_full
+
+        if not is_disk_full(err):
+            raise  # anything else is a bug and keeps its traceback
+        detail = (str(err).splitlines() or [""])[0]
+        print(f"ldt {verb}: error: no space left on the device ({type(err).__name__}: {detail}); what was saved "
+              "before is kept: free some space and run the same command again", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

@@ -44,6 +44,7 @@ from ldt.contracts import (
 )
 from ldt.env import FPS, add_renderer_argument, car_telemetry, make_env, meta_renderer, renderer_from_args
 from ldt.engine import add_engine_arguments, engine_options
+from ldt.diskfull import guard
 from ldt.locks import publishing
 from ldt.runs import claim, write_marker
 
@@ -295,11 +296,13 @@ def publish(out: Path, parts: Path, meta: dict, repo_id: str, pattern: str = "ep
     staging = out.with_name(f"{out.name}.publish-{os.getpid()}")
     if staging.exists():
         shutil.rmtree(staging)
-    aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
-                       roots=sources, aggr_root=staging)
-    write_ldt_meta(staging, meta)
-    write_marker(staging, "collect")  # the published folder stays owned by collect (ldt.runs)
-    write_raw_card(staging, repo_id, meta, episode_summary(staging))
+    # a full disk mid-merge: one line, the half-merged copy removed; OUT and the parts stay for --resume
+    with guard(out, staging, kept=f"the published {out.name} and the pending episodes are kept"):
+        aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
+                           roots=sources, aggr_root=staging)
+        write_ldt_meta(staging, meta)
+        write_marker(staging, "collect")  # the published folder stays owned by collect (ldt.runs)
+        write_raw_card(staging, repo_id, meta, episode_summary(staging))
     old = out.with_name(out.name + ".old")
     with publishing(out):  # readers of OUT (ldt.locks) finish loading the old copy first; none sees a mix
         if out.exists():

@@ -291,6 +291,27 @@ def test_a_full_disk_while_writing_a_dataset_leaves_the_inputs_and_nothing_else(
     assert LeRobotDataset("local/new", root=out).meta.total_episodes == (4 if verb == "merge" else 2)
 
 
+def test_a_full_disk_while_collect_republishes_keeps_the_published_dataset_and_the_pending_episode(small_disk,
+                                                                                                   capsys):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    raw = small_disk.root / "raw"
+    collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
+    assert cli(capsys, *collect, "--episodes", "1")[0] == 0
+    published = tree_hash(raw)
+    small_disk.fill(leave=150_000)  # room for the next episode's part, not for the merged copy
+    rc, err = cli(capsys, *collect, "--episodes", "2", "--resume")
+    assert rc == 2 and err.startswith(f"ldt collect: error: {raw}: no space left on the device"), err
+    assert "the published raw and the pending episodes are kept" in err, err
+    assert tree_hash(raw) == published and LeRobotDataset("local/raw", root=raw).meta.total_episodes == 1
+    if small_disk.real:  # the episode's part is kept for --resume; the half-merged copy is gone
+        assert sorted(p.name for p in (small_disk.root / "raw.parts").iterdir()) == ["ep-000001", "plan.json"]
+    assert not list(small_disk.root.glob("raw.publish-*"))
+    small_disk.free()
+    assert cli(capsys, *collect, "--episodes", "2", "--resume")[0] == 0
+    assert LeRobotDataset("local/raw", root=raw).meta.total_episodes == 2
+
+
 # ---------------------------------------------------------------- 5. a reader while collect --resume republishes
 
 
