@@ -158,3 +158,30 @@ def test_a_pull_killed_mid_download_then_rerun_gives_a_complete_hash_checked_fol
     assert not list(tmp_path.glob(".pulled*"))
     got = {k: v for k, v in tree_hash(out).items() if k != ".ldt_run.json"}
     assert got == {k: tree_hash_bytes(v) for k, v in _hub_files(hub, REPO_ID).items()}
+
+
+def test_a_checkpoint_push_cut_mid_upload_leaves_the_previous_weights_and_the_rerun_completes(hub, tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    from ldt.policies.latent_policy import load_latent_model
+
+    ck = tmp_path / "dt"
+    train = ["train", "dt", "--dataset", dataset(tmp_path / "lat", [30, 20], seed=0), "--out", ck, "--preset", "tiny",
+             "--threads", "1"]
+    assert cli(capsys, *train, "--steps", "10")[0] == 0
+    assert cli(capsys, "push", ck, "--repo-id", f"{USER}/dt", "--with-inputs")[0] == 0
+    first = load_file(ck / "model.safetensors")
+    assert cli(capsys, *train, "--steps", "20", "--resume")[0] == 0  # new weights to push
+    head = hub.repo(f"{USER}/dt").branches["main"]
+    hub.cut_next(100, after_bytes=4096, path_contains=f"/api/models/{USER}/dt/commit/")
+    rc, err = cli(capsys, "push", ck, "--repo-id", f"{USER}/dt")
+    assert rc == 2 and f"pushing model '{USER}/dt': the connection to the Hub was lost" in err, err
+    assert hub.repo(f"{USER}/dt").branches["main"] == head  # nothing committed: the previous weights, whole
+    model, _ = load_latent_model(f"{USER}/dt")
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in first.items())
+    hub.state.clear_faults()
+    assert cli(capsys, "push", ck, "--repo-id", f"{USER}/dt")[0] == 0
+    model, _ = load_latent_model(f"{USER}/dt@{hub.repo(f'{USER}/dt').branches['main']}")
+    second = load_file(ck / "model.safetensors")
+    assert any(not torch.equal(first[k], second[k]) for k in first)
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in second.items())
