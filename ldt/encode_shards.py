@@ -40,6 +40,11 @@ class EncodeShard:
         path = Path(self.shards) / f"shard-{rank:05d}.npy"
         if path.exists():  # finished before a kill that beat its completion marker
             return
+        cpus = int(os.environ.get("DATATROVE_CPUS_PER_TASK", "-1"))  # Ray/Slurm: --cpus-per-task; local: -1
+        if cpus > 0:
+            import torch
+
+            torch.set_num_threads(cpus)  # the task's reservation, not the node's every core
         model, _, _ = load_vae(self.vae, self.device)
         lo, hi = shard_range(self.episodes, world_size, rank)
         latents = encode_latents(Path(self.source), model, batch_size=self.batch_size, progress=False,
