@@ -67,7 +67,7 @@ class LeRobotCarRacing(gym.Wrapper):
         return self._frame.copy()
 
 
-def make_lerobot_env(fast: bool = True, episode_length: int = EPISODE_LENGTH) -> gym.Env:
+def make_lerobot_env(fast: bool | str = True, episode_length: int = EPISODE_LENGTH) -> gym.Env:
     """ldt's env (`fast`: the pixel-identical fast CarRacing, else gymnasium's) with LeRobot's observations."""
     if episode_length <= 0:
         raise ValueError(f"episode_length must be positive, got {episode_length}")

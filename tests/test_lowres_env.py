@@ -157,3 +157,16 @@ def test_renderer_is_recorded_and_a_resume_refuses_another(tmp_path):
          "--out", str(ev))
     res = json.loads(ev.read_text())
     assert res["renderer"] == "fast" and res["env_id"] == "ldt/CarRacingLowRes-v3"
+
+
+def test_lerobot_plugin_selects_the_renderer():
+    """`--env.type=ldt_carracing --env.renderer=fast`: LeRobot's envs drawn by the fast renderer."""
+    from lerobot_env_ldt.config import CarRacingEnv
+
+    envs = CarRacingEnv(renderer="fast").create_envs(1)["ldt_carracing"][0]
+    assert isinstance(envs.envs[0].unwrapped, lr.LowResCarRacing)
+    obs, _ = envs.reset(seed=0)
+    assert obs["pixels"].shape == (1, 96, 96, 3)
+    assert not isinstance(CarRacingEnv().create_envs(1)["ldt_carracing"][0].envs[0].unwrapped, lr.LowResCarRacing)
+    with pytest.raises(ValueError, match="unknown renderer 'lowres'"):
+        CarRacingEnv(renderer="lowres")

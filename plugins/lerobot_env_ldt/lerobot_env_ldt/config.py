@@ -11,11 +11,11 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import FreezeAfterEpisodeEnd
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
-from ldt.env import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES
+from ldt.env import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES, resolve_renderer
 from ldt.lerobot_env import EPISODE_LENGTH, PIXELS, STATE, TASK, make_lerobot_env
 
 
-def _make_frozen(fast: bool, episode_length: int) -> gym.Env:
+def _make_frozen(fast: bool | str, episode_length: int) -> gym.Env:
     # LeRobot sums a batch's rewards up to one step past each env's end; a frozen env replays its last step with
     # reward 0 instead of starting a new episode, so an episode that ends early is not charged a step of the next
     return FreezeAfterEpisodeEnd(make_lerobot_env(fast=fast, episode_length=episode_length))
@@ -27,13 +27,16 @@ class CarRacingEnv(EnvConfig):
     """CarRacing-v3 with continuous actions as ldt's datasets record it: observation.image (96x96 RGB),
     observation.state (the 7 telemetry values of `ldt.env.car_telemetry`), action (steer, gas, brake), 50 fps.
 
-    `fast` (default true) is ldt's pixel-identical fast CarRacing; `--env.fast=false` is gymnasium's own.
+    `fast` (default true) is ldt's pixel-identical fast CarRacing; `--env.fast=false` is gymnasium's own;
+    `--env.renderer=exact|fast|stock` names the renderer instead (ldt.env.RENDERERS; `fast` draws at the frame's
+    resolution: the same physics, other pixels).
     """
 
     task: str | None = STOCK_ENV_ID
     fps: int = FPS
     episode_length: int = EPISODE_LENGTH
     fast: bool = True
+    renderer: str | None = None
     features: dict[str, PolicyFeature] = field(default_factory=lambda: {
         ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(3,)),
         PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=FRAME_SHAPE),
@@ -48,10 +51,13 @@ class CarRacingEnv(EnvConfig):
             raise ValueError(f"--env.episode_length must be positive, got {self.episode_length}")
         if self.fps != FPS:
             raise ValueError(f"--env.fps is CarRacing's own {FPS} (its physics step), got {self.fps}")
+        if self.renderer is not None:
+            resolve_renderer(self.fast, self.renderer)  # an unknown name is refused here, not in a worker
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"fast": self.fast, "episode_length": self.episode_length}
+        return {"fast": self.renderer if self.renderer is not None else self.fast,
+                "episode_length": self.episode_length}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         make_one = partial(_make_frozen, **self.gym_kwargs)  # picklable: async workers rebuild it by reference
