@@ -201,7 +201,9 @@ def method_steps(method: Method, preset: BenchPreset, frames: int) -> int:
 
 
 def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, latent: Path,
-         test_seed: int) -> list[Cell]:
+         test_seed: int, val_renderer: str = "exact") -> list[Cell]:
+    """Every cell of the table. `val_renderer` draws the target search's validation episodes (select-target);
+    test episodes are always the exact renderer's (pixel-identical to CarRacing-v3)."""
     eval_common = ["--episodes", str(preset.eval_episodes), "--seed", str(test_seed), "--workers", "1", "--force"]
     if preset.eval_max_steps:
         eval_common += ["--max-steps", str(preset.eval_max_steps)]
@@ -238,6 +240,8 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
                         "--episodes", str(preset.val_episodes)]
                 if preset.val_max_steps:
                     argv += ["--max-steps", str(preset.val_max_steps)]
+                if val_renderer != "exact":
+                    argv += ["--renderer", val_renderer]
                 cells.append(Cell(f"select/{m.name}/seed{s}", argv, deps=(train.id,),
                                   weight=0.2 * len(preset.select_fractions)))
                 ready = f"select/{m.name}/seed{s}"
@@ -328,6 +332,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=positive_int, default=None,
                         help="cells in parallel (default: every core, os.cpu_count())")
     parser.add_argument("--test-seed", type=positive_int, default=TEST_SEED, help="draws the test seeds")
+    parser.add_argument("--validation-renderer", choices=["exact", "fast"], default="exact",
+                        help="draws the validation episodes of the DT's target search (fast: ~2x cheaper episodes, "
+                             "other pixels; see the README's Renderers); test episodes always use exact")
 
 
 def run(args) -> int:
@@ -354,6 +361,8 @@ def run(args) -> int:
     settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
                 "test_seed": args.test_seed,
                 "dataset": str(args.dataset.resolve()) if args.dataset else None}
+    if args.validation_renderer != "exact":  # (absent when exact: benchmarks started before the flag resume)
+        settings["validation_renderer"] = args.validation_renderer
     state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
     if state["settings"] != settings:
         raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
@@ -382,7 +391,7 @@ def run(args) -> int:
 
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
-    cells = plan(out, preset, methods, facts, latent, args.test_seed)
+    cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)
     failed = execute(cells, out, workers, ledger, save_wall)
     save_wall()
     from ldt.benchmark_report import write_results

@@ -79,6 +79,15 @@ def test_return_conditioned_rows_choose_their_target_on_validation_seeds_before_
     assert "select/bc/seed1" not in cells and cells["eval/bc/seed1"].deps == ("train/bc/seed1",)
 
 
+def test_validation_renderer_draws_only_the_target_search(tmp_path):
+    facts = {"frames": 60_000, "best_return": 800.0, "behaviour": ["random"], "seeds": [1, 2]}
+    cells = plan(tmp_path, PRESETS["cpu"], [METHODS["dt"]], facts, tmp_path / "lat", 7, val_renderer="fast")
+    for c in cells:
+        renderer = c.argv[c.argv.index("--renderer") + 1] if "--renderer" in c.argv else "exact"
+        assert renderer == ("fast" if c.id.startswith("select/") else "exact"), c.id
+    assert sum(c.id.startswith("select/") for c in cells) == PRESETS["cpu"].seeds
+
+
 def test_results_list_each_seeds_target_search(tmp_path):
     from ldt.benchmark_report import _selection_lines
 
