@@ -88,7 +88,7 @@ def frame_table(frames: dict[str, tuple[list, list]]) -> dict[str, dict]:
 def latent_table(frames: dict[str, tuple[list, list]], vae: str, latents: str | None) -> dict[str, dict]:
     from ldt.encoders import load_encoder
 
-    enc = load_encoder(vae, device="cpu")
+    enc, _, _ = load_encoder(vae, device="cpu")  # (encoder, resolved id, content hash)
     coded = {r: (enc.encode_frames(np.stack(s)), enc.encode_frames(np.stack(f))) for r, (s, f) in frames.items()}
     if latents:
         from ldt.contracts import read_columns
