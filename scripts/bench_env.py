@@ -174,19 +174,7 @@ def profile_fast(episodes, top: int) -> None:
         if t > 0:
             print(f"  {100 * t / total:5.1f}%  {1e3 * t / steps:6.3f} ms  {stage}")
     env.close()
-
-    prof = cProfile.Profile()
-    env = make_env(fast=True)
-    prof.enable()
-    for seed, actions in episodes:
-        env.reset(seed=seed)
-        for a in actions:
-            if any(env.step(a)[2:4]):
-                break
-    prof.disable()
-    env.close()
-    print()
-    pstats.Stats(prof).sort_stats("tottime").print_stats(top)
+    profile_renderer("exact", episodes, top)
 
 
 def profile_renderer(renderer: str, episodes, top: int) -> None:
