@@ -170,3 +170,23 @@ def test_lerobot_plugin_selects_the_renderer():
     assert not isinstance(CarRacingEnv().create_envs(1)["ldt_carracing"][0].envs[0].unwrapped, lr.LowResCarRacing)
     with pytest.raises(ValueError, match="unknown renderer 'lowres'"):
         CarRacingEnv(renderer="lowres")
+
+
+def test_fidelity_script_reports_psnr_per_regime_and_paired_returns(tmp_path):
+    """scripts/renderer_fidelity.py (the numbers of docs/renderer.md), on short drives and two episodes."""
+    from pathlib import Path
+
+    out = tmp_path / "fidelity.json"
+    script = Path(__file__).parent.parent / "scripts" / "renderer_fidelity.py"
+    res = subprocess.run([sys.executable, str(script), "--seeds", "0", "--steps", "60", "--policy", "pursuit:skill=0.9",
+                          "--episodes", "2", "--best-return", "500", "--out", str(out)],
+                         capture_output=True, text=True, timeout=600,
+                         env={**__import__("os").environ, "HF_HUB_OFFLINE": "1", "TQDM_DISABLE": "1"})
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert set(data["frames"]) == {"zoom-in", "on-road", "grass", "off-playfield"}
+    for regime, row in data["frames"].items():
+        assert row["frames"] > 0 and 35.0 < row["psnr_model_mean"] < 99.0, regime  # close, not identical
+    paired = data["returns"]["pursuit:skill=0.9"]
+    assert paired["episodes"] == 2 and paired["diff_mean"] == 0.0  # a state-based driver: the same episodes
+    assert paired["exact_mean"] == paired["fast_mean"] and paired["diff_fraction_of_best"] == 0.0
