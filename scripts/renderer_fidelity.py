@@ -126,7 +126,10 @@ def paired_returns(policies: list[str], episodes: int, seed: int, best: float | 
         half = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
         row = {"episodes": len(d), "exact_mean": res["exact"]["mean"], "fast_mean": res["fast"]["mean"],
                "diff_mean": float(d.mean()), "diff_ci95": [float(d.mean() - half), float(d.mean() + half)],
-               "exact_seconds": res["exact"]["seconds"], "fast_seconds": res["fast"]["seconds"]}
+               "exact_seconds": res["exact"]["seconds"], "fast_seconds": res["fast"]["seconds"],
+               # per seed, so runs on other seeds can be pooled
+               "seeds": res["exact"]["seeds"], "exact_returns": res["exact"]["returns"],
+               "fast_returns": res["fast"]["returns"]}
         if best:
             row["diff_fraction_of_best"] = float(d.mean() / best)
             row["ci_fraction_of_best"] = [float((d.mean() - half) / best), float((d.mean() + half) / best)]
