@@ -170,6 +170,41 @@ def _rewrite_policy_index(root: Path, new_policy_of_episode: np.ndarray) -> None
         pq.write_table(table, path)
 
 
+def _check_mergeable(sources: list[str], infos: list[dict], metas: list[dict]) -> str:
+    """Refuse datasets lerobot cannot merge (fps, features in meta/info.json) or that ldt must not (video,
+    env, renderer in meta/ldt.json); returns their one renderer."""
+    for src, info in zip(sources[1:], infos[1:]):
+        if info["fps"] != infos[0]["fps"]:
+            raise ContractError(f"{src}: fps {info['fps']} differs from {sources[0]}'s {infos[0]['fps']}")
+        if info["features"] != infos[0]["features"]:
+            only = sorted(set(info["features"]) ^ set(infos[0]["features"]))
+            raise ContractError(f"{src}: features differ from {sources[0]}'s"
+                                f"{' (only in one: ' + ', '.join(only) + ')' if only else ''}; "
+                                "lerobot merges only datasets with identical features")
+    for key in ("video", "env_id"):
+        values = {json.dumps(m.get(key), sort_keys=True) for m in metas}
+        if len(values) > 1:
+            raise ContractError(f"the datasets were written with different {key!r} settings in {LDT_META}: "
+                                f"{sorted(values)}")
+    renderers = sorted({meta_renderer(m) for m in metas})
+    if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.RENDERERS)
+        raise ContractError(f"the datasets were drawn by different renderers ({', '.join(renderers)}); "
+                            "merge only datasets of one renderer")
+    return renderers[0]
+
+
+def _reused_seeds(sources: list[str], episodes: list[dict], all_seeds: np.ndarray, allow: bool) -> list[int]:
+    """Env seeds used by more than one source's episodes (the same track twice): refused unless `allow`."""
+    values, counts = np.unique(all_seeds, return_counts=True)
+    reused = sorted(int(v) for v in values[counts > 1])
+    if reused and not allow:
+        owners = [src for src, e in zip(sources, episodes) if reused[0] in e["seed"]]
+        raise ContractError(f"{len(reused)} env seeds are used by episodes of more than one dataset (e.g. seed "
+                            f"{reused[0]} in {', '.join(owners)}): the same track twice; collect with another "
+                            "--seed, or pass --allow-reused-seeds to merge anyway")
+    return reused
+
+
 def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = None,
                    allow_reused_seeds: bool = False) -> dict:
     """Merge raw ldt datasets into `out` with one policy table; returns a summary."""
@@ -189,34 +224,11 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
             raise ContractError(f"{src}: a latent dataset; merge the raw datasets, then `ldt encode` the result")
         metas.append(check_ldt_dataset(r.root, "raw", src))
     infos = [json.loads((root / "meta" / "info.json").read_text()) for root in roots]
-    for src, info in zip(sources[1:], infos[1:]):
-        if info["fps"] != infos[0]["fps"]:
-            raise ContractError(f"{src}: fps {info['fps']} differs from {sources[0]}'s {infos[0]['fps']}")
-        if info["features"] != infos[0]["features"]:
-            only = sorted(set(info["features"]) ^ set(infos[0]["features"]))
-            raise ContractError(f"{src}: features differ from {sources[0]}'s"
-                                f"{' (only in one: ' + ', '.join(only) + ')' if only else ''}; "
-                                "lerobot merges only datasets with identical features")
-    for key in ("video", "env_id"):
-        values = {json.dumps(m.get(key), sort_keys=True) for m in metas}
-        if len(values) > 1:
-            raise ContractError(f"the datasets were written with different {key!r} settings in {LDT_META}: "
-                                f"{sorted(values)}")
-    renderers = sorted({meta_renderer(m) for m in metas})
-    if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.RENDERERS)
-        raise ContractError(f"the datasets were drawn by different renderers ({', '.join(renderers)}); "
-                            "merge only datasets of one renderer")
-
+    renderer = _check_mergeable(sources, infos, metas)
     policies, maps = unify_policies([m["policies"] for m in metas])
     episodes = [_episodes(root) for root in roots]
     all_seeds = np.concatenate([e["seed"] for e in episodes])
-    values, counts = np.unique(all_seeds, return_counts=True)
-    reused = sorted(int(v) for v in values[counts > 1])
-    if reused and not allow_reused_seeds:
-        owners = [src for src, e in zip(sources, episodes) if reused[0] in e["seed"]]
-        raise ContractError(f"{len(reused)} env seeds are used by episodes of more than one dataset (e.g. seed "
-                            f"{reused[0]} in {', '.join(owners)}): the same track twice; collect with another "
-                            "--seed, or pass --allow-reused-seeds to merge anyway")
+    reused = _reused_seeds(sources, episodes, all_seeds, allow_reused_seeds)
 
     repo_id = repo_id or f"local/{out.name}"
     refuse_existing(out)
@@ -234,7 +246,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         _rewrite_policy_index(staging, new_policy)
         recompute_stats(_open(None, staging))
         meta = {
-            **base_meta("raw"),
+            **base_meta("raw", fast_env=renderer),  # the sources' one renderer (and its fast_env flag)
             "repo_id": repo_id,
             "policies": policies,
             "collection": {"seed": [m.get("collection", {}).get("seed") for m in metas],
@@ -246,10 +258,6 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
                              "episodes": int(len(e["seed"])), "policy_index_map": m}
                             for r, root, e, m in zip(resolved, roots, episodes, maps)],
         }
-        fast = {m.get("fast_env") for m in metas}
-        if len(fast) == 1 and None not in fast:
-            meta["fast_env"] = fast.pop()
-        meta["renderer"] = renderers[0]
         if reused:
             meta["reused_seeds"] = reused
         write_ldt_meta(staging, meta)
