@@ -353,18 +353,9 @@ def _check_args(args) -> None:
             raise CliError(str(err)) from None
 
 
-def run(args) -> int:
-    _check_args(args)
-    opts = engine_options(args)
-    out: Path = args.out.resolve()
-    parts = out.with_name(out.name + ".parts")
-    recover_swap(out)
-    if not args.resume and any(parts.glob("ep-*")):
-        raise CliError(f"{parts} holds finished episodes of an interrupted collection; pass --resume to "
-                       "complete it (or choose another --out)")
-    # --out is owned (ldt.runs): a folder collect did not make is refused before anything is touched
-    claim(out, "collect", args.resume, resumable=lambda d: _is_dataset(d) or (parts / "plan.json").is_file(),
-          legacy=_collected_by_ldt)
+def _resumed_plan(args, out: Path, parts: Path) -> tuple[dict | None, list[str]]:
+    """(the collection being resumed's meta or plan, or None; the policy specs to collect with), after
+    refusing a resume whose policies, seed, renderer, max steps or episode count would change the plan."""
     existing = _is_dataset(out)
     prior = None
     if args.resume and (existing or parts.exists()):
@@ -395,6 +386,22 @@ def run(args) -> int:
         if args.episodes < planned:  # a shrunk plan would drop finished episodes: refused before any is touched
             raise CliError(f"--episodes {args.episodes} is fewer than the {planned} this collection planned; "
                            f"--resume never deletes an episode (give --episodes {planned} or more)")
+    return prior, specs
+
+
+def run(args) -> int:
+    _check_args(args)
+    opts = engine_options(args)
+    out: Path = args.out.resolve()
+    parts = out.with_name(out.name + ".parts")
+    recover_swap(out)
+    if not args.resume and any(parts.glob("ep-*")):
+        raise CliError(f"{parts} holds finished episodes of an interrupted collection; pass --resume to "
+                       "complete it (or choose another --out)")
+    # --out is owned (ldt.runs): a folder collect did not make is refused before anything is touched
+    claim(out, "collect", args.resume, resumable=lambda d: _is_dataset(d) or (parts / "plan.json").is_file(),
+          legacy=_collected_by_ldt)
+    prior, specs = _resumed_plan(args, out, parts)
     if not specs:
         raise CliError("give at least one --policy SPEC")
 
@@ -405,13 +412,7 @@ def run(args) -> int:
     except (PolicySpecError, FileNotFoundError) as err:
         raise CliError(str(err)) from None
     repo_id = args.repo_id or (prior or {}).get("repo_id") or f"local/{out.name}"
-    meta = base_meta("raw", fast_env=renderer_from_args(args))
-    meta.update({
-        "repo_id": repo_id,
-        "policies": [{"index": i, **d} for i, d in enumerate(described)],
-        "collection": {"seed": args.seed, "episodes": args.episodes, "max_steps": args.max_steps},
-        "video": dict(VIDEO_CODEC),
-    })
+    meta = _plan_meta(args, described, repo_id)
 
     seeds = draw_seeds(args.seed, args.episodes)
     if opts.sharded:
@@ -441,12 +442,25 @@ def run(args) -> int:
     _collect(todo, specs, args, out, parts, meta, repo_id, n_before=len(published) + len(done_parts))
     publish(out, parts, meta, repo_id)
     shutil.rmtree(parts, ignore_errors=True)
+    _report(out, meta["policies"])
+    return 0
+
+
+def _plan_meta(args, described: list[dict], repo_id: str) -> dict:
+    """meta/ldt.json of this collection: the env and renderer, the policy table, the plan, the codec."""
+    return {**base_meta("raw", fast_env=renderer_from_args(args)), "repo_id": repo_id,
+            "policies": [{"index": i, **d} for i, d in enumerate(described)],
+            "collection": {"seed": args.seed, "episodes": args.episodes, "max_steps": args.max_steps},
+            "video": dict(VIDEO_CODEC)}
+
+
+def _report(out: Path, policies: list[dict] | None = None) -> None:
+    """Episodes and frames in OUT, and per behaviour policy when given its table."""
     summary = episode_summary(out)
     print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
-    for row in policy_table(summary, meta["policies"]):
+    for row in policy_table(summary, policies) if policies is not None else []:
         print(f"  [{row['index']}] {row['spec']}: {row['episodes']} episodes, "
               f"return {row['mean']:.1f} ± {row['std']:.1f}")
-    return 0
 
 
 def _collect_sharded(opts, out: Path, parts: Path, meta: dict, specs, seeds, args, repo_id: str) -> int:
@@ -456,8 +470,7 @@ def _collect_sharded(opts, out: Path, parts: Path, meta: dict, specs, seeds, arg
         raise CliError(f"{out} holds a collection already; --executor/--tasks write a new --out (extend this "
                        "one with --resume and neither flag)")
     if collect_sharded(opts, out, meta, specs, seeds, args.max_steps, renderer_from_args(args), repo_id):
-        summary = episode_summary(out)
-        print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
+        _report(out)
     return 0
 
 
