@@ -337,6 +337,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "other pixels; see the README's Renderers); test episodes always use exact")
 
 
+def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
+    """What a resume must repeat: benchmark.json keeps it, and another command on the same --out is refused."""
+    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
+                "test_seed": args.test_seed,
+                "dataset": str(args.dataset.resolve()) if args.dataset else None}
+    if args.validation_renderer != "exact":  # (absent when exact: benchmarks started before the flag resume)
+        settings["validation_renderer"] = args.validation_renderer
+    return settings
+
+
 def run(args) -> int:
     from dataclasses import replace
 
@@ -358,11 +368,7 @@ def run(args) -> int:
     claim(out, MARKER_KIND, resume=(out / "benchmark.json").is_file(),
           resumable=lambda d: (d / "benchmark.json").is_file())
     state_path = out / "benchmark.json"
-    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
-                "test_seed": args.test_seed,
-                "dataset": str(args.dataset.resolve()) if args.dataset else None}
-    if args.validation_renderer != "exact":  # (absent when exact: benchmarks started before the flag resume)
-        settings["validation_renderer"] = args.validation_renderer
+    settings = _settings(args, preset, names)
     state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
     if state["settings"] != settings:
         raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
