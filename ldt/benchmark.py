@@ -353,11 +353,8 @@ def run(args) -> int:
     from ldt.collect import draw_seeds
     from ldt.runs import claim
 
-    preset = PRESETS[args.preset]
-    if args.seeds:
-        preset = replace(preset, seeds=args.seeds)
-    if args.epochs:
-        preset = replace(preset, epochs=args.epochs)
+    preset = replace(PRESETS[args.preset], seeds=args.seeds or PRESETS[args.preset].seeds,
+                     epochs=args.epochs or PRESETS[args.preset].epochs)
     names = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(preset.methods)
     unknown = [m for m in names if m not in METHODS]
     if unknown:

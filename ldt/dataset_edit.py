@@ -170,9 +170,10 @@ def _rewrite_policy_index(root: Path, new_policy_of_episode: np.ndarray) -> None
         pq.write_table(table, path)
 
 
-def _check_mergeable(sources: list[str], infos: list[dict], metas: list[dict]) -> str:
+def _check_mergeable(sources: list[str], roots: list[Path], metas: list[dict]) -> tuple[str, list[dict]]:
     """Refuse datasets lerobot cannot merge (fps, features in meta/info.json) or that ldt must not (video,
-    env, renderer in meta/ldt.json); returns their one renderer."""
+    env, renderer in meta/ldt.json); returns their one renderer and their info.json."""
+    infos = [json.loads((root / "meta" / "info.json").read_text()) for root in roots]
     for src, info in zip(sources[1:], infos[1:]):
         if info["fps"] != infos[0]["fps"]:
             raise ContractError(f"{src}: fps {info['fps']} differs from {sources[0]}'s {infos[0]['fps']}")
@@ -190,7 +191,7 @@ def _check_mergeable(sources: list[str], infos: list[dict], metas: list[dict]) -
     if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.RENDERERS)
         raise ContractError(f"the datasets were drawn by different renderers ({', '.join(renderers)}); "
                             "merge only datasets of one renderer")
-    return renderers[0]
+    return renderers[0], infos
 
 
 def _reused_seeds(sources: list[str], episodes: list[dict], all_seeds: np.ndarray, allow: bool) -> list[int]:
@@ -223,8 +224,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         if _kind(Path(r.root)) == "latent":
             raise ContractError(f"{src}: a latent dataset; merge the raw datasets, then `ldt encode` the result")
         metas.append(check_ldt_dataset(r.root, "raw", src))
-    infos = [json.loads((root / "meta" / "info.json").read_text()) for root in roots]
-    renderer = _check_mergeable(sources, infos, metas)
+    renderer, infos = _check_mergeable(sources, roots, metas)
     policies, maps = unify_policies([m["policies"] for m in metas])
     episodes = [_episodes(root) for root in roots]
     all_seeds = np.concatenate([e["seed"] for e in episodes])
