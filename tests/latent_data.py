@@ -18,7 +18,8 @@ def target_actions(states: np.ndarray) -> np.ndarray:
 
 
 def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int = 0, policies=None,
-                         encoder: dict | None = None, hand_made: bool = False, state: bool = False) -> Path:
+                         encoder: dict | None = None, hand_made: bool = False, state: bool = False,
+                         lag: int = 0) -> Path:
     """A latent dataset with one episode per entry of `lengths`.
 
     hand_made: latents are `100 * episode + t` in every dimension, actions `[t / 1000, 0.5, 0]`,
@@ -26,6 +27,8 @@ def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int
     the rewards' sum, so a loader that recomputes it is caught), so windows can be checked by hand.
     Otherwise random latents with `target_actions(states)`. `policies[e]` is episode e's policy
     index (default e % 2). state: also an `observation.state` column (7 random telemetry floats per frame).
+    lag: the actions are `target_actions` of the latent `lag` steps earlier (of zeros before the episode's start),
+    so only a policy that sees the history can predict them.
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -39,7 +42,8 @@ def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int
             rewards = (e + np.arange(length)).astype(np.float32)
         else:
             states = rng.normal(size=(length, dim)).astype(np.float32)
-            actions = target_actions(states)
+            past = np.concatenate([np.zeros((lag, dim), np.float32), states])[:length]
+            actions = target_actions(past)
             rewards = rng.normal(size=length).astype(np.float32)
         rtg = (50.0 + 100 * e - np.arange(length)).astype(np.float32) if hand_made else return_to_go(rewards)
         pol = e % 2 if policies is None else policies[e]

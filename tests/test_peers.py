@@ -160,3 +160,38 @@ def test_filtered_bc_trains_on_the_top_episodes_and_is_evaluated(pinned, tmp_pat
     assert main(["eval", "--policy", str(ckpt), "--episodes", "1", "--max-steps", "8", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["lengths"] == [8]
     assert main(["train", "bc", "--dataset", str(lat), "--out", str(tmp_path / "bad"), "--top-percent", "0"]) == 2
+
+
+@pytest.mark.parametrize("model_type", ["iql", "td3bc"])
+def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_stack(tmp_path, model_type):
+    """Actions that are a function of the latent 2 steps back: with `--context 3` (a stack of the last 3 latents)
+    the actor predicts them, with the current latent alone it cannot; config.json records K, and the evaluation
+    window (left-padded, masked, oldest first) gives d3rlpy exactly the stack its training picker built."""
+    from ldt.peers.data import load_transitions
+    from ldt.peers.modeling_peers import PeerModel
+    from ldt.peers.train_peers import train
+
+    lat = write_latent_dataset(tmp_path / "lat", [300, 200, 250, 150], dim=6, lag=2)
+    mse = {}
+    for k in (1, 3):
+        ckpt = train(model_type, str(lat), tmp_path / f"k{k}", preset="tiny", progress=False,
+                     overrides={"steps": 500, "batch_size": 128, "hidden_size": 64, "n_layer": 2, "lr": 1e-3,
+                                "context": k, "log_every": 100, "save_every": 500,
+                                **({"alpha": 0.25} if model_type == "td3bc" else {})})
+        assert json.loads((ckpt / "config.json").read_text())["context"] == k
+        model = PeerModel.from_pretrained(ckpt)
+        episodes = LatentEpisodes.load(str(lat))
+        batch = episodes.sample(np.random.default_rng(1), 512, 3, as_torch=True)  # windows as ldt eval builds them
+        states = batch["states"].numpy() * batch["mask"].numpy()[..., None]
+        want = target_actions(np.where(batch["mask"].numpy()[:, 0, None], states[:, 0], 0.0))
+        pred = model.act(batch).numpy()
+        mse[k] = float(((pred - want) ** 2).mean()) / float(((want - want.mean(0)) ** 2).mean())
+        # the training picker's stack at one transition == what act() hands d3rlpy for the same step
+        data = load_transitions(episodes).to_mdp_dataset(stack=k)
+        t = data.transition_picker(data.episodes[0], 1)  # step 1: one padded slot when k = 3
+        window = {"states": torch.from_numpy(np.stack([np.zeros(6, np.float32)] * (3 - 2)
+                                                      + [episodes.states[0], episodes.states[1]])[None]),
+                  "mask": torch.tensor([[False, True, True]])}
+        np.testing.assert_allclose(model.act(window).numpy()[0], model.algo.predict(t.observation[None])[0],
+                                   rtol=1e-5, atol=1e-6)
+    assert mse[3] < 0.4 and mse[1] > 0.7, mse

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from ldt.errors import ConfigError
 
 PEER_TYPES = ("iql", "cql", "td3bc", "d3rlpy-dt")
-Q_LEARNING = ("iql", "cql", "td3bc")  # one latent in, one action out: a context of 1
+Q_LEARNING = ("iql", "cql", "td3bc")  # MLP actor and critics on a stack of the last `context` latents
 
 
 @dataclass
@@ -14,10 +14,13 @@ class PeerConfig:
     """A d3rlpy algorithm trained on a latent dataset; the fields land in the checkpoint's config.json.
 
     Args:
-        model_type: "iql", "cql", "td3bc" (Q-learning, MLP actor and critics on the current latent) or
-            "d3rlpy-dt" (d3rlpy's own Decision Transformer over the last `context` steps).
+        model_type: "iql", "cql", "td3bc" (Q-learning, MLP actor and critics on the last `context` latents,
+            stacked oldest first into one K x D vector, zeros before the episode's start, as d3rlpy's
+            FrameStackTransitionPicker and ldt's evaluation windows both pad) or "d3rlpy-dt" (d3rlpy's own
+            Decision Transformer over the last `context` steps).
         state_dim: latent dimension D (set from the dataset).
-        context: steps the policy sees; 1 for the Q-learning methods, K for d3rlpy-dt.
+        context: steps the policy sees (K); 1 (the current latent only) by default for the Q-learning methods,
+            20 for d3rlpy-dt. `ldt train iql --context 20` gives IQL the transformers' history.
         hidden_size, n_layer: MLP width and depth (Q-learning), or transformer width and blocks (DT).
         n_head, dropout: DT only.
         steps, batch_size, lr: gradient steps, mini-batch, learning rate (actor and critic alike).
@@ -73,11 +76,14 @@ class PeerConfig:
     d3rlpy_version: str = ""
     weights_sha256: str = ""                        # of model.d3, so config.json's hash pins the weights
 
+    @property
+    def obs_dim(self) -> int:
+        """Width of one observation d3rlpy sees: K stacked latents for Q-learning, one latent for its DT."""
+        return self.state_dim * (self.context if self.model_type in Q_LEARNING else 1)
+
     def __post_init__(self):
         if self.model_type not in PEER_TYPES:
             raise ConfigError(f"model_type must be one of {PEER_TYPES}, got {self.model_type!r}")
-        if self.model_type in Q_LEARNING and self.context != 1:
-            raise ConfigError(f"{self.model_type} acts on the current latent only: context must be 1, got {self.context}")
         for name in ("steps", "batch_size", "hidden_size", "n_layer", "context", "log_every", "save_every"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -19,18 +19,24 @@ class Transitions:
     terminals: np.ndarray      # float32 (N,): the env ended the episode (off the playfield, lap finished)
     timeouts: np.ndarray       # float32 (N,): the episode was cut (time limit or --max-steps)
 
-    def to_mdp_dataset(self):
-        """d3rlpy.dataset.MDPDataset of these rows (rewards unscaled: d3rlpy's reward scaler scales them)."""
+    def to_mdp_dataset(self, stack: int = 1):
+        """d3rlpy.dataset.MDPDataset of these rows (rewards unscaled: d3rlpy's reward scaler scales them).
+
+        `stack` > 1: each transition's observation is the last `stack` latents, oldest first and zero-padded
+        before the episode's start, stacked when a batch is sampled (d3rlpy's FrameStackTransitionPicker), so
+        a K = 20 history costs no K-fold copy of the dataset in memory.
+        """
         from ldt.peers.modeling_peers import quiet_d3rlpy
 
         quiet_d3rlpy()
         from d3rlpy.constants import ActionSpace
-        from d3rlpy.dataset import MDPDataset
+        from d3rlpy.dataset import FrameStackTransitionPicker, MDPDataset
 
+        picker = FrameStackTransitionPicker(n_frames=stack) if stack > 1 else None
         return MDPDataset(observations=self.observations, actions=self.actions,
                           rewards=self.rewards.reshape(-1, 1),
                           terminals=self.terminals, timeouts=self.timeouts,
-                          action_space=ActionSpace.CONTINUOUS, action_size=3)
+                          action_space=ActionSpace.CONTINUOUS, action_size=3, transition_picker=picker)
 
 
 def load_transitions(episodes) -> Transitions:

@@ -55,9 +55,11 @@ def make_algo(config: PeerConfig):
 
     if not config.state_mean or not config.state_std:
         raise ContractError("peer config records no latent normalisation (state_mean / state_std)")
+    # a stack of K latents is normalised latent by latent: the per-dimension stats repeated K times
+    reps = config.obs_dim // config.state_dim
     scalers = dict(
-        observation_scaler=StandardObservationScaler(mean=np.asarray(config.state_mean, np.float32),
-                                                     std=np.asarray(config.state_std, np.float32)),
+        observation_scaler=StandardObservationScaler(mean=np.tile(np.asarray(config.state_mean, np.float32), reps),
+                                                     std=np.tile(np.asarray(config.state_std, np.float32), reps)),
         # tanh policies act in [-1, 1]; the scaler maps that onto steer [-1, 1], gas and brake [0, 1]
         action_scaler=MinMaxActionScaler(minimum=np.asarray(config.action_low, np.float32),
                                          maximum=np.asarray(config.action_high, np.float32)),
@@ -133,7 +135,7 @@ class PeerModel(nn.Module):
         if not weights.is_file():
             raise ContractError(f"{folder}: no {SAFETENSORS}; not a complete peer checkpoint")
         algo = make_algo(config)
-        algo.create_impl((config.state_dim,), config.act_dim)
+        algo.create_impl((config.obs_dim,), config.act_dim)
         model = cls(config, algo)
         model.networks.load_state_dict(load_file(str(weights)), strict=strict)
         return model
@@ -149,7 +151,15 @@ class PeerModel(nn.Module):
         """Actions (B, 3) for windows `batch` (ldt.windows' keys, oldest first, last step = now)."""
         states = batch["states"].float().cpu().numpy()                                 # (B, K, D)
         if self.config.model_type != "d3rlpy-dt":
-            return torch.from_numpy(np.asarray(self.algo.predict(states[:, -1]), np.float32))  # (B, 3)
+            k = int(self.config.context)
+            if states.shape[1] < k:
+                raise ContractError(f"{self.config.model_type} was trained on {k} stacked latents; the window "
+                                    f"holds {states.shape[1]}")
+            # the last K latents oldest first, steps before the episode's start zeroed: the training stack
+            mask = batch["mask"].cpu().numpy() if "mask" in batch else np.ones(states.shape[:2], bool)
+            window = states[:, -k:] * mask[:, -k:, None]
+            obs = window.reshape(len(window), -1)                                       # (B, K * D)
+            return torch.from_numpy(np.asarray(self.algo.predict(obs), np.float32))      # (B, 3)
         from d3rlpy.algos import TransformerInput
 
         out = []

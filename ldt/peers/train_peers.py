@@ -117,8 +117,8 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
             raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
         if config.state_dim != episodes.latent_dim:
             raise ContractError(f"{dataset}: latent dim {episodes.latent_dim} != the run's {config.state_dim}")
-        data = load_transitions(episodes).to_mdp_dataset()
         is_dt = model_type == "d3rlpy-dt"
+        data = load_transitions(episodes).to_mdp_dataset(stack=1 if is_dt else config.context)
 
         d3rlpy.seed(config.seed)
         state_path = out / STATE_DIR / "state.pkl"
@@ -133,7 +133,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         else:
             algo = make_algo(config)
             (build_scalers_with_trajectory_slicer if is_dt else build_scalers_with_transition_picker)(algo, data)
-            algo.create_impl((config.state_dim,), 3)
+            algo.create_impl((config.obs_dim,), 3)
             step, history = 0, []
         algo._grad_step = step  # TD3+BC's delayed actor updates and the DT's warm-up count from it
 
