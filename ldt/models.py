@@ -10,10 +10,11 @@ Entries are registered lazily (a loader that imports the module on first use), s
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from typing import Any
 
-from ldt.errors import ContractError
+from ldt.errors import ContractError, UsageError
 
 # name -> a zero-argument loader returning (model class, config class, presets)
 _REGISTRY: dict[str, Callable[[], tuple[Any, Any, dict]]] = {}
@@ -95,7 +96,23 @@ register_model("dt", loader=_dt)
 register_model("bc", loader=_bc("bc"))
 register_model("bc-mlp", loader=_bc("bc-mlp"))
 register_model("reinformer", loader=lambda: __import__("ldt.dt", fromlist=["reinformer_entry"]).reinformer_entry())
-for _peer in ("iql", "cql", "td3bc", "d3rlpy-dt"):  # d3rlpy's offline-RL peers (ldt.peers; d3rlpy loaded on use)
-    register_model(_peer, loader=__import__("ldt.peers", fromlist=["registry_entry"]).registry_entry(_peer))
+
+
+def _peer(model_type: str):
+    """d3rlpy's offline-RL peers (ldt.peers; d3rlpy loaded on use). d3rlpy is the optional extra `ldt[peers]`:
+    without it the first use is a one-line error naming the extra, not an ImportError deep in a trainer."""
+    def load():
+        if importlib.util.find_spec("d3rlpy") is None:
+            raise UsageError(f"model type {model_type!r} needs d3rlpy, which is not installed: pip install "
+                             "'ldt[peers]' then pip install --no-deps d3rlpy==2.8.1 (why: pyproject.toml)")
+        from ldt.peers import registry_entry
+
+        return registry_entry(model_type)()
+
+    return load
+
+
+for _name in ("iql", "cql", "td3bc", "d3rlpy-dt"):
+    register_model(_name, loader=_peer(_name))
 
 __all__ = ["register_model", "unregister_model", "model_entry", "model_types", "MODEL_TYPES"]

@@ -11,6 +11,9 @@ from ldt.env import ObsTransform
 from ldt.errors import ContractError, LdtError
 from ldt.policies import PolicySpecError
 from ldt.policies.base import BehaviourPolicy, clip_action
+from ldt.thirdparty import quiet_gym
+
+quiet_gym()  # before stable-baselines3 (imported on load) imports old gym and it prints its banner
 
 SB3_CLASSES = {"ppo": "PPO", "ppo-lstm": "RecurrentPPO"}
 

@@ -4,6 +4,10 @@
 `train`), `card` (learning curve, model card). The verb itself is `ldt/train_policy.py`.
 """
 
+from ldt.thirdparty import quiet_gym
+
+quiet_gym()  # before stable-baselines3 (imported below) imports old gym and it prints its banner
+
 from ldt.ppo.card import plot_learning_curve, read_episodes, write_card
 from ldt.ppo.config import (ALGOS, CKPT_DIR, CURVE_PNG, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                             TrainPolicyConfig, read_config, write_config)

@@ -1,6 +1,6 @@
 """Every card ldt writes: dataset cards and model cards, Hub metadata through huggingface_hub's card data classes.
 
-The body of a card is a template in `datasets_cards/` (string.Template `$fields`); its YAML metadata is a
+The body of a card is a template in `ldt/cards/templates/` (package data) (string.Template `$fields`); its YAML metadata is a
 `DatasetCardData` / `ModelCardData` built here, so the Hub's fields (license, task / pipeline tags, tags,
 base model, datasets, model-index) are filled in one place for every artefact. Nothing here imports a stage.
 """
@@ -8,12 +8,12 @@ base model, datasets, model-index) are filled in one place for every artefact. N
 from __future__ import annotations
 
 import json
+from importlib import resources
 from pathlib import Path
 from string import Template
 
 import numpy as np
 
-CARDS_DIR = Path(__file__).resolve().parent.parent / "datasets_cards"
 LICENSE = "apache-2.0"
 ENV_ID = "CarRacing-v3"
 DATA_FILES = [{"config_name": "default", "data_files": "data/*/*.parquet"}]
@@ -24,11 +24,14 @@ DATA_FILES = [{"config_name": "default", "data_files": "data/*/*.parquet"}]
 
 
 def render(template: str, **fields) -> str:
-    """The body of `datasets_cards/<template>` with its `$fields` filled (a missing field is a KeyError: a bug)."""
-    path = CARDS_DIR / template
-    if not path.exists():
-        raise FileNotFoundError(f"card template {path} is missing")
-    return Template(path.read_text()).substitute(**fields)
+    """The body of `templates/<template>` with its `$fields` filled (a missing field is a KeyError: a bug).
+
+    The templates are package data, read through importlib.resources: an installed wheel has them as well as
+    an editable checkout."""
+    path = resources.files("ldt.cards").joinpath("templates", template)
+    if not path.is_file():
+        raise FileNotFoundError(f"card template {template} is missing from the ldt package (ldt/cards/templates)")
+    return Template(path.read_text(encoding="utf-8")).substitute(**fields)
 
 
 def size_category(frames: int) -> str:

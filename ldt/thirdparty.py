@@ -1,0 +1,25 @@
+"""Third-party imports that print into ldt's output at import time, made quiet once per process.
+
+stable-baselines3 imports the old `gym` when it is installed (d3rlpy, the `ldt[peers]` extra, needs it), and
+gym 0.26 prints "Gym has been unmaintained since 2022 ..." to stderr on import: a banner about a library ldt
+never calls, twice per `ldt eval` of a PPO policy (the verb and its worker). Importing it here first, with
+stderr captured, leaves it in `sys.modules` so the later imports print nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import sys
+
+
+def quiet_gym() -> None:
+    """Import the old `gym` (if installed and not yet imported) with its import-time notice swallowed."""
+    if "gym" in sys.modules or importlib.util.find_spec("gym") is None:
+        return
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gym  # noqa: F401
+
+
+__all__ = ["quiet_gym"]
