@@ -22,6 +22,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "train": ("ldt.train_offline", "train a Decision Transformer or BC policy on a latent dataset"),
     "train-lerobot": ("ldt.train_lerobot", "train a LeRobot policy (ACT) with lerobot-train on a raw dataset"),
     "select-target": ("ldt.select_target", "choose a dt checkpoint's target return on validation seeds"),
+    "select-checkpoint": ("ldt.select_checkpoint", "score a run's snapshots on validation seeds, keep the best"),
     "eval": ("ldt.evaluate", "evaluate any policy in CarRacing: mean ± std return"),
     "merge": ("ldt.merge", "merge raw ldt datasets: one policy table, reused seeds refused"),
     "split": ("ldt.split", "split an ldt dataset by episodes, keeping meta/ldt.json and the card"),

@@ -69,7 +69,8 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
     for path in (out / "config.json", out / STATE_DIR / "config.json"):
         if path.exists():
             config = read_json(path)
-            config.update(update)
+            # seeds an earlier search (ldt select-checkpoint) tuned on stay refused to `ldt eval` too
+            config.update(update, val_seeds=sorted(set(config.get("val_seeds") or []) | set(update["val_seeds"])))
             atomic_write_text(path, json.dumps(config, indent=2) + "\n")  # a kill keeps the old config whole
     card = out / "README.md"
     if card.exists():

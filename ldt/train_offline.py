@@ -18,6 +18,7 @@ from ldt.errors import ConfigError, NonFiniteLossError
 from ldt.models import MODEL_TYPES  # the registry of model types (ldt.models), a live view
 from ldt.precision import add_precision_argument
 from ldt.select_target import DEFAULT_VAL_SEED, parse_candidates, select_target  # noqa: F401  (re-exported)
+from ldt.snapshots import snapshot_steps, take_snapshot
 
 STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
 CURVE_PNG = "learning_curve.png"
@@ -75,6 +76,9 @@ def add_arguments(parser) -> None:
                         help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
     parser.add_argument("--val-max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
     parser.add_argument("--seed", type=nonneg_int)
+    parser.add_argument("--snapshots", type=nonneg_int, metavar="N",
+                        help="keep N log-spaced checkpoints (steps/2^(N-1) ... steps) in DIR/snapshots/ for "
+                             "`ldt select-checkpoint`")
     parser.add_argument("--threads", type=positive_int,
                         help="torch CPU threads (default: torch's choice; 1 is faster on a busy machine)")
     parser.add_argument("--compile", action="store_true",
@@ -110,7 +114,7 @@ def run(args) -> int:
         raise CliError("give --steps or --epochs, not both")
     overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "batch_size", "lr", "warmup_steps",
                                                "warmup_fraction", "hidden_size", "n_layer", "stack", "action_mode",
-                                               "seed", "rtg_column", "expectile", "history_dropout")
+                                               "seed", "rtg_column", "expectile", "history_dropout", "snapshots")
                  if getattr(args, k, None) is not None}
     if getattr(args, "use_state", False):
         overrides["use_state"] = True
@@ -220,6 +224,9 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                disable=not (progress and t.accelerator.is_main_process), dynamic_ncols=True,
                mininterval=2.0)
     t.model.train()
+    snaps = set(snapshot_steps(config.steps, config.snapshots))
+    if sampler.step in snaps and sampler.step < config.steps:  # a kill between the save and its copy
+        take_snapshot(out, sampler.step)
     running, parts_running, t0, n0 = [], {}, time.perf_counter(), sampler.step
     while sampler.step < config.steps:
         batch = _next_batch(t)
@@ -237,10 +244,14 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
             bar.set_postfix(loss=f"{mean_loss:.4f}", base=f"{t.baseline:.4f}", sps=f"{rate:.0f}")
             running, parts_running = [], {}
         bar.update(1)
-        if sampler.step % config.save_every == 0 and sampler.step < config.steps:
+        if (sampler.step % config.save_every == 0 or sampler.step in snaps) and sampler.step < config.steps:
             _save(t.accelerator, t.unwrapped, config, out, t.state_dir, sampler, t.episodes, t.baseline)
+            if sampler.step in snaps and t.accelerator.is_main_process:
+                take_snapshot(out, sampler.step)
     bar.close()
     _finish(t, progress)
+    if config.steps in snaps and t.accelerator.is_main_process:
+        take_snapshot(out, config.steps)
     return out
 
 

@@ -47,6 +47,7 @@ class DTConfig:
     seed: int = 0
     log_every: int = 100
     save_every: int = 5_000
+    snapshots: int = 0              # log-spaced checkpoint copies kept in snapshots/ (ldt.snapshots), 0: none
     policies: list[int] | None = None  # behaviour-policy indices trained on (None: all)
     # --- provenance (config.json contract)
     dataset: dict = field(default_factory=dict)     # {repo_id, revision}
@@ -58,6 +59,7 @@ class DTConfig:
     # env seeds a target return was chosen on (`--select-target`); `ldt eval` refuses to test on them
     val_seeds: list[int] = field(default_factory=list)
     target_search: dict = field(default_factory=dict)  # {candidates, means, episodes} of that choice
+    checkpoint_search: dict = field(default_factory=dict)  # `ldt select-checkpoint`: {steps, means, chosen_step}
 
     def __post_init__(self):
         if self.warmup_steps is not None and self.warmup_steps < 0:

@@ -33,6 +33,7 @@ class PeerConfig:
             Q-learning (IQL's D4RL convention) and 1 / 1000 for the DT (ldt's DT return scale).
         seed: seeds numpy, torch and d3rlpy's sampler (`d3rlpy.seed`).
         log_every, save_every: loss-curve points and resumable saves, in steps.
+        snapshots: N log-spaced checkpoint copies (ldt.snapshots), for validation curves and selection.
     The provenance fields (`dataset`, `encoder`, `transform`, `train_seeds`, `state_mean`, `state_std`,
     `target_return`) are filled from the latent dataset by the trainer.
     """
@@ -62,6 +63,7 @@ class PeerConfig:
     seed: int = 0
     log_every: int = 100
     save_every: int = 5_000
+    snapshots: int = 0              # log-spaced checkpoint copies kept in snapshots/ (ldt.snapshots), 0: none
     policies: list[int] | None = None
     # --- provenance (config.json contract)
     dataset: dict = field(default_factory=dict)     # {repo_id, revision, top_percent?, episodes}
@@ -75,6 +77,8 @@ class PeerConfig:
     action_high: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
     d3rlpy_version: str = ""
     weights_sha256: str = ""                        # of model.d3, so config.json's hash pins the weights
+    val_seeds: list[int] = field(default_factory=list)     # `ldt select-checkpoint`'s seeds: eval refuses them
+    checkpoint_search: dict = field(default_factory=dict)  # {steps, means, chosen_step, rising, settings}
 
     @property
     def obs_dim(self) -> int:

@@ -28,6 +28,7 @@ import torch
 from ldt.contracts import ContractError, sha256_file
 from ldt.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
+from ldt.snapshots import snapshot_steps, take_snapshot
 
 STATE_DIR = "training_state"
 CURVE_PNG = "learning_curve.png"
@@ -137,6 +138,9 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
             step, history = 0, []
         algo._grad_step = step  # TD3+BC's delayed actor updates and the DT's warm-up count from it
 
+        snaps = set(snapshot_steps(config.steps, config.snapshots))
+        if step in snaps:  # a kill between the save and its copy
+            take_snapshot(out, step)
         bar = tqdm(total=config.steps, initial=step, desc=f"train {model_type}", unit="step", disable=not progress,
                    dynamic_ncols=True, mininterval=2.0)
         running: dict[str, list[float]] = {}
@@ -160,9 +164,11 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                 bar.set_postfix({k: f"{v:.3g}" for k, v in list(point.items())[:3]} | {"steps/s": f"{rate:.1f}"})
                 running = {}
             bar.update(1)
-            if step % config.save_every == 0 or step == config.steps:
+            if step % config.save_every == 0 or step == config.steps or step in snaps:
                 _save(out, algo, config, step, history, episodes)
                 run.mark_saved()
+                if step in snaps:
+                    take_snapshot(out, step)
         bar.close()
         if not (out / "config.json").exists():  # a resumed run that was already at its last step
             _save(out, algo, config, step, history, episodes)
