@@ -2,7 +2,7 @@
 
 import gymnasium as gym
 
-__version__ = "0.1.0"
+from ldt.version import __version__  # noqa: F401  (one definition; pyproject.toml reads it too)
 
 # `import ldt` registers its two CarRacing-v3 renderers: `exact`, pixel-identical to gymnasium's
 # (ldt/fast_carracing.py), and `fast`, drawn at the observation's resolution (ldt/lowres_carracing.py).

@@ -3,7 +3,7 @@
 Shard r of N rolls out episodes [r*E/N, (r+1)*E/N) of the same plan as the in-process path (episode i: seed
 `seeds[i]`, policy `i % P`), each episode written as its own finished dataset (`shard-R.parts/ep-NNNNNN`, kept
 across a kill), then merged into the finished shard dataset `OUT.shards/shard-R`. When every shard is done,
-lerobot's `aggregate_datasets` merges them in rank order into OUT (ldt.collect.publish), so OUT's episodes,
+lerobot's `aggregate_datasets` merges them in rank order into OUT (ldt.collect_parts.merge_parts), so OUT's episodes,
 frames and metadata are the same whatever N is.
 """
 
@@ -14,7 +14,10 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from ldt.collect_parts import merge_parts
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
+from ldt.errors import DataError
+from ldt.recording import collect_one, worker_init
 
 SHARD_GLOB = "shard-[0-9][0-9][0-9][0-9][0-9]"
 
@@ -34,9 +37,7 @@ class CollectShard:
         return f"episodes {lo}-{hi - 1}"
 
     def __call__(self, rank: int, world_size: int) -> None:
-        from lerobot.datasets.aggregate import aggregate_datasets
-
-        from ldt.collect import _collect_one, _worker_init
+        from lerobot.datasets.aggregate import aggregate_datasets  # lazy: lerobot is slow to import
 
         shards = Path(self.shards)
         final = shards / f"shard-{rank:05d}"
@@ -46,11 +47,11 @@ class CollectShard:
         parts.mkdir(parents=True, exist_ok=True)
         for stale in parts.glob(".tmp-ep-*"):  # an episode a kill cut short
             shutil.rmtree(stale, ignore_errors=True)
-        _worker_init(self.specs, self.max_steps, self.fast_env, str(parts))
+        worker_init(self.specs, self.max_steps, self.fast_env, str(parts))
         lo, hi = shard_range(len(self.seeds), world_size, rank)
         for i in range(lo, hi):
             if not (parts / f"ep-{i:06d}").is_dir():
-                _collect_one((i, self.seeds[i], i % len(self.specs)))
+                collect_one((i, self.seeds[i], i % len(self.specs)))
         episodes = [parts / f"ep-{i:06d}" for i in range(lo, hi)]
         tmp = shards / f".tmp-shard-{rank:05d}-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
@@ -74,15 +75,12 @@ class CollectMerge:
         return "merge"
 
     def __call__(self, rank: int = 0, world_size: int = 1) -> None:
-        from ldt.collect import publish
-        from ldt.errors import DataError
-
         shards = Path(self.shards)
         missing = [r for r in range(self.tasks) if not (shards / f"shard-{r:05d}" / "meta" / "info.json").exists()]
         if missing:
             raise DataError(f"{shards}: shard(s) {missing} are marked complete but their datasets are "
                                  "missing; remove the folder and collect again")
-        publish(Path(self.out), shards, self.meta, self.repo_id, pattern=SHARD_GLOB)
+        merge_parts(Path(self.out), shards, self.meta, self.repo_id, pattern=SHARD_GLOB)
         shutil.rmtree(shards, ignore_errors=True)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-import ldt
+from ldt.version import __version__
 from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES, resolve_renderer
 
 LDT_META = "meta/ldt.json"
@@ -161,7 +161,7 @@ def base_meta(kind: str, fast_env: bool | str | None = None) -> dict:
     or the older flag, see ldt.env.resolve_renderer; recorded as `renderer` and the `fast_env` flag)."""
     meta = {
         "kind": kind,
-        "ldt_version": ldt.__version__,
+        "ldt_version": __version__,
         "env_id": "CarRacing-v3",
         "gymnasium_version": gymnasium.__version__,
         "fps": FPS,
@@ -233,3 +233,14 @@ def folder_hash(root: str | Path, patterns: tuple[str, ...] = ("*.safetensors", 
         h.update(p.name.encode())
         h.update(sha256_file(p).encode())
     return h.hexdigest()
+
+
+# What a dataset's content hash covers: its rows, episode index and videos (a latent dataset has no videos;
+# the same patterns give it the same hash as its rows alone). The one definition: encode records the
+# source's, train-vae and train the dataset they read, push compares them before re-pointing a record.
+DATASET_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet", "videos/*/*/*.mp4")
+
+
+def dataset_hash(root: str | Path) -> str:
+    """The content hash a dataset folder is pinned by wherever it is recorded as an input."""
+    return folder_hash(root, DATASET_HASH_PATTERNS)

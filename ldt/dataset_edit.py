@@ -22,11 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, folder_hash, read_columns,
+from ldt.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, dataset_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
 from ldt.env import meta_renderer
 from ldt.errors import UsageError
-from ldt.runs import atomic_dir, read_json, refuse_existing, write_marker
+from ldt.atomic import atomic_dir
+from ldt.cards.datasets import episode_summary, write_latent_card, write_raw_card
+from ldt.checked_reads import read_json
+from ldt.runs import refuse_existing, write_marker
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,12 +84,6 @@ def _kind(root: Path) -> str:
     return read_ldt_meta(root).get("kind", "raw") if (root / LDT_META).is_file() else "raw"
 
 
-def _content_hash(root: Path) -> str:
-    from ldt.encode import SOURCE_HASH_PATTERNS
-
-    return folder_hash(root, SOURCE_HASH_PATTERNS)
-
-
 def _open(resolved, root: Path | None = None):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -96,8 +93,6 @@ def _open(resolved, root: Path | None = None):
 
 
 def _write_card(root: Path, repo_id: str, meta: dict) -> None:
-    from ldt.cards import episode_summary, write_latent_card, write_raw_card
-
     if meta["kind"] == "raw":
         write_raw_card(root, repo_id, meta, episode_summary(root))
     else:
@@ -254,7 +249,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
                            "max_steps": _common([m.get("collection", {}).get("max_steps") for m in metas])},
             "video": metas[0].get("video"),
             "merged_from": [{"repo_id": r.repo_id if not r.local else str(r.root), "revision": r.revision,
-                             "local": r.local, "content_hash": _content_hash(root),
+                             "local": r.local, "content_hash": dataset_hash(root),
                              "episodes": int(len(e["seed"])), "policy_index_map": m}
                             for r, root, e, m in zip(resolved, roots, episodes, maps)],
         }
@@ -357,7 +352,7 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
     with atomic_dir(out, create=False) as staging:
         dataset_tools.split_dataset(_open(resolved), splits=plan, output_dir=staging)
         of = {"repo_id": resolved.repo_id if not resolved.local else str(root), "revision": resolved.revision,
-              "local": resolved.local, "content_hash": _content_hash(root)}
+              "local": resolved.local, "content_hash": dataset_hash(root)}
         for name, eps in plan.items():
             part = staging / name
             split_meta = {**meta, "repo_id": f"{prefix}-{name}",

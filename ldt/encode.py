@@ -10,13 +10,19 @@ import numpy as np
 import pandas as pd
 
 from ldt.argtypes import positive_int
-from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, folder_hash,
+from ldt.atomic import atomic_dir
+from ldt.cards import write_latent_card
+from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, dataset_hash,
                            latent_features, write_ldt_meta)
-from ldt.precision import add_precision_argument, resolve_precision
+from ldt.encode_shards import EncodeShard, encode_sharded
+from ldt.encoders import load_encoder
 from ldt.engine import add_engine_arguments, engine_options
-from ldt.runs import atomic_dir, claim, write_marker
-
-SOURCE_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet", "videos/*/*/*.mp4")
+from ldt.errors import UsageError
+from ldt.frames import EpisodeFrames
+from ldt.hub import resolve_dataset
+from ldt.latents import device_of, encode_latents
+from ldt.precision import add_precision_argument, resolve_precision
+from ldt.runs import claim, write_marker
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,9 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
-    from ldt.errors import UsageError as CliError  # library code does not import the CLI
+    import torch  # lazy: `ldt encode --help` stays fast
 
     threads = torch.get_num_threads()
     if args.threads:
@@ -48,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
                               repo_id=args.repo_id, device=args.device, precision=args.precision,
                               engine=engine_options(args))
     except (ContractError, FileNotFoundError, FileExistsError) as err:
-        raise CliError(str(err)) from None
+        raise UsageError(str(err)) from None
     finally:
         torch.set_num_threads(threads)
     if info.get("submitted"):
@@ -56,45 +60,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"encoded {info['frames']} frames of {info['episodes']} episodes to D={info['latent_dim']} latents "
           f"in {info['seconds']:.1f} s ({info['frames'] / max(info['seconds'], 1e-9):.0f} frames/s) -> {args.out}")
     return 0
-
-
-def load_vae(vae: str, device: str | None = None):
-    """Resolve and load an encoder checkpoint; returns (model, Resolved, folder hash). Alias of ldt.encoders."""
-    from ldt.encoders import load_encoder
-
-    return load_encoder(vae, device)
-
-
-def encode_latents(source_root: Path, model, batch_size: int = 256, progress: bool = True,
-                   precision: str = "fp32", episodes: range | None = None) -> np.ndarray:
-    """Posterior means of every frame, (N, D) float32, row i = the frame with global `index` i.
-
-    `precision` bf16 runs the encoder's convolutions under bf16 autocast; the latents are stored float32.
-    `episodes` (a range): only their frames, row 0 = the first one's first frame (an encode shard).
-    """
-    from ldt.frames import EpisodeFrames
-    from ldt.precision import autocast
-
-    frames = EpisodeFrames(source_root)
-    eps = range(int(frames.meta.total_episodes)) if episodes is None else episodes
-    base = int(frames.meta.episodes[eps[0]]["dataset_from_index"]) if len(eps) else 0
-    n = (int(frames.meta.episodes[eps[-1]]["dataset_to_index"]) - base) if len(eps) else 0
-    out = np.empty((n, model.latent_dim), np.float32)
-    for ep, video in frames.iter_episodes(eps, progress=progress, desc="encoding episodes"):
-        info = frames.meta.episodes[ep]
-        lo, hi = int(info["dataset_from_index"]), int(info["dataset_to_index"])
-        if hi - lo != len(video):
-            raise ContractError(f"{source_root}: episode {ep} has {hi - lo} rows but {len(video)} video frames")
-        with autocast(precision, _device_of(model)):
-            out[lo - base:hi - base] = model.encode_frames(video, batch_size=batch_size)
-    return out
-
-
-def _device_of(model):
-    import torch
-
-    params = model.parameters() if hasattr(model, "parameters") else iter(())
-    return next(iter(params), torch.empty(0)).device
 
 
 def _parquet_row_order(root: Path) -> np.ndarray:
@@ -120,10 +85,8 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
                    device: str | None = None, progress: bool = True, precision: str = "auto",
                    engine=None) -> dict:
     """Write the latent derivative of raw `dataset` encoded with `vae` to `out`; returns a summary."""
-    from lerobot.datasets.dataset_tools import modify_features, recompute_stats
+    from lerobot.datasets.dataset_tools import modify_features, recompute_stats  # lazy: lerobot is slow to import
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from ldt.hub import resolve_dataset
 
     out = Path(out)
     # --out is owned (ldt.runs): refused if it holds anything; a killed run's `.OUT.tmp-PID` is removed
@@ -131,11 +94,11 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
     src = resolve_dataset(dataset)
     where = f"dataset {src.repo_id}"
     src_meta = check_ldt_dataset(src.root, "raw", where)
-    model, enc, enc_hash = load_vae(vae, device)
+    model, enc, enc_hash = load_encoder(vae, device)
     repo_id = repo_id or f"local/{out.name}"
 
     t0 = time.time()
-    precision = resolve_precision(precision, _device_of(model))
+    precision = resolve_precision(precision, device_of(model))
     if engine is not None and engine.sharded:
         latents = _encode_sharded(engine, src, vae, out, batch_size, device, precision, model.latent_dim)
         if latents is None:
@@ -157,22 +120,9 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
                               remove_features=[RAW_IMAGE_KEY], output_dir=tmp, repo_id=repo_id)
         recompute_stats(new)  # modify_features writes no stats for an added feature
         _drop_image_episode_columns(tmp)
-        meta = {
-            **base_meta("latent"),
-            "latent_dim": int(model.latent_dim),
-            "latent_shape": list(model.latent_shape),
-            "transform": model.transform.to_dict(),
-            "source": {"repo_id": src.repo_id, "revision": src.revision,
-                       "content_hash": folder_hash(src.root, SOURCE_HASH_PATTERNS)},
-            "encoder": {"repo_id": enc.repo_id, "revision": enc.revision, "hash": enc_hash},
-            "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
-            "policies": src_meta.get("policies", []),
-        }
-        for key in ("seeds", "fast_env", "renderer"):
-            if key in src_meta:
-                meta[key] = src_meta[key]
+        meta = _latent_meta(src, src_meta, model, enc, enc_hash, precision)
         write_ldt_meta(tmp, meta)
-        write_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
+        write_latent_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
         write_marker(tmp, "encode")
     if engine is not None and engine.sharded:  # the dataset is in place: its shards are spent
         import shutil
@@ -183,21 +133,29 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
             "precision": precision}
 
 
+def _latent_meta(src, src_meta: dict, model, enc, enc_hash: str, precision: str) -> dict:
+    """meta/ldt.json of the latent dataset: the encoder's shape and transform, and both inputs by hash."""
+    meta = {
+        **base_meta("latent"),
+        "latent_dim": int(model.latent_dim),
+        "latent_shape": list(model.latent_shape),
+        "transform": model.transform.to_dict(),
+        "source": {"repo_id": src.repo_id, "revision": src.revision, "content_hash": dataset_hash(src.root)},
+        "encoder": {"repo_id": enc.repo_id, "revision": enc.revision, "hash": enc_hash},
+        "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
+        "policies": src_meta.get("policies", []),
+    }
+    for key in ("seeds", "fast_env", "renderer"):
+        if key in src_meta:
+            meta[key] = src_meta[key]
+    return meta
+
+
 def _encode_sharded(engine, src, vae: str, out: Path, batch_size: int, device, precision: str, latent_dim: int):
     """The latents from episode-range shards run as datatrove tasks (ldt.encode_shards)."""
-    from ldt.encode_shards import EncodeShard, encode_sharded
-    from ldt.frames import EpisodeFrames
-
     meta = EpisodeFrames(src.root).meta
     shards = out.resolve().with_name(out.name + ".shards")
     job = EncodeShard(str(src.root), vae, int(meta.total_episodes), batch_size, device, precision, str(shards))
     plan = {"source": str(src.root), "vae": vae, "batch_size": batch_size, "precision": precision,
-            "source_hash": folder_hash(src.root, SOURCE_HASH_PATTERNS)}
+            "source_hash": dataset_hash(src.root)}
     return encode_sharded(engine, job, plan, int(meta.total_frames), latent_dim)
-
-
-def write_card(root: Path, repo_id: str, meta: dict, episodes: int, frames: int) -> None:
-    """The latent dataset's card: ldt.cards owns every card."""
-    from ldt.cards import write_latent_card
-
-    write_latent_card(root, repo_id, meta, episodes, frames)

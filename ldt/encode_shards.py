@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.encoders import load_encoder
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
 from ldt.errors import DataError
+from ldt.latents import encode_latents
 
 
 @dataclass
@@ -35,8 +37,6 @@ class EncodeShard:
         return f"episodes {lo}-{hi - 1}"
 
     def __call__(self, rank: int, world_size: int) -> None:
-        from ldt.encode import encode_latents, load_vae
-
         path = Path(self.shards) / f"shard-{rank:05d}.npy"
         if path.exists():  # finished before a kill that beat its completion marker
             return
@@ -45,7 +45,7 @@ class EncodeShard:
             import torch
 
             torch.set_num_threads(cpus)  # the task's reservation, not the node's every core
-        model, _, _ = load_vae(self.vae, self.device)
+        model, _, _ = load_encoder(self.vae, self.device)
         lo, hi = shard_range(self.episodes, world_size, rank)
         latents = encode_latents(Path(self.source), model, batch_size=self.batch_size, progress=False,
                                  precision=self.precision, episodes=range(lo, hi))

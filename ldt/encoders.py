@@ -99,7 +99,7 @@ def load_encoder(id_or_dir: str, device: str | None = None, verify: Callable[[st
 
 def _load_vaegan(root: Path, device: str):
     from ldt.config_types import check_config_types
-    from ldt.runs import check_safetensors, read_json
+    from ldt.checked_reads import check_safetensors, read_json
     from ldt.vae import VAEGAN, VAEGANConfig
 
     # `"latent_channels": "four"`: one line naming the file and field, not int()'s ValueError in from_pretrained

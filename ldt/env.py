@@ -64,6 +64,25 @@ def meta_renderer(meta: dict) -> str:
     return resolve_renderer(bool(meta.get("fast_env", True)))
 
 
+SEED_HIGH = 2**31 - 1
+
+
+def draw_seeds(seed: int, n: int) -> list[int]:
+    """n distinct env seeds drawn from `seed`; a longer list extends a shorter one (resume).
+
+    Every verb that plays episodes (collect, eval, select-target, reproduce, benchmark) draws its reset
+    seeds here, so the same `--seed` means the same tracks everywhere."""
+    rng = np.random.default_rng(seed)
+    out: list[int] = []
+    seen: set[int] = set()
+    while len(out) < n:
+        s = int(rng.integers(0, SEED_HIGH))
+        if s not in seen:
+            seen.add(s)
+            out.append(s)
+    return out
+
+
 def make_env(fast: bool | str = True, render_mode: str | None = None, max_episode_steps: int | None = None,
              renderer: str | None = None, **kwargs) -> gym.Env:
     """CarRacing with continuous actions, drawn by a renderer (see `resolve_renderer`; default exact)."""

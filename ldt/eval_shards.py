@@ -1,7 +1,7 @@
 """`ldt eval --tasks N` / `--executor ray|slurm`: seed shards as datatrove tasks, merged in seed order.
 
 Shard r of N runs jobs [r*E/N, (r+1)*E/N) of the evaluation plan (one env seed each) in lockstep
-(ldt.evaluate.run_lockstep) and writes its per-episode results to `shard-R.json` (atomically: whole or
+(ldt.lockstep.run_lockstep) and writes its per-episode results to `shard-R.json` (atomically: whole or
 absent, so a rerun after a kill keeps it). Episodes are independent, so each seed's return is the same
 whatever N is.
 """
@@ -14,8 +14,12 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ldt.atomic import atomic_write_text
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
+from ldt.env import make_env
 from ldt.errors import DataError
+from ldt.lockstep import run_lockstep
+from ldt.policies import make_policy
 
 
 @dataclass
@@ -36,11 +40,6 @@ class EvalShard:
 
     def __call__(self, rank: int, world_size: int) -> None:
         import torch
-
-        from ldt.env import make_env
-        from ldt.evaluate import run_lockstep
-        from ldt.policies import make_policy
-        from ldt.runs import atomic_write_text
 
         path = Path(self.shards) / f"shard-{rank:05d}.json"
         if path.exists():  # finished before a kill that beat its completion marker

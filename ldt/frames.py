@@ -15,7 +15,7 @@ from ldt.env import ObsTransform
 
 def dataset_features(root: str | Path) -> dict:
     """The `features` of a LeRobotDataset folder's meta/info.json, without opening the dataset."""
-    from ldt.runs import read_json
+    from ldt.checked_reads import read_json
 
     path = Path(root) / "meta" / "info.json"
     if not path.exists():
@@ -24,6 +24,16 @@ def dataset_features(root: str | Path) -> dict:
     if not isinstance(features, dict):
         raise ContractError(f"{path}: no `features` object; not a LeRobotDataset")
     return features
+
+
+def split_episodes(num_episodes: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """(train, holdout) episode indices: whole episodes for holdout, at least one when there are two or more,
+    never all of them. `ldt train-vae` and `ldt probe` split alike."""
+    n_hold = min(max(1, round(num_episodes * fraction)), num_episodes - 1) if num_episodes > 1 else 0
+    order = np.random.default_rng(seed).permutation(num_episodes)
+    hold = sorted(int(e) for e in order[:n_hold])
+    train = sorted(int(e) for e in order[n_hold:])
+    return train, hold
 
 
 def _meta(root: str | Path):

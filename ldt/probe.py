@@ -27,13 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.env import meta_renderer
+from ldt.atomic import atomic_write_text
 from ldt.blas import single_threaded_blas
+from ldt.cards.vae import PROBES_FILE, probe_table, refresh_vae_card
+from ldt.encoders import load_encoder
+from ldt.env import meta_renderer
 from ldt.errors import ContractError, UsageError
+from ldt.frames import dataset_features, split_episodes
+from ldt.hub import resolve_dataset
+from ldt.runs import claim, read_marker
 
 QUANTITIES = ("speed", "steering_angle", "angular_velocity", "lateral_offset", "heading_error")
 TELEMETRY_QUANTITIES = ("speed", "steering_angle", "angular_velocity")
-PROBES_FILE = "probes.json"
 FIG_TRAVERSAL = "fig_speed_traversal.png"
 # ridge penalties tried, relative to the number of training rows (features are standardised)
 RELATIVE_ALPHAS = tuple(10.0 ** k for k in range(-6, 2))
@@ -57,8 +62,6 @@ def run(args: argparse.Namespace) -> int:
     if args.write_card and not args.vae:
         raise UsageError("--write-card needs --vae (the local checkpoint folder whose card gets the table)")
     if args.out:  # before the work: a rerun may overwrite its own probe folder, any other is refused
-        from ldt.runs import claim, read_marker
-
         mine = args.out.is_dir() and (read_marker(args.out) or {}).get("kind") == "probe"
         claim(args.out, "probe", resume=mine)
     result = probe_dataset(args.dataset, holdout_fraction=args.holdout_fraction, seed=args.seed,
@@ -66,16 +69,12 @@ def run(args: argparse.Namespace) -> int:
     print(probe_table(result))
     model = None
     if args.vae:
-        from ldt.encode import load_vae
-
-        model, _, enc_hash = load_vae(args.vae)
+        model, _, enc_hash = load_encoder(args.vae)
         want = result["encoder"].get("hash")
         if want and want != enc_hash:
             raise ContractError(f"--vae {args.vae} (hash {enc_hash[:12]}) is not the encoder of --dataset "
                                 f"{args.dataset} (hash {want[:12]})")
     if args.out:
-        from ldt.runs import atomic_write_text
-
         atomic_write_text(args.out / PROBES_FILE, json.dumps(result, indent=1) + "\n")
         atomic_write_text(args.out / "probes.md", probe_table(result) + "\n")
         if model is not None:
@@ -220,9 +219,6 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
                   progress: bool = True) -> dict:
     """Probe a latent dataset (id or folder): targets, episode split, one ridge per quantity, R² on holdout."""
     from ldt.contracts import LATENT_KEY, STATE_KEY, check_latent_features, read_ldt_meta
-    from ldt.frames import dataset_features
-    from ldt.hub import resolve_dataset
-    from ldt.train_vae import split_episodes
 
     src = resolve_dataset(dataset)
     features = dataset_features(src.root)
@@ -275,29 +271,11 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
             "_root": str(src.root)}
 
 
-def probe_table(result: dict) -> str:
-    """Markdown: one row per quantity with its holdout and training R²."""
-    rows = [f"Linear probes on `{result['dataset']['repo_id']}` (D = {result['latent_dim']}): ridge fit on "
-            f"{result['episodes'] - len(result['holdout_episodes'])} training episodes, R² on "
-            f"{len(result['holdout_episodes'])} held-out episodes ({result['frames']} frames in all; on road: "
-            f"{result['on_road_frames']}, the frames after the opening zoom with the car within the track's width).",
-            "", "| quantity | R² holdout | R² holdout, on road | R² train | std of target | source |",
-            "|---|---|---|---|---|---|"]
-    for q, p in result["probes"].items():
-        on = p.get("r2_holdout_on_road")
-        rows.append(f"| {q} | {p['r2_holdout']:.3f} | {'–' if on is None else f'{on:.3f}'} | {p['r2_train']:.3f} | "
-                    f"{p['target_std']:.3g} | {p['source']} |")
-    return "\n".join(rows)
-
-
 def write_to_card(vae_dir: Path, result: dict) -> None:
     """Store the probes beside a local VAE checkpoint and rewrite its card with the table (weights untouched)."""
-    from ldt.runs import atomic_write_text
-    from ldt.train_vae import refresh_model_card
-
     if not (vae_dir / "config.json").exists():
         raise UsageError(f"--write-card: {vae_dir} is not a local checkpoint folder (no config.json)")
     slim = {k: v for k, v in result.items() if k != "_root"}
     slim["probes"] = {q: {k: v for k, v in p.items() if k != "coef"} for q, p in result["probes"].items()}
     atomic_write_text(vae_dir / PROBES_FILE, json.dumps(slim, indent=1) + "\n")
-    refresh_model_card(vae_dir)
+    refresh_vae_card(vae_dir)

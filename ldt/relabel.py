@@ -24,8 +24,9 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from ldt.contracts import ContractError, folder_hash, read_columns, read_ldt_meta, write_ldt_meta
-from ldt.runs import atomic_dir, refuse_existing, write_marker
+from ldt.contracts import ContractError, dataset_hash, read_columns, read_ldt_meta, write_ldt_meta
+from ldt.atomic import atomic_dir
+from ldt.runs import refuse_existing, write_marker
 
 DEFAULT_COLUMN = "return_to_go_qdt"
 RETURN_SCALE = 1000.0  # V is fitted in these units (CarRacing returns are O(1000)), as DT's return tokens
@@ -232,7 +233,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
             raise RuntimeError("the written column does not read back equal to the relabelled returns")
         meta = {**src_meta,
                 "parent": {"repo_id": episodes.repo_id, "revision": episodes.revision,
-                           "content_hash": folder_hash(root, ("data/*/*.parquet", "meta/info.json"))},
+                           "content_hash": dataset_hash(root)},
                 "relabel": {"method": "qdt", "column": column,
                             "formula": "R_T = r_T; R_t = r_t + max(R_{t+1}, V(s_{t+1}))", "value": value_meta}}
         write_ldt_meta(tmp, meta)

@@ -171,7 +171,7 @@ def run(args) -> int:
             argv += ["--steps", str(preset.offline_steps)]
         _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))
 
-    from ldt.collect import episode_summary
+    from ldt.cards.datasets import episode_summary
 
     (out / "eval").mkdir(exist_ok=True)
     rows = [(spec, "online" if spec.split(":")[0] in ("ppo", "ppo-lstm") else "scripted", spec)
@@ -197,7 +197,7 @@ def _slug(name: str) -> str:
 
 def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, workers: int,
               dataset_seeds: set[int], precision: str = "auto", envs_per_worker: int | None = None) -> None:
-    from ldt.evaluate import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_returns
+    from ldt.evaluation import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_returns
 
     print(f"[reproduce] eval {spec}", flush=True)
     res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=EVAL_SEED, workers=workers,
@@ -210,10 +210,10 @@ def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, w
 
 
 def _dataset_table(out: Path) -> list[dict]:
-    from ldt.collect import episode_summary, policy_table
+    from ldt.cards.datasets import episode_summary, policy_rows
     from ldt.contracts import read_ldt_meta
 
-    return policy_table(episode_summary(out / "raw"), read_ldt_meta(out / "raw")["policies"])
+    return policy_rows(episode_summary(out / "raw"), read_ldt_meta(out / "raw")["policies"])
 
 
 def plot_all_returns(out: Path, results: list[tuple[str, dict]]) -> Path:

@@ -14,15 +14,19 @@ import numpy as np
 import torch
 
 from ldt.argtypes import nonneg_int, positive_float, positive_int
-from ldt.contracts import ContractError, check_ldt_dataset
-from ldt.errors import DataError, LdtError, NonFiniteLossError
-from ldt.runs import atomic_files, atomic_write_text, save_pretrained_atomic
+from ldt.atomic import atomic_files, atomic_write_text, save_pretrained_atomic
+from ldt.cards.vae import FIG_PRIOR, FIG_RECON, write_vae_card
+from ldt.checked_reads import read_json
+from ldt.config_types import check_config_types
+from ldt.contracts import check_ldt_dataset, dataset_hash
+from ldt.errors import DataError, LdtError, NonFiniteLossError, UsageError
+from ldt.frames import EpisodeFrames, load_transformed, split_episodes
+from ldt.hub import resolve_dataset
+from ldt.runs import claim
 from ldt.precision import add_precision_argument, autocast, resolve_precision
 from ldt.vae import PRESETS, VAEGAN, VAEGANConfig, preset_config
 
 STATE_DIR = "training_state"
-FIG_RECON = "fig4_reconstructions.png"
-FIG_PRIOR = "fig5_prior_samples.png"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,24 +57,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ldt.errors import UsageError as CliError  # library code does not import the CLI
-    from ldt.hub import resolve_dataset
-
     out = Path(args.out)
     threads = torch.get_num_threads()
     if args.threads:
         torch.set_num_threads(args.threads)
     run_ = None
     try:
-        from ldt import runs
-
         has_state = lambda d: (d / STATE_DIR / "state.pt").is_file()  # noqa: E731
         # --out is owned (ldt.runs); a run that died before its first save starts afresh, with or without --resume
-        run_ = runs.claim(out, "train-vae", args.resume, resumable=has_state, legacy=has_state)
+        run_ = claim(out, "train-vae", args.resume, resumable=has_state, legacy=has_state)
         args.resume = run_.resumed
         if args.resume:
-            saved = runs.read_json(out / "config.json")
-            runs.check_config_types(saved, VAEGANConfig, out / "config.json")
+            saved = read_json(out / "config.json")
+            check_config_types(saved, VAEGANConfig, out / "config.json")
             config = VAEGANConfig(**saved)
         else:
             overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
@@ -84,9 +83,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             resolved = resolve_dataset(args.dataset)
         except FileNotFoundError as err:
-            raise CliError(str(err)) from None
+            raise UsageError(str(err)) from None
         inputs = {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
-                              "hash": _dataset_hash(resolved.root)}}
+                              "hash": dataset_hash(resolved.root)}}
         if args.resume:  # by content: another dataset would silently continue the run on other frames
             run_.check_inputs(dataset={"hash": inputs["dataset"]["hash"]})
         else:
@@ -104,21 +103,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"holdout PSNR {h['psnr']:.2f} dB  SSIM {h['ssim']:.4f}  ({h['frames']} frames, "
           f"{len(metrics['holdout_episodes'])} episodes)  -> {out}")
     return 0
-
-
-def _dataset_hash(root: Path) -> str:
-    from ldt.contracts import folder_hash
-
-    return folder_hash(root, ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet"))
-
-
-def split_episodes(num_episodes: int, fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """Whole episodes for holdout: at least one when there are two or more, never all of them."""
-    n_hold = min(max(1, round(num_episodes * fraction)), num_episodes - 1) if num_episodes > 1 else 0
-    order = np.random.default_rng(seed).permutation(num_episodes)
-    hold = sorted(int(e) for e in order[:n_hold])
-    train = sorted(int(e) for e in order[n_hold:])
-    return train, hold
 
 
 @torch.no_grad()
@@ -213,7 +197,6 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from ldt.frames import EpisodeFrames
     from ldt.vae.losses import VAEGANLoss
 
     check_ldt_dataset(resolved.root, "raw", where=f"dataset {resolved.repo_id}")
@@ -261,8 +244,6 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
 def _load_frames(source, config: VAEGANConfig, train_eps, hold_eps, frame_stride: int,
                  progress: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(train, hold_all, hold) transformed uint8 frames; without holdout episodes the training frames stand in."""
-    from ldt.frames import load_transformed
-
     # Decoding is the cost: decode every episode once, keep transformed uint8 frames for the whole run.
     train = load_transformed(source, config.obs_transform, train_eps, stride=frame_stride, progress=progress)
     if config.max_train_frames and len(train) > config.max_train_frames:
@@ -329,7 +310,7 @@ def _finish(t: _Training, t0: float) -> dict:
     save_figures(model, t.hold, t.out)
     atomic_write_text(t.out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     with atomic_files(t.out) as tmp:
-        write_model_card(tmp, config, metrics)
+        write_vae_card(tmp, config, metrics)
     return metrics
 
 
@@ -375,7 +356,7 @@ def _save(t: _Training) -> None:
     torch.save(state, tmp)
     tmp.replace(out / STATE_DIR / "state.pt")
     if best.step is not None:
-        write_model_card(out, model.config, {"holdout": best.record, "steps": t.step, "holdout_episodes": t.hold_eps,
+        write_vae_card(out, model.config, {"holdout": best.record, "steps": t.step, "holdout_episodes": t.hold_eps,
                                              "checkpoint": {"step": best.step, "chosen_on": f"holdout {best.metric}",
                                                             "evaluations": best.evals}})
 
@@ -389,108 +370,3 @@ def save_figures(model: VAEGAN, hold: np.ndarray, out: Path, n: int = 6) -> None
     save_reconstructions(gt, model.decode_latents(model.encode_transformed(gt)), out / FIG_RECON)
     save_prior_samples(model, out / FIG_PRIOR, latents=model.encode_transformed(hold))
     model.train()
-
-
-def refresh_model_card(out: Path) -> None:
-    """Rewrite a finished checkpoint's card from its config.json, metrics.json and probes.json (if any)."""
-    config = VAEGANConfig(**json.loads((out / "config.json").read_text()))
-    metrics_path = out / "metrics.json"
-    if not metrics_path.exists():
-        raise ContractError(f"{out}: no metrics.json; only a checkpoint written by train-vae has a card to refresh")
-    write_model_card(out, config, json.loads(metrics_path.read_text()))
-
-
-def _checkpoint_lines(config: VAEGANConfig, metrics: dict) -> str:
-    ck = metrics.get("checkpoint")
-    if not ck:
-        return ""
-    evals = ", ".join(f"{e['step']}: {e['psnr']:.2f}" for e in ck["evaluations"])
-    lines = [f"- Checkpoint: step {ck['step']} of {metrics.get('steps')}, chosen on {ck['chosen_on']} "
-             f"(evaluations, step: PSNR dB on {ck['evaluations'][-1]['frames']} frames: {evals})"]
-    last = metrics.get("last_step")
-    if last:
-        lines.append(f"- Last step ({last['step']}): PSNR {last['psnr']:.2f} dB, SSIM {last['ssim']:.4f}")
-    ae = metrics.get("ae_phase")
-    if ae:
-        lines.append(f"- End of the AE-only phase (step {ae['step']}): PSNR {ae['psnr']:.2f} dB, SSIM {ae['ssim']:.4f}")
-    return "\n".join(lines) + "\n"
-
-
-def _adversarial_words(config: VAEGANConfig) -> str:
-    if not config.adversarial:
-        return "; variant `ae`: no adversarial phase (the ablation of the VAE-GAN's discriminator)"
-    return (f" + PatchGAN {config.disc_loss} adversarial loss (from step {config.disc_start}, adaptive weight "
-            f"x {config.disc_weight}, capped at {config.max_adaptive_weight:g})")
-
-
-def _probe_section(out: Path) -> str:
-    path = out / "probes.json"
-    if not path.exists():
-        return ""
-    from ldt.probe import probe_table
-
-    return "\n## Latent probes (`ldt probe`)\n\n" + probe_table(json.loads(path.read_text())) + "\n"
-
-
-def _bar_words(config: VAEGANConfig) -> str:
-    return f" (the indicator bar's rows weighted {config.bar_weight:g}x)" if config.bar_weight != 1.0 else ""
-
-
-def write_model_card(out: Path, config: VAEGANConfig, metrics: dict) -> None:
-    h = metrics["holdout"]
-    ds = (config.dataset or {}).get("repo_id", "unknown")
-    c, hh, w = config.latent_shape
-    t = config.obs_transform
-    card = f"""---
-library_name: ldt
-tags:
-- vae-gan
-- carracing
-- representation-learning
-datasets:
-- {ds}
-model-index:
-- name: vaegan
-  results:
-  - task:
-      type: image-reconstruction
-    dataset:
-      name: {ds}
-      type: {ds}
-    metrics:
-    - type: psnr
-      value: {h['psnr']:.3f}
-      name: holdout PSNR (dB)
-    - type: ssim
-      value: {h['ssim']:.4f}
-      name: holdout SSIM
----
-
-# VAE-GAN encoder for CarRacing (ldt)
-
-Convolutional VAE-GAN (seed paper Sec. 4.2): observations {t.size}x{t.size} {"grayscale" if t.grayscale else "RGB"}
--> latent z of shape {c}x{hh}x{w} (stored flat, D = {c * hh * w}), trained with {config.rec_loss.upper()}
-reconstruction{_bar_words(config)} + {config.perceptual} perceptual loss + KL (weight {config.kl_weight}){_adversarial_words(config)}.
-
-- Training data: `{ds}` (revision `{(config.dataset or {}).get('revision')}`)
-- Steps: {metrics.get('steps')}, batch size {config.batch_size}
-- Holdout (whole episodes {metrics.get('holdout_episodes')}): **PSNR {h['psnr']:.2f} dB, SSIM {h['ssim']:.4f}**
-  on {h['frames']} frames of the {t.size}x{t.size} model input.
-{_checkpoint_lines(config, metrics)}{_probe_section(out)}
-![reconstructions]({FIG_RECON})
-![prior samples]({FIG_PRIOR})
-
-## Use
-
-```python
-from ldt.vae import VAEGAN
-vae = VAEGAN.from_pretrained("PATH_OR_ID")
-z = vae.encode_frames(frames)  # (N, 96, 96, 3) uint8 env frames -> (N, {c * hh * w}) float32 posterior means
-```
-or `ldt encode --dataset RAW --vae PATH_OR_ID --out LATENT_DIR`.
-"""
-    import dataclasses
-
-    from ldt.cards import save_model_card  # fills the Hub fields (license, tags, datasets) from the config
-
-    save_model_card(out, card, dataclasses.asdict(config))

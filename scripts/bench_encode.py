@@ -35,7 +35,9 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from ldt.encode import encode_dataset, encode_latents, load_vae
+    from ldt.encode import encode_dataset
+    from ldt.encoders import load_encoder
+    from ldt.latents import encode_latents
     from ldt.frames import EpisodeFrames
     from ldt.hub import resolve_dataset
     from ldt.precision import resolve_precision
@@ -55,7 +57,7 @@ def main() -> None:
             pass
         decode_s = time.perf_counter() - t
 
-        model, _, _ = load_vae(vae)
+        model, _, _ = load_encoder(vae)
         t = time.perf_counter()
         encode_latents(src.root, model, batch_size=args.batch_size, progress=True,
                        precision=resolve_precision(args.precision, "cpu"))

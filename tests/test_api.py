@@ -13,7 +13,7 @@ from test_eval_batched import make_tiny_dt
 import ldt
 from ldt.env import make_env
 from ldt.errors import UsageError
-from ldt.evaluate import run_lockstep
+from ldt.lockstep import run_lockstep
 
 STEPS = 25
 

@@ -121,7 +121,7 @@ def test_state_is_the_stock_envs_car_telemetry_at_each_frame(mixed):
 def test_skipping_lerobots_noop_image_embedding_writes_the_same_parquet(tmp_path):
     import pyarrow.parquet as pq
 
-    from ldt.collect import run_episode, write_episode_dataset
+    from ldt.recording import run_episode, write_episode_dataset
     from ldt.env import make_env
     from ldt.policies import make_policy
 

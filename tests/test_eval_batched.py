@@ -14,7 +14,8 @@ from latent_data import write_latent_dataset
 from ldt.cli import CliError, main
 from ldt.collect import draw_seeds
 from ldt.env import make_env
-from ldt.evaluate import EvalConfig, evaluate, run_lockstep
+from ldt.evaluation import EvalConfig, evaluate
+from ldt.lockstep import run_lockstep
 from ldt.policies import make_policy
 from ldt.precision import resolve_precision
 
@@ -164,7 +165,7 @@ def test_latents_stay_float32_under_bf16(tiny_dt):
 
 
 def test_jobs_are_split_evenly_over_the_workers():
-    from ldt.evaluate import _chunks
+    from ldt.evaluation import _chunks
 
     jobs = list(range(50))
     chunks = _chunks(jobs, workers=2, per_worker=16)

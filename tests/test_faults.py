@@ -325,9 +325,9 @@ def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_i
     raw = tmp_path / "raw"
     collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
     assert cli(capsys, *collect, "--episodes", "1")[0] == 0
-    from ldt.train_vae import _dataset_hash
+    from ldt.contracts import dataset_hash
 
-    old, old_hash = tree_hash(raw), _dataset_hash(raw)
+    old, old_hash = tree_hash(raw), dataset_hash(raw)
     writer: list[subprocess.Popen] = []
     real_episode = ldt.frames.EpisodeFrames.episode
 
@@ -351,5 +351,5 @@ def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_i
     assert writer[0].wait(timeout=300) == 0, writer[0].stderr.read()[-2000:]
     recorded = json.loads((vae / ".ldt_run.json").read_text())["inputs"]["dataset"]["hash"]
     assert json.loads((vae / "metrics.json").read_text())["holdout_episodes"] == []  # the old copy: one episode
-    assert recorded == old_hash != _dataset_hash(raw)  # trained on the old copy, and recorded that one ...
+    assert recorded == old_hash != dataset_hash(raw)  # trained on the old copy, and recorded that one ...
     assert LeRobotDataset("local/raw", root=raw).meta.total_episodes == 2  # ... and the new one is whole

@@ -28,7 +28,8 @@ from ldt.contracts import (
     return_to_go,
     write_ldt_meta,
 )
-from ldt.hub import DATASET_TAG, HubConfig, HubError, push, resolve_checkpoint, resolve_dataset
+from ldt.hub import DATASET_TAG, HubConfig, HubError, resolve_checkpoint, resolve_dataset
+from ldt.hub.pushing import push
 
 USER = "ldt-user"  # the loopback Hub's user for its tokens
 LDT_CARD = "---\nlicense: mit\ntags:\n- carracing\n---\n\n# Tiny ldt dataset\n\n| policy | episodes |\n|---|---|\n| random | 2 |\n"
@@ -380,8 +381,7 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     HF_HOME with every local folder deleted, `ldt eval --policy ID` works from the id alone."""
     import shutil
 
-    from ldt.contracts import folder_hash
-    from ldt.encode import SOURCE_HASH_PATTERNS
+    from ldt.contracts import dataset_hash, folder_hash
     from ldt.hub.provenance import MARKER
     from ldt.vae import VAEGAN
     from ldt.vae.configuration_vaegan import preset_config
@@ -415,7 +415,7 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     vae_files = loopback_hub.repo(f"{USER}/vae").commits[heads["vae"]].files
     vae_dataset = json.loads(vae_files["config.json"])["dataset"]
     assert (vae_dataset["repo_id"], vae_dataset["revision"]) == (f"{USER}/raw", heads["raw"])
-    assert vae_dataset["hash"] == folder_hash(raw, SOURCE_HASH_PATTERNS) and "local" not in vae_dataset
+    assert vae_dataset["hash"] == dataset_hash(raw) and "local" not in vae_dataset
     assert MARKER not in vae_files and json.loads((vae / MARKER).read_text())["revision"] == heads["vae"]
     latent_meta = json.loads(loopback_hub.repo(f"{USER}/latent", "dataset").commits[heads["latent"]]
                              .files["meta/ldt.json"])

@@ -148,7 +148,7 @@ def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys)
 def test_lockstep_episodes_keep_their_own_action_queues(trained):
     # side by side, each env's copy of the policy has its own ACT chunk queue (weights shared): the same actions
     from ldt.env import make_env
-    from ldt.evaluate import run_lockstep
+    from ldt.lockstep import run_lockstep
     from ldt.policies import make_policy
 
     policy = make_policy(f"lerobot:{trained['ckpt']}")

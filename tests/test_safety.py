@@ -90,7 +90,7 @@ def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode
 
     out = tmp_path / "raw"
     argv = ["collect", "--policy", "random", "--max-steps", "8", "--seed", "5", "--out", out]
-    real, calls = collect._collect_one, []
+    real, calls = collect.collect_one, []
 
     def crash_on_third(task):  # episode 0 is published at once, episode 1 waits in OUT.parts, then a crash
         calls.append(task)
@@ -98,10 +98,10 @@ def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode
             raise KeyboardInterrupt
         return real(task)
 
-    monkeypatch.setattr(collect, "_collect_one", crash_on_third)
+    monkeypatch.setattr(collect, "collect_one", crash_on_third)
     with pytest.raises(KeyboardInterrupt):
         main([str(a) for a in [*argv, "--episodes", "4"]])
-    monkeypatch.setattr(collect, "_collect_one", real)
+    monkeypatch.setattr(collect, "collect_one", real)
     parts = out.with_name("raw.parts")
     assert sorted(p.name for p in parts.glob("ep-*")) == ["ep-000001"]
     before = {"out": tree_hash(out), "parts": tree_hash(parts)}
@@ -112,7 +112,7 @@ def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode
     # the same plan resumes and loses nothing
     rc, _ = cli(capsys, *argv, "--episodes", "4", "--resume")
     assert rc == 0 and not parts.exists()
-    from ldt.collect import episode_summary
+    from ldt.cards.datasets import episode_summary
 
     assert len(episode_summary(out)) == 4
     assert read_marker(out)["kind"] == "collect"
@@ -171,7 +171,7 @@ def test_4_eval_out_refuses_a_file_it_did_not_write(ckpt, tmp_path, capsys):
 
 
 def test_pull_refuses_a_folder_it_did_not_make_and_never_copies_a_marker(loopback_hub, ckpt, tmp_path, capsys):
-    from ldt.hub import push
+    from ldt.hub.pushing import push
 
     hub_ready = copy_tree(ckpt, tmp_path / "dt")  # its inputs named by Hub id, as after `ldt push --with-inputs`
     edit_json(hub_ready / "config.json", lambda c: {**c, "dataset": {"repo_id": "ldt-user/lat", "revision": "0" * 40},

@@ -84,14 +84,10 @@ def inputs_of(meta: dict, kind: str) -> Iterator[Input]:
 
 
 def content_hash(root: Path, kind: str) -> str:
-    """The hash consumers pin an input by: encode's source hash for a dataset, folder_hash for a checkpoint."""
-    from ldt.contracts import folder_hash
+    """The hash consumers pin an input by: ldt.contracts.dataset_hash for a dataset, folder_hash for a checkpoint."""
+    from ldt.contracts import dataset_hash, folder_hash
 
-    if kind == "dataset":
-        from ldt.encode import SOURCE_HASH_PATTERNS
-
-        return folder_hash(root, SOURCE_HASH_PATTERNS)
-    return folder_hash(root)
+    return dataset_hash(root) if kind == "dataset" else folder_hash(root)
 
 
 def read_marker(folder: Path) -> dict | None:
@@ -107,7 +103,7 @@ def read_marker(folder: Path) -> dict | None:
 def write_marker(folder: Path, repo_id: str, revision: str, pushed_hash: str, local_hash: str,
                  source: dict | None = None) -> None:
     """`source`: a pushed derived dataset's own source record, so a checkpoint trained on it can name both."""
-    from ldt.runs import atomic_write_text
+    from ldt.atomic import atomic_write_text
 
     data = {"repo_id": repo_id, "revision": revision, "hash": pushed_hash, "local_hash": local_hash}
     if source:

@@ -30,7 +30,8 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
         verify_snapshot(repo_id, repo_type, Path(resolved.root), resolved.revision)
     if out is None:
         return resolved
-    from ldt.runs import MARKER, atomic_dir, write_marker
+    from ldt.atomic import atomic_dir
+    from ldt.runs import MARKER, write_marker
 
     # the cache holds symlinks into its blob store; the copy gets the files themselves, in a temporary
     # sibling renamed into place (a failed copy leaves nothing at --out)

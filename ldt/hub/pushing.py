@@ -15,8 +15,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ldt.runs import atomic_write_text
+from ldt.atomic import atomic_write_text
 from ldt.errors import UsageError
+from ldt.cards.checkpoints import model_card_for_push
+from ldt.cards.datasets import lerobot_card_kwargs
 from ldt.hub import provenance
 from ldt.hub.card_compat import card_validation_by_commit
 from ldt.hub.errors import HubConfig, HubError, hub_error, offline, one_line, require_token, with_retries
@@ -83,8 +85,6 @@ def push_dataset(root: Path, repo_id: str, private: bool = False, config: HubCon
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    from ldt.cards import lerobot_card_kwargs
-
     card_kwargs = lerobot_card_kwargs(root)
     tags, license_ = card_kwargs.pop("tags"), card_kwargs.pop("license")
     try:
@@ -110,8 +110,6 @@ def push_dataset(root: Path, repo_id: str, private: bool = False, config: HubCon
 def push_checkpoint(root: Path, repo_id: str, private: bool = False, config: HubConfig | None = None) -> PushResult:
     """A staged checkpoint folder as a model repo, in one commit that also removes files it no longer has."""
     from huggingface_hub import CommitOperationAdd, CommitOperationDelete, HfApi
-
-    from ldt.cards import model_card_for_push
 
     api = HfApi()
     (root / "README.md").write_bytes(model_card_for_push(root, repo_id))

@@ -11,16 +11,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ldt.errors import UsageError
-from ldt.policies.base import BehaviourPolicy, clip_action
+from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
 
 SPEC_HELP = ("valid policy specs: 'random', 'pursuit:skill=S' (S in [0, 1]), 'ppo:PATH_OR_ID', "
              "'ppo-lstm:PATH_OR_ID', 'lerobot:PATH_OR_ID' (a LeRobot pretrained policy), or a dt/bc checkpoint "
              "folder or Hub id")
-
-
-class PolicySpecError(UsageError, ValueError):
-    """A policy spec that cannot be parsed or built; the message names the spec (ValueError for older callers)."""
 
 
 # validate(rest, spec) raises PolicySpecError; factory(rest, spec, **kwargs) -> BehaviourPolicy

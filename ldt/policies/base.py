@@ -4,6 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ldt.errors import UsageError
+
+
+class PolicySpecError(UsageError, ValueError):
+    """A policy spec that cannot be parsed or built; the message names the spec (ValueError for older callers).
+
+    Here, below the scheme table (ldt/policies/__init__.py), so that the policy modules the table loads can
+    raise it without importing the table back."""
+
 
 class BehaviourPolicy:
     """A driver that maps the env's raw frame to an action, one episode at a time.

@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.errors import ContractError, LdtError, UsageError
-from ldt.policies import PolicySpecError
-from ldt.policies.base import BehaviourPolicy, clip_action
+from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
 
 IMAGE_KEY, STATE_KEY = "observation.image", "observation.state"
 # what ldt's env gives a LeRobot policy (channel-first, as LeRobot's features record images)

@@ -9,8 +9,7 @@ import numpy as np
 
 from ldt.env import ObsTransform
 from ldt.errors import ContractError, LdtError
-from ldt.policies import PolicySpecError
-from ldt.policies.base import BehaviourPolicy, clip_action
+from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
 from ldt.thirdparty import quiet_gym
 
 quiet_gym()  # before stable-baselines3 (imported on load) imports old gym and it prints its banner

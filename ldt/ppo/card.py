@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.ppo.config import CURVE_PNG, EPISODES_CSV
+from ldt.cards.checkpoints import save_model_card
 
 
 def read_episodes(out: str | Path) -> np.ndarray:
@@ -72,6 +73,4 @@ def write_card(out: Path, config: dict) -> None:
     lines += ["", "## Use", "", "```", f"ldt collect --policy {config['algo']}:THIS_FOLDER --episodes 10 --out DATA",
               f"ldt eval --policy {config['algo']}:THIS_FOLDER --episodes 10", "```", "",
               f"![learning curve]({CURVE_PNG})", ""]
-    from ldt.cards import save_model_card
-
-    save_model_card(out, "\n".join(lines), config)
+    save_model_card(out, "\n".join(lines), config, kind="online-policy")

@@ -129,8 +129,8 @@ def _trim_episode_log(out: Path, upto: int) -> None:
 def evaluate(out: str | Path, episodes: int, seed: int = EVAL_SEED, fast: bool = True,
              max_steps: int | None = None) -> dict:
     """The saved policy through `ldt.evaluate` (the raw env, as `ldt collect` / `ldt eval` drive it)."""
-    from ldt.evaluate import EvalConfig
-    from ldt.evaluate import evaluate as run_eval
+    from ldt.evaluation import EvalConfig
+    from ldt.evaluation import evaluate as run_eval
 
     config = read_config(Path(out))
     # one env at a time: an SB3 policy is not batched, so lockstep envs would only interleave its episodes

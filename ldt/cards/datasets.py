@@ -1,0 +1,111 @@
+"""Dataset cards: README.md of a raw dataset (`ldt collect`, `merge`, `split`) and of a latent one (`ldt encode`).
+
+The body is a template (templates/raw_dataset_card.md, templates/latent_dataset_card.md); the YAML is
+huggingface_hub's DatasetCardData. The per-policy table is computed from the dataset's own columns.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ldt.cards.render import DATA_FILES, LICENSE, hub_id, render, size_category, with_yaml
+from ldt.contracts import read_columns
+
+
+def episode_summary(root: Path) -> list[dict]:
+    """Per episode: index, seed, policy_index, frames, return (from return_to_go at its first frame)."""
+    cols = read_columns(root, ["episode_index", "frame_index", "seed", "policy_index", "return_to_go"])
+    first = cols["frame_index"] == 0
+    counts = np.bincount(cols["episode_index"]) if len(cols["episode_index"]) else np.zeros(0, int)
+    return [
+        {"episode_index": int(e), "seed": int(s), "policy_index": int(p), "frames": int(counts[e]),
+         "return": float(r)}
+        for e, s, p, r in zip(cols["episode_index"][first], cols["seed"][first],
+                              cols["policy_index"][first], cols["return_to_go"][first])
+    ]
+
+
+def policy_rows(summary: list[dict], policies: list[dict]) -> list[dict]:
+    """Episodes, frames and return mean ± std per behaviour policy (the card's table, as rows)."""
+    rows = []
+    for i, p in enumerate(policies):
+        index = int(p.get("index", i))
+        eps = [e for e in summary if e["policy_index"] == index]
+        rets = np.array([e["return"] for e in eps], dtype=np.float64)
+        rows.append({"index": index, "spec": p.get("spec", "?"), "episodes": len(eps),
+                     "frames": int(sum(e["frames"] for e in eps)),
+                     "mean": float(rets.mean()) if len(rets) else float("nan"),
+                     "std": float(rets.std()) if len(rets) else float("nan")})
+    return rows
+
+
+def policy_markdown(rows: list[dict]) -> str:
+    """The markdown rows of `policy_rows` (header in the templates): index, spec, episodes, frames, return."""
+    return "\n".join(f"| {r['index']} | `{r['spec']}` | {r['episodes']} | {r['frames']} | "
+                     f"{r['mean']:.1f} ± {r['std']:.1f} |" for r in rows) or "| – | – | 0 | 0 | – |"
+
+
+def _dataset_data(frames: int, tags: list[str]):
+    from huggingface_hub import DatasetCardData
+
+    return DatasetCardData(license=LICENSE, task_categories=["robotics", "reinforcement-learning"],
+                           tags=["LeRobot", "ldt", "carracing", *tags], size_categories=[size_category(frames)],
+                           configs=DATA_FILES)
+
+
+def write_raw_card(root: Path, repo_id: str, meta: dict, summary: list[dict]) -> None:
+    """README.md of a raw dataset written by `ldt collect`."""
+    frames = sum(e["frames"] for e in summary)
+    body = render(
+        "raw_dataset_card.md",
+        repo_id=repo_id, episodes=len(summary), frames=frames,
+        env_id=meta["env_id"], gymnasium_version=meta["gymnasium_version"], fps=meta["fps"],
+        ldt_version=meta["ldt_version"], policy_table=policy_markdown(policy_rows(summary, meta["policies"])),
+        seed=meta["collection"]["seed"], max_steps=meta["collection"]["max_steps"] or "env limit (1000)",
+        video=", ".join(f"{k}={v}" for k, v in meta["video"].items()),
+    )
+    text = with_yaml(_dataset_data(frames, ["offline-rl", "decision-transformer"]), body)
+    (root / "README.md").write_text(text)
+
+
+def write_latent_card(root: Path, repo_id: str, meta: dict, episodes: int, frames: int) -> None:
+    """README.md of a latent dataset written by `ldt encode`."""
+    t = meta["transform"]
+    shape = "×".join(str(s) for s in meta.get("latent_shape") or [meta["latent_dim"]])
+    source, encoder = meta["source"], meta["encoder"]
+    body = render(
+        "latent_dataset_card.md",
+        repo_id=repo_id, source_repo_id=source["repo_id"], source_revision=source.get("revision") or "local folder",
+        source_hash=source.get("content_hash") or source.get("hash"), encoder_repo_id=encoder["repo_id"],
+        encoder_hash=encoder["hash"], latent_dim=meta["latent_dim"], latent_shape=shape,
+        transform=f"{t['size']}×{t['size']} {'grayscale' if t['grayscale'] else 'RGB'}",
+        episodes=episodes, frames=frames, fps=meta["fps"], env_id=meta["env_id"], ldt_version=meta["ldt_version"],
+        policy_rows=policy_markdown(policy_rows(episode_summary(root), meta.get("policies", []))),
+    )
+    data = _dataset_data(frames, ["latent", "offline-rl"])
+    sources = [i for i in (hub_id(source),) if i]
+    if sources:
+        data.source_datasets = sources
+    (root / "README.md").write_text(with_yaml(data, body))
+
+
+def lerobot_card_kwargs(root: Path) -> dict:
+    """Tags, license and body of ldt's own dataset card, for the card lerobot's `push_to_hub` generates."""
+    readme = root / "README.md"
+    if not readme.is_file():
+        return {"tags": ["ldt", "carracing"], "license": LICENSE}
+    from huggingface_hub import DatasetCard
+
+    card = DatasetCard.load(readme)
+    tags = [t for t in (card.data.get("tags") or []) if t != "LeRobot"]  # lerobot adds its own
+    for tag in ("ldt", "carracing"):
+        if tag not in tags:
+            tags.append(tag)
+    return {"tags": tags, "license": card.data.get("license") or LICENSE,
+            "dataset_description": card.text.strip()}
+
+
+__all__ = ["episode_summary", "policy_rows", "policy_markdown", "write_raw_card", "write_latent_card",
+           "lerobot_card_kwargs"]
