@@ -24,8 +24,10 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from ldt.contracts import ContractError, dataset_hash, read_columns, read_ldt_meta, write_ldt_meta
 from ldt.atomic import atomic_dir
+from ldt.cards.datasets import write_relabelled_card
+from ldt.columns import load_rtg_column  # noqa: F401  (re-exported: ldt/train_offline.py imports it here)
+from ldt.contracts import ContractError, dataset_hash, read_columns, read_ldt_meta, write_ldt_meta
 from ldt.runs import refuse_existing, write_marker
 
 DEFAULT_COLUMN = "return_to_go_qdt"
@@ -150,33 +152,6 @@ def relabel_returns(rewards: np.ndarray, values: np.ndarray, episode_index: np.n
     return out.astype(np.float32)
 
 
-def load_rtg_column(episodes, name: str, where: str | None = None) -> np.ndarray:
-    """Column `name` (float32 (1,)) of the dataset `episodes` (a LatentEpisodes) was read from, for its rows.
-
-    Rows are matched by episode, so any episode filter the loader applied (policies, top %) carries over;
-    the frame indices are checked to agree.
-    """
-    root = Path(episodes.root)
-    where = where or str(root)
-    features = json.loads((root / "meta" / "info.json").read_text())["features"]
-    if name not in features:
-        cols = sorted(k for k, f in features.items() if f.get("dtype") == "float32" and list(f["shape"]) == [1])
-        raise ContractError(f"{where}: no column {name!r} for --rtg-column (float32 (1,) columns: {', '.join(cols)}; "
-                            "`ldt relabel` writes one)")
-    spec = features[name]
-    if spec.get("dtype") != "float32" or list(spec.get("shape", [])) != [1]:
-        raise ContractError(f"{where}: --rtg-column {name!r} has dtype {spec.get('dtype')} shape "
-                            f"{tuple(spec.get('shape', []))}, expected float32 (1,)")
-    cols = read_columns(root, [name, "episode_index", "frame_index"])
-    keep = np.isin(cols["episode_index"], np.unique(episodes.episode_index))
-    values = np.ascontiguousarray(cols[name][keep], dtype=np.float32)
-    if len(values) != episodes.num_frames or not np.array_equal(cols["frame_index"][keep], episodes.timesteps):
-        raise ContractError(f"{where}: column {name!r} does not line up with the loaded frames")
-    if not np.all(np.isfinite(values)):
-        raise ContractError(f"{where}: column {name!r} holds NaN or inf")
-    return values
-
-
 def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
                     value: ValueConfig | None = None, value_fn=None, repo_id: str | None = None,
                     progress: bool = True) -> dict:
@@ -199,19 +174,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     if column in info["features"]:
         raise ContractError(f"{dataset}: already has a column {column!r}; pass another --column")
     rewards = read_columns(root, ["next.reward"])["next.reward"].astype(np.float64)      # (N,) index order
-    value = value or ValueConfig()
-    if value_fn is None:
-        inputs = value_inputs(episodes.states, episodes.timesteps, value)
-        model, fit = fit_value(inputs, episodes.returns_to_go, value)
-        values = predict_values(model, inputs)
-        value_meta = {"kind": "expectile-mlp", **asdict(value), **fit, "return_scale": RETURN_SCALE,
-                      "target": "return_to_go"}
-    else:
-        values = np.asarray(value_fn(episodes.states), dtype=np.float64).reshape(-1)
-        value_meta = {"kind": "given", "name": getattr(value_fn, "__name__", type(value_fn).__name__)}
-    if values.shape != (episodes.num_frames,) or not np.all(np.isfinite(values)):
-        raise ContractError(f"value function gave {values.shape} values (finite: {np.isfinite(values).all()}), "
-                            f"expected {episodes.num_frames} finite ones")
+    values, value_meta = _values(episodes, value or ValueConfig(), value_fn)
     relabelled = relabel_returns(rewards, values, episodes.episode_index)                 # (N,)
 
     src_meta = read_ldt_meta(root)
@@ -237,14 +200,11 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
                 "relabel": {"method": "qdt", "column": column,
                             "formula": "R_T = r_T; R_t = r_t + max(R_{t+1}, V(s_{t+1}))", "value": value_meta}}
         write_ldt_meta(tmp, meta)
-        _write_card(tmp, root, repo_id, meta, episodes, relabelled)
+        starts = episodes.episode_starts
+        write_relabelled_card(tmp, root / "README.md", repo_id, meta, float(episodes.returns_to_go[starts].mean()),
+                              float(relabelled[starts].mean()))
         write_marker(tmp, "relabel")  # ldt.runs: the folder says which verb made it
-    starts = episodes.episode_starts
-    summary = {"frames": episodes.num_frames, "episodes": episodes.num_episodes, "column": column,
-               "mean_return": float(episodes.returns_to_go[starts].mean()),
-               "mean_relabelled_return": float(relabelled[starts].mean()),
-               "raised_frames": float(np.mean(relabelled > episodes.returns_to_go + 1e-3)),
-               "seconds": time.time() - t0}
+    summary = _summary(episodes, column, relabelled, t0)
     if progress:
         print(f"ldt relabel: {summary['episodes']} episodes, column {column!r}: episode return "
               f"{summary['mean_return']:.1f} -> {summary['mean_relabelled_return']:.1f} on average, "
@@ -252,22 +212,30 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     return summary
 
 
-def _write_card(tmp: Path, src_root: Path, repo_id: str, meta: dict, episodes, relabelled: np.ndarray) -> None:
-    """The source card (dataset_tools drops it) plus a section on the relabelled column."""
-    src_card = src_root / "README.md"
-    text = src_card.read_text() if src_card.exists() else f"# {repo_id}\n"
+def _values(episodes, value: ValueConfig, value_fn) -> tuple[np.ndarray, dict]:
+    """V(s) of every frame (return units) and its provenance: the fitted expectile MLP, or `value_fn`'s."""
+    if value_fn is None:
+        inputs = value_inputs(episodes.states, episodes.timesteps, value)
+        model, fit = fit_value(inputs, episodes.returns_to_go, value)
+        values = predict_values(model, inputs)
+        value_meta = {"kind": "expectile-mlp", **asdict(value), **fit, "return_scale": RETURN_SCALE,
+                      "target": "return_to_go"}
+    else:
+        values = np.asarray(value_fn(episodes.states), dtype=np.float64).reshape(-1)
+        value_meta = {"kind": "given", "name": getattr(value_fn, "__name__", type(value_fn).__name__)}
+    if values.shape != (episodes.num_frames,) or not np.all(np.isfinite(values)):
+        raise ContractError(f"value function gave {values.shape} values (finite: {np.isfinite(values).all()}), "
+                            f"expected {episodes.num_frames} finite ones")
+    return values, value_meta
+
+
+def _summary(episodes, column: str, relabelled: np.ndarray, t0: float) -> dict:
     starts = episodes.episode_starts
-    text = text.rstrip() + f"""
-
-## Relabelled return-to-go (`{meta['relabel']['column']}`)
-
-Derived from `{meta['parent']['repo_id']}` by `ldt relabel` (QDT-style, Yamagata et al. 2023):
-`{meta['relabel']['formula']}`, with V an expectile value of the latents
-(`meta/ldt.json` → `relabel.value`). Mean episode return {episodes.returns_to_go[starts].mean():.1f}
-(`return_to_go`) → {relabelled[starts].mean():.1f} (`{meta['relabel']['column']}`).
-Train on it with `ldt train dt --rtg-column {meta['relabel']['column']}`.
-"""
-    (tmp / "README.md").write_text(text)
+    return {"frames": episodes.num_frames, "episodes": episodes.num_episodes, "column": column,
+            "mean_return": float(episodes.returns_to_go[starts].mean()),
+            "mean_relabelled_return": float(relabelled[starts].mean()),
+            "raised_frames": float(np.mean(relabelled > episodes.returns_to_go + 1e-3)),
+            "seconds": time.time() - t0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,7 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldt.argtypes import positive_int
-from ldt.errors import UsageError as CliError  # library code does not import the CLI
+from ldt.cards.datasets import episode_summary, policy_rows
+from ldt.contracts import read_ldt_meta
+from ldt.errors import UsageError
+from ldt.evaluation import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_returns
+from ldt.filenames import slug
 from ldt.locks import hold
 from ldt.precision import PRECISIONS
 
@@ -68,7 +72,7 @@ class Stages:
         self.path = out / "reproduce.json"
         self.state = json.loads(self.path.read_text()) if self.path.exists() else {"preset": preset, "done": {}}
         if self.state["preset"] != preset:
-            raise CliError(f"{out} holds a '{self.state['preset']}' reproduction; use another --out for '{preset}'")
+            raise UsageError(f"{out} holds a '{self.state['preset']}' reproduction; use another --out for '{preset}'")
 
     def done(self, name: str) -> bool:
         return name in self.state["done"]
@@ -88,7 +92,7 @@ def _run_stage(stages: Stages, name: str, argv: list[str]) -> None:
     t0 = time.perf_counter()
     rc = main(argv)
     if rc != 0:
-        raise CliError(f"stage {name} failed (exit {rc}): ldt {' '.join(argv)}")
+        raise UsageError(f"stage {name} failed (exit {rc}): ldt {' '.join(argv)}")
     stages.mark(name, time.perf_counter() - t0)
 
 
@@ -121,14 +125,39 @@ def run(args) -> int:
     hold(out)  # one reproduction per folder (ldt.locks); its stages lock their own sub-folders
     out.mkdir(parents=True, exist_ok=True)
     stages = Stages(out, args.preset)
-    behaviour = list(args.behaviour or preset.behaviour)
-    episodes = args.episodes or preset.episodes
-    eval_episodes = args.eval_episodes or preset.eval_episodes
-    w = str(args.workers)
-    sp = preset.stage_preset
     t_start = time.perf_counter()
+    behaviour = list(args.behaviour or preset.behaviour) + _train_policies(stages, preset, out)
+    if not behaviour:
+        raise UsageError("no behaviour policies: give --behaviour SPEC")
+    latent = _data_stages(stages, preset, args, out, behaviour)
+    if getattr(args, "data_only", False):  # `ldt benchmark` trains and evaluates the methods itself
+        print(f"[reproduce] data ready: {latent}")
+        return 0
+    for model in preset.offline:
+        ckpt = out / model
+        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", preset.stage_preset,
+                *_torch_flags(args)]
+        if preset.offline_steps:
+            argv += ["--steps", str(preset.offline_steps)]
+        _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))
+    rows = [(spec, "online" if spec.split(":")[0] in ("ppo", "ppo-lstm") else "scripted", spec)
+            for spec in behaviour] + [(str(out / m), "offline", m) for m in preset.offline]
+    _eval_rows(stages, preset, args, out, rows)
+    write_results(out, rows, behaviour, args.preset, time.perf_counter() - t_start)
+    print(f"[reproduce] results: {out / 'results.md'}")
+    return 0
 
-    for k, algo in enumerate(preset.train_policies):  # the paper's online behaviour policies
+
+def _torch_flags(args) -> list[str]:
+    """--threads and --precision for the torch stages (a precision only when given: each verb's own default)."""
+    precision = getattr(args, "precision", None)
+    return ["--threads", str(args.threads), *(["--precision", precision] if precision else [])]
+
+
+def _train_policies(stages: "Stages", preset: Preset, out: Path) -> list[str]:
+    """The paper's online behaviour policies (`train-policy`), as behaviour specs."""
+    specs = []
+    for k, algo in enumerate(preset.train_policies):
         ckpt = out / f"{algo}-{k}"
         if ckpt.exists():  # a resumed run keeps its saved settings; only the time budget is given again
             pa = preset.policy_args
@@ -137,68 +166,49 @@ def run(args) -> int:
         else:
             argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k)]
         _run_stage(stages, f"train-policy-{k}", argv)
-        behaviour.append(f"{algo}:{ckpt}")
-    if not behaviour:
-        raise CliError("no behaviour policies: give --behaviour SPEC")
+        specs.append(f"{algo}:{ckpt}")
+    return specs
 
+
+def _data_stages(stages: "Stages", preset: Preset, args, out: Path, behaviour: list[str]) -> Path:
+    """collect -> train-vae -> encode; returns the latent dataset's folder."""
     raw, vae, latent = out / "raw", out / "vae", out / "latent"
+    episodes = args.episodes or preset.episodes
     argv = ["collect", *sum((["--policy", s] for s in behaviour), []), "--episodes", str(episodes),
-            "--out", str(raw), "--workers", w, "--seed", "0", "--repo-id", f"local/ldt-{args.preset}-raw"]
+            "--out", str(raw), "--workers", str(args.workers), "--seed", "0",
+            "--repo-id", f"local/ldt-{args.preset}-raw"]
     if preset.max_steps:
         argv += ["--max-steps", str(preset.max_steps)]
     _run_stage(stages, "collect", argv + (["--resume"] if raw.exists() else []))
-
-    threads = ["--threads", str(args.threads)]
-    precision = getattr(args, "precision", None)
-    prec = ["--precision", precision] if precision else []
-    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", sp, *threads, *prec]
+    argv = ["train-vae", "--dataset", str(raw), "--out", str(vae), "--preset", preset.stage_preset,
+            *_torch_flags(args)]
     if preset.vae_steps:
         argv += ["--steps", str(preset.vae_steps)]
     _run_stage(stages, "train-vae", argv + (["--resume"] if vae.exists() else []))
-
     if not stages.done("encode") and latent.exists():
         stages.mark("encode", 0.0)  # encode renames a finished dataset into place: it exists only whole
     _run_stage(stages, "encode", ["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent),
-                                  "--repo-id", f"local/ldt-{args.preset}-latent", *threads, *prec])
-    if getattr(args, "data_only", False):  # `ldt benchmark` trains and evaluates the methods itself
-        print(f"[reproduce] data ready: {latent}")
-        return 0
+                                  "--repo-id", f"local/ldt-{args.preset}-latent", *_torch_flags(args)])
+    return latent
 
-    for model in preset.offline:
-        ckpt = out / model
-        argv = ["train", model, "--dataset", str(latent), "--out", str(ckpt), "--preset", sp, *threads, *prec]
-        if preset.offline_steps:
-            argv += ["--steps", str(preset.offline_steps)]
-        _run_stage(stages, f"train-{model}", argv + (["--resume"] if ckpt.exists() else []))
 
-    from ldt.cards.datasets import episode_summary
-
+def _eval_rows(stages: "Stages", preset: Preset, args, out: Path, rows: list[tuple[str, str, str]]) -> None:
+    """One `eval/NAME.json` per row (behaviour and offline policies), on seeds none of the dataset's."""
     (out / "eval").mkdir(exist_ok=True)
-    rows = [(spec, "online" if spec.split(":")[0] in ("ppo", "ppo-lstm") else "scripted", spec)
-            for spec in behaviour] + [(str(out / m), "offline", m) for m in preset.offline]
-    dataset_seeds = {e["seed"] for e in episode_summary(raw)}
+    dataset_seeds = {e["seed"] for e in episode_summary(out / "raw")}
     for spec, kind, name in rows:
-        res_path = out / "eval" / f"{_slug(name)}.json"
+        res_path = out / "eval" / f"{slug(name)}.json"
         if res_path.exists():
             continue
         t0 = time.perf_counter()
-        _eval_row(spec, res_path, eval_episodes, preset.eval_max_steps, args.workers, dataset_seeds,
-                  precision=precision or "auto", envs_per_worker=getattr(args, "envs_per_worker", None))
+        _eval_row(spec, res_path, args.eval_episodes or preset.eval_episodes, preset.eval_max_steps, args.workers,
+                  dataset_seeds, precision=getattr(args, "precision", None) or "auto",
+                  envs_per_worker=getattr(args, "envs_per_worker", None))
         stages.mark(f"eval:{name}", time.perf_counter() - t0)  # timing only: the row's JSON decides skipping
-
-    write_results(out, rows, behaviour, args.preset, time.perf_counter() - t_start)
-    print(f"[reproduce] results: {out / 'results.md'}")
-    return 0
-
-
-def _slug(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("_")
 
 
 def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, workers: int,
               dataset_seeds: set[int], precision: str = "auto", envs_per_worker: int | None = None) -> None:
-    from ldt.evaluation import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_returns
-
     print(f"[reproduce] eval {spec}", flush=True)
     res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=EVAL_SEED, workers=workers,
                               max_steps=max_steps, exclude_seeds=dataset_seeds, precision=precision,
@@ -210,9 +220,6 @@ def _eval_row(spec: str, res_path: Path, episodes: int, max_steps: int | None, w
 
 
 def _dataset_table(out: Path) -> list[dict]:
-    from ldt.cards.datasets import episode_summary, policy_rows
-    from ldt.contracts import read_ldt_meta
-
     return policy_rows(episode_summary(out / "raw"), read_ldt_meta(out / "raw")["policies"])
 
 
@@ -237,7 +244,7 @@ def plot_all_returns(out: Path, results: list[tuple[str, dict]]) -> Path:
 def write_results(out: Path, rows, behaviour: list[str], preset: str, seconds: float) -> None:
     results = []
     for spec, kind, name in rows:
-        res = json.loads((out / "eval" / f"{_slug(name)}.json").read_text())
+        res = json.loads((out / "eval" / f"{slug(name)}.json").read_text())
         results.append((name, kind, res))
     plot_all_returns(out, [(n, r) for n, _, r in results])
     lines = [f"# ldt reproduction, preset `{preset}`", "",

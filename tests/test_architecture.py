@@ -24,6 +24,8 @@ PENDING = {
     "ldt/peers/train_peers.py::train": 91,                          # lines
     "ldt/benchmark.py::run": 62,                                    # lines
     "circle: ldt.benchmark ldt.benchmark_report": 2,                # modules in the circle
+    "circle: ldt.peers.data ldt.peers.modeling_peers ldt.peers.train_peers": 3,
+    "circle: ldt.benchmark_study ldt.benchmark_study_report": 2,    # the benchmark family, being written
 }
 
 

@@ -81,7 +81,7 @@ def test_relabel_writes_a_new_column_lerobot_reads_back_and_dt_trains_on_it(tmp_
     assert config["rtg_column"] == "rtg_qdt"
     assert config["target_return"] == pytest.approx(max(expected[0], expected[12], expected[21]))
     ep = LatentEpisodes.load(str(out))
-    from ldt.relabel import load_rtg_column
+    from ldt.columns import load_rtg_column
 
     np.testing.assert_allclose(load_rtg_column(ep, "rtg_qdt"), expected, atol=1e-4)
     # refusals, one line each: an unknown column, an existing --out

@@ -91,6 +91,25 @@ def write_latent_card(root: Path, repo_id: str, meta: dict, episodes: int, frame
     (root / "README.md").write_text(with_yaml(data, body))
 
 
+def write_relabelled_card(root: Path, source_card: Path, repo_id: str, meta: dict, mean_return: float,
+                          mean_relabelled: float) -> None:
+    """README.md of `ldt relabel`'s derivative: the source card (dataset_tools drops it) plus a section on the
+    relabelled column, with the mean episode return before and after."""
+    text = source_card.read_text() if source_card.exists() else f"# {repo_id}\n"
+    column, parent = meta["relabel"]["column"], meta["parent"]["repo_id"]
+    text = text.rstrip() + f"""
+
+## Relabelled return-to-go (`{column}`)
+
+Derived from `{parent}` by `ldt relabel` (QDT-style, Yamagata et al. 2023):
+`{meta['relabel']['formula']}`, with V an expectile value of the latents
+(`meta/ldt.json` → `relabel.value`). Mean episode return {mean_return:.1f}
+(`return_to_go`) → {mean_relabelled:.1f} (`{column}`).
+Train on it with `ldt train dt --rtg-column {column}`.
+"""
+    (root / "README.md").write_text(text)
+
+
 def lerobot_card_kwargs(root: Path) -> dict:
     """Tags, license and body of ldt's own dataset card, for the card lerobot's `push_to_hub` generates."""
     readme = root / "README.md"
@@ -108,4 +127,4 @@ def lerobot_card_kwargs(root: Path) -> dict:
 
 
 __all__ = ["episode_summary", "policy_rows", "policy_markdown", "write_raw_card", "write_latent_card",
-           "lerobot_card_kwargs"]
+           "write_relabelled_card", "lerobot_card_kwargs"]

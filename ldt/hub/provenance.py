@@ -90,7 +90,9 @@ def content_hash(root: Path, kind: str) -> str:
     return dataset_hash(root) if kind == "dataset" else folder_hash(root)
 
 
-def read_marker(folder: Path) -> dict | None:
+def read_push_marker(folder: Path) -> dict | None:
+    """The `.ldt_push.json` of a folder's last push (its Hub id, commit and hashes), or None.
+    Not the run marker of ldt.runs, which says which verb made a folder."""
     path = folder / MARKER
     if not path.is_file():
         return None
@@ -100,8 +102,8 @@ def read_marker(folder: Path) -> dict | None:
         return None  # a damaged marker is as good as none: the folder is pushed again
 
 
-def write_marker(folder: Path, repo_id: str, revision: str, pushed_hash: str, local_hash: str,
-                 source: dict | None = None) -> None:
+def write_push_marker(folder: Path, repo_id: str, revision: str, pushed_hash: str, local_hash: str,
+                      source: dict | None = None) -> None:
     """`source`: a pushed derived dataset's own source record, so a checkpoint trained on it can name both."""
     from ldt.atomic import atomic_write_text
 
@@ -128,7 +130,7 @@ def repoint(artefact: Path, inp: Input, namespace: str, push_input=None) -> None
     if inp.hash is not None and inp.hash != current:
         raise HubError(f"{artefact}: its {inp.label} {folder} has changed since it was used (hash "
                        f"{current[:12]}… != recorded {inp.hash[:12]}…); cannot publish a record of it")
-    marker = read_marker(folder)
+    marker = read_push_marker(folder)
     if marker is not None and marker.get("local_hash") != current:
         marker = None  # changed since its push: that Hub copy is not this folder
     if marker is None:
@@ -136,7 +138,7 @@ def repoint(artefact: Path, inp: Input, namespace: str, push_input=None) -> None
             raise HubError(f"{artefact}: its {inp.label} is the local folder {folder}, not on the Hub; "
                            f"push it first: {push_command(folder, namespace)} (or pass --with-inputs)")
         push_input(folder, f"{namespace}/{folder.name}")
-        marker = read_marker(folder)
+        marker = read_push_marker(folder)
     hash_key = next((k for k in HASH_KEYS if k in inp.record), "hash")
     for key in ("local", *HASH_KEYS):
         inp.record.pop(key, None)
@@ -146,5 +148,5 @@ def repoint(artefact: Path, inp: Input, namespace: str, push_input=None) -> None
         inp.record["source"] = dict(marker["source"])  # e.g. the raw dataset behind a latent one
 
 
-__all__ = ["Input", "MARKER", "inputs_of", "read_metadata", "metadata_file", "content_hash", "read_marker",
-           "write_marker", "repoint", "push_command"]
+__all__ = ["Input", "MARKER", "inputs_of", "read_metadata", "metadata_file", "content_hash", "read_push_marker",
+           "write_push_marker", "repoint", "push_command"]

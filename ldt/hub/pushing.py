@@ -173,7 +173,7 @@ def push(folder: str | Path, repo_id: str, private: bool = False, config: HubCon
         pushed_hash = provenance.content_hash(stage, kind)
         source = provenance.read_metadata(stage, kind).get("source") if kind == "dataset" else None
         result = (push_dataset if kind == "dataset" else push_checkpoint)(stage, repo_id, private, config)
-    provenance.write_marker(root, result.repo_id, result.commit, pushed_hash, local_hash,
+    provenance.write_push_marker(root, result.repo_id, result.commit, pushed_hash, local_hash,
                             source=source if isinstance(source, dict) else None)
     return result
 
