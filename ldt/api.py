@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ldt.errors import UsageError
+from ldt.policies import make_policy
 
 
 class Policy:
@@ -85,7 +86,6 @@ def load_policy(id_or_dir: str, encoder: str | None = None, target_return: float
     recorded content hash). `target_return`: a DT's conditioning (default: the checkpoint's). `precision`:
     auto | fp32 | bf16, as `--precision`.
     """
-    from ldt.policies import make_policy
 
     kwargs: dict = {}
     if encoder is not None:

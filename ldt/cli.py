@@ -9,6 +9,7 @@ import sys
 from ldt.blas import single_threaded_blas
 from ldt.errors import LdtError, UsageError
 from ldt.locks import scope
+from ldt.diskfull import is_disk_full
 
 # verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help): one module per verb,
 # all with the same two functions. Modules are imported only for the verb being run, so `ldt --help` stays fast.
@@ -81,8 +82,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ldt {verb}: error: {err}", file=sys.stderr)
         return 2
     except Exception as err:  # a full disk outside ldt's guarded saves (a log, a worker's part): still one line
-        from ldt.diskfull import is_disk_full
-
         if not is_disk_full(err):
             raise  # anything else is a bug and keeps its traceback
         detail = (str(err).splitlines() or [""])[0]

@@ -11,6 +11,7 @@ import numpy as np
 
 from ldt.version import __version__
 from ldt.env import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES, resolve_renderer
+from ldt.errors import DataError
 
 LDT_META = "meta/ldt.json"
 TASK = "drive a lap of CarRacing"  # lerobot wants a task string per frame; ours is always the same
@@ -138,8 +139,6 @@ def check_ldt_dataset(root: str | Path, kind: str, where: str | None = None) -> 
                             "in index order")
     column = read_columns(root, ["policy_index"])["policy_index"]
     if len(column) == 0:  # lerobot's reader fails on it deep in `datasets` (DatasetGenerationError)
-        from ldt.errors import DataError
-
         raise DataError(f"{where}: no frames (0 rows in data/); nothing to read")
     used = np.unique(column)
     unknown = sorted(int(i) for i in used if not 0 <= i < len(policies))
@@ -196,8 +195,6 @@ def read_columns(root: str | Path, columns: list[str]) -> dict[str, np.ndarray]:
         try:
             tables.append(pq.read_table(f, columns=names))
         except (pa.ArrowInvalid, OSError) as err:  # truncated / not parquet: name the file, not '<Buffer>'
-            from ldt.errors import DataError
-
             raise DataError(f"{f}: unreadable parquet file ({str(err).splitlines()[0]})") from None
     table = pa.concat_tables(tables)
     out = {}

@@ -30,6 +30,7 @@ from ldt.atomic import atomic_dir
 from ldt.cards.datasets import episode_summary, write_latent_card, write_raw_card
 from ldt.checked_reads import read_json
 from ldt.runs import refuse_existing, write_marker
+from ldt.hub import resolve_dataset
 
 
 def add_merge_arguments(parser: argparse.ArgumentParser) -> None:
@@ -74,8 +75,6 @@ def run_split(args: argparse.Namespace) -> int:
 
 
 def _resolve(id_or_dir: str):
-    from ldt.hub import resolve_dataset
-
     return resolve_dataset(id_or_dir)
 
 

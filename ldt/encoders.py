@@ -18,6 +18,10 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ldt.errors import ContractError
+from ldt.checked_reads import check_safetensors, read_json
+from ldt.config_types import check_config_types
+from ldt.contracts import folder_hash
+from ldt.hub import resolve_checkpoint
 
 
 @runtime_checkable
@@ -79,8 +83,6 @@ def load_encoder(id_or_dir: str, device: str | None = None, verify: Callable[[st
     `verify(hash)` is called before any weights are read, so a caller pinning a hash refuses the wrong
     encoder without loading it. `device` None means cuda when available, else cpu.
     """
-    from ldt.contracts import folder_hash
-    from ldt.hub import resolve_checkpoint
 
     resolved = resolve_checkpoint(id_or_dir)
     model_type = encoder_model_type(resolved.root, str(id_or_dir))
@@ -98,8 +100,6 @@ def load_encoder(id_or_dir: str, device: str | None = None, verify: Callable[[st
 
 
 def _load_vaegan(root: Path, device: str):
-    from ldt.config_types import check_config_types
-    from ldt.checked_reads import check_safetensors, read_json
     from ldt.vae import VAEGAN, VAEGANConfig
 
     # `"latent_channels": "four"`: one line naming the file and field, not int()'s ValueError in from_pretrained

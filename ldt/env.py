@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import gymnasium as gym
 import numpy as np
+from ldt.errors import UsageError
 
 STOCK_ENV_ID = "CarRacing-v3"
 FAST_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical to STOCK_ENV_ID
@@ -50,8 +51,6 @@ def renderer_from_args(args) -> str:
     renderer = getattr(args, "renderer", None)
     if getattr(args, "stock_env", False):
         if renderer not in (None, "stock"):
-            from ldt.errors import UsageError
-
             raise UsageError(f"--stock-env contradicts --renderer {renderer}: give one of them")
         return "stock"
     return resolve_renderer(True, renderer)

@@ -11,11 +11,12 @@ from tqdm import tqdm
 
 from ldt.contracts import RAW_IMAGE_KEY, ContractError
 from ldt.env import ObsTransform
+from ldt.checked_reads import read_json
+from ldt.errors import DataError
 
 
 def dataset_features(root: str | Path) -> dict:
     """The `features` of a LeRobotDataset folder's meta/info.json, without opening the dataset."""
-    from ldt.checked_reads import read_json
 
     path = Path(root) / "meta" / "info.json"
     if not path.exists():
@@ -108,8 +109,6 @@ class EpisodeFrames:
                                          return_uint8=True)
         except Exception as err:  # noqa: BLE001 - the decoders raise many types for a broken file
             if not path.is_file() or _unreadable_video(path):
-                from ldt.errors import DataError
-
                 raise DataError(f"{path}: unreadable video for episode {ep} "
                                 f"({str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__})"
                                 ) from None

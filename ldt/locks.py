@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Iterator
 
 from ldt.errors import OutputFolderError
+from ldt.diskfull import DiskFullError
 
 LOCK_TAG = ".ldt-lock"
 
@@ -92,8 +93,6 @@ def hold(folder: Path, flag: str = "--out") -> None:
         fd = _open_locked(path, flag, Path(folder))
     except OSError as err:  # a read-only parent, a full disk: say so in one line, before any work
         if err.errno in (errno.ENOSPC, errno.EDQUOT):
-            from ldt.diskfull import DiskFullError
-
             raise DiskFullError(f"{flag} {folder}: no space left on the device for its lock file {path.name}; "
                                 "free some space and run the same command again") from None
         raise OutputFolderError(f"{flag} {folder}: cannot create its lock file {path} ({err.strerror})") from None

@@ -31,11 +31,12 @@ from ldt.atomic import atomic_write_text
 from ldt.blas import single_threaded_blas
 from ldt.cards.vae import PROBES_FILE, probe_table, refresh_vae_card
 from ldt.encoders import load_encoder
-from ldt.env import meta_renderer
+from ldt.env import TELEMETRY_NAMES, car_telemetry, make_env, meta_renderer
 from ldt.errors import ContractError, UsageError
 from ldt.frames import dataset_features, split_episodes
 from ldt.hub import resolve_dataset
 from ldt.runs import claim, read_marker
+from ldt.contracts import LATENT_KEY, STATE_KEY, check_latent_features, read_columns, read_ldt_meta
 
 QUANTITIES = ("speed", "steering_angle", "angular_velocity", "lateral_offset", "heading_error")
 TELEMETRY_QUANTITIES = ("speed", "steering_angle", "angular_velocity")
@@ -118,8 +119,6 @@ def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarra
                       ends: np.ndarray, fast: bool | str = True, progress: bool = True) -> dict[str, np.ndarray]:
     """Every frame's QUANTITIES by replaying each episode's actions from its seed; float32 (N,) each."""
     from tqdm import tqdm
-
-    from ldt.env import TELEMETRY_NAMES, car_telemetry, make_env
 
     n = int(ends[-1]) if len(ends) else 0
     out = {q: np.empty(n, np.float32) for q in QUANTITIES}
@@ -210,15 +209,12 @@ def fit_probes(latents: np.ndarray, targets: dict[str, np.ndarray], episode_inde
 # ---- the verb's work -------------------------------------------------------------------------
 
 def _read(root, columns):
-    from ldt.contracts import read_columns
-
     return read_columns(root, columns)
 
 
 def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, max_episodes: int | None = None,
                   progress: bool = True) -> dict:
     """Probe a latent dataset (id or folder): targets, episode split, one ridge per quantity, R² on holdout."""
-    from ldt.contracts import LATENT_KEY, STATE_KEY, check_latent_features, read_ldt_meta
 
     src = resolve_dataset(dataset)
     features = dataset_features(src.root)
@@ -242,8 +238,6 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
                                 starts, ends, fast=meta_renderer(meta), progress=progress)
     source = {q: "replay" for q in QUANTITIES}
     if has_state:
-        from ldt.env import TELEMETRY_NAMES
-
         names = features[STATE_KEY].get("names") or TELEMETRY_NAMES
         replay_gap = {}
         for q in TELEMETRY_QUANTITIES:

@@ -29,6 +29,8 @@ from ldt.cards.datasets import write_relabelled_card
 from ldt.columns import load_rtg_column  # noqa: F401  (re-exported: ldt/train_offline.py imports it here)
 from ldt.contracts import ContractError, dataset_hash, read_columns, read_ldt_meta, write_ldt_meta
 from ldt.runs import refuse_existing, write_marker
+from ldt.dt import expectile_loss
+from ldt.windows import LatentEpisodes
 
 DEFAULT_COLUMN = "return_to_go_qdt"
 RETURN_SCALE = 1000.0  # V is fitted in these units (CarRacing returns are O(1000)), as DT's return tokens
@@ -93,7 +95,6 @@ def value_inputs(states: np.ndarray, timesteps: np.ndarray | None, config: Value
 
 def fit_value(states: np.ndarray, returns: np.ndarray, config: ValueConfig) -> tuple[ValueMLP, dict]:
     """Fit V on (N, F) inputs (`value_inputs`) and their (N,) returns-to-go; returns (model in eval mode, summary)."""
-    from ldt.dt import expectile_loss
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -162,8 +163,6 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     """
     from lerobot.datasets.dataset_tools import add_features, recompute_stats
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from ldt.windows import LatentEpisodes
 
     out = Path(out)
     refuse_existing(out)  # before any work (ldt.runs)

@@ -22,6 +22,7 @@ from ldt.evaluation import DEFAULT_ENVS_PER_WORKER, EvalConfig, evaluate, plot_r
 from ldt.filenames import slug
 from ldt.locks import hold
 from ldt.precision import PRECISIONS
+from ldt.cli import main
 
 
 @dataclass
@@ -83,8 +84,6 @@ class Stages:
 
 
 def _run_stage(stages: Stages, name: str, argv: list[str]) -> None:
-    from ldt.cli import main
-
     if stages.done(name):
         print(f"[reproduce] {name}: done in an earlier run, skipped")
         return

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ldt.argtypes import positive_int
 from ldt.errors import DataError, OutputFolderError, UsageError
+from ldt.contracts import STATE_KEY, check_ldt_dataset
 
 # Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
 # the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
@@ -46,8 +47,6 @@ def lerobot_train_command(policy: str, dataset: Path, out: Path, steps: int, bat
 
 def _check_dataset(dataset: Path) -> None:
     import json
-
-    from ldt.contracts import STATE_KEY, check_ldt_dataset
 
     check_ldt_dataset(dataset, "raw")  # an ldt raw dataset (video frames), refused with one line otherwise
     features = json.loads((dataset / "meta" / "info.json").read_text())["features"]

@@ -25,6 +25,9 @@ from ldt.hub import resolve_dataset
 from ldt.runs import claim
 from ldt.precision import add_precision_argument, autocast, resolve_precision
 from ldt.vae import PRESETS, VAEGAN, VAEGANConfig, preset_config
+from ldt.locks import release_read
+from ldt.vae.losses import VAEGANLoss
+from ldt.vae.metrics import psnr, ssim
 
 STATE_DIR = "training_state"
 
@@ -108,7 +111,6 @@ def run(args: argparse.Namespace) -> int:
 @torch.no_grad()
 def evaluate(model: VAEGAN, frames: np.ndarray, batch_size: int = 256) -> dict:
     """Holdout PSNR / SSIM of posterior-mean reconstructions, on the [0, 1] model input."""
-    from ldt.vae.metrics import psnr, ssim
 
     model.eval()
     dev = next(model.parameters()).device
@@ -197,8 +199,6 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    from ldt.vae.losses import VAEGANLoss
-
     check_ldt_dataset(resolved.root, "raw", where=f"dataset {resolved.repo_id}")
     source = EpisodeFrames(resolved.root)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
@@ -226,7 +226,6 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
         out.mkdir(parents=True, exist_ok=True)  # claimed (ldt.runs) by the caller, or a fresh folder
 
     train, hold_all, hold = _load_frames(source, config, train_eps, hold_eps, frame_stride, progress)
-    from ldt.locks import release_read
 
     release_read(resolved.root)  # the frames are in memory: a republish of the folder may go ahead (ldt.locks)
     if len(train) == 0:

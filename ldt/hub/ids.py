@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ldt.errors import UsageError
 from ldt.hub.errors import HubError, NotFoundError, hub_error, is_transient, offline, with_retries
+from ldt.locks import read_lock
 
 # A Hub id is `namespace/name` (letters, digits, `-`, `_`, `.`); `@REV` may follow.
 REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
@@ -111,8 +112,6 @@ def resolve_dataset(id_or_dir: str) -> Resolved:
     read it, so it reads the old copy whole or the new one, never a mix.
     """
     if Path(id_or_dir).exists() or not is_repo_id(id_or_dir):
-        from ldt.locks import read_lock
-
         read_lock(Path(id_or_dir))
     return _resolve(id_or_dir, "dataset", "dataset")
 

@@ -18,6 +18,8 @@ from pathlib import Path
 
 from ldt.errors import ContractError, HubError
 from ldt.hub.ids import is_repo_id
+from ldt.atomic import atomic_write_text
+from ldt.contracts import dataset_hash, folder_hash
 
 MARKER = ".ldt_push.json"  # written into a folder by its successful `ldt push`; never uploaded
 HASH_KEYS = ("hash", "content_hash")
@@ -85,7 +87,6 @@ def inputs_of(meta: dict, kind: str) -> Iterator[Input]:
 
 def content_hash(root: Path, kind: str) -> str:
     """The hash consumers pin an input by: ldt.contracts.dataset_hash for a dataset, folder_hash for a checkpoint."""
-    from ldt.contracts import dataset_hash, folder_hash
 
     return dataset_hash(root) if kind == "dataset" else folder_hash(root)
 
@@ -105,7 +106,6 @@ def read_push_marker(folder: Path) -> dict | None:
 def write_push_marker(folder: Path, repo_id: str, revision: str, pushed_hash: str, local_hash: str,
                       source: dict | None = None) -> None:
     """`source`: a pushed derived dataset's own source record, so a checkpoint trained on it can name both."""
-    from ldt.atomic import atomic_write_text
 
     data = {"repo_id": repo_id, "revision": revision, "hash": pushed_hash, "local_hash": local_hash}
     if source:

@@ -8,6 +8,9 @@ from pathlib import Path
 from ldt.errors import UsageError
 from ldt.hub.errors import HubError, NotFoundError, hub_error, offline, with_retries
 from ldt.hub.ids import Resolved, download, is_repo_id, parse_id
+from ldt.atomic import atomic_dir
+from ldt.contracts import sha256_file
+from ldt.runs import MARKER, claim, write_marker
 
 
 def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
@@ -20,8 +23,6 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
         raise UsageError(f"two revisions given: {spec!r} and --revision {revision}")
     revision = revision or at_rev
     if out is not None:  # --out is owned (ldt.runs): refused unless missing or empty, before any download
-        from ldt.runs import claim
-
         claim(Path(out), "pull", resume=False, create=False)
     if repo_type is None:
         repo_type = guess_repo_type(repo_id)
@@ -30,8 +31,6 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
         verify_snapshot(repo_id, repo_type, Path(resolved.root), resolved.revision)
     if out is None:
         return resolved
-    from ldt.atomic import atomic_dir
-    from ldt.runs import MARKER, write_marker
 
     # the cache holds symlinks into its blob store; the copy gets the files themselves, in a temporary
     # sibling renamed into place (a failed copy leaves nothing at --out)
@@ -58,8 +57,6 @@ def verify_snapshot(repo_id: str, repo_type: str, root: Path, revision: str) -> 
     """
     from huggingface_hub import HfApi
     from huggingface_hub.hf_api import RepoFile
-
-    from ldt.contracts import sha256_file
 
     where = f"pulling {repo_type} {repo_id!r}"
     try:

@@ -18,6 +18,11 @@ import numpy as np
 
 from ldt.errors import ContractError, LdtError, UsageError
 from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
+from ldt.contracts import folder_hash, read_columns
+from ldt.env import car_telemetry
+from ldt.hub import resolve_checkpoint
+from ldt.lerobot_env import TASK, lerobot_observation
+from ldt.precision import autocast
 
 IMAGE_KEY, STATE_KEY = "observation.image", "observation.state"
 # what ldt's env gives a LeRobot policy (channel-first, as LeRobot's features record images)
@@ -59,7 +64,6 @@ def _training_seeds(folder: Path) -> list[int]:
         return []
     if not root or not (Path(root) / "meta" / "info.json").is_file():
         return []
-    from ldt.contracts import read_columns
 
     try:
         return sorted({int(s) for s in np.unique(read_columns(root, ["seed"])["seed"])})
@@ -108,10 +112,6 @@ class LeRobotPolicy(BehaviourPolicy):
         import torch
         from lerobot.envs.utils import preprocess_observation
 
-        from ldt.env import car_telemetry
-        from ldt.lerobot_env import TASK, lerobot_observation
-        from ldt.precision import autocast
-
         if self.needs_state and env is None:
             raise UsageError(f"{self.spec}: this policy reads observation.state; act() needs the env to read the "
                              "car's telemetry (ldt.load_policy: policy.reset(env=env))")
@@ -126,8 +126,6 @@ class LeRobotPolicy(BehaviourPolicy):
 def load_lerobot_policy(path_or_id: str, precision: str = "auto", target_return: float | None = None,
                         encoder: str | None = None, **_) -> LeRobotPolicy:
     """A LeRobot pretrained policy folder (or a `lerobot-train` output dir, or a Hub id) on the CPU."""
-    from ldt.contracts import folder_hash
-    from ldt.hub import resolve_checkpoint
 
     if target_return is not None:
         raise UsageError(f"--target-return applies to Decision Transformers; lerobot:{path_or_id} is not one")

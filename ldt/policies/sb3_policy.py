@@ -11,6 +11,9 @@ from ldt.env import ObsTransform
 from ldt.errors import ContractError, LdtError
 from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
 from ldt.thirdparty import quiet_gym
+from ldt.contracts import folder_hash
+from ldt.hub import resolve_checkpoint
+from ldt.ppo.config import check_config
 
 quiet_gym()  # before stable-baselines3 (imported on load) imports old gym and it prints its banner
 
@@ -52,9 +55,6 @@ class SB3Policy(BehaviourPolicy):
 
     @classmethod
     def load(cls, scheme: str, path_or_id: str, device: str = "cpu", **_) -> "SB3Policy":
-        from ldt.contracts import folder_hash
-        from ldt.hub import resolve_checkpoint
-
         if scheme not in SB3_CLASSES:
             raise SB3CheckpointError(f"unknown SB3 scheme {scheme!r}; choose from {', '.join(SB3_CLASSES)}")
         try:
@@ -69,7 +69,6 @@ class SB3Policy(BehaviourPolicy):
             config = json.loads(config_path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             raise SB3CheckpointError(f"{config_path}: corrupt ({err})") from None
-        from ldt.ppo.config import check_config
 
         check_config(config, config_path)  # `"frame_stack": "two"`: one line naming the file and field
         if config.get("algo") != scheme:

@@ -8,7 +8,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ldt.env import ObsTransform, env_id, resolve_renderer
-from ldt.errors import ContractError
+from ldt.errors import ContractError, DataError
+from ldt.config_types import check_config_types
 
 ALGOS = ("ppo", "ppo-lstm")
 MODEL_FILE = "model.zip"  # SB3's own format: weights, optimiser state, timestep counter
@@ -111,8 +112,6 @@ class _ConfigFile:
 
 def check_config(config: dict, path: Path) -> dict:
     """Refuse a mistyped field of a train-policy config.json (top level or hyperparameters) in one line."""
-    from ldt.config_types import check_config_types
-    from ldt.errors import DataError
 
     if not isinstance(config, dict):
         raise DataError(f"{path}: expected a JSON object, got {type(config).__name__}")

@@ -17,6 +17,8 @@ from ldt.ppo.card import plot_learning_curve, write_card
 from ldt.ppo.config import (ALGOS, CKPT_DIR, CKPT_RE, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                             TrainPolicyConfig, read_config, write_config)
 from ldt.ppo.envs import make_training_env
+from ldt.evaluation import EvalConfig, evaluate as run_eval
+from ldt.runs import claim
 
 EVAL_SEED = 10_000  # base of the final evaluation's seeds (drawn by ldt.evaluate)
 
@@ -129,8 +131,6 @@ def _trim_episode_log(out: Path, upto: int) -> None:
 def evaluate(out: str | Path, episodes: int, seed: int = EVAL_SEED, fast: bool = True,
              max_steps: int | None = None) -> dict:
     """The saved policy through `ldt.evaluate` (the raw env, as `ldt collect` / `ldt eval` drive it)."""
-    from ldt.evaluation import EvalConfig
-    from ldt.evaluation import evaluate as run_eval
 
     config = read_config(Path(out))
     # one env at a time: an SB3 policy is not batched, so lockstep envs would only interleave its episodes
@@ -155,7 +155,6 @@ def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, res
            timesteps: int | None, time_limit_min: float | None) -> _Run:
     """A fresh run (refusing a folder that holds one) or the resumed run's saved settings."""
     algo_class(algo)  # an unknown algorithm is refused before anything is written
-    from ldt.runs import claim
 
     # --out is owned (ldt.runs): a folder train-policy did not make (a DT checkpoint, a dataset) is refused
     has_state = lambda d: latest_checkpoint(d) is not None or (d / MODEL_FILE).exists()  # noqa: E731
