@@ -100,7 +100,7 @@ def load_encoder(id_or_dir: str, device: str | None = None, verify: Callable[[st
 
 
 def _load_vaegan(root: Path, device: str):
-    from ldt.vae import VAEGAN, VAEGANConfig
+    from ldt.vae import VAEGAN, VAEGANConfig  # lazy: a registry loader, torch only for the encoder used
 
     # `"latent_channels": "four"`: one line naming the file and field, not int()'s ValueError in from_pretrained
     check_config_types(read_json(root / "config.json"), VAEGANConfig, root / "config.json")

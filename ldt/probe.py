@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(args.out / PROBES_FILE, json.dumps(result, indent=1) + "\n")
         atomic_write_text(args.out / "probes.md", probe_table(result) + "\n")
         if model is not None:
-            from ldt.vae.figures import save_traversal
+            from ldt.vae.figures import save_traversal  # lazy: matplotlib, only for --vae with --out
 
             lat = _read(result["_root"], ["observation.latent"])["observation.latent"]
             save_traversal(model, lat, result["probes"]["speed"], args.out / FIG_TRAVERSAL, "speed")

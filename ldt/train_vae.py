@@ -362,7 +362,7 @@ def _save(t: _Training) -> None:
 
 def save_figures(model: VAEGAN, hold: np.ndarray, out: Path, n: int = 6) -> None:
     """Fig. 4 (input | reconstruction | error, indicator bars enlarged) and Fig. 5 (prior samples), as PNG."""
-    from ldt.vae.figures import save_prior_samples, save_reconstructions
+    from ldt.vae.figures import save_prior_samples, save_reconstructions  # lazy: matplotlib
 
     model.eval()
     gt = hold[_evenly(len(hold), n)]

@@ -4,6 +4,7 @@ One table, `SCHEMES`, maps a spec's scheme (the text before `:`) to `(validate, 
 and `make_policy` both look the spec up there, so a spec that passes the check is one the factory accepts.
 A spec with no registered scheme that names a folder or a Hub id is a checkpoint, built by the model type
 its config.json records (`ldt.models`), so a newly registered offline model type is evaluable with no edit here.
+Each scheme's module is imported by its factory, so a spec loads only its own driver (torch, SB3, lerobot).
 """
 
 from __future__ import annotations
