@@ -2,7 +2,8 @@
 
 - no import circle between ldt's modules, counting imports inside functions (a lazy import hides a circle
   from Python's import machinery, not from a reader);
-- no function over MAX_FUNCTION lines and no file under ldt/ over MAX_FILE lines.
+- no function over MAX_FUNCTION lines and no file under ldt/ over MAX_FILE lines;
+- verbs are leaves: no module imports a verb module (`ldt/cli.py:VERBS`; the CLI loads them by name).
 
 PENDING lists what the files still being reworked hold today (by path, `path::function`, or `circle:` with the
 modules of the circle): allowed, but never larger than the recorded size. Shrink an entry when its code
@@ -26,6 +27,16 @@ PENDING = {
     "circle: ldt.benchmark ldt.benchmark_report": 2,                # modules in the circle
     "circle: ldt.peers.data ldt.peers.modeling_peers ldt.peers.train_peers": 3,
     "circle: ldt.benchmark_study ldt.benchmark_study_report": 2,    # the benchmark family, being written
+}
+
+# verb modules still imported by the files being reworked (importer -> verb): never more
+PENDING_VERB_IMPORTS = {
+    ("ldt.benchmark", "ldt.collect"), ("ldt.benchmark", "ldt.select_target"), ("ldt.benchmark_report", "ldt.benchmark"),
+    ("ldt.benchmark_study", "ldt.collect"), ("ldt.benchmark_study", "ldt.select_target"),
+    ("ldt.select_checkpoint", "ldt.collect"), ("ldt.select_checkpoint", "ldt.evaluate"),
+    ("ldt.select_checkpoint", "ldt.select_target"), ("ldt.select_target", "ldt.collect"),
+    ("ldt.select_target", "ldt.evaluate"), ("ldt.train_offline", "ldt.relabel"),
+    ("ldt.train_offline", "ldt.select_target"),
 }
 
 
@@ -158,6 +169,25 @@ def test_functions_and_files_within_limits():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 _check(f"{rel}::{node.name}", node.end_lineno - node.lineno + 1, MAX_FUNCTION, "lines", problems)
     assert not problems, "past the size limits:\n" + "\n".join(problems)
+
+
+def _verb_modules() -> set[str]:
+    """The modules of `ldt/cli.py:VERBS`, read from its source (the verb -> (module, help) table)."""
+    tree = ast.parse((PACKAGE / "cli.py").read_text())
+    table = next(n.value for n in tree.body if isinstance(n, ast.AnnAssign) and getattr(n.target, "id", "") == "VERBS")
+    return {ast.literal_eval(v)[0] for v in table.values}
+
+
+def test_verbs_are_leaves():
+    graph = import_graph()
+    verbs = _verb_modules()
+    found = {(m, d) for m, deps in graph.items() for d in deps & verbs}
+    assert len(verbs) >= 15 and "ldt.collect" in verbs
+    new = sorted(found - PENDING_VERB_IMPORTS)
+    assert not new, "modules importing a verb (move the name they need down a layer):\n" + "\n".join(
+        f"  {m} -> {d}" for m, d in new)
+    stale = sorted(PENDING_VERB_IMPORTS - found)
+    assert not stale, f"stale PENDING_VERB_IMPORTS (delete them): {stale}"
 
 
 def test_pending_entries_still_exist():

@@ -46,8 +46,8 @@ def wheel_env(tmp_path_factory):
     venv = base / "venv"
     base_python = Path(sys.base_prefix) / "bin" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
     _run([base_python, "-m", "venv", "--without-pip", venv], cwd=base, env=env)
-    site = Path(subprocess.check_output([venv / "bin" / "python", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                                        text=True).strip())
+    purelib = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    site = Path(subprocess.check_output([venv / "bin" / "python", "-c", purelib], text=True).strip())
     (site / "ldt_main_site.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     # --ignore-installed: this environment's editable ldt is visible through the .pth and must be left alone
     _run([venv / "bin" / "python", "-m", "pip", "install", "--no-deps", "--ignore-installed", "-q", wheel],
