@@ -36,6 +36,7 @@ class EngineOptions:
     workers: int = 1              # tasks running at once
     cpus_per_task: int = 1
     gpus_per_task: int = 0
+    gpus_per_train_task: int = 0  # benchmark: GPUs of a DT-family training cell's task (ldt.benchmark_cells)
     mem_per_cpu_gb: float = 2.0
     partition: str | None = None  # slurm
     time: str | None = None       # slurm time limit, e.g. 01:00:00
@@ -47,14 +48,17 @@ class EngineOptions:
         return self.executor != "local" or self.tasks is not None
 
 
-def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False) -> None:
-    """`--executor`, `--tasks` and the engine's options; `workers` adds `--workers` (a verb without one)."""
+def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False, tasks: bool = True,
+                         logging_default: str = "OUT.shards/logs"):
+    """`--executor`, `--tasks` and the engine's options; `workers` adds `--workers` (a verb without one),
+    `tasks=False` leaves `--tasks` out (benchmark: its cells are the tasks)."""
     g = parser.add_argument_group("execution engine (datatrove)")
     g.add_argument("--executor", choices=EXECUTORS, default="local",
                    help="local (default), ray (an existing cluster: pip install 'ldt[ray]') or slurm (sbatch)")
-    g.add_argument("--tasks", type=positive_int, default=None,
-                   help="shards, each a datatrove task (default: one process pool in this process with "
-                        "--executor local, --workers tasks otherwise)")
+    if tasks:
+        g.add_argument("--tasks", type=positive_int, default=None,
+                       help="shards, each a datatrove task (default: one process pool in this process with "
+                            "--executor local, --workers tasks otherwise)")
     if workers:
         g.add_argument("--workers", type=positive_int, default=1, help="tasks running at once")
     g.add_argument("--cpus-per-task", type=positive_int, default=1, help="CPUs reserved per task (ray, slurm)")
@@ -63,8 +67,9 @@ def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False)
     g.add_argument("--partition", default=None, help="slurm partition (required with --executor slurm)")
     g.add_argument("--time", dest="slurm_time", default=None, help="slurm time limit per task, e.g. 02:00:00")
     g.add_argument("--logging-dir", type=Path, default=None,
-                   help="datatrove's logs, stats and completion markers (default: OUT.shards/logs)")
+                   help=f"datatrove's logs, stats and completion markers (default: {logging_default})")
     g.add_argument("--ray-address", default="auto", help="the Ray cluster to join (default: auto)")
+    return g  # the group, for a verb's own engine options
 
 
 def engine_options(args: argparse.Namespace) -> EngineOptions:
@@ -164,8 +169,12 @@ def _log_where(rank: int) -> None:
 
 
 def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: Path, job_name: str,
-                  depends=None):
-    """The datatrove executor for `opts`; a missing optional engine is a one-line error."""
+                  depends=None, skip_completed: bool = True, run_on_dependency_fail: bool = False):
+    """The datatrove executor for `opts`; a missing optional engine is a one-line error.
+
+    `skip_completed=False`: run every rank whatever datatrove's markers say (the caller keeps its own record);
+    `run_on_dependency_fail`: Slurm starts the job once `depends` ended, failed or not (`afterany`).
+    """
     logging_dir = str(logging_dir)
     workers = min(opts.workers, tasks)
     if opts.executor == "local":
@@ -173,7 +182,7 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
 
         # spawn-like start: no forked torch / pygame state in the tasks
         return LocalPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
-                                     depends=depends, start_method="forkserver")
+                                     depends=depends, start_method="forkserver", skip_completed=skip_completed)
     if opts.executor == "ray":
         import ray
         from datatrove.executor import RayPipelineExecutor
@@ -184,7 +193,7 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
             except ConnectionError as err:
                 raise UsageError(f"--executor ray: no Ray cluster at {opts.ray_address!r} ({err})") from None
         return RayPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
-                                   depends=depends, cpus_per_task=opts.cpus_per_task,
+                                   depends=depends, skip_completed=skip_completed, cpus_per_task=opts.cpus_per_task,
                                    gpus_per_task=opts.gpus_per_task, mem_per_cpu_gb=opts.mem_per_cpu_gb)
     import sys
 
@@ -193,7 +202,8 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
     activate = Path(sys.prefix) / "bin" / "activate"  # the tasks run in this environment (a shared filesystem)
     return SlurmPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
                                  venv_path=str(activate) if activate.exists() else None,
-                                 depends=depends, job_name=job_name, partition=opts.partition,
+                                 depends=depends, skip_completed=skip_completed, job_name=job_name,
+                                 run_on_dependency_fail=run_on_dependency_fail, partition=opts.partition,
                                  time=opts.time or "24:00:00", cpus_per_task=opts.cpus_per_task,
                                  mem_per_cpu_gb=opts.mem_per_cpu_gb,
                                  sbatch_args={"gres": f"gpu:{opts.gpus_per_task}"} if opts.gpus_per_task else None)
