@@ -25,14 +25,14 @@ import argparse
 import json
 import math
 import os
-import subprocess
-import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldt.argtypes import positive_float, positive_int
+from ldt.benchmark_cells import Cell, Ledger, _slug, execute  # noqa: F401  (the cells run on datatrove)
+from ldt.benchmark_cells import add_arguments as add_engine_arguments
+from ldt.benchmark_cells import check_failed, engine_options
 from ldt.errors import DataError, UsageError
 from ldt.runs import atomic_write_text
 
@@ -109,67 +109,6 @@ PRESETS: dict[str, BenchPreset] = {
     "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0, methods=CPU_METHODS),
     "cpu-best": BenchPreset(data_preset="cpu-best", seeds=3, epochs=2.0, methods=CPU_METHODS),
 }
-
-
-# ---- cells ---------------------------------------------------------------------------------------
-@dataclass
-class Cell:
-    id: str                      # e.g. "train/dt/seed0" (also its record and log file names)
-    argv: list[str]              # the ldt command
-    deps: tuple[str, ...] = ()
-    weight: float = 1.0
-    output: Path | None = None   # a folder this cell writes (resumed by --resume, or removed before a rerun)
-    resume_flag: bool = False    # rerun with --resume when `output` exists
-
-
-def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_.=%" else "_" for c in text).strip("_")
-
-
-class Ledger:
-    """OUT/cells/*.json: the finished cells, and OUT/benchmark.json: the preset, the settings and wall times."""
-
-    def __init__(self, out: Path):
-        self.dir = out / "cells"
-        self.dir.mkdir(parents=True, exist_ok=True)
-
-    def path(self, cell_id: str) -> Path:
-        return self.dir / f"{_slug(cell_id.replace('/', '__'))}.json"
-
-    def done(self, cell_id: str) -> bool:
-        return self.path(cell_id).is_file()
-
-    def record(self, cell: Cell, seconds: float) -> None:
-        atomic_write_text(self.path(cell.id), json.dumps({"cell": cell.id, "argv": cell.argv,
-                                                          "seconds": round(seconds, 1)}, indent=2) + "\n")
-
-    def seconds(self) -> dict[str, float]:
-        out = {}
-        for p in sorted(self.dir.glob("*.json")):
-            rec = json.loads(p.read_text())
-            out[rec["cell"]] = float(rec["seconds"])
-        return out
-
-
-def _run_cell(cell: Cell, out: Path) -> tuple[int, float]:
-    """Run one cell as `python -m ldt ...` with one torch thread; (exit code, seconds)."""
-    import shutil
-
-    argv = list(cell.argv)
-    if cell.output is not None and cell.output.exists():
-        if cell.resume_flag:
-            argv.append("--resume")
-        else:  # a cell that died half-way: it cannot resume, start it again in its own folder
-            shutil.rmtree(cell.output) if cell.output.is_dir() else cell.output.unlink()
-    log = out / "logs" / f"{_slug(cell.id.replace('/', '__'))}.log"
-    log.parent.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TQDM_MININTERVAL": "30"}
-    t0 = time.perf_counter()
-    with open(log, "a") as fh:
-        fh.write(f"$ ldt {' '.join(argv)}\n")
-        fh.flush()
-        rc = subprocess.call([sys.executable, "-m", "ldt", *argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
-    return rc, time.perf_counter() - t0
 
 
 # ---- planning ------------------------------------------------------------------------------------
@@ -280,44 +219,6 @@ def raw_source(latent: Path) -> Path:
                                 else f"{src['repo_id']}@{rev}").root)
 
 
-def execute(cells: list[Cell], out: Path, workers: int, ledger: Ledger, on_done=None) -> list[str]:
-    """Run the cells not yet done, `workers` at a time, dependencies first, heaviest first; failed cell ids."""
-    todo = {c.id: c for c in cells if not ledger.done(c.id)}
-    for c in cells:
-        if c.id not in todo:
-            print(f"[benchmark] {c.id}: done in an earlier run, skipped", flush=True)
-    failed: list[str] = []
-    running: dict[Future, Cell] = {}
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        while todo or running:
-            ready = sorted((c for c in todo.values()
-                            if all(ledger.done(d) for d in c.deps) and not any(d in failed for d in c.deps)),
-                           key=lambda c: -c.weight)
-            blocked = [c for c in todo.values() if any(d in failed for d in c.deps)]
-            for c in blocked:  # a dependency failed: this cell cannot run
-                failed.append(c.id)
-                del todo[c.id]
-            for c in ready[: max(0, workers - len(running))]:
-                print(f"[benchmark] {c.id}: ldt {' '.join(c.argv)}", flush=True)
-                running[pool.submit(_run_cell, c, out)] = c
-                del todo[c.id]
-            if not running:
-                break
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                c = running.pop(fut)
-                rc, seconds = fut.result()
-                if rc == 0:
-                    ledger.record(c, seconds)
-                    print(f"[benchmark] {c.id}: finished in {seconds / 60:.1f} min", flush=True)
-                else:
-                    failed.append(c.id)
-                    print(f"[benchmark] {c.id}: FAILED (exit {rc}); see {out / 'logs'}", flush=True)
-                if on_done is not None:
-                    on_done()
-    return failed
-
-
 # ---- the command -----------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
@@ -335,6 +236,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validation-renderer", choices=["exact", "fast"], default="exact",
                         help="draws the validation episodes of the DT's target search (fast: ~2x cheaper episodes, "
                              "other pixels; see the README's Renderers); test episodes always use exact")
+    add_engine_arguments(parser)  # --executor local|ray|slurm: the cells as datatrove tasks (ldt.benchmark_cells)
 
 
 def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
@@ -360,7 +262,7 @@ def run(args) -> int:
     if unknown:
         raise UsageError(f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
     methods = [METHODS[m] for m in names]
-    workers = args.workers or os.cpu_count() or 1
+    engine = engine_options(args, args.workers or os.cpu_count() or 1)  # --workers: cells at once
     out = args.out.resolve()
     claim(out, MARKER_KIND, resume=(out / "benchmark.json").is_file(),
           resumable=lambda d: (d / "benchmark.json").is_file())
@@ -381,9 +283,10 @@ def run(args) -> int:
 
     if args.dataset is None:
         data = Cell("data", ["reproduce", "--preset", preset.data_preset, "--out", str(out / "data"), "--data-only",
-                             "--workers", str(workers), "--threads", "1"])
-        if execute([data], out, 1, ledger, save_wall):
-            raise DataError(f"the data stage failed; see {out / 'logs' / 'data.log'}")
+                             "--workers", str(engine.workers), "--threads", "1"])
+        if (failed := execute([data], out, ledger, replace(engine, workers=1), save_wall)) is None:
+            return 0  # submitted to Slurm: the same command, rerun once it is done, plans the table
+        check_failed(out, failed)  # one line: the data cell failed, and its log
         latent = out / "data" / "latent"
     else:
         latent = args.dataset.resolve()
@@ -395,16 +298,15 @@ def run(args) -> int:
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
     cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)
-    failed = execute(cells, out, workers, ledger, save_wall)
+    if (failed := execute(cells, out, ledger, engine, save_wall)) is None:
+        return 0  # submitted to Slurm: the same command, rerun once the cells are done, writes the table
     save_wall()
     from ldt.benchmark_report import write_results
 
     write_results(out, preset, methods, facts, ledger, wall_s=state["wall_s"], session_s=time.perf_counter() - t0)
     print(f"[benchmark] wall time {(time.perf_counter() - t0) / 60:.1f} min this run, "
           f"{state['wall_s'] / 60:.1f} min in all runs of {out}; results: {out / 'results.md'}")
-    if failed:
-        print(f"[benchmark] {len(failed)} cell(s) failed: {', '.join(failed)}", file=sys.stderr)
-        return 1
+    check_failed(out, failed)  # one line: the failed cell(s), their logs, the cells that waited on them
     return 0
 
 
