@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from clirun import load_script
 
 
 def test_bench_engine_ratios_per_round():
-    bench = _script("bench_engine")
+    bench = load_script("bench_engine")
     walls = [{"pool-w1": 100, "pool-w2": 60, "engine-w1": 105, "engine-w2": 66},
              {"pool-w1": 90, "pool-w2": 50, "engine-w1": 90, "engine-w2": 50}]
     rounds = [{f"{verb}-{k}": {"wall_s": v, "cpu_s": 0.0} for verb in ("collect", "eval") for k, v in w.items()}
@@ -31,7 +20,7 @@ def test_bench_engine_ratios_per_round():
 
 
 def test_project_study_cost_model():
-    proj = _script("project_study")
+    proj = load_script("project_study")
     stages = proj.stages(6.0)
     cells = {name.split()[0]: c for name, c in stages}
     assert len(cells["train"]) == 27 and len(cells["collect"]) == 303 and len(cells["eval"]) == 32

@@ -12,13 +12,13 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import typing
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from bad_inputs import copy_tree, edit_json, tree_hash
+from clirun import cli, start_hung
 from latent_data import write_latent_dataset
 from raw_data import write_raw_dataset
 
@@ -26,16 +26,6 @@ from ldt.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
 DT_TINY = ["--preset", "tiny", "--threads", "1"]
-
-
-def cli(capsys, *argv) -> tuple[int, str]:
-    """Run `ldt ARGV` in-process: (exit code, the one stderr line saying "error:")."""
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if "error:" in line]
-    assert len(lines) <= 1, lines
-    return rc, (lines[-1].strip() if lines else "")
 
 
 @pytest.fixture(scope="module")
@@ -146,26 +136,13 @@ def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(
 # ---------------------------------------------------------------- 2. one writer per folder
 
 
-def _start_hung(argv: list, signal_file: Path, n: int = 1) -> subprocess.Popen:
-    """Start real `ldt ARGV` with its n-th torch.save hanging (tests/bad_inputs.py); return once it hangs there."""
-    proc = subprocess.Popen([sys.executable, str(REPO / "tests" / "bad_inputs.py"), "--hang-at-save", str(n),
-                             "--signal", str(signal_file), "--", *map(str, argv)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
-    while not signal_file.exists():
-        assert proc.poll() is None, f"ldt ended before its save {n}: {proc.stderr.read()[-2000:]}"
-        assert time.time() < deadline
-        time.sleep(0.1)
-    return proc
-
-
 def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_blocks_nothing(latent, tmp_path,
                                                                                           capsys):
     from ldt.locks import holder, lock_path
 
     out = tmp_path / "dt"
     argv = ["train", "dt", "--dataset", latent, *DT_TINY, "--steps", "30", "--out", out]
-    first = _start_hung(argv, tmp_path / "saving")  # alive, mid-save, holding --out
+    first = start_hung(argv, tmp_path / "saving")  # alive, mid-save, holding --out
     try:
         before = tree_hash(out)
         for again in (argv, [*argv, "--resume"]):  # a second terminal, or the same run resumed twice

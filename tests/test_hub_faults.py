@@ -11,27 +11,18 @@ import time
 from pathlib import Path
 
 import pytest
+from clirun import cli
 import torch
 from bad_inputs import edit_json, tree_hash
 from latent_data import write_latent_dataset
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 import ldt.hub.errors as hub_errors
-from ldt.cli import main
 from ldt.hub import DATASET_TAG, HubConfig
 
 USER = "ldt-user"
 REPO_ID = f"{USER}/lat"
 CARD = "---\nlicense: mit\n---\n\n# Tiny latent dataset\n"
-
-
-def cli(capsys, *argv) -> tuple[int, str]:
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if "error:" in line]
-    assert len(lines) <= 1, lines
-    return rc, (lines[-1].strip() if lines else "")
 
 
 def dataset(root: Path, lengths: list[int], seed: int) -> Path:

@@ -9,6 +9,7 @@ import sys
 import gymnasium
 import numpy as np
 import pytest
+from clirun import ldt as run_ldt
 
 import ldt  # noqa: F401  (registers the envs)
 from ldt import lowres_carracing as lr
@@ -122,38 +123,30 @@ def test_videos_stay_pixel_identical():
     assert np.array_equal(exact.render(), fast.render())
 
 
-def _ldt(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    out = subprocess.run([sys.executable, "-m", "ldt", *args], capture_output=True, text=True, timeout=300,
-                         env={**__import__("os").environ, "HF_HUB_OFFLINE": "1"})
-    if check:
-        assert out.returncode == 0, out.stderr[-3000:]
-    return out
-
-
 def _files(root) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
 def test_renderer_is_recorded_and_a_resume_refuses_another(tmp_path):
     out = tmp_path / "raw"
-    _ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
+    run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
          "--out", str(out))
     meta = json.loads((out / "meta" / "ldt.json").read_text())
     assert meta["renderer"] == "fast" and meta["fast_env"] is True
     before = _files(out)
     for flags in ([], ["--renderer", "exact"], ["--stock-env"]):  # the default is exact: refused too
-        res = _ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "2", "--max-steps", "30", "--resume",
+        res = run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "2", "--max-steps", "30", "--resume",
                    *flags, "--out", str(out), check=False)
         assert res.returncode == 2, res.stderr[-2000:]
         assert "differs from the dataset's renderer fast; resume with --renderer fast" in res.stderr
         assert len(res.stderr.strip().splitlines()) == 1
         assert _files(out) == before  # nothing touched
-    res = _ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--renderer", "fast", "--stock-env",
+    res = run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--renderer", "fast", "--stock-env",
                "--out", str(tmp_path / "other"), check=False)
     assert res.returncode == 2 and "--stock-env contradicts --renderer fast" in res.stderr
 
     ev = tmp_path / "eval.json"
-    _ldt("eval", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
+    run_ldt("eval", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
          "--out", str(ev))
     res = json.loads(ev.read_text())
     assert res["renderer"] == "fast" and res["env_id"] == "ldt/CarRacingLowRes-v3"

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 from bad_inputs import copy_tree, edit_json, set_latent_value, tree_hash, truncate
+from clirun import cli, start_hung
 from latent_data import write_latent_dataset
 from raw_data import write_raw_dataset
 from safetensors.torch import load_file
@@ -27,17 +28,6 @@ from ldt.runs import MARKER, read_marker
 
 REPO = Path(__file__).resolve().parent.parent
 DT_TINY = ["--preset", "tiny", "--threads", "1"]
-
-
-def cli(capsys, *argv) -> tuple[int, str]:
-    """Run `ldt ARGV` in-process: (exit code, the last stderr line); the error must be that one line."""
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    # progress bars share stderr: the message is the one line that says "error:"
-    lines = [line for line in err.splitlines() if "error:" in line]
-    assert len(lines) <= 1, lines
-    return rc, (lines[-1].strip() if lines else "")
 
 
 @pytest.fixture(scope="module")
@@ -451,14 +441,7 @@ def test_a_save_cut_between_its_two_renames_is_put_back_by_the_next_claim(tmp_pa
 
 def _run_until_save_hangs(argv: list, n: int, signal_file: Path) -> None:
     """Run ldt with its n-th torch.save hanging half-written (tests/bad_inputs.py), then kill -9 it there."""
-    proc = subprocess.Popen([sys.executable, str(REPO / "tests" / "bad_inputs.py"), "--hang-at-save", str(n),
-                             "--signal", str(signal_file), "--", *map(str, argv)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
-    while not signal_file.exists():
-        assert proc.poll() is None, f"ldt ended before its save {n}: {proc.stderr.read()[-2000:]}"
-        assert time.time() < deadline
-        time.sleep(0.1)
+    proc = start_hung(argv, signal_file, n)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
 

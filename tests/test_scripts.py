@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from clirun import load_script
 from latent_data import write_latent_dataset
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_vae_seed_band_verdicts():
-    summarise = _script("vae_seeds").summarise
+    summarise = load_script("vae_seeds").summarise
     rows = [{"psnr": 32.0, "ssim": 0.95, "ae_phase_psnr": 31.5}, {"psnr": 32.6, "ssim": 0.94, "ae_phase_psnr": 32.0},
             {"psnr": 31.4, "ssim": 0.93, "ae_phase_psnr": None}]
     s = summarise(rows)
@@ -33,7 +23,7 @@ def test_vae_seed_band_verdicts():
 
 
 def test_vae_seed_band_reports_the_probe_band():
-    vs = _script("vae_seeds")
+    vs = load_script("vae_seeds")
     rows = [{"seed": k, "psnr": 32.0, "ssim": 0.95, "ae_phase_psnr": None, "step": 900, "last_psnr": 32.0,
              "train_seconds": 60.0, "r2": {"speed": r, "heading_error": 0.1}} for k, r in enumerate((0.96, 0.98, 0.97))]
     s = vs.summarise(rows)
@@ -45,7 +35,7 @@ def test_vae_seed_band_reports_the_probe_band():
 
 
 def test_ablation_reuses_a_benchmark_only_on_latents_of_the_same_encoder(tmp_path):
-    downstream = _script("encoder_ablation").downstream
+    downstream = load_script("encoder_ablation").downstream
     mine = write_latent_dataset(tmp_path / "mine", [6, 6], encoder={"repo_id": "local/ae", "hash": "a" * 64})
     other = write_latent_dataset(tmp_path / "other", [6, 6], encoder={"repo_id": "local/vaegan", "hash": "b" * 64})
     bench = tmp_path / "bench"
@@ -76,7 +66,7 @@ def test_ablation_reuses_a_benchmark_only_on_latents_of_the_same_encoder(tmp_pat
 
 
 def test_compare_benchmarks_pairs_by_training_seed_and_episode(tmp_path, capsys):
-    cmp = _script("compare_benchmarks")
+    cmp = load_script("compare_benchmarks")
 
     def bench(name, per_seed):
         d = tmp_path / name / "eval" / "dt"
