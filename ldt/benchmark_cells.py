@@ -29,9 +29,9 @@ from pathlib import Path
 
 from datatrove.pipeline.base import PipelineStep
 
+from ldt.atomic import atomic_write_text
 from ldt.engine import EngineOptions, make_executor
 from ldt.errors import LdtError, UsageError
-from ldt.atomic import atomic_write_text
 
 # the transformer trainers (`ldt train MODEL`), where a GPU per task pays (`--gpus-per-train-task`)
 DT_FAMILY_MODELS = ("dt", "reinformer", "bc", "d3rlpy-dt")
