@@ -165,7 +165,7 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
     assert "gres" not in last and "#SBATCH --array=0-1%2" in last and f"--dependency=afterany:{cpu_id}" in last_args
     for script in (gpu, cpu, last):
         assert "#SBATCH --partition=cpu" in script and "#SBATCH --time=00:30:00" in script
-    assert json.loads((out / "engine" / "slurm.json").read_text())["jobs"] == [a[0] for a in arrays]
+    assert json.loads((out / "engine" / "slurm.json").read_text())["jobs"] == [str(a[0]) for a in arrays]
     assert "rerun the same command once they are done" in capsys.readouterr().out
 
     # a rerun while the jobs are queued is refused in one line
