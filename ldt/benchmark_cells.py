@@ -33,8 +33,9 @@ from ldt.atomic import atomic_write_text
 from ldt.engine import EngineOptions, make_executor
 from ldt.errors import LdtError, UsageError
 
-# the transformer trainers (`ldt train MODEL`), where a GPU per task pays (`--gpus-per-train-task`)
-DT_FAMILY_MODELS = ("dt", "reinformer", "bc", "d3rlpy-dt")
+# the transformer trainers on accelerate (`ldt train MODEL`), where a GPU per task pays (`--gpus-per-train-task`);
+# not d3rlpy's DT (ldt.peers builds d3rlpy's models on the CPU)
+DT_FAMILY_MODELS = ("dt", "reinformer", "bc")
 
 
 class CellError(LdtError):

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from ldt.benchmark import Cell, Ledger, execute
-from ldt.benchmark_cells import CellError, check_failed, log_path, waves
+from ldt.benchmark_cells import CellError, check_failed, log_path, task_gpus, waves
 from ldt.engine import EngineOptions
 from ldt.errors import UsageError
 
@@ -54,6 +54,26 @@ def test_waves_by_dependency_depth_heaviest_first(tmp_path):
     loop = [Cell("x", ["eval"], deps=("y",)), Cell("y", ["eval"], deps=("x",))]
     with pytest.raises(UsageError, match="cycle"):
         waves(loop, Ledger(tmp_path / "loop"))
+
+
+def test_only_dt_family_training_cells_get_the_training_gpus():
+    opts = EngineOptions(gpus_per_task=0, gpus_per_train_task=2)
+    for argv, gpus in [(["train", "dt", "--rtg-column", "x"], 2), (["train", "reinformer"], 2), (["train", "bc"], 2),
+                       (["train", "d3rlpy-dt"], 0), (["train", "iql"], 0), (["train-lerobot", "act"], 0),
+                       (["eval", "--policy", "dt"], 0), (["select-target"], 0)]:
+        assert task_gpus(Cell("x", argv), opts) == gpus, argv
+
+
+def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, capsys):
+    from ldt.cli import main
+
+    base = ["benchmark", "--preset", "tiny", "--out", str(tmp_path / "b")]
+    assert main([*base, "--executor", "slurm"]) == 2
+    assert "--executor slurm needs --partition" in capsys.readouterr().err
+    assert main([*base, "--gpus-per-train-task", "-1"]) == 2
+    assert "--gpus-per-train-task must be 0 or more, got -1" in capsys.readouterr().err
+    assert main([*base, "--tasks", "3"]) == 2  # the cells are the tasks
+    assert not (tmp_path / "b").exists()
 
 
 def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys):
