@@ -7,7 +7,7 @@ import importlib
 import sys
 
 from ldt.blas import single_threaded_blas
-from ldt.errors import LdtError, UsageError
+from ldt.errors import LdtError
 from ldt.locks import scope
 from ldt.diskfull import is_disk_full
 
@@ -32,10 +32,6 @@ VERBS: dict[str, tuple[str, str]] = {
     "reproduce": ("ldt.reproduce", "run the whole pipeline at a preset scale and write results.md"),
     "benchmark": ("ldt.benchmark", "every offline method x training seeds on one dataset: the multi-seed results.md"),
 }
-
-
-# kept as an alias: older code raises CliError; new code raises the ldt.errors family directly
-CliError = UsageError
 
 
 def _top_parser() -> argparse.ArgumentParser:

@@ -80,7 +80,7 @@ def main() -> int:
     import os
 
     os.environ.setdefault("TQDM_DISABLE", "1")
-    from ldt.evaluate import EvalConfig, evaluate
+    from ldt.evaluation import EvalConfig, evaluate
     from ldt.precision import resolve_precision
 
     modes = [m for m in args.modes.split(",") if m]

@@ -113,7 +113,7 @@ def paired_returns(policies: list[str], episodes: int, seed: int, best: float | 
                    target_return: float | None) -> dict[str, dict]:
     from scipy import stats
 
-    from ldt.evaluate import EvalConfig, evaluate
+    from ldt.evaluation import EvalConfig, evaluate
 
     rows = {}
     for spec in policies:

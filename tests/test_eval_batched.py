@@ -11,7 +11,8 @@ import pytest
 import torch
 from latent_data import write_latent_dataset
 
-from ldt.cli import CliError, main
+from ldt.cli import main
+from ldt.errors import UsageError
 from ldt.collect import draw_seeds
 from ldt.env import make_env
 from ldt.evaluation import EvalConfig, evaluate
@@ -119,7 +120,7 @@ def test_cli_batched_over_two_workers_matches_in_process_sequential(tiny_dt, tmp
 def test_batched_eval_keeps_the_seed_checks(tiny_dt, tmp_path):
     dt, _, _ = tiny_dt
     seeds = draw_seeds(9, 3)
-    with pytest.raises(CliError, match="excluded"):
+    with pytest.raises(UsageError, match="excluded"):
         evaluate(EvalConfig(policy=str(dt), episodes=3, seed=9, max_steps=5, exclude_seeds={seeds[1]}))
     # a checkpoint trained on one of the seeds is refused
     copy = tmp_path / "dt_copy"
@@ -127,9 +128,9 @@ def test_batched_eval_keeps_the_seed_checks(tiny_dt, tmp_path):
     config = json.loads((copy / "config.json").read_text())
     config["train_seeds"] = list(config.get("train_seeds", [])) + [seeds[2]]
     (copy / "config.json").write_text(json.dumps(config))
-    with pytest.raises(CliError, match="training data"):
+    with pytest.raises(UsageError, match="training data"):
         evaluate(EvalConfig(policy=str(copy), episodes=3, seed=9, max_steps=5, envs_per_worker=3))
-    with pytest.raises(CliError, match="--envs-per-worker"):
+    with pytest.raises(UsageError, match="--envs-per-worker"):
         evaluate(EvalConfig(policy="random", episodes=1, envs_per_worker=0))
 
 

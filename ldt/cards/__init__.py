@@ -3,7 +3,8 @@
 `render` (the shared pieces: templates in `templates/`, package data read with importlib.resources, YAML
 front matter, Hub ids), `datasets` (raw and latent dataset cards), `checkpoints` (a checkpoint's card with
 the Hub's fields filled, told its kind or reading it from the checkpoint's config, never from the model
-registry), `vae` (the VAE-GAN's card and its probe table). Nothing here imports a verb.
+registry), `vae` (the VAE-GAN's card and its probe table), `ppo` (an online behaviour policy's). Nothing here
+imports a verb.
 """
 
 from ldt.cards.checkpoints import (KINDS, card_kind, eval_of, fill_model_card_data, model_card_for_push,

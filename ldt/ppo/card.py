@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.ppo.config import CURVE_PNG, EPISODES_CSV
-from ldt.cards.checkpoints import save_model_card
+from ldt.cards.ppo import write_ppo_card
 
 
 def read_episodes(out: str | Path) -> np.ndarray:
@@ -46,31 +46,5 @@ def plot_learning_curve(out: str | Path, title: str = "", window: int = 10) -> P
 
 
 def write_card(out: Path, config: dict) -> None:
-    ev = config.get("eval")
-    hp = config["hyperparameters"]
-    lines = ["---", "library_name: " + config["library"], "tags:", "- reinforcement-learning",
-             "- CarRacing-v3", "- ldt", f"- {config['algo']}"]
-    if ev:  # the model-index itself is filled by ldt.cards from config["eval"]
-        lines += [f"model_name: {config['algo']}-CarRacing-v3"]
-    lines += ["---", "", f"# {config['sb3_class']} ({config['policy']}) on CarRacing-v3 — ldt behaviour policy", "",
-              f"Trained with `ldt train-policy {config['algo']} --preset {config['preset']}` "
-              f"for {config.get('num_timesteps', '?')} timesteps "
-              f"({config.get('num_timesteps', 0) * config['action_repeat']} env frames) on `{config['env_id']}`.",
-              f"Observations: {config['transform']['size']}x{config['transform']['size']} "
-              f"{'grayscale' if config['transform']['grayscale'] else 'RGB'}, frame stack {config['frame_stack']}, "
-              f"action repeat {config['action_repeat']}.", ""]
-    if ev:
-        lines += ["## Evaluation", "", "Stochastic actions (as used for data collection), raw env, "
-                  f"seeds {ev['seeds'][0]}..{ev['seeds'][-1]}"
-                  + (f", {ev['max_steps']}-step episodes" if ev.get("max_steps") else "") + ".", "",
-                  "| episodes | mean return | std |", "|---|---|---|",
-                  f"| {ev['episodes']} | {ev['mean']:.2f} | {ev['std']:.2f} |", ""]
-    if config.get("steps_per_s"):
-        lines += [f"Training throughput: {config['steps_per_s']:.1f} timesteps/s over "
-                  f"{config.get('train_seconds') or 0:.0f} s (last session; CPU, wall clock).", ""]
-    lines += ["## Hyperparameters", "", "| parameter | value |", "|---|---|"]
-    lines += [f"| {k} | {v} |" for k, v in hp.items()]
-    lines += ["", "## Use", "", "```", f"ldt collect --policy {config['algo']}:THIS_FOLDER --episodes 10 --out DATA",
-              f"ldt eval --policy {config['algo']}:THIS_FOLDER --episodes 10", "```", "",
-              f"![learning curve]({CURVE_PNG})", ""]
-    save_model_card(out, "\n".join(lines), config, kind="online-policy")
+    """README.md of a train-policy checkpoint (ldt/cards/ppo.py writes it)."""
+    write_ppo_card(out, config, CURVE_PNG)
