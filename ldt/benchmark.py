@@ -33,6 +33,7 @@ from ldt.argtypes import positive_float, positive_int
 from ldt.benchmark_cells import Cell, Ledger, _slug, execute  # noqa: F401  (the cells run on datatrove)
 from ldt.benchmark_cells import add_arguments as add_engine_arguments
 from ldt.benchmark_cells import check_failed, engine_options
+from ldt.benchmark_study import STUDIES, run_study
 from ldt.errors import DataError, UsageError
 from ldt.runs import atomic_write_text
 
@@ -221,7 +222,12 @@ def raw_source(latent: Path) -> Path:
 
 # ---- the command -----------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
+    parser.add_argument("--preset", choices=[*PRESETS, *STUDIES], default="tiny",
+                        help="a table (tiny, cpu, cpu-best) or the paper-scale study (paper-data: ldt.benchmark_study)")
+    parser.add_argument("--estimate", action="store_true",
+                        help="paper-data: print the study's CPU-hours from measured costs (--costs) and stop")
+    parser.add_argument("--costs", type=Path, default=Path("docs/results/paper_data/costs.json"),
+                        help="per-update and per-env-step CPU costs (scripts/study_costs.py) for --estimate")
     parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")
     parser.add_argument("--dataset", type=Path, default=None, metavar="LATENT_DIR",
                         help="use this latent dataset instead of making the preset's data (no `data` cell)")
@@ -254,6 +260,9 @@ def run(args) -> int:
 
     from ldt.collect import draw_seeds
     from ldt.runs import claim
+
+    if args.preset in STUDIES:  # the paper-scale study: its own plan, chunks and report (ldt.benchmark_study)
+        return run_study(args)
 
     preset = replace(PRESETS[args.preset], seeds=args.seeds or PRESETS[args.preset].seeds,
                      epochs=args.epochs or PRESETS[args.preset].epochs)

@@ -1,0 +1,32 @@
+"""What `ldt benchmark` and its studies read of their latent dataset, and the test-seed checks they share."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ldt.errors import UsageError
+
+
+def dataset_facts(latent: Path) -> dict:
+    """Frames, seeds, the best return and the behaviour policy specs of a latent dataset."""
+    import numpy as np
+
+    from ldt.contracts import read_columns, read_ldt_meta
+
+    cols = read_columns(latent, ["seed", "return_to_go", "frame_index"])
+    starts = cols["frame_index"] == 0
+    meta = read_ldt_meta(latent)
+    specs = [p["spec"] for p in meta.get("policies", [])]
+    return {"frames": int(len(cols["seed"])), "seeds": sorted({int(s) for s in np.unique(cols["seed"])}),
+            "best_return": float(cols["return_to_go"][starts].max()), "behaviour": list(dict.fromkeys(specs))}
+
+
+def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int]) -> None:
+    for what, other in (("the dataset's episodes", data_seeds), ("the validation seeds", val)):
+        overlap = sorted(set(test) & set(other))
+        if overlap:
+            raise UsageError(f"{len(overlap)} test seed(s) are also {what} (e.g. {overlap[:3]}); "
+                             "choose another --test-seed")
+
+
+__all__ = ["dataset_facts", "check_test_seeds"]

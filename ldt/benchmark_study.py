@@ -1,0 +1,322 @@
+"""`ldt benchmark --preset paper-data`: the paper-scale study as resumable cells.
+
+    ldt benchmark --preset paper-data --out runs/paper-data              # everything, resumable
+    ldt benchmark --preset paper-data --out runs/paper-data --estimate   # CPU-hours from measured costs, runs nothing
+
+The same behaviour mixture as the `cpu` preset (pursuit drivers of skill 0.7 / 0.5 / 0.3, random, a short PPO),
+collected at the paper's 303 episodes; the data-scaling points are its first 60 and 150 episodes (`ldt split`:
+collect assigns policies round-robin and draws seeds as a growing list, so episode i is the same episode in every
+size, and each prefix holds the same mixture). One VAE-GAN, trained on the 303 episodes' frames, encodes every
+size: the curve then varies the policy learner's data only.
+
+Protocol, per method x data size x training seed (every cell resumable, its CPU-seconds recorded):
+`train` keeps log-spaced snapshots (`--snapshots`), `select` scores them on validation seeds (`ldt
+select-checkpoint`, the fast renderer) and keeps the best as RUN/selected (the last one if the curve still rises:
+validation.json says so); a return-conditioned DT then picks its target return on the same validation seeds
+(`ldt select-target`); `eval` tests RUN/selected on the test seeds, which every row and every behaviour policy
+shares, so differences to the best behaviour policy are paired by seed. No choice reads a test seed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ldt.errors import UsageError
+
+SIZES = (60, 150, 303)
+FULL = 303
+K = 20  # the transformers' window: the peers' stack of latents
+
+
+@dataclass(frozen=True)
+class StudyMethod:
+    """One row: `ldt train MODEL FLAGS` for `steps` updates at `batch_size`, at the listed data sizes."""
+
+    name: str
+    model: str
+    flags: tuple[str, ...] = ()
+    batch_size: int = 64
+    steps: int = 4000
+    seeds: int = 3
+    sizes: tuple[int, ...] = ()  # episode counts it runs at; () = the study's full size only
+    relabelled: bool = False     # trains on the QDT-relabelled column's derivative dataset of its size
+    conditioned: bool = False    # picks its target return on validation seeds after the checkpoint
+
+
+@dataclass
+class StudyPreset:
+    data_preset: str = "cpu"
+    episodes: int = FULL
+    methods: list[StudyMethod] = field(default_factory=list)
+    snapshots: int = 4
+    val_episodes: int = 5
+    val_renderer: str = "fast"
+    test_episodes: int = 40      # per training seed, the same seeds for every row
+    scaling_test_episodes: int = 20
+    train_flags: tuple[str, ...] = ("--precision", "bf16")  # DT-family autocast (AMX); peers ignore it
+    select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
+    relabel_flags: tuple[str, ...] = ()
+    max_steps: int | None = None  # cut every validation and test episode at T steps (the tiny study only)
+    train_preset: str = "cpu"
+
+    def sizes_of(self, m: StudyMethod) -> tuple[int, ...]:
+        return m.sizes or (self.episodes,)
+
+    def sizes(self) -> list[int]:
+        return sorted({s for m in self.methods for s in self.sizes_of(m)})
+
+
+DT_STEPS, PEER_STEPS, MLP_STEPS = 4000, 30000, 8000
+_DT = dict(batch_size=64, steps=DT_STEPS)
+_Q = dict(batch_size=256, steps=PEER_STEPS)
+_HIST = ("--context", str(K))
+PAPER_DATA = StudyPreset(methods=[
+    StudyMethod("dt", "dt", sizes=SIZES, conditioned=True, **_DT),
+    StudyMethod("dt-qdt", "dt", ("--rtg-column", "return_to_go_qdt"), sizes=SIZES, relabelled=True,
+                conditioned=True, **_DT),
+    StudyMethod("bc", "bc", sizes=SIZES, **_DT),
+    StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, **_DT),
+    # the two best peers of the 60-episode `cpu` table (td3bc, iql), chosen before this study, get the curve
+    StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, **_Q),
+    StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, **_Q),
+    StudyMethod("cql-k20", "cql", _HIST, **_Q),
+    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
+    # what the history changes: the same peers on the current latent only, one training seed
+    StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
+    StudyMethod("iql-k1", "iql", seeds=1, **_Q),
+    StudyMethod("cql-k1", "cql", seeds=1, **_Q),
+    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
+])
+# the same cells on a few short episodes, for CI: every stage of the study runs, in about a minute
+STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episodes=1, test_episodes=3,
+                         scaling_test_episodes=2, max_steps=30, train_preset="tiny", train_flags=(),
+                         select_fractions=(0.5, 1.0), methods=[
+    StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1),
+    StudyMethod("iql-k3", "iql", ("--context", "3"), batch_size=32, steps=8, seeds=1),
+])
+STUDIES = {"paper-data": PAPER_DATA, "study-tiny": STUDY_TINY}
+
+
+def run_dir(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
+    return out / "runs" / f"e{size}" / m.name / f"seed{seed}"
+
+
+def eval_path(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
+    return out / "eval" / f"e{size}" / m.name / f"seed{seed}.json"
+
+
+def behaviour_path(out: Path, spec: str) -> Path:
+    from ldt.benchmark_cells import _slug
+
+    return out / "eval" / "behaviour" / f"{_slug(spec)}.json"
+
+
+def data_cells(out: Path, study: StudyPreset, workers: int):
+    from ldt.benchmark_cells import Cell
+
+    return [Cell("data", ["reproduce", "--preset", study.data_preset, "--out", str(out / "data"), "--data-only",
+                          "--episodes", str(study.episodes), "--workers", str(workers), "--threads", "1"])]
+
+
+def dataset_of(out: Path, size: int, relabelled: bool, full: int, latent: Path) -> Path:
+    """The latent dataset a cell trains on: the full one, its first `size` episodes, or their QDT relabelling."""
+    base = latent if size == full else out / "subsets" / f"e{size}" / f"e{size}"
+    return out / "relabelled" / f"e{size}" if relabelled else base
+
+
+def _data_prep_cells(out: Path, study: StudyPreset, latent: Path) -> list:
+    from ldt.benchmark_cells import Cell
+
+    cells = []
+    for size in study.sizes():
+        if size != study.episodes:
+            cells.append(Cell(f"subset/e{size}", ["split", str(latent), "--out", str(out / "subsets" / f"e{size}"),
+                                                  "--split", f"e{size}=0-{size - 1}"],
+                              output=out / "subsets" / f"e{size}", weight=float("inf")))
+        if any(m.relabelled and size in study.sizes_of(m) for m in study.methods):
+            deps = () if size == study.episodes else (f"subset/e{size}",)
+            src = dataset_of(out, size, False, study.episodes, latent)
+            cells.append(Cell(f"relabel/e{size}", ["relabel", "--dataset", str(src), "--out",
+                                                   str(out / "relabelled" / f"e{size}"), "--column",
+                                                   "return_to_go_qdt", "--seed", "0", *study.relabel_flags],
+                              deps=deps, output=out / "relabelled" / f"e{size}", weight=float("inf")))
+    return cells
+
+
+def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed: int, facts: dict,
+                  test_seed: int, latent: Path) -> list:
+    """train -> select (-> target) -> eval of one method at one data size and training seed."""
+    from ldt.benchmark_cells import Cell
+
+    tag = f"{m.name}/e{size}/seed{seed}"
+    run = run_dir(out, m, size, seed)
+    data = dataset_of(out, size, m.relabelled, study.episodes, latent)
+    deps = tuple(d for d in ((f"relabel/e{size}",) if m.relabelled else ())
+                 + ((f"subset/e{size}",) if size != study.episodes and not m.relabelled else ()))
+    flags = study.train_flags if m.model in ("dt", "bc", "bc-mlp") else ()
+    cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
+    train = Cell(f"train/{tag}", ["train", m.model, "--dataset", str(data), "--out", str(run), "--preset",
+                                  study.train_preset,
+                                  "--steps", str(m.steps), "--batch-size", str(m.batch_size), "--seed", str(seed),
+                                  "--snapshots", str(study.snapshots), "--threads", "1", *flags, *m.flags],
+                 deps=deps, output=run, resume_flag=True, weight=float(m.steps * m.batch_size))
+    select = Cell(f"select/{tag}", ["select-checkpoint", "--policy", str(run), "--episodes", str(study.val_episodes),
+                                    "--renderer", study.val_renderer, *cut], deps=(train.id,), weight=0.5)
+    cells = [train, select]
+    ready = select.id
+    if m.conditioned:
+        targets = ",".join(f"{round(f * facts['best_return'], 1):g}" for f in study.select_fractions)
+        cells.append(Cell(f"target/{tag}", ["select-target", "--policy", str(run / "selected"), "--candidates",
+                                            targets, "--episodes", str(study.val_episodes), "--renderer",
+                                            study.val_renderer, *cut], deps=(select.id,), weight=0.5))
+        ready = cells[-1].id
+    episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
+    cells.append(Cell(f"eval/{tag}", ["eval", "--policy", str(run / "selected"), "--episodes", str(episodes),
+                                      "--seed", str(test_seed), "--workers", "1", "--force", *cut,
+                                      "--out", str(eval_path(out, m, size, seed))], deps=(ready,), weight=0.4))
+    return cells
+
+
+def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
+    """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
+    from ldt.benchmark_cells import Cell
+
+    cells = _data_prep_cells(out, study, latent)
+    for spec in facts["behaviour"]:
+        cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
+        cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, "--episodes", str(study.test_episodes),
+                                                     "--seed", str(test_seed), "--workers", "1", "--force", *cut,
+                                                     "--out", str(behaviour_path(out, spec))], weight=0.3))
+    for m in study.methods:
+        for size in study.sizes_of(m):
+            for seed in range(m.seeds):
+                cells += _method_cells(out, study, m, size, seed, facts, test_seed, latent)
+    return cells
+
+
+EPISODE_STEPS = 1000  # CarRacing's time limit: the estimate's episode length (an upper bound: some end earlier)
+_COST_KEY = {"dt": "dt-bf16", "bc": "bc", "bc-mlp": "bc-mlp-k20", "iql": "iql-k20", "td3bc": "td3bc-k20",
+             "cql": "cql-k20"}
+
+
+def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
+    """CPU-seconds per cell kind from measured per-update / per-env-step costs (scripts/study_costs.py's JSON).
+
+    Training: updates x CPU-s per update of the method's row (bf16 for the DT family, the K-stacked peers; a
+    K = 1 peer is costed as its K = 20 row: an upper bound). Evaluation: episodes x 1000 steps x CPU-s per env
+    step (the fast renderer for validation, exact for tests). The data stage is `costs["data_cpu_s"]` if measured.
+    """
+    per_update, per_step = costs["train_cpu_s_per_update"], costs["eval_cpu_s_per_step"]
+    val_step, test_step = per_step[f"dt-{study.val_renderer}"], per_step["dt-exact"]
+    parts = {"train": 0.0, "select": 0.0, "target": 0.0, "test": 0.0}
+    runs, length = 0, min(study.max_steps or EPISODE_STEPS, EPISODE_STEPS)
+    for m in study.methods:
+        for size in study.sizes_of(m):
+            n = m.seeds
+            runs += n
+            parts["train"] += n * m.steps * per_update[_COST_KEY[m.model]]
+            parts["select"] += n * study.snapshots * study.val_episodes * length * val_step
+            if m.conditioned:
+                parts["target"] += n * len(study.select_fractions) * study.val_episodes * length * val_step
+            episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
+            parts["test"] += n * episodes * length * test_step
+    parts["behaviour"] = behaviour * study.test_episodes * length * test_step
+    parts["data"] = float(costs.get("data_cpu_s", 0.0))
+    total = sum(parts.values())
+    return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": total / 3600}
+
+
+__all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
+           "eval_path", "behaviour_path", "dataset_of", "SIZES", "run_study", "cpu_seconds"]
+
+
+def run_study(args) -> int:
+    """`ldt benchmark --preset paper-data`: data, then the cells chunk by chunk on the engine, then results.md."""
+    from dataclasses import replace
+
+    from ldt.benchmark_cells import Ledger, check_failed, engine_options, execute
+    from ldt.benchmark_study_report import write_study_results
+    from ldt.runs import atomic_write_text, claim
+
+    study = STUDIES[args.preset]
+    if getattr(args, "estimate", False):
+        return print_estimate(study, args.costs)
+    engine = engine_options(args, args.workers or os.cpu_count() or 1)
+    out = args.out.resolve()
+    claim(out, "benchmark", resume=(out / "benchmark.json").is_file(),
+          resumable=lambda d: (d / "benchmark.json").is_file())
+    settings = {"preset": args.preset, "test_seed": args.test_seed,
+                "dataset": str(args.dataset.resolve()) if args.dataset else None}
+    state_path = out / "benchmark.json"
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
+    if state["settings"] != settings:
+        raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
+                         "use the same command to resume it, or another --out")
+    ledger, t0, before = Ledger(out), time.perf_counter(), float(state["wall_s"])
+
+    def save_wall() -> None:
+        state["wall_s"] = before + time.perf_counter() - t0
+        atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
+
+    save_wall()
+    if args.dataset is None:
+        if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
+                              save_wall)) is None:
+            return 0  # submitted to Slurm: rerun the same command once the data is made
+        check_failed(out, failed)
+    latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
+    facts, cells = _planned(out, study, latent, args.test_seed)
+    failed = []
+    for group in _chunks(study, cells):
+        failed += list(execute(group, out, ledger, engine, save_wall) or [])
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset)
+    print(f"[benchmark] results: {out / 'results.md'}")
+    check_failed(out, failed)
+    return 0
+
+
+def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
+    from ldt.benchmark_data import check_test_seeds, dataset_facts
+    from ldt.collect import draw_seeds
+    from ldt.select_target import DEFAULT_VAL_SEED
+
+    facts = dataset_facts(latent)
+    check_test_seeds(draw_seeds(test_seed, study.test_episodes), facts["seeds"],
+                     draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes)))
+    return facts, plan_study(out, study, facts, latent, test_seed)
+
+
+def _chunks(study: StudyPreset, cells: list) -> list[list]:
+    """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
+    at a time, the full-size table first, so each chunk's rows are finished and reported before the next starts."""
+    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
+    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
+    chunks = [prep]
+    for i in range(0, len(pairs), 2):
+        tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]
+        chunks.append([c for c in cells if c not in prep and any(t in f"/{c.id}/" for t in tags)])
+    return chunks
+
+
+def print_estimate(study: StudyPreset, costs_path: Path) -> int:
+    if not Path(costs_path).is_file():
+        raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
+    est = estimate(study, json.loads(Path(costs_path).read_text()))
+    print(f"paper-data: {est['runs']} training runs; estimated CPU-hours by stage:")
+    for k, v in est["cpu_s"].items():
+        print(f"  {k:10s} {v / 3600:6.2f}")
+    print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
+    return 0
+
+
+def cpu_seconds(ledger) -> dict[str, float]:
+    """CPU-seconds of every recorded cell (wall seconds for records written before CPU time was kept)."""
+    out = {}
+    for p in sorted(ledger.dir.glob("*.json")):
+        rec = json.loads(p.read_text())
+        out[rec["cell"]] = float(rec.get("cpu_seconds", rec.get("seconds", 0.0)))
+    return out

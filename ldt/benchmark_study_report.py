@@ -1,0 +1,185 @@
+"""results.md of the paper-scale study: the 303-episode table with paired differences, the data-scaling curve,
+the validation learning curves, and CPU-seconds per cell beside the estimate (ldt.benchmark_study)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ldt.benchmark_study import StudyPreset, behaviour_path, eval_path, run_dir
+from ldt.stats import summarise
+
+CI_LEVEL = 0.95
+
+
+def paired_difference(per_seed: list[list[float]], seeds_list: list[list[int]], ref: dict) -> dict:
+    """Mean over test seeds of (the method's return, averaged over its training seeds) - the reference's return
+    on the same test seed, with a 95% BCa bootstrap CI over test seeds (scipy.stats.bootstrap)."""
+    from scipy.stats import bootstrap
+
+    ref_by_seed = dict(zip(ref["seeds"], ref["returns"]))
+    common = [s for s in seeds_list[0] if s in ref_by_seed and all(s in sl for sl in seeds_list)]
+    if len(common) < 3:
+        return {"n": len(common), "mean": float("nan"), "ci": (float("nan"), float("nan"))}
+    rows = [dict(zip(sl, r)) for sl, r in zip(seeds_list, per_seed)]
+    d = np.array([np.mean([row[s] for row in rows]) - ref_by_seed[s] for s in common], float)
+    if np.ptp(d) == 0:  # every pair differs alike: no spread to resample (BCa is undefined there)
+        return {"n": len(common), "mean": float(d.mean()), "ci": (float(d.mean()), float(d.mean()))}
+    res = bootstrap((d,), np.mean, confidence_level=CI_LEVEL, n_resamples=5000, method="BCa",
+                    random_state=np.random.default_rng(0))
+    lo, hi = res.confidence_interval
+    return {"n": len(common), "mean": float(d.mean()), "ci": (float(lo), float(hi))}
+
+
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
+    rows = []
+    for spec in specs:
+        res = _read(behaviour_path(out, spec))
+        if res:
+            rows.append({"name": spec, "returns": res["returns"], "seeds": res["seeds"],
+                         "summary": summarise([res["returns"]])})
+    return rows
+
+
+def method_row(out: Path, m, size: int, ledger_cpu: dict[str, float]) -> dict | None:
+    """A method's finished seeds at one size: returns, seeds, chosen snapshots, CPU-seconds of its cells."""
+    evals = [_read(eval_path(out, m, size, s)) for s in range(m.seeds)]
+    if not all(evals):
+        return None
+    curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in range(m.seeds)]
+    tag = f"{m.name}/e{size}/"
+    cpu = sum(v for k, v in ledger_cpu.items() if tag in k)
+    return {"name": m.name, "size": size, "returns": [e["returns"] for e in evals],
+            "seeds_list": [e["seeds"] for e in evals], "summary": summarise([e["returns"] for e in evals]),
+            "chosen": [c.get("chosen_step") for c in curves], "rising": [c.get("rising") for c in curves],
+            "curves": curves, "cpu_s": cpu, "steps": m.steps, "batch": m.batch_size,
+            "targets": [e.get("target_return") for e in evals]}
+
+
+def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
+    best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
+    lines = ["| method | seeds × episodes | return mean ± std | IQM [95% CI] | seed means | "
+             f"Δ vs {best['name'] if best else 'best behaviour'} [95% CI], paired | / best | chosen updates "
+             "(of max) | CPU-h |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in behaviour:
+        s = r["summary"]
+        lines.append(f"| {r['name']} (behaviour) | 1 × {s.episodes} | {s.mean:.1f} ± {s.std:.1f} | {s.iqm:.1f} "
+                     f"[{s.iqm_ci[0]:.1f}, {s.iqm_ci[1]:.1f}] | – | – | "
+                     f"{s.mean / best['summary'].mean:.2f} | – | – |")
+    for r in rows:
+        s = r["summary"]
+        diff = paired_difference(r["returns"], r["seeds_list"], best) if best else None
+        dtxt = f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}]" if diff else "–"
+        ratio = f"{s.mean / best['summary'].mean:.2f}" if best and best["summary"].mean > 0 else "–"
+        chosen = ", ".join(f"{c}{'↑' if up else ''}" for c, up in zip(r["chosen"], r["rising"]))
+        lines.append(f"| {r['name']} | {s.seeds} × {s.episodes // s.seeds} | {s.mean:.1f} ± {s.std:.1f} | "
+                     f"{s.iqm:.1f} [{s.iqm_ci[0]:.1f}, {s.iqm_ci[1]:.1f}] | "
+                     f"{', '.join(f'{x:.0f}' for x in s.seed_means)} | {dtxt} | {ratio} | {chosen} (of {r['steps']}) | "
+                     f"{r['cpu_s'] / 3600:.2f} |")
+    return lines
+
+
+def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> None:
+    """Return vs episodes: each method's mean over training seeds, band = std of the seed means."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name in dict.fromkeys(r["name"] for r in rows):
+        pts = sorted((r["size"], r["summary"]) for r in rows if r["name"] == name)
+        if len(pts) < 2:
+            continue
+        x = [p[0] for p in pts]
+        y = np.array([p[1].mean for p in pts])
+        band = np.array([p[1].seed_std or 0.0 for p in pts])
+        ax.plot(x, y, marker="o", label=name)
+        ax.fill_between(x, y - band, y + band, alpha=0.15)
+    if best_behaviour:
+        ax.axhline(best_behaviour["summary"].mean, color="k", ls="--", lw=1,
+                   label=f"{best_behaviour['name']} (best behaviour)")
+    ax.set_xlabel("episodes in the dataset")
+    ax.set_ylabel("test return (mean over training seeds)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_learning_curves(path: Path, rows: list[dict]) -> None:
+    """Validation return vs updates at the snapshots, one line per method, band = std over training seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for r in rows:
+        curves = [c for c in r["curves"] if c.get("steps")]
+        if not curves or any(c["steps"] != curves[0]["steps"] for c in curves):
+            continue
+        x = np.array(curves[0]["steps"], float) * r["batch"]
+        y = np.array([c["means"] for c in curves], float)
+        ax.plot(x, y.mean(0), marker=".", label=r["name"])
+        if len(curves) > 1:
+            ax.fill_between(x, y.mean(0) - y.std(0, ddof=1), y.mean(0) + y.std(0, ddof=1), alpha=0.15)
+    ax.set_xscale("log")
+    ax.set_xlabel("samples seen (updates × batch)")
+    ax.set_ylabel("validation return (mean over seeds)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:
+    names = list(dict.fromkeys(r["name"] for r in rows if r["size"] != max(sizes)))
+    lines = ["| method | " + " | ".join(f"{s} episodes" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
+    for name in names:
+        cells = []
+        for size in sizes:
+            r = next((r for r in rows if r["name"] == name and r["size"] == size), None)
+            cells.append(f"{r['summary'].mean:.1f} ± {r['summary'].seed_std or 0:.1f} ({r['summary'].seeds} seeds)"
+                         if r else "–")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: dict[str, float],
+                        estimate: dict | None = None, name: str = "paper-data") -> Path:
+    """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
+    behaviour = behaviour_rows(out, facts["behaviour"])
+    best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
+    rows = [r for m in study.methods for size in study.sizes_of(m) if (r := method_row(out, m, size, ledger_cpu))]
+    full = [r for r in rows if r["size"] == study.episodes]
+    figs = out / "figures"
+    figs.mkdir(exist_ok=True)
+    plot_scaling(figs / "data_scaling.png", rows, best)
+    plot_learning_curves(figs / "learning_curves.png", full)
+    lines = [f"# ldt benchmark, preset `{name}` ({study.episodes} episodes)", "",
+             f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired); "
+             f"checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
+             f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
+             *headline_lines(full, behaviour), "", "## Data scaling", "",
+             *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
+             "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", ""]
+    spent = sum(ledger_cpu.values()) / 3600
+    lines += ["## CPU time", "", f"Cells finished: {len(ledger_cpu)}, {spent:.2f} CPU-h in all."]
+    if estimate:
+        lines += [f"Estimated before running (measured per-update and per-step costs): "
+                  f"{estimate['total_cpu_h']:.1f} CPU-h in all."]
+    path = out / "results.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+__all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines"]

@@ -1,0 +1,142 @@
+"""The paper-scale study (`ldt benchmark --preset paper-data`): its plan, its estimate, its statistics, and the
+same cells end to end on a tiny dataset (`--preset study-tiny`)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from latent_data import write_latent_dataset
+
+from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, estimate, plan_study
+from ldt.benchmark_study_report import paired_difference
+from ldt.cli import build_verb_parser, main
+from ldt.collect import draw_seeds
+from ldt.contracts import folder_hash
+from ldt.select_target import DEFAULT_VAL_SEED
+
+FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"]}
+TEST_SEED = 777_000_001
+
+
+def _plan(tmp_path, study=PAPER_DATA):
+    return {c.id: c for c in plan_study(tmp_path, study, FACTS, tmp_path / "data" / "latent", TEST_SEED)}
+
+
+def _flag(argv, name):
+    return argv[argv.index(name) + 1]
+
+
+def test_every_planned_command_is_a_valid_ldt_command(tmp_path):
+    for cell in _plan(tmp_path).values():
+        parser, _ = build_verb_parser(cell.argv[0])
+        parser.parse_args(cell.argv[1:])  # argparse exits on an unknown flag or a bad value
+
+
+def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for_the_curve(tmp_path):
+    cells = _plan(tmp_path)
+    # 60 and 150 are the first episodes of the 303: the same episodes, in order
+    assert _flag(cells["subset/e60"].argv, "--split") == "e60=0-59"
+    assert _flag(cells["subset/e150"].argv, "--split") == "e150=0-149"
+    assert "subset/e303" not in cells
+    for size in (60, 150, 303):  # the scaling methods at every size, 3 training seeds each
+        for name in ("dt", "dt-qdt", "bc", "bc-10%", "td3bc-k20", "iql-k20"):
+            for seed in range(3):
+                assert f"eval/{name}/e{size}/seed{seed}" in cells, (name, size, seed)
+    assert "eval/cql-k20/e60/seed0" not in cells and "eval/cql-k20/e303/seed2" in cells
+    assert "eval/iql-k1/e303/seed0" in cells and "eval/iql-k1/e303/seed1" not in cells
+    for cid, cell in cells.items():
+        if cid.startswith("train/"):
+            assert _flag(cell.argv, "--snapshots") == "4"
+            tag = cid[len("train/"):]
+            assert cells[f"select/{tag}"].deps == (cid,)
+            ev = cells[f"eval/{tag}"]
+            assert _flag(ev.argv, "--policy").endswith("/selected") and _flag(ev.argv, "--seed") == str(TEST_SEED)
+            want = f"target/{tag}" if tag.split("/")[0] in ("dt", "dt-qdt") else f"select/{tag}"
+            assert ev.deps == (want,)
+            size = int(tag.split("/")[1][1:])
+            assert _flag(ev.argv, "--episodes") == ("40" if size == 303 else "20")
+        if cid.startswith(("select/", "target/")):
+            assert "--seed" not in cell.argv  # validation seeds: the verbs' default base, never the test seeds
+            assert _flag(cell.argv, "--renderer") == "fast"
+    # the peers see the transformers' 20 latents; their K = 1 rows are the ablation
+    assert _flag(cells["train/iql-k20/e303/seed0"].argv, "--context") == "20"
+    assert _flag(cells["train/bc-mlp-k20/e303/seed0"].argv, "--stack") == "20"
+    assert "--context" not in cells["train/iql-k1/e303/seed0"].argv
+    # the relabelled DT trains on the relabelling of its own size
+    assert _flag(cells["train/dt-qdt/e60/seed0"].argv, "--dataset").endswith("relabelled/e60")
+    assert cells["relabel/e60"].deps == ("subset/e60",)
+    assert _flag(cells["train/bc/e150/seed1"].argv, "--dataset").endswith("subsets/e150/e150")
+    # validation and test never share a seed
+    assert not set(draw_seeds(TEST_SEED, 40)) & set(draw_seeds(DEFAULT_VAL_SEED, 5))
+
+
+def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
+                                        "td3bc-k20": 0.0, "cql-k20": 0.0},
+             "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}
+    est = estimate(STUDY_TINY, costs)
+    # dt at 4 and 8 episodes (1 seed, 6 updates), iql-k3 at 8 (8 updates); episodes cut at 30 steps
+    assert est["runs"] == 3
+    assert est["cpu_s"]["train"] == round(2 * 6 * 0.1 + 8 * 0.01)
+    assert math.isclose(est["total_cpu_h"] * 3600, 2 * 6 * 0.1 + 8 * 0.01            # train
+                        + 3 * 2 * 1 * 30 * 0.001                                      # 2 snapshots x 1 val episode
+                        + 2 * 2 * 1 * 30 * 0.001                                      # dt's 2 target candidates
+                        + (3 + 2 + 3) * 30 * 0.002                                    # test: full 3, scaling 2
+                        + 5 * 3 * 30 * 0.002 + 100.0, rel_tol=1e-9)                   # behaviour rows, data
+
+
+def test_paired_difference_pairs_by_test_seed_and_averages_training_seeds():
+    ref = {"seeds": [1, 2, 3, 4, 5, 6], "returns": [100.0, 200.0, 300.0, 400.0, 500.0, 600.0]}
+    # two training seeds, listed in different seed orders: each test seed's mean minus the reference on it
+    per_seed = [[110.0, 190.0, 330.0, 420.0, 480.0, 640.0], [640.0, 480.0, 420.0, 330.0, 190.0, 110.0]]
+    seeds_list = [[1, 2, 3, 4, 5, 6], [6, 5, 4, 3, 2, 1]]
+    d = paired_difference(per_seed, seeds_list, ref)
+    assert d["n"] == 6 and d["mean"] == pytest.approx(np.mean([10, -10, 30, 20, -20, 40]))
+    assert d["ci"][0] < d["mean"] < d["ci"][1]
+    same = paired_difference([ref["returns"]], [ref["seeds"]], ref)
+    assert same["mean"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def tiny_latent(tmp_path_factory):
+    from ldt.vae import VAEGAN, preset_config
+
+    base = tmp_path_factory.mktemp("study")
+    torch.manual_seed(0)
+    vae = VAEGAN(preset_config("tiny"))
+    vae.save_pretrained(base / "vae")
+    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
+    return write_latent_dataset(base / "lat", [40, 30, 50, 25, 35, 45, 30, 40], dim=vae.latent_dim,
+                                encoder=encoder)
+
+
+def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = ["benchmark", "--preset", "study-tiny", "--dataset", str(tiny_latent), "--out", str(out), "--workers", "2"]
+    assert main(argv) == 0
+    results = (out / "results.md").read_text()
+    for row in ("| random (behaviour) |", "| dt |", "| iql-k3 |"):
+        assert row in results
+    assert "| dt | 1 × 3 |" in results and "4 episodes | 8 episodes" in results
+    curve = json.loads((out / "runs" / "e8" / "dt" / "seed0" / "validation.json").read_text())
+    assert curve["steps"] == [3, 6] and curve["chosen_step"] in (3, 6)
+    selected = json.loads((out / "runs" / "e8" / "dt" / "seed0" / "selected" / "config.json").read_text())
+    assert selected["checkpoint_search"]["chosen_step"] == curve["chosen_step"] and selected["target_search"]
+    ev = json.loads((out / "eval" / "e8" / "iql-k3" / "seed0.json").read_text())
+    assert ev["episodes"] == 3 and ev["seeds"] == draw_seeds(TEST_SEED, 3)
+    records = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json")]
+    assert len(records) == 13 and all(r["cpu_seconds"] > 0 for r in records)
+    assert (out / "figures" / "data_scaling.png").stat().st_size > 1000
+
+    # the same command again: every cell is recorded, nothing reruns, the same table
+    shutil.rmtree(out / "logs")
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert not list(out.glob("logs/*.log"))  # no cell ran: a cell's log is written when it runs
+    assert (out / "results.md").read_text() == results
+    assert "done in an earlier run" in capsys.readouterr().out
