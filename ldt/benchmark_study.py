@@ -43,6 +43,7 @@ class StudyMethod:
     steps: int = 4000
     seeds: int = 3
     sizes: tuple[int, ...] = ()  # episode counts it runs at; () = the study's full size only
+    scaling_seeds: int | None = None  # training seeds at the smaller sizes (default: `seeds`)
     relabelled: bool = False     # trains on the QDT-relabelled column's derivative dataset of its size
     conditioned: bool = False    # picks its target return on validation seeds after the checkpoint
 
@@ -66,11 +67,18 @@ class StudyPreset:
     def sizes_of(self, m: StudyMethod) -> tuple[int, ...]:
         return m.sizes or (self.episodes,)
 
+    def seeds_at(self, m: StudyMethod, size: int) -> int:
+        return m.seeds if size == self.episodes or m.scaling_seeds is None else m.scaling_seeds
+
     def sizes(self) -> list[int]:
         return sorted({s for m in self.methods for s in self.sizes_of(m)})
 
 
-DT_STEPS, PEER_STEPS, MLP_STEPS = 4000, 30000, 8000
+# Budgets (CPU-seconds per update measured by scripts/study_costs.py, docs/results/paper_data/): the DT family
+# 3,000 updates x 64 under bf16 autocast (~0.15 s each); the K = 20 peers 5,000 x 256 (IQL ~0.17 s, TD3+BC ~0.12 s:
+# the 5,120-wide first layer), CQL 2,000 (~1.3 s: its sampled actions through 5,120-wide critics); BC-MLP
+# 8,000 x 64 (~0.07 s). 10^5 peer updates (CORL's scale) would be ~5 CPU-h per run here: not affordable.
+DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS = 3000, 5000, 2000, 8000
 _DT = dict(batch_size=64, steps=DT_STEPS)
 _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
@@ -81,14 +89,15 @@ PAPER_DATA = StudyPreset(methods=[
     StudyMethod("bc", "bc", sizes=SIZES, **_DT),
     StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, **_DT),
     # the two best peers of the 60-episode `cpu` table (td3bc, iql), chosen before this study, get the curve
-    StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, **_Q),
-    StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, **_Q),
-    StudyMethod("cql-k20", "cql", _HIST, **_Q),
+    # (2 training seeds at 60 and 150 episodes, 3 at 303)
+    StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
+    StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
+    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
     # what the history changes: the same peers on the current latent only, one training seed
     StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
     StudyMethod("iql-k1", "iql", seeds=1, **_Q),
-    StudyMethod("cql-k1", "cql", seeds=1, **_Q),
+    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1),
     StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
 ])
 # the same cells on a few short episodes, for CI: every stage of the study runs, in about a minute
@@ -193,7 +202,7 @@ def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_se
                                                      "--out", str(behaviour_path(out, spec))], weight=0.3))
     for m in study.methods:
         for size in study.sizes_of(m):
-            for seed in range(m.seeds):
+            for seed in range(study.seeds_at(m, size)):
                 cells += _method_cells(out, study, m, size, seed, facts, test_seed, latent)
     return cells
 
@@ -216,7 +225,7 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     runs, length = 0, min(study.max_steps or EPISODE_STEPS, EPISODE_STEPS)
     for m in study.methods:
         for size in study.sizes_of(m):
-            n = m.seeds
+            n = study.seeds_at(m, size)
             runs += n
             parts["train"] += n * m.steps * per_update[_COST_KEY[m.model]]
             parts["select"] += n * study.snapshots * study.val_episodes * length * val_step

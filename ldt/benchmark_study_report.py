@@ -47,12 +47,13 @@ def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
     return rows
 
 
-def method_row(out: Path, m, size: int, ledger_cpu: dict[str, float]) -> dict | None:
+def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str, float]) -> dict | None:
     """A method's finished seeds at one size: returns, seeds, chosen snapshots, CPU-seconds of its cells."""
-    evals = [_read(eval_path(out, m, size, s)) for s in range(m.seeds)]
+    seeds = range(study.seeds_at(m, size))
+    evals = [_read(eval_path(out, m, size, s)) for s in seeds]
     if not all(evals):
         return None
-    curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in range(m.seeds)]
+    curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in seeds]
     tag = f"{m.name}/e{size}/"
     cpu = sum(v for k, v in ledger_cpu.items() if tag in k)
     return {"name": m.name, "size": size, "returns": [e["returns"] for e in evals],
@@ -159,7 +160,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
     behaviour = behaviour_rows(out, facts["behaviour"])
     best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
-    rows = [r for m in study.methods for size in study.sizes_of(m) if (r := method_row(out, m, size, ledger_cpu))]
+    rows = [r for m in study.methods for size in study.sizes_of(m) if (r := method_row(out, study, m, size, ledger_cpu))]
     full = [r for r in rows if r["size"] == study.episodes]
     figs = out / "figures"
     figs.mkdir(exist_ok=True)

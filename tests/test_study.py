@@ -43,11 +43,13 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert _flag(cells["subset/e60"].argv, "--split") == "e60=0-59"
     assert _flag(cells["subset/e150"].argv, "--split") == "e150=0-149"
     assert "subset/e303" not in cells
-    for size in (60, 150, 303):  # the scaling methods at every size, 3 training seeds each
+    for size in (60, 150, 303):  # the scaling methods at every size, 3 training seeds each (the peers 2 below 303)
         for name in ("dt", "dt-qdt", "bc", "bc-10%", "td3bc-k20", "iql-k20"):
-            for seed in range(3):
+            seeds = 3 if size == 303 or name in ("dt", "dt-qdt", "bc", "bc-10%") else 2
+            for seed in range(seeds):
                 assert f"eval/{name}/e{size}/seed{seed}" in cells, (name, size, seed)
-    assert "eval/cql-k20/e60/seed0" not in cells and "eval/cql-k20/e303/seed2" in cells
+            assert f"eval/{name}/e{size}/seed{seeds}" not in cells
+    assert "eval/cql-k20/e60/seed0" not in cells and "eval/cql-k20/e303/seed0" in cells
     assert "eval/iql-k1/e303/seed0" in cells and "eval/iql-k1/e303/seed1" not in cells
     for cid, cell in cells.items():
         if cid.startswith("train/"):
