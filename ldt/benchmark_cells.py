@@ -23,7 +23,10 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -36,6 +39,7 @@ from ldt.errors import LdtError, UsageError
 # the transformer trainers on accelerate (`ldt train MODEL`), where a GPU per task pays (`--gpus-per-train-task`);
 # not d3rlpy's DT (ldt.peers builds d3rlpy's models on the CPU)
 DT_FAMILY_MODELS = ("dt", "reinformer", "bc")
+SAVE_EVERY_S = 60.0  # how often `execute` calls its `on_done` while a wave runs (and once after each wave)
 
 
 class CellError(LdtError):
@@ -261,12 +265,33 @@ def execute(cells: list[Cell], out: Path, ledger: Ledger, engine: EngineOptions 
     for k, (group, ex, logs) in enumerate(chain):
         print(f"[benchmark] wave {k + 1} of {len(chain)}: {len(group)} cell(s) on {opts.executor} "
               f"({min(opts.workers, len(group))} at once; logs: {logs})", flush=True)
-        ex.run()
+        with _every(SAVE_EVERY_S, on_done):  # the caller's bookkeeping (benchmark.json's wall) outlives a kill
+            ex.run()
         _check_finished(group, out, ledger, logs)
         _report(group, out, ledger)
         if on_done is not None:
             on_done()
     return [c.id for c in todo if _failure(out, c.id) is not None]
+
+
+@contextmanager
+def _every(seconds: float, fn) -> Iterator[None]:
+    """Call `fn` every `seconds` in a thread while the body runs (nothing when `fn` is None)."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(seconds):
+            fn()
+
+    thread = threading.Thread(target=loop, daemon=True) if fn is not None else None
+    if thread is not None:
+        thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if thread is not None:
+            thread.join()
 
 
 def _check_finished(group: list[Cell], out: Path, ledger: Ledger, logging_dir: Path) -> None:

@@ -76,11 +76,15 @@ def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, cap
     assert not (tmp_path / "b").exists()
 
 
-def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys):
+def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys, monkeypatch):
+    import ldt.benchmark_cells
+
+    monkeypatch.setattr(ldt.benchmark_cells, "SAVE_EVERY_S", 0.5)
     out = tmp_path / "bench"
-    cells, ledger = _cells(out), Ledger(out)
-    failed = execute(cells, out, ledger, EngineOptions(workers=2))
+    cells, ledger, saves = _cells(out), Ledger(out), []
+    failed = execute(cells, out, ledger, EngineOptions(workers=2), on_done=lambda: saves.append(1))
     assert failed == ["bad", "e", "f"]  # the failed cell and the two that waited on it, nothing else
+    assert len(saves) > 3  # once after each of the 3 waves, and while they ran
     recs = ledger.records()
     assert sorted(recs) == ["a", "b", "c", "d"]
     for cid, rec in recs.items():
