@@ -23,123 +23,28 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldt.argtypes import positive_float, positive_int
 from ldt.benchmark_cells import Cell, Ledger, _slug, execute  # noqa: F401  (the cells run on datatrove)
 from ldt.benchmark_cells import add_arguments as add_engine_arguments
 from ldt.benchmark_cells import check_failed, engine_options
-from ldt.benchmark_study import STUDIES, run_study
+from ldt.benchmark_data import check_test_seeds
+from ldt.benchmark_data import dataset_facts as _dataset_facts
+from ldt.benchmark_presets import (CPU_METHODS, DT_FAMILY, LDT_METHODS, METHODS, PRESETS, Q_FAMILY,  # noqa: F401
+                                   QDT_COLUMN, BenchPreset, Method, method_steps)
+from ldt.benchmark_state import MARKER_KIND, open_benchmark  # noqa: F401
+from ldt.benchmark_study import STUDIES
+from ldt.benchmark_study_run import run_study
 from ldt.errors import DataError, UsageError
 from ldt.runs import atomic_write_text
 
 TEST_SEED = 777_000_001   # = ldt.reproduce.EVAL_SEED: the test seeds of every table ldt writes
-MARKER_KIND = "benchmark"
-
-
-@dataclass(frozen=True)
-class Method:
-    """One row: `ldt train MODEL FLAGS` (or a behaviour policy's row, added from the data)."""
-
-    name: str
-    model: str
-    flags: tuple[str, ...] = ()
-    batch_size: int = 64
-    dataset: str = "latent"      # "latent", or "relabelled" (the QDT column's derivative dataset)
-    curve: bool = False          # evaluate seed 0 at several target returns (return-conditioned models)
-    select: bool = False         # choose the target return on validation seeds after training (`--select-target`)
-    weight: float = 1.0          # relative cost per step, only to start long cells first
-    trainer: str = "ldt"         # "ldt" (`ldt train MODEL` on the latent data) or "lerobot" (`ldt train-lerobot
-                                 # MODEL`: lerobot-train on the raw frames + observation.state, `lerobot:` eval)
-
-
-DT_FAMILY = dict(batch_size=64)
-Q_FAMILY = dict(batch_size=256)
-QDT_COLUMN = "return_to_go_qdt"
-
-METHODS: dict[str, Method] = {m.name: m for m in [
-    Method("dt", "dt", curve=True, select=True, weight=1.0, **DT_FAMILY),
-    Method("dt-qdt", "dt", ("--rtg-column", QDT_COLUMN), dataset="relabelled", curve=True, select=True, weight=1.0,
-           **DT_FAMILY),
-    Method("reinformer", "reinformer", weight=1.1, **DT_FAMILY),
-    Method("bc", "bc", weight=0.7, **DT_FAMILY),
-    Method("bc-10%", "bc", ("--top-percent", "10"), weight=0.7, **DT_FAMILY),
-    Method("bc-mlp", "bc-mlp", weight=0.05, **DT_FAMILY),
-    Method("d3rlpy-dt", "d3rlpy-dt", weight=1.3, **DT_FAMILY),
-    Method("iql", "iql", weight=0.6, **Q_FAMILY),
-    Method("cql", "cql", weight=2.5, **Q_FAMILY),
-    Method("td3bc", "td3bc", weight=0.5, **Q_FAMILY),
-    # LeRobot's ACT on the pixels the latent methods never see (ldt.train_lerobot's sizes): ~9 CPU s per batch-64
-    # step on one thread (ResNet-18 on 96x96 frames + video decoding) against ~0.33 s for the DT, so ~28x; at the
-    # cpu preset's budget a seed is ~5 CPU hours. Not in the presets' default rows: `--methods act` adds it
-    Method("act", "act", batch_size=64, trainer="lerobot", weight=28.0),
-]}
-LDT_METHODS = [m for m in METHODS if METHODS[m].trainer == "ldt"]
-
-
-@dataclass
-class BenchPreset:
-    data_preset: str                       # the `ldt reproduce` preset whose stages make the data
-    seeds: int = 3
-    epochs: float = 3.0                    # passes over the dataset's frames, every method alike
-    train_preset: str = "cpu"              # `ldt train --preset`
-    methods: list[str] = field(default_factory=lambda: list(LDT_METHODS))
-    eval_episodes: int = 20
-    eval_max_steps: int | None = None
-    curve_fractions: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25)  # of the best return in the data
-    curve_episodes: int = 10
-    relabel_flags: tuple[str, ...] = ()
-    # `--select-target` candidates, as fractions of the best return in the data, and episodes per candidate
-    select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
-    val_episodes: int = 5
-    val_max_steps: int | None = None
-
-
-CPU_METHODS = [m for m in LDT_METHODS if m != "d3rlpy-dt"]
-PRESETS: dict[str, BenchPreset] = {
-    "tiny": BenchPreset(data_preset="tiny", seeds=2, epochs=0.5, train_preset="tiny", eval_episodes=2,
-                        eval_max_steps=40, curve_fractions=(0.5, 1.0), curve_episodes=1,
-                        relabel_flags=("--value-steps", "20"), select_fractions=(0.5, 1.0), val_episodes=1,
-                        val_max_steps=40),
-    # sized for <= 3 h wall on 2 cores (estimate from measured per-step costs: ldt.benchmark's README
-    # section); d3rlpy's DT (1.24x ldt's DT per step) is left out of the default rows to fit, `--methods` adds it
-    "cpu": BenchPreset(data_preset="cpu", seeds=3, epochs=2.0, methods=CPU_METHODS),
-    "cpu-best": BenchPreset(data_preset="cpu-best", seeds=3, epochs=2.0, methods=CPU_METHODS),
-}
 
 
 # ---- planning ------------------------------------------------------------------------------------
-def _dataset_facts(latent: Path) -> dict:
-    """Frames, seeds, the best return and the behaviour policy specs of a latent dataset."""
-    import numpy as np
-
-    from ldt.contracts import read_columns, read_ldt_meta
-
-    cols = read_columns(latent, ["seed", "return_to_go", "frame_index"])
-    starts = cols["frame_index"] == 0
-    meta = read_ldt_meta(latent)
-    specs = [p["spec"] for p in meta.get("policies", [])]
-    return {"frames": int(len(cols["seed"])), "seeds": sorted({int(s) for s in np.unique(cols["seed"])}),
-            "best_return": float(cols["return_to_go"][starts].max()), "behaviour": list(dict.fromkeys(specs))}
-
-
-def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int]) -> None:
-    for what, other in (("the dataset's episodes", data_seeds), ("the validation seeds", val)):
-        overlap = sorted(set(test) & set(other))
-        if overlap:
-            raise UsageError(f"{len(overlap)} test seed(s) are also {what} (e.g. {overlap[:3]}); "
-                             "choose another --test-seed")
-
-
-def method_steps(method: Method, preset: BenchPreset, frames: int) -> int:
-    """The same sample budget for every method: `epochs` passes over the frames at the method's batch size."""
-    return max(1, math.ceil(preset.epochs * frames / method.batch_size))
-
-
 def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, latent: Path,
          test_seed: int, val_renderer: str = "exact") -> list[Cell]:
     """Every cell of the table. `val_renderer` draws the target search's validation episodes (select-target);
@@ -258,8 +163,7 @@ def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
 def run(args) -> int:
     from dataclasses import replace
 
-    from ldt.collect import draw_seeds
-    from ldt.runs import claim
+    from ldt.env import draw_seeds
 
     if args.preset in STUDIES:  # the paper-scale study: its own plan, chunks and report (ldt.benchmark_study)
         return run_study(args)
@@ -273,22 +177,8 @@ def run(args) -> int:
     methods = [METHODS[m] for m in names]
     engine = engine_options(args, args.workers or os.cpu_count() or 1)  # --workers: cells at once
     out = args.out.resolve()
-    claim(out, MARKER_KIND, resume=(out / "benchmark.json").is_file(),
-          resumable=lambda d: (d / "benchmark.json").is_file())
-    state_path = out / "benchmark.json"
-    settings = _settings(args, preset, names)
-    state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
-    if state["settings"] != settings:
-        raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
-                         "use the same command to resume it, or another --out")
-    atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
-    ledger = Ledger(out)
-    t0 = time.perf_counter()
-    before = float(state["wall_s"])
-
-    def save_wall() -> None:
-        state["wall_s"] = before + time.perf_counter() - t0
-        atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
+    save_wall = open_benchmark(out, _settings(args, preset, names))
+    ledger, t0 = Ledger(out), time.perf_counter()
 
     if args.dataset is None:
         data = Cell("data", ["reproduce", "--preset", preset.data_preset, "--out", str(out / "data"), "--data-only",
@@ -302,19 +192,19 @@ def run(args) -> int:
     facts = {**_dataset_facts(latent), "latent": str(latent)}
     if any(m.trainer == "lerobot" for m in methods):
         facts["raw"] = str(raw_source(latent))
-    from ldt.select_target import DEFAULT_VAL_SEED
+    from ldt.env import DEFAULT_VAL_SEED
 
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
     cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)
     if (failed := execute(cells, out, ledger, engine, save_wall)) is None:
         return 0  # submitted to Slurm: the same command, rerun once the cells are done, writes the table
-    save_wall()
+    wall = save_wall()
     from ldt.benchmark_report import write_results
 
-    write_results(out, preset, methods, facts, ledger, wall_s=state["wall_s"], session_s=time.perf_counter() - t0)
+    write_results(out, preset, methods, facts, ledger, wall_s=wall, session_s=time.perf_counter() - t0)
     print(f"[benchmark] wall time {(time.perf_counter() - t0) / 60:.1f} min this run, "
-          f"{state['wall_s'] / 60:.1f} min in all runs of {out}; results: {out / 'results.md'}")
+          f"{wall / 60:.1f} min in all runs of {out}; results: {out / 'results.md'}")
     check_failed(out, failed)  # one line: the failed cell(s), their logs, the cells that waited on them
     return 0
 

@@ -119,7 +119,7 @@ def _data_table(latent: Path) -> list[str]:
 
 
 def write_results(out: Path, preset, methods, facts: dict, ledger, wall_s: float, session_s: float) -> Path:
-    from ldt.benchmark import method_steps
+    from ldt.benchmark_presets import method_steps
 
     rows = collect_rows(out, methods, facts, preset.seeds)
     lines = [f"# ldt benchmark, preset `{_preset_name(out)}`", ""]

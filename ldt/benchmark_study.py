@@ -19,13 +19,9 @@ shares, so differences to the best behaviour policy are paired by seed. No choic
 
 from __future__ import annotations
 
-import json
-import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ldt.errors import UsageError
 
 SIZES = (60, 150, 303)
 FULL = 303
@@ -240,92 +236,4 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
 
 
 __all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
-           "eval_path", "behaviour_path", "dataset_of", "SIZES", "run_study", "cpu_seconds"]
-
-
-def run_study(args) -> int:
-    """`ldt benchmark --preset paper-data`: data, then the cells chunk by chunk on the engine, then results.md."""
-    from dataclasses import replace
-
-    from ldt.benchmark_cells import Ledger, check_failed, engine_options, execute
-    from ldt.benchmark_study_report import write_study_results
-    from ldt.runs import atomic_write_text, claim
-
-    study = STUDIES[args.preset]
-    if getattr(args, "estimate", False):
-        return print_estimate(study, args.costs)
-    engine = engine_options(args, args.workers or os.cpu_count() or 1)
-    out = args.out.resolve()
-    claim(out, "benchmark", resume=(out / "benchmark.json").is_file(),
-          resumable=lambda d: (d / "benchmark.json").is_file())
-    settings = {"preset": args.preset, "test_seed": args.test_seed,
-                "dataset": str(args.dataset.resolve()) if args.dataset else None}
-    state_path = out / "benchmark.json"
-    state = json.loads(state_path.read_text()) if state_path.is_file() else {"settings": settings, "wall_s": 0.0}
-    if state["settings"] != settings:
-        raise UsageError(f"{out} holds a benchmark with other settings ({state['settings']}); "
-                         "use the same command to resume it, or another --out")
-    ledger, t0, before = Ledger(out), time.perf_counter(), float(state["wall_s"])
-
-    def save_wall() -> None:
-        state["wall_s"] = before + time.perf_counter() - t0
-        atomic_write_text(state_path, json.dumps(state, indent=2) + "\n")
-
-    save_wall()
-    if args.dataset is None:
-        if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
-                              save_wall)) is None:
-            return 0  # submitted to Slurm: rerun the same command once the data is made
-        check_failed(out, failed)
-    latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
-    facts, cells = _planned(out, study, latent, args.test_seed)
-    failed = []
-    for group in _chunks(study, cells):
-        failed += list(execute(group, out, ledger, engine, save_wall) or [])
-        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset)
-    print(f"[benchmark] results: {out / 'results.md'}")
-    check_failed(out, failed)
-    return 0
-
-
-def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
-    from ldt.benchmark_data import check_test_seeds, dataset_facts
-    from ldt.collect import draw_seeds
-    from ldt.select_target import DEFAULT_VAL_SEED
-
-    facts = dataset_facts(latent)
-    check_test_seeds(draw_seeds(test_seed, study.test_episodes), facts["seeds"],
-                     draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes)))
-    return facts, plan_study(out, study, facts, latent, test_seed)
-
-
-def _chunks(study: StudyPreset, cells: list) -> list[list]:
-    """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
-    at a time, the full-size table first, so each chunk's rows are finished and reported before the next starts."""
-    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
-    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
-    chunks = [prep]
-    for i in range(0, len(pairs), 2):
-        tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]
-        chunks.append([c for c in cells if c not in prep and any(t in f"/{c.id}/" for t in tags)])
-    return chunks
-
-
-def print_estimate(study: StudyPreset, costs_path: Path) -> int:
-    if not Path(costs_path).is_file():
-        raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
-    est = estimate(study, json.loads(Path(costs_path).read_text()))
-    print(f"paper-data: {est['runs']} training runs; estimated CPU-hours by stage:")
-    for k, v in est["cpu_s"].items():
-        print(f"  {k:10s} {v / 3600:6.2f}")
-    print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
-    return 0
-
-
-def cpu_seconds(ledger) -> dict[str, float]:
-    """CPU-seconds of every recorded cell (wall seconds for records written before CPU time was kept)."""
-    out = {}
-    for p in sorted(ledger.dir.glob("*.json")):
-        rec = json.loads(p.read_text())
-        out[rec["cell"]] = float(rec.get("cpu_seconds", rec.get("seconds", 0.0)))
-    return out
+           "eval_path", "behaviour_path", "dataset_of", "SIZES"]

@@ -20,7 +20,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "encode": ("ldt.encode", "encode a raw dataset into a latent derivative dataset"),
     "probe": ("ldt.probe", "linear probes from a latent dataset to speed, steering and pose: R² on holdout"),
     "relabel": ("ldt.relabel", "QDT-style: a latent dataset with a value-relabelled return-to-go column"),
-    "train": ("ldt.train_offline", "train a Decision Transformer or BC policy on a latent dataset"),
+    "train": ("ldt.train", "train a Decision Transformer or BC policy on a latent dataset"),
     "train-lerobot": ("ldt.train_lerobot", "train a LeRobot policy (ACT) with lerobot-train on a raw dataset"),
     "select-target": ("ldt.select_target", "choose a dt checkpoint's target return on validation seeds"),
     "select-checkpoint": ("ldt.select_checkpoint", "score a run's snapshots on validation seeds, keep the best"),

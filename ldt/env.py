@@ -64,6 +64,7 @@ def meta_renderer(meta: dict) -> str:
 
 
 SEED_HIGH = 2**31 - 1
+DEFAULT_VAL_SEED = 2_000_003  # draws validation seeds: not eval's default base, nor any collect default
 
 
 def draw_seeds(seed: int, n: int) -> list[int]:

@@ -18,11 +18,17 @@ from ldt.errors import ContractError, UsageError
 
 # name -> a zero-argument loader returning (model class, config class, presets)
 _REGISTRY: dict[str, Callable[[], tuple[Any, Any, dict]]] = {}
+# model types that bring their own training loop (`ldt train` hands them the run): name -> a loader of it
+_TRAINERS: dict[str, Callable[[], Callable]] = {}
 
 
 def register_model(name: str, model_cls: Any = None, config_cls: Any = None, presets: dict | None = None, *,
-                   loader: Callable[[], tuple[Any, Any, dict]] | None = None, replace: bool = False) -> None:
+                   loader: Callable[[], tuple[Any, Any, dict]] | None = None, replace: bool = False,
+                   trainer: Callable[[], Callable] | None = None) -> None:
     """Register an offline model type: either the classes themselves or a `loader` that imports them on demand.
+
+    `trainer`, for a type with its own training loop, loads that loop: `train(model_type, dataset, out, **kw)`
+    (ldt.train_offline calls it instead of its own); the model class itself then knows nothing of training.
 
     `presets` maps a preset name (`tiny`, `cpu`, `paper`) to config-field overrides. A name registered twice
     is refused unless `replace=True` (two modules claiming one type is a bug).
@@ -35,11 +41,16 @@ def register_model(name: str, model_cls: Any = None, config_cls: Any = None, pre
         entry = (model_cls, config_cls, dict(presets or {}))
         loader = lambda: entry  # noqa: E731
     _REGISTRY[name] = loader
+    if trainer is not None:
+        _TRAINERS[name] = trainer
+    else:
+        _TRAINERS.pop(name, None)
 
 
 def unregister_model(name: str) -> None:
     """Remove a model type (tests that register a temporary one clean up with this)."""
     _REGISTRY.pop(name, None)
+    _TRAINERS.pop(name, None)
 
 
 def model_types() -> tuple[str, ...]:
@@ -77,6 +88,13 @@ def model_entry(name: str) -> tuple[Any, Any, dict]:
     return loader()
 
 
+def model_trainer(name: str) -> Callable | None:
+    """The training loop a model type registered (`trainer=`), or None: ldt.train_offline's own loop trains it."""
+    model_entry(name)  # an unknown name: the one-line error naming the valid ones (and d3rlpy's extra)
+    loader = _TRAINERS.get(name)
+    return loader() if loader is not None else None
+
+
 def _dt():
     from ldt.dt import PRESETS, DecisionTransformer, DTConfig
 
@@ -112,7 +130,13 @@ def _peer(model_type: str):
     return load
 
 
-for _name in ("iql", "cql", "td3bc", "d3rlpy-dt"):
-    register_model(_name, loader=_peer(_name))
+def _peer_trainer():
+    from ldt.peers.train_peers import train
 
-__all__ = ["register_model", "unregister_model", "model_entry", "model_types", "MODEL_TYPES"]
+    return train
+
+
+for _name in ("iql", "cql", "td3bc", "d3rlpy-dt"):
+    register_model(_name, loader=_peer(_name), trainer=_peer_trainer)
+
+__all__ = ["register_model", "unregister_model", "model_entry", "model_trainer", "model_types", "MODEL_TYPES"]

@@ -21,8 +21,9 @@ import numpy as np
 
 from ldt.argtypes import nonneg_int, positive_int
 from ldt.contracts import ContractError
-from ldt.env import add_renderer_argument, renderer_from_args
-from ldt.select_target import DEFAULT_VAL_SEED
+from ldt.env import DEFAULT_VAL_SEED, add_renderer_argument, draw_seeds, renderer_from_args
+from ldt.evaluation import EvalConfig, evaluate
+from ldt.runs import atomic_write_text
 from ldt.snapshots import list_snapshots
 
 CURVE = "validation.json"
@@ -40,10 +41,6 @@ def _load_curve(path: Path, settings: dict) -> dict:
 def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VAL_SEED, max_steps: int | None = None,
                       workers: int = 1, renderer: str = "exact") -> dict:
     """Score every snapshot of `run` on validation seeds; write RUN/validation.json and RUN/selected/."""
-    from ldt.collect import draw_seeds
-    from ldt.evaluate import EvalConfig, evaluate
-    from ldt.runs import atomic_write_text
-
     run = Path(run)
     snaps = list_snapshots(run)
     if not snaps:

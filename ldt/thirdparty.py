@@ -22,4 +22,23 @@ def quiet_gym() -> None:
         import gym  # noqa: F401
 
 
-__all__ = ["quiet_gym"]
+_QUIET = False
+
+
+def quiet_d3rlpy():
+    """Import d3rlpy without gym 0.26's import-time banner, and keep its per-call info logs off the console."""
+    import logging
+
+    global _QUIET
+    if "d3rlpy" not in sys.modules:
+        with contextlib.redirect_stderr(io.StringIO()):  # gym (a d3rlpy dependency) prints a notice on import
+            import d3rlpy  # noqa: F401
+    if not _QUIET:
+        import structlog
+
+        structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
+        _QUIET = True
+    return sys.modules["d3rlpy"]
+
+
+__all__ = ["quiet_gym", "quiet_d3rlpy"]

@@ -73,7 +73,8 @@ def main() -> None:
     parser.add_argument("--short", type=int, default=20)
     parser.add_argument("--long", type=int, default=120)
     parser.add_argument("--eval-steps", type=int, nargs=2, default=(100, 400))
-    parser.add_argument("--rows", default=",".join(ROWS))
+    parser.add_argument("--rows", default=",".join(ROWS), help="training rows to measure ('' for none)")
+    parser.add_argument("--no-eval", action="store_true", help="skip the evaluation rows")
     args = parser.parse_args()
     torch.set_num_threads(1)
     work = Path(tempfile.mkdtemp(prefix="study-costs-"))
@@ -83,7 +84,12 @@ def main() -> None:
     encoder = {"repo_id": str(work / "vae"), "hash": folder_hash(work / "vae")}
     data = write_latent_dataset(work / "lat", [1000] * 20, dim=vae.latent_dim, encoder=encoder)
     out = {"load_average": os.getloadavg(), "threads": 1, "train_cpu_s_per_update": {}, "eval_cpu_s_per_step": {}}
-    for name in args.rows.split(","):
+    if args.out.is_file():  # a rerun of some rows keeps the others' numbers
+        old = json.loads(args.out.read_text())
+        for key in ("train_cpu_s_per_update", "eval_cpu_s_per_step", "data_cpu_s"):
+            if key in old:
+                out[key] = old[key]
+    for name in [r for r in args.rows.split(",") if r]:
         model, overrides = ROWS[name]
         precision = "bf16" if name.endswith("bf16") else "fp32"
         cost = _cpu_per_update(model, overrides, data, args.short, args.long, precision)
@@ -92,7 +98,7 @@ def main() -> None:
     from ldt.train_offline import train
 
     ckpt = train("dt", str(data), work / "dt", preset="cpu", progress=False, overrides={"steps": 2})
-    for renderer in ("exact", "fast"):
+    for renderer in () if args.no_eval else ("exact", "fast"):
         cost = _cpu_per_env_step(str(ckpt), renderer, *args.eval_steps)
         out["eval_cpu_s_per_step"][f"dt-{renderer}"] = round(cost, 5)
         print(f"eval dt, {renderer} renderer: {cost * 1000:.2f} CPU ms per env step", flush=True)

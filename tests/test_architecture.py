@@ -20,24 +20,10 @@ PACKAGE = REPO_ROOT / "ldt"
 MAX_FUNCTION = 60
 MAX_FILE = 450
 
-PENDING = {
-    "ldt/train_offline.py": 523,                                    # lines
-    "ldt/peers/train_peers.py::train": 91,                          # lines
-    "ldt/benchmark.py::run": 62,                                    # lines
-    "circle: ldt.benchmark ldt.benchmark_report": 2,                # modules in the circle
-    "circle: ldt.peers.data ldt.peers.modeling_peers ldt.peers.train_peers": 3,
-    "circle: ldt.benchmark_study ldt.benchmark_study_report": 2,    # the benchmark family, being written
-}
+PENDING: dict[str, int] = {}
 
 # verb modules still imported by the files being reworked (importer -> verb): never more
-PENDING_VERB_IMPORTS = {
-    ("ldt.benchmark", "ldt.collect"), ("ldt.benchmark", "ldt.select_target"), ("ldt.benchmark_report", "ldt.benchmark"),
-    ("ldt.benchmark_study", "ldt.collect"), ("ldt.benchmark_study", "ldt.select_target"),
-    ("ldt.select_checkpoint", "ldt.collect"), ("ldt.select_checkpoint", "ldt.evaluate"),
-    ("ldt.select_checkpoint", "ldt.select_target"), ("ldt.select_target", "ldt.collect"),
-    ("ldt.select_target", "ldt.evaluate"), ("ldt.train_offline", "ldt.relabel"),
-    ("ldt.train_offline", "ldt.select_target"),
-}
+PENDING_VERB_IMPORTS: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:

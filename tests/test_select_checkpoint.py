@@ -9,9 +9,9 @@ import torch
 from latent_data import write_latent_dataset
 
 from ldt.cli import main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 from ldt.contracts import folder_hash
-from ldt.select_target import DEFAULT_VAL_SEED
+from ldt.env import DEFAULT_VAL_SEED
 from ldt.snapshots import list_snapshots, snapshot_steps
 
 

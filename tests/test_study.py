@@ -15,9 +15,9 @@ from latent_data import write_latent_dataset
 from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, estimate, plan_study
 from ldt.benchmark_study_report import paired_difference
 from ldt.cli import build_verb_parser, main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 from ldt.contracts import folder_hash
-from ldt.select_target import DEFAULT_VAL_SEED
+from ldt.env import DEFAULT_VAL_SEED
 
 FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"]}
 TEST_SEED = 777_000_001
@@ -142,3 +142,18 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     assert not list(out.glob("logs/*.log"))  # no cell ran: a cell's log is written when it runs
     assert (out / "results.md").read_text() == results
     assert "done in an earlier run" in capsys.readouterr().out
+
+    # the next machine session: finished rows travel as results only (scripts/study_state.py), the same command
+    # in an empty folder redoes the data preparation and none of them
+    from clirun import load_script
+
+    state = load_script("study_state")
+    assert state.save(out, tmp_path / "state") == 0
+    assert not list((tmp_path / "state").rglob("*.safetensors")) and not (tmp_path / "state" / "subsets").exists()
+    fresh = tmp_path / "fresh"
+    assert state.restore(tmp_path / "state", fresh) == 0
+    assert main([*argv[:-4], "--out", str(fresh), "--workers", "2"]) == 0
+    ran = sorted(p.stem for p in fresh.glob("logs/*.log"))
+    assert ran == ["subset__e4"], ran  # the 60-episode-style prefix is remade; every finished chain is kept
+    # the same rows (the CPU total differs by the remade prefix's seconds)
+    assert (fresh / "results.md").read_text().split("## CPU time")[0] == results.split("## CPU time")[0]

@@ -26,7 +26,7 @@ class Transitions:
         before the episode's start, stacked when a batch is sampled (d3rlpy's FrameStackTransitionPicker), so
         a K = 20 history costs no K-fold copy of the dataset in memory.
         """
-        from ldt.peers.modeling_peers import quiet_d3rlpy
+        from ldt.thirdparty import quiet_d3rlpy
 
         quiet_d3rlpy()
         from d3rlpy.constants import ActionSpace

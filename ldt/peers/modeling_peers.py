@@ -19,30 +19,11 @@ import torch.nn as nn
 
 from ldt.contracts import ContractError
 from ldt.peers.configuration_peers import PEER_TYPES, PeerConfig
+from ldt.thirdparty import quiet_d3rlpy  # noqa: F401  (re-exported: the peers import d3rlpy through it)
 
 WEIGHTS = "model.d3"   # d3rlpy's own format (`algo.save` / `d3rlpy.load_learnable`): networks, optimisers, scalers
 SAFETENSORS = "model.safetensors"  # the networks alone, what evaluation loads (no pickle is read to drive)
 MAX_TIMESTEP = 1024    # d3rlpy-dt's timestep table; CarRacing's limit is 1000 steps (d3rlpy counts from 1)
-
-
-_QUIET = False
-
-
-def quiet_d3rlpy():
-    """Import d3rlpy without gym 0.26's import-time banner, and keep its per-call info logs off the console."""
-    import logging
-    import sys
-
-    global _QUIET
-    if "d3rlpy" not in sys.modules:
-        with contextlib.redirect_stderr(io.StringIO()):  # gym (a d3rlpy dependency) prints a notice on import
-            import d3rlpy  # noqa: F401
-    if not _QUIET:
-        import structlog
-
-        structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
-        _QUIET = True
-    return sys.modules["d3rlpy"]
 
 
 def make_algo(config: PeerConfig):
@@ -114,13 +95,6 @@ class PeerModel(nn.Module):
         # the policy's torch modules as submodules, so `.parameters()` / `.eval()` see real weights
         modules = algo.impl.modules
         self.networks = nn.ModuleDict({k: v for k, v in vars(modules).items() if isinstance(v, nn.Module)})
-
-    @staticmethod
-    def train_checkpoint(model_type: str, dataset: str, out, **kwargs):
-        """`ldt train` hands a peer type to this trainer (d3rlpy's updates), not to its own loop."""
-        from ldt.peers.train_peers import train
-
-        return train(model_type, dataset, out, **kwargs)
 
     # ---- the two calls of ldt.policies.latent_policy -------------------------------------------
     @classmethod

@@ -26,9 +26,12 @@ import numpy as np
 import torch
 
 from ldt.contracts import ContractError, sha256_file
+from ldt.errors import ConfigError, NonFiniteLossError
+from ldt.peers.data import load_transitions
 from ldt.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
 from ldt.snapshots import snapshot_steps, take_snapshot
+from ldt.thirdparty import quiet_d3rlpy
 
 STATE_DIR = "training_state"
 CURVE_PNG = "learning_curve.png"
@@ -60,8 +63,6 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     dataset = {"repo_id": episodes.repo_id, "revision": episodes.revision, "episodes": episodes.num_episodes}
     if top_percent is not None:
         dataset["top_percent"] = float(top_percent)
-    from ldt.peers.modeling_peers import quiet_d3rlpy
-
     d3rlpy = quiet_d3rlpy()
     return replace(
         config, state_dim=episodes.latent_dim, dataset=dataset, encoder=dict(meta.get("encoder", {})),
@@ -90,86 +91,17 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
           progress: bool = True, top_percent: float | None = None, **_ignored) -> Path:
     """Train a d3rlpy peer and write the checkpoint folder `out`; returns it."""
-    from ldt.peers.modeling_peers import quiet_d3rlpy
-
-    d3rlpy = quiet_d3rlpy()
-    from d3rlpy.algos.utility import build_scalers_with_trajectory_slicer, build_scalers_with_transition_picker
-    from tqdm.auto import tqdm
-
-    from ldt.peers.data import load_transitions
     from ldt.runs import claim
-    from ldt.windows import LatentEpisodes
 
     out = Path(out)
     run = claim(out, f"train {model_type}", resume, resumable=_resumable)
     with run.guard():
-        if run.resumed:
-            config = read_config(out)
-            if config.model_type != model_type:
-                raise ContractError(f"{out}: holds a {config.model_type!r} run, not {model_type!r}")
-            if overrides and "steps" in overrides:  # only the length of the run may change on resume
-                config = replace(config, steps=int(overrides["steps"]))
-            policies, top_percent = config.policies, config.dataset.get("top_percent")
-        episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent)
-        if not run.resumed:
-            config = replace(build_config(model_type, episodes, preset, overrides, target_return, top_percent),
-                             policies=policies)
-        if not config.encoder:
-            raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
-        if config.state_dim != episodes.latent_dim:
-            raise ContractError(f"{dataset}: latent dim {episodes.latent_dim} != the run's {config.state_dim}")
-        is_dt = model_type == "d3rlpy-dt"
-        data = load_transitions(episodes).to_mdp_dataset(stack=1 if is_dt else config.context)
-
-        d3rlpy.seed(config.seed)
-        state_path = out / STATE_DIR / "state.pkl"
-        if run.resumed:
-            if sha256_file(out / WEIGHTS) != config.weights_sha256:
-                raise ContractError(f"{out / WEIGHTS}: content differs from the sha256 config.json records")
-            algo = load_algo(out / WEIGHTS)
-            with open(state_path, "rb") as f:
-                state = pickle.load(f)
-            step, history = int(state["step"]), [tuple(h) for h in state["history"]]
-            _set_rng_state(state["rng"])
-        else:
-            algo = make_algo(config)
-            (build_scalers_with_trajectory_slicer if is_dt else build_scalers_with_transition_picker)(algo, data)
-            algo.create_impl((config.obs_dim,), 3)
-            step, history = 0, []
-        algo._grad_step = step  # TD3+BC's delayed actor updates and the DT's warm-up count from it
-
-        snaps = set(snapshot_steps(config.steps, config.snapshots))
-        if step in snaps:  # a kill between the save and its copy
-            take_snapshot(out, step)
-        bar = tqdm(total=config.steps, initial=step, desc=f"train {model_type}", unit="step", disable=not progress,
-                   dynamic_ncols=True, mininterval=2.0)
-        running: dict[str, list[float]] = {}
-        t0, n0 = time.perf_counter(), step
-        while step < config.steps:
-            batch = (data.sample_trajectory_batch(config.batch_size, length=config.context) if is_dt
-                     else data.sample_transition_batch(config.batch_size))
-            losses = algo.update(batch)
-            step += 1
-            for k, v in losses.items():
-                running.setdefault(k, []).append(float(v))
-            if step % config.log_every == 0 or step == config.steps:
-                point = {k: float(np.mean(v)) for k, v in running.items()}
-                bad = [k for k, v in point.items() if not math.isfinite(v)]
-                if bad:
-                    from ldt.errors import ConfigError, NonFiniteLossError
-
-                    raise NonFiniteLossError(step)
-                history.append((step, point))
-                rate = (step - n0) / max(time.perf_counter() - t0, 1e-9)
-                bar.set_postfix({k: f"{v:.3g}" for k, v in list(point.items())[:3]} | {"steps/s": f"{rate:.1f}"})
-                running = {}
-            bar.update(1)
-            if step % config.save_every == 0 or step == config.steps or step in snaps:
-                _save(out, algo, config, step, history, episodes)
-                run.mark_saved()
-                if step in snaps:
-                    take_snapshot(out, step)
-        bar.close()
+        config, episodes = _settle(model_type, dataset, out, run.resumed, preset, overrides, policies,
+                                   target_return, top_percent)
+        data = load_transitions(episodes).to_mdp_dataset(stack=1 if model_type == "d3rlpy-dt" else config.context)
+        quiet_d3rlpy().seed(config.seed)
+        algo, step, history = _start(out, config, data, run.resumed)
+        step = _loop(out, run, algo, config, data, episodes, step, history, progress)
         if not (out / "config.json").exists():  # a resumed run that was already at its last step
             _save(out, algo, config, step, history, episodes)
     if progress:
@@ -177,6 +109,85 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         print(f"ldt train {model_type}: {step} steps, final losses "
               f"{', '.join(f'{k} {v:.4g}' for k, v in last.items())}, checkpoint {out}")
     return out
+
+
+def _settle(model_type, dataset, out: Path, resumed: bool, preset, overrides, policies, target_return, top_percent):
+    """The run's config (a resumed run's own, its length alone changeable) and the episodes it trains on."""
+    from ldt.windows import LatentEpisodes
+
+    if resumed:
+        config = read_config(out)
+        if config.model_type != model_type:
+            raise ContractError(f"{out}: holds a {config.model_type!r} run, not {model_type!r}")
+        if overrides and "steps" in overrides:  # only the length of the run may change on resume
+            config = replace(config, steps=int(overrides["steps"]))
+        policies, top_percent = config.policies, config.dataset.get("top_percent")
+    episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent)
+    if not resumed:
+        config = replace(build_config(model_type, episodes, preset, overrides, target_return, top_percent),
+                         policies=policies)
+    if not config.encoder:
+        raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
+    if config.state_dim != episodes.latent_dim:
+        raise ContractError(f"{dataset}: latent dim {episodes.latent_dim} != the run's {config.state_dim}")
+    return config, episodes
+
+
+def _start(out: Path, config: PeerConfig, data, resumed: bool):
+    """(algorithm, step, loss history): a fresh one fitted to the data, or the saved one and its RNG state."""
+    from d3rlpy.algos.utility import build_scalers_with_trajectory_slicer, build_scalers_with_transition_picker
+
+    if resumed:
+        if sha256_file(out / WEIGHTS) != config.weights_sha256:
+            raise ContractError(f"{out / WEIGHTS}: content differs from the sha256 config.json records")
+        algo = load_algo(out / WEIGHTS)
+        with open(out / STATE_DIR / "state.pkl", "rb") as f:
+            state = pickle.load(f)
+        step, history = int(state["step"]), [tuple(h) for h in state["history"]]
+        _set_rng_state(state["rng"])
+    else:
+        algo = make_algo(config)
+        is_dt = config.model_type == "d3rlpy-dt"
+        (build_scalers_with_trajectory_slicer if is_dt else build_scalers_with_transition_picker)(algo, data)
+        algo.create_impl((config.obs_dim,), 3)
+        step, history = 0, []
+    algo._grad_step = step  # TD3+BC's delayed actor updates and the DT's warm-up count from it
+    return algo, step, history
+
+
+def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, history: list, progress: bool) -> int:
+    """d3rlpy updates up to `config.steps`: the loss curve, resumable saves and the log-spaced snapshots."""
+    from tqdm.auto import tqdm
+
+    snaps = set(snapshot_steps(config.steps, config.snapshots))
+    if step in snaps:  # a kill between the save and its copy
+        take_snapshot(out, step)
+    bar = tqdm(total=config.steps, initial=step, desc=f"train {config.model_type}", unit="step",
+               disable=not progress, dynamic_ncols=True, mininterval=2.0)
+    running: dict[str, list[float]] = {}
+    t0, n0 = time.perf_counter(), step
+    while step < config.steps:
+        batch = (data.sample_trajectory_batch(config.batch_size, length=config.context)
+                 if config.model_type == "d3rlpy-dt" else data.sample_transition_batch(config.batch_size))
+        step += 1
+        for k, v in algo.update(batch).items():
+            running.setdefault(k, []).append(float(v))
+        if step % config.log_every == 0 or step == config.steps:
+            point = {k: float(np.mean(v)) for k, v in running.items()}
+            if not all(math.isfinite(v) for v in point.values()):
+                raise NonFiniteLossError(step)
+            history.append((step, point))
+            rate = (step - n0) / max(time.perf_counter() - t0, 1e-9)
+            bar.set_postfix({k: f"{v:.3g}" for k, v in list(point.items())[:3]} | {"steps/s": f"{rate:.1f}"})
+            running = {}
+        bar.update(1)
+        if step % config.save_every == 0 or step == config.steps or step in snaps:
+            _save(out, algo, config, step, history, episodes)
+            run.mark_saved()
+            if step in snaps:
+                take_snapshot(out, step)
+    bar.close()
+    return step
 
 
 def _save(out: Path, algo, config: PeerConfig, step: int, history, episodes) -> None:

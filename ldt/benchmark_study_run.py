@@ -1,0 +1,105 @@
+"""Runs the paper-scale study (`ldt benchmark --preset paper-data`): the data, then its cells chunk by chunk on
+the engine (ldt.benchmark_cells), a results.md after each chunk (ldt.benchmark_study_report)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ldt.benchmark_state import open_benchmark
+from ldt.benchmark_study import STUDIES, StudyPreset, data_cells, estimate, plan_study
+from ldt.benchmark_study_report import write_study_results
+from ldt.errors import UsageError
+
+
+
+def run_study(args) -> int:
+    """`ldt benchmark --preset paper-data`: data, then the cells chunk by chunk on the engine, then results.md."""
+    from dataclasses import replace
+
+    from ldt.benchmark_cells import Ledger, check_failed, engine_options, execute
+
+    study = STUDIES[args.preset]
+    if getattr(args, "estimate", False):
+        return print_estimate(study, args.costs)
+    engine = engine_options(args, args.workers or os.cpu_count() or 1)
+    out = args.out.resolve()
+    save_wall = open_benchmark(out, {"preset": args.preset, "test_seed": args.test_seed,
+                                     "dataset": str(args.dataset.resolve()) if args.dataset else None})
+    ledger = Ledger(out)
+    if args.dataset is None:
+        if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
+                              save_wall)) is None:
+            return 0  # submitted to Slurm: rerun the same command once the data is made
+        check_failed(out, failed)
+    latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
+    check_same_data(out, latent)
+    facts, cells = _planned(out, study, latent, args.test_seed)
+    failed = []
+    for group in _chunks(study, cells):
+        failed += list(execute(group, out, ledger, engine, save_wall) or [])
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset)
+    print(f"[benchmark] results: {out / 'results.md'}")
+    check_failed(out, failed)
+    return 0
+
+
+def check_same_data(out: Path, latent: Path) -> None:
+    """OUT/data_hash.json pins the latent dataset every recorded cell used (the data stage is deterministic, so a
+    rerun that remakes it must give the same one); other data is refused before any cell reads it."""
+    from ldt.contracts import dataset_hash
+
+    path, current = out / "data_hash.json", dataset_hash(latent)
+    if path.is_file():
+        recorded = json.loads(path.read_text())["latent"]
+        if recorded != current:
+            raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {recorded[:12]}… the "
+                             f"recorded cells of {out} were trained and tested on; use another --out")
+    else:
+        path.write_text(json.dumps({"latent": current, "path": str(latent)}, indent=2) + "\n")
+
+
+def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
+    from ldt.benchmark_data import check_test_seeds, dataset_facts
+    from ldt.env import DEFAULT_VAL_SEED, draw_seeds
+
+    facts = dataset_facts(latent)
+    check_test_seeds(draw_seeds(test_seed, study.test_episodes), facts["seeds"],
+                     draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes)))
+    return facts, plan_study(out, study, facts, latent, test_seed)
+
+
+def _chunks(study: StudyPreset, cells: list) -> list[list]:
+    """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
+    at a time, the full-size table first, so each chunk's rows are finished and reported before the next starts."""
+    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
+    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
+    chunks = [prep]
+    for i in range(0, len(pairs), 2):
+        tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]
+        chunks.append([c for c in cells if c not in prep and any(t in f"/{c.id}/" for t in tags)])
+    return chunks
+
+
+def print_estimate(study: StudyPreset, costs_path: Path) -> int:
+    if not Path(costs_path).is_file():
+        raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
+    est = estimate(study, json.loads(Path(costs_path).read_text()))
+    print(f"paper-data: {est['runs']} training runs; estimated CPU-hours by stage:")
+    for k, v in est["cpu_s"].items():
+        print(f"  {k:10s} {v / 3600:6.2f}")
+    print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
+    return 0
+
+
+def cpu_seconds(ledger) -> dict[str, float]:
+    """CPU-seconds of every recorded cell (wall seconds for records written before CPU time was kept)."""
+    out = {}
+    for p in sorted(ledger.dir.glob("*.json")):
+        rec = json.loads(p.read_text())
+        out[rec["cell"]] = float(rec.get("cpu_seconds", rec.get("seconds", 0.0)))
+    return out
+
+
+__all__ = ["run_study", "print_estimate", "cpu_seconds"]

@@ -1,0 +1,83 @@
+"""Carries a paper-scale study's finished results from one machine session to the next.
+
+    .venv/bin/python scripts/study_state.py save runs/paper-data docs/results/paper_data/state
+    .venv/bin/python scripts/study_state.py restore docs/results/paper_data/state runs/paper-data
+
+The study (`ldt benchmark --preset paper-data`) takes more CPU-hours than one session of a small machine has, and a
+session keeps no files but the repository's. `save` copies what a finished chain (train -> select [-> target] ->
+eval of one method, size and training seed) leaves that the report reads — its cell records with their CPU-seconds,
+eval.json, validation.json, the selected checkpoint's config.json — and the data's content hash; no dataset or
+checkpoint (they are regenerated: the data stage is deterministic). `restore` puts them back into an empty --out,
+so the same `ldt benchmark` command skips those chains, remakes the data (refused if its hash differs: OUT/
+data_hash.json) and runs the rest. A chain that was not finished is not saved: it reruns whole.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+CHAIN_KINDS = ("train", "select", "target", "eval")
+KEPT = ("data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png")
+
+
+def _records(out: Path) -> dict[str, Path]:
+    return {json.loads(p.read_text())["cell"]: p for p in sorted((out / "cells").glob("*.json"))}
+
+
+def finished_chains(out: Path) -> set[str]:
+    """Tags (METHOD/eSIZE/seedS) whose eval cell is recorded; and the behaviour rows (eval/behaviour/...)."""
+    return {cid.split("/", 1)[1] for cid in _records(out) if cid.startswith("eval/")}
+
+
+def save(out: Path, dest: Path) -> int:
+    done = finished_chains(out)
+    dest.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for cid, path in _records(out).items():
+        kind, _, tag = cid.partition("/")
+        if kind in CHAIN_KINDS and tag in done:
+            (dest / "cells").mkdir(exist_ok=True)
+            shutil.copy2(path, dest / "cells" / path.name)
+            n += 1
+    files = [p for p in out.glob("eval/**/*.json")] + [p for p in out.glob("runs/**/validation.json")]
+    files += [p for p in out.glob("runs/**/selected/config.json")] + [out / k for k in KEPT if (out / k).is_file()]
+    for p in files:
+        target = dest / p.relative_to(out)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(p, target)
+    print(f"saved {n} cell records of {len(done)} finished rows and {len(files)} result files into {dest}")
+    return 0
+
+
+def restore(src: Path, out: Path) -> int:
+    if (out / "cells").is_dir() and any((out / "cells").iterdir()):
+        raise SystemExit(f"{out}: already holds cell records; restore into an empty --out")
+    n = 0
+    for p in src.rglob("*"):
+        if p.is_file():
+            target = out / p.relative_to(src)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(p, target)
+            n += 1
+    print(f"restored {n} files into {out}; run the same `ldt benchmark --preset paper-data --out {out}`")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("save")
+    s.add_argument("out", type=Path)
+    s.add_argument("dest", type=Path)
+    r = sub.add_parser("restore")
+    r.add_argument("src", type=Path)
+    r.add_argument("out", type=Path)
+    args = parser.parse_args()
+    return save(args.out, args.dest) if args.cmd == "save" else restore(args.src, args.out)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
