@@ -50,10 +50,10 @@ class StudyPreset:
     episodes: int = FULL
     methods: list[StudyMethod] = field(default_factory=list)
     snapshots: int = 4
-    val_episodes: int = 5
+    val_episodes: int = 4
     val_renderer: str = "fast"
-    test_episodes: int = 40      # per training seed, the same seeds for every row
-    scaling_test_episodes: int = 20
+    test_episodes: int = 30      # per training seed, the same seeds for every row
+    scaling_test_episodes: int = 15
     train_flags: tuple[str, ...] = ("--precision", "bf16")  # DT-family autocast (AMX); peers ignore it
     select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
     relabel_flags: tuple[str, ...] = ()
@@ -71,10 +71,10 @@ class StudyPreset:
 
 
 # Budgets (CPU-seconds per update measured by scripts/study_costs.py, docs/results/paper_data/): the DT family
-# 3,000 updates x 64 under bf16 autocast (~0.15 s each); the K = 20 peers 5,000 x 256 (IQL ~0.17 s, TD3+BC ~0.12 s:
+# 3,000 updates x 64 under bf16 autocast (~0.15 s each); the K = 20 peers 4,000 x 256 (IQL ~0.17 s, TD3+BC ~0.12 s:
 # the 5,120-wide first layer), CQL 2,000 (~1.3 s: its sampled actions through 5,120-wide critics); BC-MLP
 # 8,000 x 64 (~0.07 s). 10^5 peer updates (CORL's scale) would be ~5 CPU-h per run here: not affordable.
-DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS = 3000, 5000, 2000, 8000
+DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS = 3000, 4000, 2000, 8000
 _DT = dict(batch_size=64, steps=DT_STEPS)
 _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
@@ -204,15 +204,21 @@ def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_se
 
 
 EPISODE_STEPS = 1000  # CarRacing's time limit: the estimate's episode length (an upper bound: some end earlier)
-_COST_KEY = {"dt": "dt-bf16", "bc": "bc", "bc-mlp": "bc-mlp-k20", "iql": "iql-k20", "td3bc": "td3bc-k20",
-             "cql": "cql-k20"}
+
+
+def cost_key(m: StudyMethod) -> str:
+    """The row of scripts/study_costs.py's measurements a method's updates cost like."""
+    if m.model in ("dt", "bc"):
+        return f"{m.model}-bf16"
+    stacked = "--context" in m.flags or "--stack" in m.flags
+    return f"{m.model}-k20" if stacked else f"{m.model}-k1"
 
 
 def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     """CPU-seconds per cell kind from measured per-update / per-env-step costs (scripts/study_costs.py's JSON).
 
-    Training: updates x CPU-s per update of the method's row (bf16 for the DT family, the K-stacked peers; a
-    K = 1 peer is costed as its K = 20 row: an upper bound). Evaluation: episodes x 1000 steps x CPU-s per env
+    Training: updates x CPU-s per update of the method's row (`cost_key`: bf16 for the DT family, the peers at
+    their K). Evaluation: episodes x 1000 steps x CPU-s per env
     step (the fast renderer for validation, exact for tests). The data stage is `costs["data_cpu_s"]` if measured.
     """
     per_update, per_step = costs["train_cpu_s_per_update"], costs["eval_cpu_s_per_step"]
@@ -223,7 +229,9 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
         for size in study.sizes_of(m):
             n = study.seeds_at(m, size)
             runs += n
-            parts["train"] += n * m.steps * per_update[_COST_KEY[m.model]]
+            key = cost_key(m)
+            # a row not measured is costed as its K = 20 form (an upper bound)
+            parts["train"] += n * m.steps * per_update.get(key, per_update.get(key.replace("-k1", "-k20"), 0.0))
             parts["select"] += n * study.snapshots * study.val_episodes * length * val_step
             if m.conditioned:
                 parts["target"] += n * len(study.select_fractions) * study.val_episodes * length * val_step

@@ -61,7 +61,7 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
             want = f"target/{tag}" if tag.split("/")[0] in ("dt", "dt-qdt") else f"select/{tag}"
             assert ev.deps == (want,)
             size = int(tag.split("/")[1][1:])
-            assert _flag(ev.argv, "--episodes") == ("40" if size == 303 else "20")
+            assert _flag(ev.argv, "--episodes") == ("30" if size == 303 else "15")
         if cid.startswith(("select/", "target/")):
             assert "--seed" not in cell.argv  # validation seeds: the verbs' default base, never the test seeds
             assert _flag(cell.argv, "--renderer") == "fast"
@@ -74,11 +74,11 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert cells["relabel/e60"].deps == ("subset/e60",)
     assert _flag(cells["train/bc/e150/seed1"].argv, "--dataset").endswith("subsets/e150/e150")
     # validation and test never share a seed
-    assert not set(draw_seeds(TEST_SEED, 40)) & set(draw_seeds(DEFAULT_VAL_SEED, 5))
+    assert not set(draw_seeds(TEST_SEED, 30)) & set(draw_seeds(DEFAULT_VAL_SEED, 4))
 
 
 def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
-    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
                                         "td3bc-k20": 0.0, "cql-k20": 0.0},
              "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}
     est = estimate(STUDY_TINY, costs)
