@@ -195,3 +195,25 @@ def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_
         np.testing.assert_allclose(model.act(window).numpy()[0], model.algo.predict(t.observation[None])[0],
                                    rtol=1e-5, atol=1e-6)
     assert mse[3] < 0.4 and mse[1] > 0.7, mse
+
+
+@pytest.mark.parametrize("model_type", ["iql", "cql", "td3bc"])
+def test_every_q_peer_takes_a_k_latent_history_from_the_command_line_to_ldt_eval(pinned, tmp_path, model_type):
+    """`ldt train PEER --context 4`: config.json records K, the networks take 4 x D inputs, and `ldt eval` drives
+    the car with the same zero-padded stack (its actions equal d3rlpy's on the stacked vector)."""
+    from ldt.peers.modeling_peers import PeerModel
+
+    _, lat = pinned
+    ckpt = tmp_path / model_type
+    assert main(["train", model_type, "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny", "--steps", "4",
+                 "--context", "4"]) == 0
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert cfg["context"] == 4 and cfg["state_dim"] == 256
+    model = PeerModel.from_pretrained(ckpt)
+    assert model.config.obs_dim == 4 * 256
+    batch = LatentEpisodes.load(str(lat)).sample(np.random.default_rng(2), 5, 4, as_torch=True)
+    stacked = (batch["states"] * batch["mask"][..., None]).reshape(5, -1).numpy()
+    np.testing.assert_allclose(model.act(batch).numpy(), model.algo.predict(stacked), rtol=1e-5, atol=1e-6)
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--policy", str(ckpt), "--episodes", "2", "--max-steps", "12", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["lengths"] == [12, 12]
