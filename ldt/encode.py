@@ -11,7 +11,7 @@ import pandas as pd
 
 from ldt.argtypes import positive_int
 from ldt.atomic import atomic_dir
-from ldt.cards import write_latent_card
+from ldt.cards.datasets import write_latent_card
 from ldt.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, dataset_hash,
                            latent_features, write_ldt_meta)
 from ldt.encode_shards import EncodeShard, encode_sharded

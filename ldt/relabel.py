@@ -26,7 +26,6 @@ import torch.nn as nn
 
 from ldt.atomic import atomic_dir
 from ldt.cards.datasets import write_relabelled_card
-from ldt.columns import load_rtg_column  # noqa: F401  (re-exported: ldt/train_offline.py imports it here)
 from ldt.contracts import ContractError, dataset_hash, read_columns, read_ldt_meta, write_ldt_meta
 from ldt.runs import refuse_existing, write_marker
 from ldt.dt import expectile_loss
@@ -258,5 +257,5 @@ def run(args) -> int:
     return 0
 
 
-__all__ = ["relabel_dataset", "relabel_returns", "fit_value", "predict_values", "load_rtg_column", "ValueConfig",
+__all__ = ["relabel_dataset", "relabel_returns", "fit_value", "predict_values", "ValueConfig",
            "ValueMLP"]

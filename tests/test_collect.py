@@ -16,7 +16,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ldt.cli import main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 from ldt.contracts import COLLECT_FEATURES, STATE_KEY
 from ldt.env import TELEMETRY_NAMES, ObsTransform, car_telemetry
 

@@ -261,7 +261,7 @@ def test_reinformer_trains_saves_loads_and_evaluates_through_ldt_eval(vae_setup,
 
 # ---- target return chosen on validation seeds ----------------------------------------------------
 def test_target_chosen_on_validation_seeds_which_eval_then_refuses(vae_setup, tmp_path):
-    from ldt.collect import draw_seeds
+    from ldt.env import draw_seeds
 
     base, lat = vae_setup
     ck = tmp_path / "dt"
@@ -281,7 +281,7 @@ def test_target_chosen_on_validation_seeds_which_eval_then_refuses(vae_setup, tm
 
 
 def test_select_target_verb_on_a_finished_checkpoint(vae_setup, tmp_path, capsys):
-    from ldt.collect import draw_seeds
+    from ldt.env import draw_seeds
 
     base, lat = vae_setup
     ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
@@ -311,7 +311,7 @@ def test_eval_refusal_names_the_validation_seeds(vae_setup, tmp_path, capsys):
     base, lat = vae_setup
     ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
     config = json.loads((ck / "config.json").read_text())
-    from ldt.collect import draw_seeds
+    from ldt.env import draw_seeds
 
     config["val_seeds"] = draw_seeds(5, 1)
     (ck / "config.json").write_text(json.dumps(config))

@@ -18,7 +18,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from raw_data import write_raw_dataset
 
 from ldt.cli import main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 
 COLLECT = ["collect", "--policy", "random", "--policy", "pursuit:skill=0.7", "--episodes", "3", "--max-steps", "15",
            "--seed", "11", "--repo-id", "local/engine"]

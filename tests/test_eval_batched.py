@@ -13,7 +13,7 @@ from latent_data import write_latent_dataset
 
 from ldt.cli import main
 from ldt.errors import UsageError
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 from ldt.env import make_env
 from ldt.evaluation import EvalConfig, evaluate
 from ldt.lockstep import run_lockstep

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ldt.cli import main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 
 BIN = Path(sys.executable).parent
 EPISODE = 80  # steps per evaluation episode: long enough for the policy's actions to move the return

@@ -10,7 +10,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ldt.cli import main
-from ldt.collect import draw_seeds
+from ldt.env import draw_seeds
 from ldt.reproduce import PRESETS
 
 
