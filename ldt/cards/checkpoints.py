@@ -12,7 +12,7 @@ import logging
 from pathlib import Path
 
 from ldt.atomic import atomic_write_text
-from ldt.cards.render import ENV_ID, LICENSE, hub_id, render, with_yaml
+from ldt.cards.common import ENV_ID, LICENSE, hub_id, render, with_yaml
 
 # latent-policy: an offline policy over an encoder's latents (dt, bc, reinformer, the d3rlpy peers, ...);
 # online-policy: an SB3 policy on the env's frames (ppo, ppo-lstm); encoder: a VAE-GAN or other encoder;

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.cards.render import DATA_FILES, LICENSE, hub_id, render, size_category, with_yaml
+from ldt.cards.common import DATA_FILES, LICENSE, hub_id, render, size_category, with_yaml
 from ldt.contracts import read_columns
 
 

@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from ldt.cards.checkpoints import save_model_card
-from ldt.cards.render import render, with_yaml
+from ldt.cards.common import render, with_yaml
 from ldt.errors import ContractError
 
 PROBES_FILE = "probes.json"  # written by `ldt probe --write-card` beside the checkpoint
