@@ -29,7 +29,8 @@ import numpy as np
 
 from ldt.atomic import atomic_write_text
 from ldt.blas import single_threaded_blas
-from ldt.cards.vae import PROBES_FILE, probe_table, refresh_vae_card
+from ldt.cards.vae import PROBES_FILE, probe_table, write_vae_card
+from ldt.checked_reads import read_json
 from ldt.encoders import load_encoder
 from ldt.env import TELEMETRY_NAMES, car_telemetry, make_env, meta_renderer
 from ldt.errors import ContractError, UsageError
@@ -271,5 +272,11 @@ def write_to_card(vae_dir: Path, result: dict) -> None:
         raise UsageError(f"--write-card: {vae_dir} is not a local checkpoint folder (no config.json)")
     slim = {k: v for k, v in result.items() if k != "_root"}
     slim["probes"] = {q: {k: v for k, v in p.items() if k != "coef"} for q, p in result["probes"].items()}
+    metrics_path = vae_dir / "metrics.json"
+    if not metrics_path.exists():
+        raise ContractError(f"{vae_dir}: no metrics.json; only a checkpoint written by train-vae has a card to refresh")
     atomic_write_text(vae_dir / PROBES_FILE, json.dumps(slim, indent=1) + "\n")
-    refresh_vae_card(vae_dir)
+    from ldt.vae import VAEGANConfig  # lazy: torch, only for --write-card
+
+    # the card is rewritten from what the checkpoint holds: config.json, metrics.json and now probes.json
+    write_vae_card(vae_dir, VAEGANConfig(**read_json(vae_dir / "config.json")), read_json(metrics_path))

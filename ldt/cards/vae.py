@@ -6,12 +6,12 @@ huggingface_hub's ModelCardData, and the shared Hub fields are filled by ldt.car
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 from ldt.cards.checkpoints import save_model_card
 from ldt.cards.common import render, with_yaml
-from ldt.errors import ContractError
 
 PROBES_FILE = "probes.json"  # written by `ldt probe --write-card` beside the checkpoint
 FIG_RECON = "fig4_reconstructions.png"
@@ -77,9 +77,8 @@ def _card_data(ds: str, holdout: dict):
 
 
 def write_vae_card(out: Path, config, metrics: dict) -> None:
-    """README.md of a VAE-GAN checkpoint from its config (a VAEGANConfig) and train-vae's metrics."""
-    import dataclasses
-
+    """README.md of a VAE-GAN checkpoint from its config (a VAEGANConfig, given by the caller: cards import no
+    model package) and train-vae's metrics."""
     h = metrics["holdout"]
     dataset = config.dataset or {}
     ds = dataset.get("repo_id", "unknown")
@@ -97,16 +96,4 @@ def write_vae_card(out: Path, config, metrics: dict) -> None:
     save_model_card(out, with_yaml(_card_data(ds, h), body), dataclasses.asdict(config), kind="encoder")
 
 
-def refresh_vae_card(out: Path) -> None:
-    """Rewrite a finished VAE checkpoint's card from its config.json, metrics.json and probes.json (if any)."""
-    from ldt.vae import VAEGANConfig  # lazy: torch, for a verb that may not need it
-
-    out = Path(out)
-    config = VAEGANConfig(**json.loads((out / "config.json").read_text()))
-    metrics_path = out / "metrics.json"
-    if not metrics_path.exists():
-        raise ContractError(f"{out}: no metrics.json; only a checkpoint written by train-vae has a card to refresh")
-    write_vae_card(out, config, json.loads(metrics_path.read_text()))
-
-
-__all__ = ["PROBES_FILE", "FIG_RECON", "FIG_PRIOR", "probe_table", "write_vae_card", "refresh_vae_card"]
+__all__ = ["PROBES_FILE", "FIG_RECON", "FIG_PRIOR", "probe_table", "write_vae_card"]
