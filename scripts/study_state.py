@@ -20,7 +20,7 @@ import shutil
 from pathlib import Path
 
 CHAIN_KINDS = ("train", "select", "target", "eval")
-KEPT = ("data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png")
+KEPT = (".ldt_run.json", "data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png")
 
 
 def _records(out: Path) -> dict[str, Path]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import sys
 from pathlib import Path
 
@@ -19,6 +20,12 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+# ---- issue 22 (engine): one Ray token for the whole session ----------------------------------------
+# Ray 2.61 refuses a cluster without a token, and its core reads RAY_AUTH_TOKEN once per process: two Ray tests
+# with tokens of their own (tests/test_engine_ray.py, tests/test_benchmark_engine.py) in one pytest run left the
+# second one's clients refused (InvalidAuthToken). Every cluster and client of this session uses this one.
+os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
 
 # ---- issue 7 (hub): a loopback Hub and a client pointed at it -------------------------------------
 sys.path.insert(0, str(Path(__file__).parent))  # so tests can `import hub_server`

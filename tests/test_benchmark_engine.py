@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import secrets
 import shutil
 import subprocess
 import sys
@@ -213,7 +212,7 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
 # ---- Ray: a real local cluster (a head node with two CPUs), the two-cell wave spread over it ----
 def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     ray = pytest.importorskip("ray", reason="--executor ray needs ldt[ray] (scripts/setup.sh installs it)")
-    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))  # Ray 2.61 refuses a cluster without one
+    assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
     out = tmp_path / "bench"
     cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import secrets
 import socket
 import subprocess
 import sys
@@ -35,8 +34,6 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A head node and a worker node on this machine; `ray stop` on the way out, whatever happened."""
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))  # Ray 2.61 refuses a cluster without one
     port = _free_port()
     before = _raylets()
     try:
@@ -51,7 +48,6 @@ def cluster(tmp_path_factory):
         if ray.is_initialized():
             ray.shutdown()
         subprocess.run([RAY, "stop", "--force"], capture_output=True, timeout=120)
-        mp.undo()
 
 
 def _ray_args(cluster, logs: Path) -> list[str]:
