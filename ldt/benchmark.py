@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from ldt.argtypes import positive_float, positive_int
-from ldt.benchmark_cells import Cell, Ledger, _slug, execute  # noqa: F401  (the cells run on datatrove)
+from ldt.benchmark_cells import Cell, Ledger, cell_slug, execute  # noqa: F401  (the cells run on datatrove)
 from ldt.benchmark_cells import add_arguments as add_engine_arguments
 from ldt.benchmark_cells import check_failed, engine_options
 from ldt.benchmark_data import check_test_seeds
@@ -54,8 +54,8 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
         eval_common += ["--max-steps", str(preset.eval_max_steps)]
     cells: list[Cell] = []
     for spec in facts["behaviour"]:
-        cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, *eval_common,
-                                                     "--out", str(out / "eval" / "behaviour" / f"{_slug(spec)}.json")],
+        result = out / "eval" / "behaviour" / f"{cell_slug(spec)}.json"
+        cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, *eval_common, "--out", str(result)],
                           weight=0.2))
     relabelled = out / "latent_qdt"
     if any(m.dataset == "relabelled" for m in methods):

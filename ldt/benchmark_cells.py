@@ -35,6 +35,7 @@ from datatrove.pipeline.base import PipelineStep
 from ldt.atomic import atomic_write_text
 from ldt.engine import EngineOptions, make_executor
 from ldt.errors import LdtError, UsageError
+from ldt.filenames import slug
 
 # the transformer trainers on accelerate (`ldt train MODEL`), where a GPU per task pays (`--gpus-per-train-task`);
 # not d3rlpy's DT (ldt.peers builds d3rlpy's models on the CPU)
@@ -56,12 +57,13 @@ class Cell:
     resume_flag: bool = False    # rerun with --resume when `output` exists
 
 
-def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_.=%" else "_" for c in text).strip("_")
+def cell_slug(text: str) -> str:
+    """A cell id or policy spec as a file name (ldt.filenames.slug, keeping the `=` and `%` of cell ids)."""
+    return slug(text, keep="-_.=%")
 
 
 def _file_name(cell_id: str) -> str:
-    return _slug(cell_id.replace("/", "__"))
+    return cell_slug(cell_id.replace("/", "__"))
 
 
 def log_path(out: Path, cell_id: str) -> Path:

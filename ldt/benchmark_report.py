@@ -7,21 +7,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.benchmark_cells import cell_slug
 from ldt.stats import summarise
 
 TABLE_HEADER = ("| method | kind | seeds × episodes | return mean ± std | std of seed means | IQM [95% CI] | "
                 "seed means | mean / best behaviour |")
 
 
-def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_.=%" else "_" for c in text).strip("_")
-
-
 def collect_rows(out: Path, methods, facts: dict, seeds: int) -> list[dict]:
     """One row per behaviour policy and per method whose every seed has been evaluated."""
     rows = []
     for spec in facts["behaviour"]:
-        path = out / "eval" / "behaviour" / f"{_slug(spec)}.json"
+        path = out / "eval" / "behaviour" / f"{cell_slug(spec)}.json"
         if path.is_file():
             res = json.loads(path.read_text())
             kind = "online" if spec.split(":")[0] in ("ppo", "ppo-lstm") else "scripted"

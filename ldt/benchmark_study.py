@@ -115,9 +115,9 @@ def eval_path(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
 
 
 def behaviour_path(out: Path, spec: str) -> Path:
-    from ldt.benchmark_cells import _slug
+    from ldt.benchmark_cells import cell_slug
 
-    return out / "eval" / "behaviour" / f"{_slug(spec)}.json"
+    return out / "eval" / "behaviour" / f"{cell_slug(spec)}.json"
 
 
 def data_cells(out: Path, study: StudyPreset, workers: int):

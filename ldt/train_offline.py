@@ -310,9 +310,9 @@ def _finish(t: _Training, progress: bool) -> None:
 
 def _inputs(episodes) -> dict:
     """What the run reads, by content: recorded at the first run, compared on --resume (ldt.runs)."""
-    from ldt.contracts import folder_hash
+    from ldt.contracts import dataset_hash
 
-    data_hash = folder_hash(episodes.root, ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/*.parquet"))
+    data_hash = dataset_hash(episodes.root)  # (a latent dataset has no videos: the same value as before them)
     encoder = dict(episodes.meta.get("encoder") or {})
     return {"dataset": {"repo_id": str(episodes.repo_id), "revision": episodes.revision, "hash": data_hash},
             "encoder": {"repo_id": str(encoder.get("repo_id")), "hash": str(encoder.get("hash"))}}
