@@ -86,14 +86,30 @@ def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
     return lines
 
 
-def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> None:
-    """Return vs episodes: each method's mean over training seeds, band = std of the seed means."""
+def _axes():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    return plt.subplots(figsize=(6.5, 4))
+
+
+def _save(fig, ax, path: Path, xlabel: str, ylabel: str) -> None:
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> None:
+    """Return vs episodes: each method's mean over training seeds, band = std of the seed means."""
+    fig, ax = _axes()
     for name in dict.fromkeys(r["name"] for r in rows):
         pts = sorted((r["size"], r["summary"]) for r in rows if r["name"] == name)
         if len(pts) < 2:
@@ -106,23 +122,12 @@ def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> N
     if best_behaviour:
         ax.axhline(best_behaviour["summary"].mean, color="k", ls="--", lw=1,
                    label=f"{best_behaviour['name']} (best behaviour)")
-    ax.set_xlabel("episodes in the dataset")
-    ax.set_ylabel("test return (mean over training seeds)")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path, "episodes in the dataset", "test return (mean over training seeds)")
 
 
 def plot_learning_curves(path: Path, rows: list[dict]) -> None:
     """Validation return vs updates at the snapshots, one line per method, band = std over training seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = _axes()
     for r in rows:
         curves = [c for c in r["curves"] if c.get("steps")]
         if not curves or any(c["steps"] != curves[0]["steps"] for c in curves):
@@ -133,13 +138,7 @@ def plot_learning_curves(path: Path, rows: list[dict]) -> None:
         if len(curves) > 1:
             ax.fill_between(x, y.mean(0) - y.std(0, ddof=1), y.mean(0) + y.std(0, ddof=1), alpha=0.15)
     ax.set_xscale("log")
-    ax.set_xlabel("samples seen (updates × batch)")
-    ax.set_ylabel("validation return (mean over seeds)")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path, "samples seen (updates × batch)", "validation return (mean over seeds)")
 
 
 def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:

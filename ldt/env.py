@@ -7,6 +7,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import gymnasium as gym
 import numpy as np
+
+from ldt.argtypes import nonneg_int, positive_int
 from ldt.errors import UsageError
 
 STOCK_ENV_ID = "CarRacing-v3"
@@ -44,6 +46,17 @@ def add_renderer_argument(parser) -> None:
                              "faster), fast (the same physics, drawn at the frame's resolution: other pixels, "
                              "~8x stock), stock (gymnasium's own)")
     parser.add_argument("--stock-env", action="store_true", help="the same as --renderer stock")
+
+
+def add_validation_arguments(parser, per: str) -> None:
+    """The flags of a choice made on validation episodes (`ldt select-target`, `ldt select-checkpoint`): how many
+    per `per` (a candidate, a snapshot), their seeds' base, their length, processes and renderer."""
+    parser.add_argument("--episodes", type=positive_int, default=5, help=f"validation episodes per {per}")
+    parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_VAL_SEED,
+                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
+    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
+    parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
+    add_renderer_argument(parser)  # recorded beside the choice
 
 
 def renderer_from_args(args) -> str:

@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.argtypes import nonneg_int, positive_int
 from ldt.contracts import ContractError
-from ldt.env import DEFAULT_VAL_SEED, add_renderer_argument, draw_seeds, renderer_from_args
+from ldt.env import DEFAULT_VAL_SEED, add_validation_arguments, draw_seeds, renderer_from_args
 from ldt.evaluation import EvalConfig, evaluate
 from ldt.runs import atomic_write_text
 from ldt.snapshots import list_snapshots
@@ -90,12 +89,7 @@ def _write_selected(run: Path, folder: Path, result: dict) -> None:
 
 def add_arguments(parser) -> None:
     parser.add_argument("--policy", required=True, type=Path, metavar="RUN", help="a run folder with snapshots/")
-    parser.add_argument("--episodes", type=positive_int, default=5, help="validation episodes per snapshot")
-    parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_VAL_SEED,
-                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
-    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
-    parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
-    add_renderer_argument(parser)  # recorded in validation.json's settings
+    add_validation_arguments(parser, "snapshot")  # the renderer is recorded in validation.json's settings
 
 
 def run(args) -> int:

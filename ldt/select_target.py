@@ -9,20 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ldt.argtypes import nonneg_int, positive_int
-from ldt.env import DEFAULT_VAL_SEED, add_renderer_argument, renderer_from_args
+from ldt.env import add_validation_arguments, renderer_from_args
 from ldt.target_search import parse_candidates, select_target
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--policy", required=True, type=Path, metavar="DIR", help="a local dt checkpoint folder")
     parser.add_argument("--candidates", required=True, metavar="R1,R2,...", help="target returns to try")
-    parser.add_argument("--episodes", type=positive_int, default=5, help="validation episodes per candidate")
-    parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_VAL_SEED,
-                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
-    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
-    parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
-    add_renderer_argument(parser)  # recorded in config.json's target_search
+    add_validation_arguments(parser, "candidate")  # the renderer is recorded in config.json's target_search
 
 
 def run(args) -> int:

@@ -17,6 +17,21 @@ def target_actions(states: np.ndarray) -> np.ndarray:
     return np.stack([steer, gas, brake], axis=1).astype(np.float32)
 
 
+def pinned_latent(base: Path, lengths: list[int]) -> Path:
+    """An untrained tiny VAE saved in `base/vae` and a latent dataset of its width pinned to it by hash, so that
+    `ldt eval` of a policy trained on it can encode env frames online."""
+    import torch
+
+    from ldt.contracts import folder_hash
+    from ldt.vae import VAEGAN, preset_config
+
+    torch.manual_seed(0)
+    vae = VAEGAN(preset_config("tiny"))
+    vae.save_pretrained(base / "vae")
+    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
+    return write_latent_dataset(base / "lat", lengths, dim=vae.latent_dim, encoder=encoder)
+
+
 def write_latent_dataset(root: Path, lengths: list[int], dim: int = 8, seed: int = 0, policies=None,
                          encoder: dict | None = None, hand_made: bool = False, state: bool = False,
                          lag: int = 0) -> Path:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from huggingface_hub import ModelCard
 import torch
-from latent_data import target_actions, write_latent_dataset
+from latent_data import pinned_latent, target_actions, write_latent_dataset
 
 from ldt.cli import main
 from ldt.contracts import folder_hash, sha256_file
@@ -19,15 +19,8 @@ from ldt.windows import LatentEpisodes, top_episodes
 @pytest.fixture(scope="module")
 def pinned(tmp_path_factory):
     """An untrained tiny VAE and a D=256 latent dataset pinned to it by hash (so `ldt eval` can encode online)."""
-    from ldt.vae import VAEGAN, preset_config
-
     base = tmp_path_factory.mktemp("peers")
-    torch.manual_seed(0)
-    vae = VAEGAN(preset_config("tiny"))
-    vae.save_pretrained(base / "vae")
-    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
-    lat = write_latent_dataset(base / "lat", [40, 30, 50, 25], dim=vae.latent_dim, encoder=encoder)
-    return base, lat
+    return base, pinned_latent(base, [40, 30, 50, 25])
 
 
 @pytest.mark.parametrize("model_type", PEER_TYPES)

@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
-from latent_data import write_latent_dataset
+from latent_data import pinned_latent
 
 from ldt.cli import main
 from ldt.env import draw_seeds
@@ -18,14 +17,7 @@ from ldt.snapshots import list_snapshots, snapshot_steps
 @pytest.fixture(scope="module")
 def pinned(tmp_path_factory):
     """An untrained tiny VAE and a latent dataset pinned to it, so `ldt eval` can encode frames online."""
-    from ldt.vae import VAEGAN, preset_config
-
-    base = tmp_path_factory.mktemp("snap")
-    torch.manual_seed(0)
-    vae = VAEGAN(preset_config("tiny"))
-    vae.save_pretrained(base / "vae")
-    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
-    return write_latent_dataset(base / "lat", [40, 30, 50, 25], dim=vae.latent_dim, encoder=encoder)
+    return pinned_latent(tmp_path_factory.mktemp("snap"), [40, 30, 50, 25])
 
 
 def test_snapshot_steps_are_log_spaced_and_end_at_the_run():

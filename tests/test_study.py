@@ -9,14 +9,12 @@ import shutil
 
 import numpy as np
 import pytest
-import torch
-from latent_data import write_latent_dataset
+from latent_data import pinned_latent
 
 from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, estimate, plan_study
 from ldt.benchmark_study_report import paired_difference
 from ldt.cli import build_verb_parser, main
 from ldt.env import draw_seeds
-from ldt.contracts import folder_hash
 from ldt.env import DEFAULT_VAL_SEED
 
 FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"]}
@@ -106,15 +104,7 @@ def test_paired_difference_pairs_by_test_seed_and_averages_training_seeds():
 
 @pytest.fixture(scope="module")
 def tiny_latent(tmp_path_factory):
-    from ldt.vae import VAEGAN, preset_config
-
-    base = tmp_path_factory.mktemp("study")
-    torch.manual_seed(0)
-    vae = VAEGAN(preset_config("tiny"))
-    vae.save_pretrained(base / "vae")
-    encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
-    return write_latent_dataset(base / "lat", [40, 30, 50, 25, 35, 45, 30, 40], dim=vae.latent_dim,
-                                encoder=encoder)
+    return pinned_latent(tmp_path_factory.mktemp("study"), [40, 30, 50, 25, 35, 45, 30, 40])
 
 
 def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp_path, capsys):
