@@ -214,34 +214,49 @@ def cost_key(m: StudyMethod) -> str:
     return f"{m.model}-k20" if stacked else f"{m.model}-k1"
 
 
-def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
-    """CPU-seconds per cell kind from measured per-update / per-env-step costs (scripts/study_costs.py's JSON).
+def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -> dict[str, float]:
+    """Estimated CPU-seconds of every method cell, by cell id (train/, select/, target/, eval/ METHOD/eSIZE/seedS),
+    from measured per-update / per-env-step costs (scripts/study_costs.py's JSON).
 
     Training: updates x CPU-s per update of the method's row (`cost_key`: bf16 for the DT family, the peers at
-    their K). Evaluation: episodes x 1000 steps x CPU-s per env
-    step (the fast renderer for validation, exact for tests). The data stage is `costs["data_cpu_s"]` if measured.
+    their K; a row not measured is costed as its K = 20 form, an upper bound). Evaluation: episodes x 1000 steps
+    (an upper bound: some episodes end earlier) x CPU-s per env step, the fast renderer for validation, exact for
+    tests.
     """
     per_update, per_step = costs["train_cpu_s_per_update"], costs["eval_cpu_s_per_step"]
-    val_step, test_step = per_step[f"dt-{study.val_renderer}"], per_step["dt-exact"]
-    parts = {"train": 0.0, "select": 0.0, "target": 0.0, "test": 0.0}
-    runs, length = 0, min(study.max_steps or EPISODE_STEPS, EPISODE_STEPS)
+    val = study.val_episodes * _length(study) * per_step[f"dt-{study.val_renderer}"]
+    out = {}
     for m in study.methods:
+        key = cost_key(m)
+        update = per_update.get(key, per_update.get(key.replace("-k1", "-k20"), 0.0))
         for size in study.sizes_of(m):
-            n = study.seeds_at(m, size)
-            runs += n
-            key = cost_key(m)
-            # a row not measured is costed as its K = 20 form (an upper bound)
-            parts["train"] += n * m.steps * per_update.get(key, per_update.get(key.replace("-k1", "-k20"), 0.0))
-            parts["select"] += n * study.snapshots * study.val_episodes * length * val_step
-            if m.conditioned:
-                parts["target"] += n * len(study.select_fractions) * study.val_episodes * length * val_step
             episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
-            parts["test"] += n * episodes * length * test_step
-    parts["behaviour"] = behaviour * study.test_episodes * length * test_step
+            for seed in range(study.seeds_at(m, size)):
+                tag = f"{m.name}/e{size}/seed{seed}"
+                out[f"train/{tag}"] = m.steps * update
+                out[f"select/{tag}"] = study.snapshots * val
+                if m.conditioned:
+                    out[f"target/{tag}"] = len(study.select_fractions) * val
+                out[f"eval/{tag}"] = episodes * _length(study) * per_step["dt-exact"]
+    for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
+        out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]
+    return out
+
+
+def _length(study: StudyPreset) -> int:
+    return min(study.max_steps or EPISODE_STEPS, EPISODE_STEPS)
+
+
+def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
+    """CPU-seconds by stage (`cell_estimates` summed), the behaviour rows and the data stage (`data_cpu_s`, measured)."""
+    cells = cell_estimates(study, costs)
+    parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/"))
+             for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"))}
+    parts["behaviour"] = behaviour * study.test_episodes * _length(study) * costs["eval_cpu_s_per_step"]["dt-exact"]
     parts["data"] = float(costs.get("data_cpu_s", 0.0))
-    total = sum(parts.values())
-    return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": total / 3600}
+    runs = sum(1 for c in cells if c.startswith("train/"))
+    return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": sum(parts.values()) / 3600}
 
 
 __all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
-           "eval_path", "behaviour_path", "dataset_of", "SIZES"]
+           "eval_path", "behaviour_path", "dataset_of", "SIZES", "cell_estimates"]

@@ -154,8 +154,29 @@ def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:
     return lines
 
 
+def cpu_lines(ledger_cpu: dict[str, float], estimates: dict[str, float]) -> list[str]:
+    """Per stage: the finished cells' recorded CPU-seconds beside what the estimate said for those same cells."""
+    lines = ["| stage | cells finished | estimated CPU-h (those cells) | actual CPU-h | actual / estimated |",
+             "|---|---|---|---|---|"]
+    for stage in ("train", "select", "target", "eval", "eval/behaviour", "subset", "relabel", "data"):
+        done = [c for c in ledger_cpu if c.startswith(stage + "/") or c == stage]
+        if stage == "eval":
+            done = [c for c in done if not c.startswith("eval/behaviour/")]
+        if not done:
+            continue
+        est = [estimates[c] for c in done if c in estimates]
+        actual = sum(ledger_cpu[c] for c in done) / 3600
+        if est and len(est) == len(done):
+            lines.append(f"| {stage} | {len(done)} | {sum(est) / 3600:.2f} | {actual:.2f} | "
+                         f"{actual / max(sum(est) / 3600, 1e-9):.2f} |")
+        else:
+            lines.append(f"| {stage} | {len(done)} | – | {actual:.2f} | – |")
+    return lines
+
+
 def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: dict[str, float],
-                        estimate: dict | None = None, name: str = "paper-data") -> Path:
+                        estimate: dict | None = None, name: str = "paper-data",
+                        estimates: dict[str, float] | None = None) -> Path:
     """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
     behaviour = behaviour_rows(out, facts["behaviour"])
     best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
@@ -173,7 +194,9 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", ""]
     spent = sum(ledger_cpu.values()) / 3600
-    lines += ["## CPU time", "", f"Cells finished: {len(ledger_cpu)}, {spent:.2f} CPU-h in all."]
+    lines += ["## CPU time", "", f"Cells finished: {len(ledger_cpu)}, {spent:.2f} CPU-h in all.", ""]
+    if estimates:
+        lines += cpu_lines(ledger_cpu, estimates)
     if estimate:
         lines += [f"Estimated before running (measured per-update and per-step costs): "
                   f"{estimate['total_cpu_h']:.1f} CPU-h in all."]

@@ -36,10 +36,10 @@ def run_study(args) -> int:
     latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
     check_same_data(out, latent)
     facts, cells = _planned(out, study, latent, args.test_seed)
-    failed = []
+    failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
-        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset)
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset, estimates=estimates)
     print(f"[benchmark] results: {out / 'results.md'}")
     check_failed(out, failed)
     return 0
@@ -80,6 +80,14 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
         tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]
         chunks.append([c for c in cells if c not in prep and any(t in f"/{c.id}/" for t in tags)])
     return chunks
+
+
+def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:
+    """Each cell's estimated CPU-seconds from --costs, shown beside its actual ones in results.md (none: no file)."""
+    from ldt.benchmark_study import cell_estimates
+
+    path = Path(getattr(args, "costs", "") or "")
+    return cell_estimates(study, json.loads(path.read_text()), behaviour) if path.is_file() else None
 
 
 def print_estimate(study: StudyPreset, costs_path: Path) -> int:

@@ -147,3 +147,21 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     assert ran == ["subset__e4"], ran  # the 60-episode-style prefix is remade; every finished chain is kept
     # the same rows (the CPU total differs by the remade prefix's seconds)
     assert (fresh / "results.md").read_text().split("## CPU time")[0] == results.split("## CPU time")[0]
+
+
+def test_results_put_each_finished_stage_beside_its_estimate():
+    from ldt.benchmark_study import cell_estimates
+    from ldt.benchmark_study_report import cpu_lines
+
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.5, "iql-k20": 0.1},
+             "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005}}
+    est = cell_estimates(STUDY_TINY, costs, behaviour=["random"])
+    assert est["train/dt/e4/seed0"] == 6 * 0.5 and est["eval/dt/e4/seed0"] == 2 * 30 * 0.01
+    assert est["target/dt/e8/seed0"] == 2 * 1 * 30 * 0.005 and "target/iql-k3/e8/seed0" not in est
+    assert est["eval/behaviour/random"] == 3 * 30 * 0.01
+    lines = cpu_lines({"train/dt/e4/seed0": 6.0, "train/dt/e8/seed0": 3.0, "eval/behaviour/random": 0.9,
+                       "subset/e4": 2.0}, est)
+    rows = {line.split(" | ")[0].strip("| "): line for line in lines[2:]}
+    assert rows["train"].endswith("| 2 | 0.00 | 0.00 | 1.50 |")  # 9 CPU-s actual for 6 estimated
+    assert "| eval/behaviour | 1 |" in rows["eval/behaviour"] and rows["eval/behaviour"].endswith("| 1.00 |")
+    assert rows["subset"].endswith("| – |")  # no estimate for the preparation cells
