@@ -21,12 +21,21 @@ def test_bench_engine_ratios_per_round():
 
 def test_project_study_cost_model():
     proj = load_script("project_study")
-    stages = proj.stages(6.0)
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.1, "bc-mlp-k20": 0.05, "bc-mlp-k1": 0.02,
+                                        "iql-k20": 0.2, "td3bc-k20": 0.1, "cql-k20": 1.0, "iql-k1": 0.02,
+                                        "td3bc-k1": 0.01, "cql-k1": 0.2},
+             "eval_cpu_s_per_step": {"dt-exact": 0.012, "dt-fast": 0.007},
+             "data_stages_s": {"train-policy": 200.0, "collect": 4545.0, "train-vae": 600.0, "encode": 300.0},
+             "data_cpu_s": 4130.0}
+    stages = proj.stages(costs)
     cells = {name.split()[0]: c for name, c in stages}
-    assert len(cells["train"]) == 27 and len(cells["collect"]) == 303 and len(cells["eval"]) == 32
-    one = proj.project(1, 2, 6.0, 0.0)
+    # the paper-data study's cells: 58 training runs, their validation and test cells, 5 behaviour rows
+    assert len(cells["train"]) == 58 and len(cells["select-checkpoint"]) == 58 and len(cells["eval"]) == 58 + 5
+    assert len(cells["collect"]) == 303 and cells["collect"][0] == pytest.approx((4130.0 - 1100.0) / 303)
+    assert len(cells["select-target"]) == 3 * 3 * 2  # dt and dt-qdt, 3 sizes x 3 seeds
+    one = proj.project(1, 2, stages, 0.0)
     # one node: every stage is bound by its cell-seconds over the node's two slots, or its longest cell
     assert one == pytest.approx(sum(max(max(c), sum(c) / 2) for _, c in stages))
-    many = proj.project(10_000, 2, 6.0, 0.0)
+    many = proj.project(10_000, 2, stages, 0.0)
     assert many == pytest.approx(sum(max(c) for _, c in stages))  # the critical path: longest cell per stage
-    assert proj.project(8, 2, 6.0, 0.0) < one and proj.project(8, 2, 6.0, 5.0) > proj.project(8, 2, 6.0, 0.0)
+    assert proj.project(8, 2, stages, 0.0) < one and proj.project(8, 2, stages, 5.0) > proj.project(8, 2, stages, 0.0)
