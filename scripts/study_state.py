@@ -32,6 +32,12 @@ def finished_chains(out: Path) -> set[str]:
     return {cid.split("/", 1)[1] for cid in _records(out) if cid.startswith("eval/")}
 
 
+def _chain_tag(run_tag: str) -> str:
+    """eSIZE/METHOD/seedS (a run folder) -> METHOD/eSIZE/seedS (its cells' tag)."""
+    size, method, seed = run_tag.split("/")
+    return f"{method}/{size}/{seed}"
+
+
 def save(out: Path, dest: Path) -> int:
     done = finished_chains(out)
     dest.mkdir(parents=True, exist_ok=True)
@@ -42,8 +48,11 @@ def save(out: Path, dest: Path) -> int:
             (dest / "cells").mkdir(exist_ok=True)
             shutil.copy2(path, dest / "cells" / path.name)
             n += 1
-    files = [p for p in out.glob("eval/**/*.json")] + [p for p in out.glob("runs/**/validation.json")]
-    files += [p for p in out.glob("runs/**/selected/config.json")] + [out / k for k in KEPT if (out / k).is_file()]
+    # a run folder's files only for a finished chain: an unfinished one reruns whole, in a folder of its own
+    runs = [p for p in out.glob("runs/*/*/*/validation.json")] + [p for p in out.glob("runs/*/*/*/selected/config.json")]
+    tag_of = lambda p: "/".join(p.relative_to(out / "runs").parts[:3])  # noqa: E731  eSIZE/METHOD/seedS
+    files = [p for p in out.glob("eval/**/*.json")] + [out / k for k in KEPT if (out / k).is_file()]
+    files += [p for p in runs if _chain_tag(tag_of(p)) in done]
     for p in files:
         target = dest / p.relative_to(out)
         target.parent.mkdir(parents=True, exist_ok=True)
