@@ -22,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ldt.benchmark_cells import Cell, cell_slug
+
 
 SIZES = (60, 150, 303)
 FULL = 303
@@ -115,14 +117,10 @@ def eval_path(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
 
 
 def behaviour_path(out: Path, spec: str) -> Path:
-    from ldt.benchmark_cells import cell_slug
-
     return out / "eval" / "behaviour" / f"{cell_slug(spec)}.json"
 
 
 def data_cells(out: Path, study: StudyPreset, workers: int):
-    from ldt.benchmark_cells import Cell
-
     return [Cell("data", ["reproduce", "--preset", study.data_preset, "--out", str(out / "data"), "--data-only",
                           "--episodes", str(study.episodes), "--workers", str(workers), "--threads", "1"])]
 
@@ -134,8 +132,6 @@ def dataset_of(out: Path, size: int, relabelled: bool, full: int, latent: Path) 
 
 
 def _data_prep_cells(out: Path, study: StudyPreset, latent: Path) -> list:
-    from ldt.benchmark_cells import Cell
-
     cells = []
     for size in study.sizes():
         if size != study.episodes:
@@ -155,8 +151,6 @@ def _data_prep_cells(out: Path, study: StudyPreset, latent: Path) -> list:
 def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed: int, facts: dict,
                   test_seed: int, latent: Path) -> list:
     """train -> select (-> target) -> eval of one method at one data size and training seed."""
-    from ldt.benchmark_cells import Cell
-
     tag = f"{m.name}/e{size}/seed{seed}"
     run = run_dir(out, m, size, seed)
     data = dataset_of(out, size, m.relabelled, study.episodes, latent)
@@ -188,8 +182,6 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
 
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
     """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
-    from ldt.benchmark_cells import Cell
-
     cells = _data_prep_cells(out, study, latent)
     for spec in facts["behaviour"]:
         cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
