@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from ldt.argtypes import positive_float, positive_int
+from ldt.benchmark_data import raw_source
 from ldt.benchmark_cells import Cell, Ledger, cell_slug, execute  # noqa: F401  (the cells run on datatrove)
 from ldt.benchmark_cells import add_arguments as add_engine_arguments
 from ldt.benchmark_cells import check_failed, engine_options
@@ -38,7 +39,7 @@ from ldt.benchmark_presets import (CPU_METHODS, DT_FAMILY, LDT_METHODS, METHODS,
 from ldt.benchmark_state import MARKER_KIND, open_benchmark  # noqa: F401
 from ldt.benchmark_study import STUDIES
 from ldt.benchmark_study_run import run_study
-from ldt.errors import DataError, UsageError
+from ldt.errors import UsageError
 from ldt.runs import atomic_write_text
 
 TEST_SEED = 777_000_001   # = ldt.reproduce.EVAL_SEED: the test seeds of every table ldt writes
@@ -110,19 +111,6 @@ def plan(out: Path, preset: BenchPreset, methods: list[Method], facts: dict, lat
 def _lerobot_preset(preset: BenchPreset) -> str:
     """ldt.train_lerobot's size for this benchmark preset (tiny or cpu)."""
     return "tiny" if preset.train_preset == "tiny" else "cpu"
-
-
-def raw_source(latent: Path) -> Path:
-    """The raw dataset a latent one was encoded from (its meta/ldt.json `source`): LeRobot's rows train on it."""
-    from ldt.contracts import read_ldt_meta
-    from ldt.hub import resolve_dataset
-
-    src = read_ldt_meta(latent).get("source") or {}
-    if not src.get("repo_id"):
-        raise DataError(f"{latent}: meta/ldt.json names no source dataset; LeRobot rows need the raw frames")
-    rev = src.get("revision")
-    return Path(resolve_dataset(src["repo_id"] if not rev or Path(src["repo_id"]).is_dir()
-                                else f"{src['repo_id']}@{rev}").root)
 
 
 # ---- the command -----------------------------------------------------------------------------------

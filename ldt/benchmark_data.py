@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ldt.errors import UsageError
+from ldt.errors import DataError, UsageError
 
 
 def dataset_facts(latent: Path) -> dict:
@@ -29,4 +29,17 @@ def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int]) -> 
                              "choose another --test-seed")
 
 
-__all__ = ["dataset_facts", "check_test_seeds"]
+def raw_source(latent: Path) -> Path:
+    """The raw dataset a latent one was encoded from (its meta/ldt.json `source`): LeRobot's rows train on it."""
+    from ldt.contracts import read_ldt_meta
+    from ldt.hub import resolve_dataset
+
+    src = read_ldt_meta(latent).get("source") or {}
+    if not src.get("repo_id"):
+        raise DataError(f"{latent}: meta/ldt.json names no source dataset; LeRobot rows need the raw frames")
+    rev = src.get("revision")
+    return Path(resolve_dataset(src["repo_id"] if not rev or Path(src["repo_id"]).is_dir()
+                                else f"{src['repo_id']}@{rev}").root)
+
+
+__all__ = ["dataset_facts", "check_test_seeds", "raw_source"]

@@ -44,6 +44,7 @@ class StudyMethod:
     scaling_seeds: int | None = None  # training seeds at the smaller sizes (default: `seeds`)
     relabelled: bool = False     # trains on the QDT-relabelled column's derivative dataset of its size
     conditioned: bool = False    # picks its target return on validation seeds after the checkpoint
+    trainer: str = "ldt"         # "lerobot": `ldt train-lerobot MODEL` on the raw frames the latents came from
 
 
 @dataclass
@@ -76,7 +77,7 @@ class StudyPreset:
 # 3,000 updates x 64 under bf16 autocast (~0.15 s each); the K = 20 peers 4,000 x 256 (IQL ~0.17 s, TD3+BC ~0.12 s:
 # the 5,120-wide first layer), CQL 2,000 (~1.3 s: its sampled actions through 5,120-wide critics); BC-MLP
 # 8,000 x 64 (~0.07 s). 10^5 peer updates (CORL's scale) would be ~5 CPU-h per run here: not affordable.
-DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS = 3000, 4000, 2000, 8000
+DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS, ACT_STEPS, ACT_BATCH = 3000, 4000, 2000, 8000, 4000, 16
 _DT = dict(batch_size=64, steps=DT_STEPS)
 _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
@@ -90,6 +91,10 @@ PAPER_DATA = StudyPreset(methods=[
     # (2 training seeds at 60 and 150 episodes, 3 at 303)
     StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
+    # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
+    # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
+    # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
+    StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS),
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
     StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
     # what the history changes: the same peers on the current latent only, one training seed
@@ -158,8 +163,11 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
                  + ((f"subset/e{size}",) if size != study.episodes and not m.relabelled else ()))
     flags = study.train_flags if m.model in ("dt", "bc", "bc-mlp") else ()
     cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
-    train = Cell(f"train/{tag}", ["train", m.model, "--dataset", str(data), "--out", str(run), "--preset",
-                                  study.train_preset,
+    lerobot = m.trainer == "lerobot"
+    if lerobot and size != study.episodes:  # the raw frames exist at the full size only (subsets are latent)
+        raise ValueError(f"{m.name}: a LeRobot row runs at the study's full size only, not {size} episodes")
+    verb, data = (["train-lerobot", m.model], Path(facts["raw"])) if lerobot else (["train", m.model], data)
+    train = Cell(f"train/{tag}", [*verb, "--dataset", str(data), "--out", str(run), "--preset", study.train_preset,
                                   "--steps", str(m.steps), "--batch-size", str(m.batch_size), "--seed", str(seed),
                                   "--snapshots", str(study.snapshots), "--threads", "1", *flags, *m.flags],
                  deps=deps, output=run, resume_flag=True, weight=float(m.steps * m.batch_size))
@@ -174,7 +182,8 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
                                             study.val_renderer, *cut], deps=(select.id,), weight=0.5))
         ready = cells[-1].id
     episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
-    cells.append(Cell(f"eval/{tag}", ["eval", "--policy", str(run / "selected"), "--episodes", str(episodes),
+    policy = f"lerobot:{run / 'selected'}" if lerobot else str(run / "selected")
+    cells.append(Cell(f"eval/{tag}", ["eval", "--policy", policy, "--episodes", str(episodes),
                                       "--seed", str(test_seed), "--workers", "1", "--force", *cut,
                                       "--out", str(eval_path(out, m, size, seed))], deps=(ready,), weight=0.4))
     return cells
@@ -202,6 +211,8 @@ def cost_key(m: StudyMethod) -> str:
     """The row of scripts/study_costs.py's measurements a method's updates cost like."""
     if m.model in ("dt", "bc"):
         return f"{m.model}-bf16"
+    if m.trainer == "lerobot":
+        return f"{m.model}-b{m.batch_size}"
     stacked = "--context" in m.flags or "--stack" in m.flags
     return f"{m.model}-k20" if stacked else f"{m.model}-k1"
 

@@ -61,10 +61,12 @@ def check_same_data(out: Path, latent: Path) -> None:
 
 
 def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
-    from ldt.benchmark_data import check_test_seeds, dataset_facts
+    from ldt.benchmark_data import check_test_seeds, dataset_facts, raw_source
     from ldt.env import DEFAULT_VAL_SEED, draw_seeds
 
     facts = dataset_facts(latent)
+    if any(m.trainer == "lerobot" for m in study.methods):  # LeRobot rows train on the frames the latents encode
+        facts["raw"] = str(raw_source(latent))
     check_test_seeds(draw_seeds(test_seed, study.test_episodes), facts["seeds"],
                      draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes)))
     return facts, plan_study(out, study, facts, latent, test_seed)

@@ -9,6 +9,9 @@ wins (ties: the earlier snapshot). `RUN/validation.json` holds the curve (return
 the choice is the last snapshot (the curve still rising: a longer run may do better). `RUN/selected/` is a copy of
 the chosen snapshot whose config.json records the search and the validation seeds, so `ldt eval --policy
 RUN/selected` refuses to test on them. Each snapshot's score is saved as it finishes: a killed search resumes.
+A LeRobot run (`ldt train-lerobot ... --snapshots N`) is chosen the same way; its config.json stays LeRobot's own
+(draccus reads no extra key), the search and the validation seeds go to `selected/ldt_selection.json` instead,
+which `ldt eval --policy lerobot:RUN/selected` reads.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 from ldt.contracts import ContractError
 from ldt.env import DEFAULT_VAL_SEED, add_validation_arguments, draw_seeds, renderer_from_args
 from ldt.evaluation import EvalConfig, evaluate
+from ldt.policies.lerobot_policy import SELECTION, is_lerobot_folder
 from ldt.runs import atomic_write_text
 from ldt.snapshots import list_snapshots
 
@@ -50,7 +54,8 @@ def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VA
     for step, folder in snaps:
         if step in scores:
             continue
-        res = evaluate(EvalConfig(policy=str(folder), episodes=episodes, seed=seed, max_steps=max_steps,
+        spec = f"lerobot:{folder}" if is_lerobot_folder(folder) else str(folder)
+        res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=seed, max_steps=max_steps,
                                   workers=workers, validation=True, fast_env=renderer))
         scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
         atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
@@ -75,10 +80,15 @@ def _write_selected(run: Path, folder: Path, result: dict) -> None:
     dest, tmp = run / SELECTED, run / (SELECTED + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(folder, tmp)
-    config = json.loads((tmp / "config.json").read_text())
-    config["val_seeds"] = sorted(set(config.get("val_seeds") or []) | set(result["val_seeds"]))
-    config["checkpoint_search"] = {k: result[k] for k in ("steps", "means", "chosen_step", "rising", "settings")}
-    (tmp / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    search = {k: result[k] for k in ("steps", "means", "chosen_step", "rising", "settings")}
+    if is_lerobot_folder(tmp):
+        (tmp / SELECTION).write_text(json.dumps({"val_seeds": result["val_seeds"], "checkpoint_search": search},
+                                                indent=2) + "\n")
+    else:
+        config = json.loads((tmp / "config.json").read_text())
+        config["val_seeds"] = sorted(set(config.get("val_seeds") or []) | set(result["val_seeds"]))
+        config["checkpoint_search"] = search
+        (tmp / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     old = run / (SELECTED + ".old")
     shutil.rmtree(old, ignore_errors=True)
     if dest.exists():

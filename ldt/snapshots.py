@@ -31,13 +31,17 @@ def snapshot_path(out: Path, step: int) -> Path:
 
 def take_snapshot(out: Path, step: int) -> Path:
     """Copy the checkpoint files at the top of `out` into its step-`step` snapshot (atomically; idempotent)."""
-    out = Path(out)
-    dest = snapshot_path(out, step)
+    return copy_snapshot(out, out, step)
+
+
+def copy_snapshot(src: Path, out: Path, step: int) -> Path:
+    """Copy the checkpoint files at the top of `src` into `out`'s step-`step` snapshot (atomically; idempotent)."""
+    src, dest = Path(src), snapshot_path(out, step)
     if dest.is_dir():
         return dest
-    files = [p for p in out.iterdir() if p.is_file() and not p.name.startswith(".")]
+    files = [p for p in src.iterdir() if p.is_file() and not p.name.startswith(".")]
     if not any(p.name == "config.json" for p in files):
-        raise ContractError(f"{out}: no config.json to snapshot at step {step}")
+        raise ContractError(f"{src}: no config.json to snapshot at step {step}")
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)  # a copy a kill cut short
     tmp.mkdir(parents=True)
@@ -57,4 +61,4 @@ def list_snapshots(out: Path) -> list[tuple[int, Path]]:
     return found
 
 
-__all__ = ["snapshot_steps", "snapshot_path", "take_snapshot", "list_snapshots", "DIR"]
+__all__ = ["snapshot_steps", "snapshot_path", "take_snapshot", "copy_snapshot", "list_snapshots", "DIR"]

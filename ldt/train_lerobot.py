@@ -3,12 +3,16 @@
 It runs the unchanged `lerobot-train` command (printed first), with ldt's sizes for a CPU and no network
 (no pretrained backbone, no wandb, no Hub push); the result is a LeRobot checkpoint that
 `ldt eval --policy lerobot:OUT` scores in ldt's protocol. `ldt benchmark` trains its LeRobot rows with it.
-`--resume` continues from the last saved checkpoint (lerobot-train's own `--resume`).
+`--resume` continues from the last saved checkpoint (lerobot-train's own `--resume`). `--snapshots N` keeps
+N log-spaced policies (steps/2^(N-1), ..., steps) as OUT/snapshots/step-*/, like `ldt train --snapshots`, for
+`ldt select-checkpoint`: lerobot-train then saves every steps/2^(N-1) steps and each snapshot is a copy of the
+`pretrained_model` of its checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import subprocess
 import sys
@@ -17,6 +21,7 @@ from pathlib import Path
 from ldt.argtypes import positive_int
 from ldt.errors import DataError, OutputFolderError, UsageError
 from ldt.contracts import STATE_KEY, check_ldt_dataset
+from ldt.snapshots import copy_snapshot, snapshot_steps
 
 # Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
 # the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
@@ -34,14 +39,16 @@ CHECKPOINT = Path("checkpoints") / "last" / "pretrained_model"
 
 
 def lerobot_train_command(policy: str, dataset: Path, out: Path, steps: int, batch_size: int, seed: int,
-                          preset: str, extra: list[str]) -> list[str]:
+                          preset: str, extra: list[str], snapshots: int = 0) -> list[str]:
     """The `lerobot-train` argv (fresh run): the dataset as a local LeRobotDataset, the preset's policy sizes."""
     sizes = [f"--policy.{k}={v}" for k, v in PRESETS[policy][preset].items()]
+    # every snapshot step must be a saving step: their gcd (steps/2^(N-1) when 2^(N-1) divides steps)
+    save_freq = math.gcd(*snapshot_steps(steps, snapshots)) if snapshots else max(1, steps // 4)
     return [str(Path(sys.executable).parent / "lerobot-train"), f"--dataset.repo_id=local/{dataset.name}",
             f"--dataset.root={dataset}", f"--policy.type={policy}", "--policy.device=cpu",
             "--policy.pretrained_backbone_weights=null", "--policy.push_to_hub=false", "--wandb.enable=false",
             *sizes, f"--steps={steps}", f"--batch_size={batch_size}", f"--seed={seed}", "--num_workers=0",
-            f"--save_freq={max(1, steps // 4)}", "--env_eval_freq=0", f"--log_freq={max(1, min(200, steps // 10))}",
+            f"--save_freq={save_freq}", "--env_eval_freq=0", f"--log_freq={max(1, min(200, steps // 10))}",
             f"--output_dir={out}", *extra]
 
 
@@ -65,6 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=["tiny", "cpu"], default="cpu", help="the policy's size")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch threads (OMP_NUM_THREADS)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's last checkpoint")
+    parser.add_argument("--snapshots", type=positive_int, default=None, metavar="N",
+                        help="keep N log-spaced policies as OUT/snapshots/ (for ldt select-checkpoint)")
     parser.add_argument("--lerobot-arg", action="append", default=[], metavar="--KEY=VALUE",
                         help="one more lerobot-train argument (repeatable), e.g. --lerobot-arg=--policy.kl_weight=1")
 
@@ -88,7 +97,7 @@ def run(args) -> int:
         if out.exists():  # killed before its first checkpoint: nothing to resume, lerobot refuses the folder
             shutil.rmtree(out)
         cmd = lerobot_train_command(args.policy, dataset, out, args.steps, args.batch_size, args.seed, args.preset,
-                                    args.lerobot_arg)
+                                    args.lerobot_arg, args.snapshots or 0)
     env = dict(os.environ)
     if args.threads:
         env.update(OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
@@ -98,8 +107,28 @@ def run(args) -> int:
         raise DataError(f"lerobot-train exited {rc}; its log is above (the command is its first line)")
     if not (out / CHECKPOINT / "model.safetensors").is_file():
         raise DataError(f"lerobot-train finished but wrote no {out / CHECKPOINT}")
+    if args.snapshots:
+        _take_snapshots(out, args.steps, args.snapshots)
     print(f"[train-lerobot] {args.policy}: {out / CHECKPOINT} (ldt eval --policy lerobot:{out})")
     return 0
+
+
+def _take_snapshots(out: Path, steps: int, n: int) -> None:
+    """OUT/snapshots/step-*: the pretrained_model of each log-spaced checkpoint lerobot-train saved."""
+    from lerobot.common.train_utils import get_step_checkpoint_dir
+
+    for step in snapshot_steps(steps, n):
+        src = get_step_checkpoint_dir(out, steps, step) / CHECKPOINT.parts[-1]
+        if not (src / "config.json").is_file():
+            raise DataError(f"{src}: lerobot-train saved no checkpoint at step {step} (expected with "
+                            f"--snapshots {n}); train it again with --snapshots")
+        copy_snapshot(src, out, step)
+    # the snapshots hold the policies; only the last checkpoint's training state is needed again (--resume)
+    last = (out / "checkpoints" / "last").resolve()
+    for folder in (out / "checkpoints").iterdir():
+        if folder.is_dir() and not folder.is_symlink() and folder.resolve() != last:
+            shutil.rmtree(folder)
+    print(f"[train-lerobot] snapshots at steps {snapshot_steps(steps, n)}: {out / 'snapshots'}")
 
 
 __all__ = ["PRESETS", "lerobot_train_command", "add_arguments", "run"]

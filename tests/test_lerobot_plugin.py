@@ -159,3 +159,39 @@ def test_lockstep_episodes_keep_their_own_action_queues(trained):
     for a, b in zip(side_by_side, one_by_one):
         assert a["seed"] == b["seed"] and np.array_equal(a["actions"], b["actions"])
     assert not np.array_equal(side_by_side[0]["actions"], side_by_side[1]["actions"])
+
+
+def test_act_snapshots_are_chosen_on_validation_and_the_choice_refuses_its_seeds(trained, tmp_path, capsys):
+    # the study's ACT chain: log-spaced snapshots of lerobot-train, chosen on validation seeds, tested elsewhere
+    from ldt.env import DEFAULT_VAL_SEED
+    from ldt.policies.lerobot_policy import SELECTION, load_lerobot_policy
+
+    run = tmp_path / "act"
+    assert main(["train-lerobot", "act", "--dataset", str(trained["tmp"] / "raw"), "--out", str(run), "--preset",
+                 "tiny", "--steps", "4", "--batch-size", "2", "--snapshots", "2", "--threads", "1"]) == 0
+    snaps = sorted(p.name for p in (run / "snapshots").iterdir())
+    assert snaps == ["step-0000002", "step-0000004"]
+    # the snapshots keep the policies; of lerobot's checkpoints only the last (for --resume) stays
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000004", "last"]
+    assert main(["select-checkpoint", "--policy", str(run), "--episodes", "2", "--max-steps", "20",
+                 "--renderer", "fast"]) == 0
+    curve = json.loads((run / "validation.json").read_text())
+    assert curve["steps"] == [2, 4] and curve["chosen_step"] in (2, 4) and len(curve["scores"]["2"]["returns"]) == 2
+    selected = run / "selected"
+    # LeRobot's own config.json is untouched (draccus reads no extra key); the choice sits beside it
+    assert "val_seeds" not in json.loads((selected / "config.json").read_text())
+    choice = json.loads((selected / SELECTION).read_text())
+    assert choice["val_seeds"] == draw_seeds(DEFAULT_VAL_SEED, 2)
+    assert choice["checkpoint_search"]["chosen_step"] == curve["chosen_step"]
+    assert load_lerobot_policy(str(selected)).config.val_seeds == choice["val_seeds"]
+    capsys.readouterr()
+    assert main(["eval", "--policy", f"lerobot:{selected}", "--episodes", "1", "--seed", str(DEFAULT_VAL_SEED),
+                 "--max-steps", "10"]) == 2
+    assert "validation seeds" in capsys.readouterr().err
+    out = tmp_path / "test.json"
+    assert main(["eval", "--policy", f"lerobot:{selected}", "--episodes", "2", "--seed", str(EVAL_SEED),
+                 "--max-steps", "20", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["seeds"] == draw_seeds(EVAL_SEED, 2)
+    (selected / SELECTION).write_text("{not json")
+    assert main(["eval", "--policy", f"lerobot:{selected}", "--episodes", "1", "--max-steps", "10"]) == 2
+    assert SELECTION in capsys.readouterr().err

@@ -17,7 +17,8 @@ from ldt.cli import build_verb_parser, main
 from ldt.env import draw_seeds
 from ldt.env import DEFAULT_VAL_SEED
 
-FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"]}
+FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"],
+         "raw": "/data/raw"}
 TEST_SEED = 777_000_001
 
 
@@ -67,6 +68,12 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert _flag(cells["train/iql-k20/e303/seed0"].argv, "--context") == "20"
     assert _flag(cells["train/bc-mlp-k20/e303/seed0"].argv, "--stack") == "20"
     assert "--context" not in cells["train/iql-k1/e303/seed0"].argv
+    # LeRobot's ACT: lerobot-train on the raw frames the latents encode, its snapshots chosen and tested alike
+    act = cells["train/act/e303/seed2"].argv
+    assert act[:2] == ["train-lerobot", "act"] and _flag(act, "--dataset") == "/data/raw"
+    assert _flag(act, "--snapshots") == "4" and _flag(act, "--batch-size") == "16"
+    assert _flag(cells["eval/act/e303/seed2"].argv, "--policy") == f"lerobot:{tmp_path}/runs/e303/act/seed2/selected"
+    assert "eval/act/e60/seed0" not in cells and "eval/act/e303/seed3" not in cells
     # the relabelled DT trains on the relabelling of its own size
     assert _flag(cells["train/dt-qdt/e60/seed0"].argv, "--dataset").endswith("relabelled/e60")
     assert cells["relabel/e60"].deps == ("subset/e60",)
@@ -165,3 +172,14 @@ def test_results_put_each_finished_stage_beside_its_estimate():
     assert rows["train"].endswith("| 2 | 0.00 | 0.00 | 1.50 |")  # 9 CPU-s actual for 6 estimated
     assert "| eval/behaviour | 1 |" in rows["eval/behaviour"] and rows["eval/behaviour"].endswith("| 1.00 |")
     assert rows["subset"].endswith("| – |")  # no estimate for the preparation cells
+
+
+def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
+    # its raw frames exist at the study's full size; the prefixes are latent subsets
+    from dataclasses import replace
+
+    from ldt.benchmark_study import StudyMethod
+
+    bad = replace(PAPER_DATA, methods=[StudyMethod("act", "act", trainer="lerobot", sizes=(60, 303))])
+    with pytest.raises(ValueError, match="full size only, not 60 episodes"):
+        _plan(tmp_path, bad)

@@ -27,6 +27,13 @@ from ldt.precision import autocast
 IMAGE_KEY, STATE_KEY = "observation.image", "observation.state"
 # what ldt's env gives a LeRobot policy (channel-first, as LeRobot's features record images)
 PROVIDED = {IMAGE_KEY: (3, 96, 96), STATE_KEY: (7,)}
+# beside a pretrained_model that `ldt select-checkpoint` chose: its search and the validation seeds it read
+SELECTION = "ldt_selection.json"
+
+
+def is_lerobot_folder(folder: Path) -> bool:
+    """A LeRobot pretrained_model folder (its processors beside config.json), not an ldt checkpoint."""
+    return (Path(folder) / "policy_preprocessor.json").is_file() and (Path(folder) / "config.json").is_file()
 DETERMINISTIC_TYPES = {"act"}  # ACT predicts its chunk with no sampling at inference (no VAE draw)
 
 
@@ -69,6 +76,17 @@ def _training_seeds(folder: Path) -> list[int]:
         return sorted({int(s) for s in np.unique(read_columns(root, ["seed"])["seed"])})
     except (LdtError, KeyError):  # not an ldt dataset (no seed column): nothing to check against
         return []
+
+
+def _selection(folder: Path) -> dict:
+    path = folder / SELECTION
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except ValueError as err:
+        raise LeRobotCheckpointError(f"{path}: corrupt ({err}); choose the checkpoint again "
+                                     "(ldt select-checkpoint)") from None
 
 
 class LeRobotPolicy(BehaviourPolicy):
@@ -156,9 +174,10 @@ def load_lerobot_policy(path_or_id: str, precision: str = "auto", target_return:
     overrides = {"device_processor": {"device": "cpu"}}
     pre, post = make_pre_post_processors(config, pretrained_path=str(folder), preprocessor_overrides=overrides)
     config.train_seeds = _training_seeds(folder)  # ldt.evaluate refuses test seeds the data was collected on
+    config.val_seeds = _selection(folder).get("val_seeds", [])  # ... and those its checkpoint was chosen on
     record = resolved.record(folder_hash(folder))
     return LeRobotPolicy(model, pre, post, spec=f"lerobot:{path_or_id}", record=record,
                          precision="bf16" if precision == "bf16" else "fp32")
 
 
-__all__ = ["LeRobotPolicy", "load_lerobot_policy", "LeRobotCheckpointError"]
+__all__ = ["LeRobotPolicy", "load_lerobot_policy", "LeRobotCheckpointError", "SELECTION", "is_lerobot_folder"]
