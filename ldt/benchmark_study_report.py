@@ -42,7 +42,8 @@ def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
     for spec in specs:
         res = _read(behaviour_path(out, spec))
         if res:
-            rows.append({"name": spec, "returns": res["returns"], "seeds": res["seeds"],
+            # a checkpoint spec named by its place in OUT, not the absolute path
+            rows.append({"name": spec.replace(f"{out}/", ""), "returns": res["returns"], "seeds": res["seeds"],
                          "summary": summarise([res["returns"]])})
     return rows
 
@@ -54,8 +55,8 @@ def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str
     if not all(evals):
         return None
     curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in seeds]
-    tag = f"{m.name}/e{size}/"
-    cpu = sum(v for k, v in ledger_cpu.items() if tag in k)
+    tag = f"/{m.name}/e{size}/"  # whole path parts: dt's cells are not dt-qdt's
+    cpu = sum(v for k, v in ledger_cpu.items() if tag in f"/{k}/")
     return {"name": m.name, "size": size, "returns": [e["returns"] for e in evals],
             "seeds_list": [e["seeds"] for e in evals], "summary": summarise([e["returns"] for e in evals]),
             "chosen": [c.get("chosen_step") for c in curves], "rising": [c.get("rising") for c in curves],
@@ -141,6 +142,41 @@ def plot_learning_curves(path: Path, rows: list[dict]) -> None:
     _save(fig, ax, path, "samples seen (updates × batch)", "validation return (mean over seeds)")
 
 
+def _pooled(r: dict) -> np.ndarray:
+    return np.concatenate([np.asarray(x, float) for x in r["returns"]]) if "seeds_list" in r else np.asarray(
+        r["returns"], float)
+
+
+def plot_return_distributions(path: Path, rows: list[dict], behaviour: list[dict]) -> None:
+    """Every test episode's return per row (training seeds pooled): a box and the points, the rows top to bottom."""
+    fig, ax = _axes()
+    shown = [*behaviour, *rows][::-1]
+    data = [_pooled(r) for r in shown]
+    ax.boxplot(data, vert=False, widths=0.5, showfliers=False)
+    rng = np.random.default_rng(0)
+    for i, d in enumerate(data, start=1):
+        ax.scatter(d, i + rng.uniform(-0.18, 0.18, len(d)), s=5, alpha=0.5)
+    ax.set_yticks(range(1, len(shown) + 1), [r["name"] for r in shown], fontsize=7)
+    _save(fig, ax, path, "test return (one point per episode)", "")
+
+
+def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | None) -> list[str]:
+    """Quantiles of each row's test returns, and its failures: episodes below half the best behaviour policy's
+    median (a mean hides whether a policy drives every track half as well or half the tracks as well)."""
+    if not best:
+        return []
+    cut = 0.5 * float(np.median(_pooled(best)))
+    lines = [f"Failures: test episodes below half the median of `{best['name']}` ({cut:.0f}).", "",
+             "| row | episodes | P10 | median | P90 | failures | mean of the rest |", "|---|---|---|---|---|---|---|"]
+    for r in [*behaviour, *rows]:
+        d = _pooled(r)
+        rest = d[d >= cut]
+        q10, q50, q90 = np.percentile(d, [10, 50, 90])
+        lines.append(f"| {r['name']} | {len(d)} | {q10:.0f} | {q50:.0f} | {q90:.0f} | {np.mean(d < cut):.0%} | "
+                     f"{rest.mean() if len(rest) else float('nan'):.1f} |")
+    return lines
+
+
 def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:
     names = list(dict.fromkeys(r["name"] for r in rows if r["size"] != max(sizes)))
     lines = ["| method | " + " | ".join(f"{s} episodes" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
@@ -186,11 +222,13 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     figs.mkdir(exist_ok=True)
     plot_scaling(figs / "data_scaling.png", rows, best)
     plot_learning_curves(figs / "learning_curves.png", full)
+    plot_return_distributions(figs / "returns.png", full, behaviour)
     lines = [f"# ldt benchmark, preset `{name}` ({study.episodes} episodes)", "",
              f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired); "
              f"checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
-             *headline_lines(full, behaviour), "", "## Data scaling", "",
+             *headline_lines(full, behaviour), "", f"## Return distributions ({study.episodes} episodes)", "",
+             *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", ""]
     spent = sum(ledger_cpu.values()) / 3600

@@ -131,6 +131,7 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     records = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json")]
     assert len(records) == 13 and all(r["cpu_seconds"] > 0 for r in records)
     assert (out / "figures" / "data_scaling.png").stat().st_size > 1000
+    assert (out / "figures" / "returns.png").stat().st_size > 1000 and "| dt | 3 |" in results  # 3 test episodes
 
     # the same command again: every cell is recorded, nothing reruns, the same table
     shutil.rmtree(out / "logs")
@@ -183,3 +184,30 @@ def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
     bad = replace(PAPER_DATA, methods=[StudyMethod("act", "act", trainer="lerobot", sizes=(60, 303))])
     with pytest.raises(ValueError, match="full size only, not 60 episodes"):
         _plan(tmp_path, bad)
+
+
+def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_per_row():
+    from ldt.benchmark_study_report import distribution_lines, method_row
+
+    best = {"name": "pursuit", "returns": [600.0, 640.0, 700.0]}   # median 640: failures below 320
+    dt = {"name": "dt", "returns": [[10.0, 700.0], [319.0, 900.0]], "seeds_list": [[1, 2], [1, 2]]}
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ") for line in distribution_lines([dt], [best], best)[4:]}
+    assert rows["dt"][1] == "4" and rows["dt"][5] == "50%" and rows["dt"][6] == "800.0 |"
+    assert rows["pursuit"][5] == "0%"
+    assert distribution_lines([dt], [], None) == []
+    # dt's CPU-seconds are its own cells', not dt-qdt's (whose ids contain "dt/e303/")
+    import tempfile
+    from pathlib import Path
+
+    from ldt.benchmark_study import eval_path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        m = next(m for m in PAPER_DATA.methods if m.name == "dt")
+        for seed in range(3):
+            path = eval_path(out, m, 303, seed)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"returns": [1.0, 2.0, 3.0], "seeds": [1, 2, 3]}))
+        ledger = {"train/dt/e303/seed0": 10.0, "eval/dt/e303/seed0": 5.0, "train/dt-qdt/e303/seed0": 100.0,
+                  "train/dt/e60/seed0": 1000.0}
+        assert method_row(out, PAPER_DATA, m, 303, ledger)["cpu_s"] == 15.0
