@@ -92,3 +92,18 @@ def test_compare_benchmarks_pairs_by_training_seed_and_episode(tmp_path, capsys)
     lb = write_latent_dataset(tmp_path / "lb", [6, 6], seed=1)
     assert cmp.latent_distance(la, la) == {"mean_abs_in_std": 0.0, "max_abs_in_std": 0.0, "relative_l2": 0.0}
     assert cmp.latent_distance(la, lb)["relative_l2"] > 0.1
+
+
+def test_compare_rollouts_drives_each_policy_on_the_same_track(tmp_path, capsys):
+    cr = load_script("compare_rollouts")
+    out = tmp_path / "roll.png"
+    assert cr.main(["--seed", "3", "--policy", "pursuit:skill=1", "--policy", "random", "--steps", "30", "--every",
+                    "10", "--renderer", "fast", "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("pursuit:skill=1: return") and ", 30 steps," in lines[0]
+    assert lines[1].startswith("random: return") and out.stat().st_size > 10_000
+    # the same seed is the same track: a scripted driver repeats itself exactly
+    a, b = cr.rollout("pursuit:skill=1", 3, 30, "fast"), cr.rollout("pursuit:skill=1", 3, 30, "fast")
+    assert np.array_equal(a["frames"][0], b["frames"][0]) and np.array_equal(a["actions"], b["actions"])
+    with pytest.raises(SystemExit):
+        cr.main(["--seed", "3", "--policy", "random", "--out", str(out)])
