@@ -78,6 +78,7 @@ class StudyPreset:
 # the 5,120-wide first layer), CQL 2,000 (~1.3 s: its sampled actions through 5,120-wide critics); BC-MLP
 # 8,000 x 64 (~0.07 s). 10^5 peer updates (CORL's scale) would be ~5 CPU-h per run here: not affordable.
 DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS, ACT_STEPS, ACT_BATCH = 3000, 4000, 2000, 8000, 4000, 16
+LONG_DT_STEPS = 24000
 _DT = dict(batch_size=64, steps=DT_STEPS)
 _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
@@ -91,6 +92,9 @@ PAPER_DATA = StudyPreset(methods=[
     # (2 training seeds at 60 and 150 episodes, 3 at 303)
     StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
+    # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
+    # training seed: do more updates close the gap to filtered BC, which sees its top 10% ~30x as often?
+    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1),
     # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
     # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
     # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
