@@ -77,7 +77,9 @@ def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
     for r in rows:
         s = r["summary"]
         diff = paired_difference(r["returns"], r["seeds_list"], best) if best else None
-        dtxt = f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}]" if diff else "–"
+        # the CI's half-width beside it: how far the test seeds resolve the question
+        dtxt = (f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}] "
+                f"(±{(diff['ci'][1] - diff['ci'][0]) / 2:.0f})" if diff else "–")
         ratio = f"{s.mean / best['summary'].mean:.2f}" if best and best["summary"].mean > 0 else "–"
         chosen = ", ".join(f"{c}{'↑' if up else ''}" for c, up in zip(r["chosen"], r["rising"]))
         lines.append(f"| {r['name']} | {s.seeds} × {s.episodes // s.seeds} | {s.mean:.1f} ± {s.std:.1f} | "

@@ -214,3 +214,21 @@ def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_p
         ledger = {"train/dt/e303/seed0": 10.0, "eval/dt/e303/seed0": 5.0, "train/dt-qdt/e303/seed0": 100.0,
                   "train/dt/e60/seed0": 1000.0}
         assert method_row(out, PAPER_DATA, m, 303, ledger)["cpu_s"] == 15.0
+
+
+def test_the_table_shows_each_paired_difference_with_its_half_width():
+    from ldt.benchmark_study_report import headline_lines
+    from ldt.stats import summarise
+
+    seeds = list(range(1, 11))
+    ref = [600.0 + 10 * k for k in range(10)]
+    best = {"name": "pursuit", "returns": ref, "seeds": seeds, "summary": summarise([ref])}
+    mine = [[r - 100.0 + (5 if k % 2 else -5) for k, r in enumerate(ref)]] * 2
+    row = {"name": "dt", "returns": mine, "seeds_list": [seeds, seeds], "summary": summarise(mine),
+           "chosen": [1500, 3000], "rising": [False, True], "steps": 3000, "cpu_s": 7200.0}
+    line = headline_lines([row], [best])[-1]
+    cells = line.split(" | ")
+    diff = paired_difference(mine, [seeds, seeds], best)
+    assert cells[5] == (f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}] "
+                        f"(±{(diff['ci'][1] - diff['ci'][0]) / 2:.0f})")
+    assert diff["mean"] == pytest.approx(-100.0) and cells[7] == "1500, 3000↑ (of 3000)" and line.endswith("| 2.00 |")
