@@ -92,6 +92,10 @@ PAPER_DATA = StudyPreset(methods=[
     # (2 training seeds at 60 and 150 episodes, 3 at 303)
     StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
+    # the DT on filtered BC's data (its top 10% of episodes by return), return-conditioned as the DT is: does the
+    # conditioning add anything to the filtering? (303 episodes, 3 seeds)
+    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), conditioned=True, **_DT),
+    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
     # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
     # training seed: do more updates close the gap to filtered BC, which sees its top 10% ~30x as often?
     StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1),
@@ -99,7 +103,6 @@ PAPER_DATA = StudyPreset(methods=[
     # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
     # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
     StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS),
-    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
     StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
     # what the history changes: the same peers on the current latent only, one training seed
     StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),

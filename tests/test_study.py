@@ -57,7 +57,7 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
             assert cells[f"select/{tag}"].deps == (cid,)
             ev = cells[f"eval/{tag}"]
             assert _flag(ev.argv, "--policy").endswith("/selected") and _flag(ev.argv, "--seed") == str(TEST_SEED)
-            want = f"target/{tag}" if tag.split("/")[0] in ("dt", "dt-qdt", "dt-24k") else f"select/{tag}"
+            want = f"target/{tag}" if tag.split("/")[0] in ("dt", "dt-qdt", "dt-24k", "dt-10%") else f"select/{tag}"
             assert ev.deps == (want,)
             size = int(tag.split("/")[1][1:])
             assert _flag(ev.argv, "--episodes") == ("30" if size == 303 else "15")
@@ -71,6 +71,9 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     # the long DT: one seed, 8x the updates, the same snapshots (log-spaced up to its 24,000) and target search
     assert _flag(cells["train/dt-24k/e303/seed0"].argv, "--steps") == "24000" and "train/dt-24k/e303/seed1" not in cells
     assert cells["eval/dt-24k/e303/seed0"].deps == ("target/dt-24k/e303/seed0",)
+    # the filtered DT: the DT's flags on filtered BC's episodes, its target chosen on validation
+    ft = cells["train/dt-10%/e303/seed2"].argv
+    assert ft[:2] == ["train", "dt"] and _flag(ft, "--top-percent") == "10" and "train/dt-10%/e60/seed0" not in cells
     # LeRobot's ACT: lerobot-train on the raw frames the latents encode, its snapshots chosen and tested alike
     act = cells["train/act/e303/seed2"].argv
     assert act[:2] == ["train-lerobot", "act"] and _flag(act, "--dataset") == "/data/raw"
