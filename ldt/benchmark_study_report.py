@@ -179,6 +179,20 @@ def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | Non
     return lines
 
 
+def selection_lines(rows: list[dict], val_episodes: int) -> list[str]:
+    """Validation at the chosen snapshot beside the test return of the same checkpoints: how optimistic the choice
+    on a few validation episodes was (the best of several noisy means is biased upwards)."""
+    lines = [f"| method | validation mean at the chosen snapshots ({val_episodes} episodes each) | test mean | "
+             "test − validation |", "|---|---|---|---|"]
+    for r in rows:
+        vals = [c["means"][c["steps"].index(c["chosen_step"])] for c in r["curves"] if c.get("chosen_step")]
+        if len(vals) != len(r["curves"]):
+            continue
+        val, test = float(np.mean(vals)), r["summary"].mean
+        lines.append(f"| {r['name']} | {val:.1f} | {test:.1f} | {test - val:+.1f} |")
+    return lines
+
+
 def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:
     names = list(dict.fromkeys(r["name"] for r in rows if r["size"] != max(sizes)))
     lines = ["| method | " + " | ".join(f"{s} episodes" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
@@ -232,7 +246,8 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              *headline_lines(full, behaviour), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
-             "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", ""]
+             "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",
+             *selection_lines(full, study.val_episodes), ""]
     spent = sum(ledger_cpu.values()) / 3600
     lines += ["## CPU time", "", f"Cells finished: {len(ledger_cpu)}, {spent:.2f} CPU-h in all.", ""]
     if estimates:

@@ -235,3 +235,14 @@ def test_the_table_shows_each_paired_difference_with_its_half_width():
     assert cells[5] == (f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}] "
                         f"(±{(diff['ci'][1] - diff['ci'][0]) / 2:.0f})")
     assert diff["mean"] == pytest.approx(-100.0) and cells[7] == "1500, 3000↑ (of 3000)" and line.endswith("| 2.00 |")
+
+
+def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():
+    from ldt.benchmark_study_report import selection_lines
+    from ldt.stats import summarise
+
+    curves = [{"steps": [1, 2], "means": [500.0, 700.0], "chosen_step": 2},
+              {"steps": [1, 2], "means": [650.0, 600.0], "chosen_step": 1}]
+    row = {"name": "dt", "curves": curves, "summary": summarise([[400.0, 420.0], [380.0, 400.0]])}
+    assert selection_lines([row], 4)[-1] == "| dt | 675.0 | 400.0 | -275.0 |"
+    assert len(selection_lines([{**row, "curves": [curves[0], {}]}], 4)) == 2  # an unfinished choice: no row
