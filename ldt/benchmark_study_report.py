@@ -175,7 +175,7 @@ def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | Non
         rest = d[d >= cut]
         q10, q50, q90 = np.percentile(d, [10, 50, 90])
         lines.append(f"| {r['name']} | {len(d)} | {q10:.0f} | {q50:.0f} | {q90:.0f} | {np.mean(d < cut):.0%} | "
-                     f"{rest.mean() if len(rest) else float('nan'):.1f} |")
+                     f"{f'{rest.mean():.1f}' if len(rest) else '–'} |")
     return lines
 
 
