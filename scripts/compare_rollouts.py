@@ -6,6 +6,8 @@ brake over time — where does one policy leave the road that another keeps?
 
 Each policy runs through `ldt.load_policy` in a plain loop on the env of `--renderer` (exact by default), one
 episode on `--seed` cut at `--steps`; the figure's rows are the policies' frames, then one panel per action.
+`--vae DIR` adds a row: what a latent policy sees of the first policy's frames (the VAE-GAN's reconstruction of
+each, at its own resolution) — is a turn the policy misses in its latent at all?
 """
 
 from __future__ import annotations
@@ -36,6 +38,19 @@ def rollout(spec: str, seed: int, steps: int, renderer: str) -> dict:
             "ended": bool(terminated)}
 
 
+def reconstructions(vae_dir: Path, frames: np.ndarray) -> np.ndarray:
+    """decode(encode(frame)) of each frame, grey frames as RGB, resized to the env frame for the figure."""
+    from PIL import Image
+
+    from ldt.vae import VAEGAN
+
+    vae = VAEGAN.from_pretrained(str(vae_dir))
+    rec = vae.decode_latents(vae.encode_frames(frames))
+    rec = np.repeat(rec, 3, axis=-1) if rec.shape[-1] == 1 else rec
+    size = frames.shape[1:3][::-1]
+    return np.stack([np.asarray(Image.fromarray(r).resize(size, Image.NEAREST)) for r in rec])
+
+
 def plot(runs: list[dict], every: int, out: Path) -> None:
     import matplotlib
 
@@ -53,10 +68,11 @@ def plot(runs: list[dict], every: int, out: Path) -> None:
         ax.set_xticks([(k + 0.5) * blank.shape[1] for k in range(len(shown))], [str(t) for t in shown], fontsize=6)
         ax.set_yticks([])
         end = "left the field" if r["ended"] else "still driving"
-        ax.set_title(f"{r['spec']}: return {r['return']:.0f} in {len(r['frames'])} steps ({end})", fontsize=8)
+        ax.set_title(r["spec"] if r["actions"] is None else
+                     f"{r['spec']}: return {r['return']:.0f} in {len(r['frames'])} steps ({end})", fontsize=8)
     for j, name in enumerate(("steer", "gas", "brake")):
         ax = fig.add_subplot(grid[len(runs) + j])
-        for r in runs:
+        for r in (r for r in runs if r["actions"] is not None):  # a reconstruction row has no actions
             ax.plot(r["actions"][:, j], lw=0.8, label=r["spec"])
         ax.set_ylabel(name, fontsize=8)
         ax.set_xlim(0, steps)
@@ -76,13 +92,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--every", type=int, default=20, help="one frame shown per this many steps")
     parser.add_argument("--renderer", choices=["exact", "fast", "stock"], default="exact")
+    parser.add_argument("--vae", type=Path, default=None, help="a VAE-GAN folder: add its reconstructions")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     if len(args.policy) < 2:
         parser.error("give two or more --policy to compare")
     runs = [rollout(spec, args.seed, args.steps, args.renderer) for spec in args.policy]
+    if args.vae:
+        first = runs[0]
+        runs.insert(1, {**first, "spec": f"{args.vae.name} reconstruction of {first['spec']}",
+                        "frames": reconstructions(args.vae, first["frames"]), "actions": None})
     plot(runs, args.every, args.out)
-    for r in runs:
+    for r in (r for r in runs if r["actions"] is not None):
         steer = np.abs(r["actions"][:, 0])
         print(f"{r['spec']}: return {r['return']:.1f}, {len(r['frames'])} steps, |steer| mean {steer.mean():.3f} "
               f"max {steer.max():.3f}")

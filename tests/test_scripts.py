@@ -107,3 +107,12 @@ def test_compare_rollouts_drives_each_policy_on_the_same_track(tmp_path, capsys)
     assert np.array_equal(a["frames"][0], b["frames"][0]) and np.array_equal(a["actions"], b["actions"])
     with pytest.raises(SystemExit):
         cr.main(["--seed", "3", "--policy", "random", "--out", str(out)])
+    # --vae: a row of what a latent policy sees of the first policy's frames (an untrained tiny VAE here)
+    from ldt.vae import VAEGAN, preset_config
+
+    VAEGAN(preset_config("tiny")).save_pretrained(tmp_path / "vae")
+    rec = cr.reconstructions(tmp_path / "vae", a["frames"][:3])
+    assert rec.shape == (3, 96, 96, 3) and rec.dtype == np.uint8
+    assert cr.main(["--seed", "3", "--policy", "pursuit:skill=1", "--policy", "random", "--steps", "12", "--vae",
+                    str(tmp_path / "vae"), "--renderer", "fast", "--out", str(tmp_path / "r2.png")]) == 0
+    assert len([x for x in capsys.readouterr().out.splitlines() if ": return" in x]) == 2
