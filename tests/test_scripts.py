@@ -116,3 +116,30 @@ def test_compare_rollouts_drives_each_policy_on_the_same_track(tmp_path, capsys)
     assert cr.main(["--seed", "3", "--policy", "pursuit:skill=1", "--policy", "random", "--steps", "12", "--vae",
                     str(tmp_path / "vae"), "--renderer", "fast", "--out", str(tmp_path / "r2.png")]) == 0
     assert len([x for x in capsys.readouterr().out.splitlines() if ": return" in x]) == 2
+
+
+def test_track_failures_splits_the_tracks_by_where_the_named_rows_fail(tmp_path, capsys):
+    tf = load_script("track_failures")
+    out = tmp_path / "study"
+
+    def write(rel, seeds, returns):
+        p = out / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"seeds": seeds, "returns": returns}))
+
+    seeds = [11, 12, 13, 14]
+    write("eval/behaviour/pursuit.json", seeds, [600.0, 600.0, 640.0, 640.0])  # median 620: failures below 310
+    write("eval/behaviour/random.json", seeds, [-30.0] * 4)
+    write("eval/e303/dt/seed0.json", seeds, [10.0, 700.0, 20.0, 650.0])       # fails on 11 and 13
+    write("eval/e303/dt/seed1.json", seeds[::-1], [600.0, 300.0, 700.0, 350.0])  # listed in another order: 13 fails
+    write("eval/e303/bc/seed0.json", seeds, [500.0, 100.0, 800.0, 900.0])
+    assert tf.main(["--out", str(out), "--rows", "dt", "--compare", "bc"]) == 0
+    text = capsys.readouterr().out
+    assert "below 310" in text and "hard tracks: 2 of 4" in text  # 13 (2 of 2 fail) and 11 (1 of 2: half)
+    rows = {line.split(" | ")[0].strip("| "): line.strip("| ").split(" | ") for line in text.splitlines()
+            if line.startswith("| ") and "---" not in line}
+    assert rows["dt"][1:] == ["75%", "0%", "170", "662"]  # hard: 10, 350, 20, 300; the rest 700, 700, 650, 600
+    assert rows["bc"][1:] == ["0%", "50%", "650", "500"]
+    assert rows["pursuit (behaviour)"][1:] == ["0%", "0%", "620", "620"]
+    with pytest.raises(SystemExit, match="no eval/e303/iql"):
+        tf.main(["--out", str(out), "--rows", "iql"])
