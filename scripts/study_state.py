@@ -6,7 +6,7 @@
 The study (`ldt benchmark --preset paper-data`) takes more CPU-hours than one session of a small machine has, and a
 session keeps no files but the repository's. `save` copies what a finished chain (train -> select [-> target] ->
 eval of one method, size and training seed) leaves that the report reads — its cell records with their CPU-seconds,
-eval.json, validation.json, the selected checkpoint's config.json — and the data's content hash; no dataset or
+eval.json, validation.json, the selected checkpoint's config.json (a LeRobot row's ldt_selection.json) — and the data's content hash; no dataset or
 checkpoint (they are regenerated: the data stage is deterministic). `restore` puts them back into an empty --out,
 so the same `ldt benchmark` command skips those chains, remakes the data (refused if its hash differs: OUT/
 data_hash.json) and runs the rest. A chain that was not finished is not saved: it reruns whole.
@@ -20,7 +20,8 @@ import shutil
 from pathlib import Path
 
 CHAIN_KINDS = ("train", "select", "target", "eval")
-KEPT = (".ldt_run.json", "data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png")
+KEPT = (".ldt_run.json", "data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png",
+        "figures/returns.png")
 
 
 def _records(out: Path) -> dict[str, Path]:
@@ -50,6 +51,7 @@ def save(out: Path, dest: Path) -> int:
             n += 1
     # a run folder's files only for a finished chain: an unfinished one reruns whole, in a folder of its own
     runs = [p for p in out.glob("runs/*/*/*/validation.json")] + [p for p in out.glob("runs/*/*/*/selected/config.json")]
+    runs += list(out.glob("runs/*/*/*/selected/ldt_selection.json"))  # a LeRobot row's choice (ldt select-checkpoint)
     tag_of = lambda p: "/".join(p.relative_to(out / "runs").parts[:3])  # noqa: E731  eSIZE/METHOD/seedS
     files = [p for p in out.glob("eval/**/*.json")] + [out / k for k in KEPT if (out / k).is_file()]
     files += [p for p in runs if _chain_tag(tag_of(p)) in done]
