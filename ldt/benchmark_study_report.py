@@ -154,7 +154,7 @@ def plot_return_distributions(path: Path, rows: list[dict], behaviour: list[dict
     fig, ax = _axes()
     shown = [*behaviour, *rows][::-1]
     data = [_pooled(r) for r in shown]
-    ax.boxplot(data, vert=False, widths=0.5, showfliers=False)
+    ax.boxplot(data, orientation="horizontal", widths=0.5, showfliers=False)
     rng = np.random.default_rng(0)
     for i, d in enumerate(data, start=1):
         ax.scatter(d, i + rng.uniform(-0.18, 0.18, len(d)), s=5, alpha=0.5)

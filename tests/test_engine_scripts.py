@@ -29,10 +29,11 @@ def test_project_study_cost_model():
              "data_cpu_s": 4130.0}
     stages = proj.stages(costs)
     cells = {name.split()[0]: c for name, c in stages}
-    # the paper-data study's cells: 58 training runs, their validation and test cells, 5 behaviour rows
-    assert len(cells["train"]) == 58 and len(cells["select-checkpoint"]) == 58 and len(cells["eval"]) == 58 + 5
+    # the paper-data study's cells: 65 training runs, their validation and test cells, 5 behaviour rows
+    assert len(cells["train"]) == 65 and len(cells["select-checkpoint"]) == 65 and len(cells["eval"]) == 65 + 5
     assert len(cells["collect"]) == 303 and cells["collect"][0] == pytest.approx((4130.0 - 1100.0) / 303)
-    assert len(cells["select-target"]) == 3 * 3 * 2  # dt and dt-qdt, 3 sizes x 3 seeds
+    # dt and dt-qdt at 3 sizes x 3 seeds, dt-10% at 303 x 3 seeds, dt-24k at 303 x 1 seed
+    assert len(cells["select-target"]) == 3 * 3 * 2 + 3 + 1
     one = proj.project(1, 2, stages, 0.0)
     # one node: every stage is bound by its cell-seconds over the node's two slots, or its longest cell
     assert one == pytest.approx(sum(max(max(c), sum(c) / 2) for _, c in stages))
