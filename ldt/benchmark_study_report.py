@@ -179,6 +179,31 @@ def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | Non
     return lines
 
 
+def as_reference(row: dict) -> dict:
+    """A method row as a paired reference: its return on each test seed, averaged over its training seeds."""
+    by_seed: dict[int, list[float]] = {}
+    for seeds, returns in zip(row["seeds_list"], row["returns"]):
+        for seed, ret in zip(seeds, returns):
+            by_seed.setdefault(int(seed), []).append(float(ret))
+    full = [s for s, v in by_seed.items() if len(v) == len(row["returns"])]
+    return {"name": row["name"], "seeds": full, "returns": [float(np.mean(by_seed[s])) for s in full]}
+
+
+def versus_lines(rows: list[dict], ref_name: str = "bc-10%") -> list[str]:
+    """Every other row's paired difference to one method row (filtered BC: the row a DT should match or beat)."""
+    ref = next((r for r in rows if r["name"] == ref_name), None)
+    if ref is None:
+        return []
+    base = as_reference(ref)
+    lines = [f"Paired against `{ref_name}` (each test seed's mean over training seeds, 95% BCa CI):", "",
+             f"| method | Δ vs {ref_name} [95% CI] |", "|---|---|"]
+    for r in rows:
+        if r is not ref:
+            d = paired_difference(r["returns"], r["seeds_list"], base)
+            lines.append(f"| {r['name']} | {d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] |")
+    return lines
+
+
 def selection_lines(rows: list[dict], val_episodes: int) -> list[str]:
     """Validation at the chosen snapshot beside the test return of the same checkpoints: how optimistic the choice
     on a few validation episodes was (the best of several noisy means is biased upwards)."""
@@ -243,7 +268,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired); "
              f"checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
-             *headline_lines(full, behaviour), "", f"## Return distributions ({study.episodes} episodes)", "",
+             *headline_lines(full, behaviour), "", *versus_lines(full), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",

@@ -246,3 +246,19 @@ def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test(
     row = {"name": "dt", "curves": curves, "summary": summarise([[400.0, 420.0], [380.0, 400.0]])}
     assert selection_lines([row], 4)[-1] == "| dt | 675.0 | 400.0 | -275.0 |"
     assert len(selection_lines([{**row, "curves": [curves[0], {}]}], 4)) == 2  # an unfinished choice: no row
+
+
+def test_rows_are_paired_against_filtered_bc_by_test_seed():
+    from ldt.benchmark_study_report import as_reference, versus_lines
+    from ldt.stats import summarise
+
+    def row(name, returns, seeds):
+        return {"name": name, "returns": returns, "seeds_list": seeds, "summary": summarise(returns)}
+
+    bc10 = row("bc-10%", [[700.0, 800.0, 600.0], [720.0, 780.0, 640.0]], [[1, 2, 3], [3, 2, 1]])
+    ref = as_reference(bc10)  # per test seed: 1 -> (700 + 640) / 2, 2 -> 790, 3 -> (600 + 720) / 2
+    assert dict(zip(ref["seeds"], ref["returns"])) == {1: 670.0, 2: 790.0, 3: 660.0}
+    dt = row("dt", [[670.0, 690.0, 560.0]], [[1, 2, 3]])
+    lines = versus_lines([bc10, dt])
+    assert lines[-1].startswith("| dt | -66.7 [") and len(lines) == 5  # 0, -100, -100
+    assert versus_lines([dt]) == []  # no filtered BC row yet: no section
