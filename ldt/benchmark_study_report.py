@@ -43,7 +43,7 @@ def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
         res = _read(behaviour_path(out, spec))
         if res:
             # a checkpoint spec named by its place in OUT, not the absolute path
-            rows.append({"name": spec.replace(f"{out}/", ""), "returns": res["returns"], "seeds": res["seeds"],
+            rows.append({"name": spec.replace(f"{Path(out).resolve()}/", ""), "returns": res["returns"], "seeds": res["seeds"],
                          "summary": summarise([res["returns"]])})
     return rows
 
