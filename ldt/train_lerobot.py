@@ -21,7 +21,7 @@ from pathlib import Path
 from ldt.argtypes import positive_int
 from ldt.errors import DataError, OutputFolderError, UsageError
 from ldt.contracts import STATE_KEY, check_ldt_dataset
-from ldt.snapshots import copy_snapshot, snapshot_steps
+from ldt.snapshots import copy_snapshot, snapshot_path, snapshot_steps
 
 # Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
 # the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
@@ -119,6 +119,8 @@ def _take_snapshots(out: Path, steps: int, n: int) -> None:
 
     for step in snapshot_steps(steps, n):
         src = get_step_checkpoint_dir(out, steps, step) / CHECKPOINT.parts[-1]
+        if snapshot_path(out, step).is_dir():  # taken before a kill (its checkpoint may be pruned since)
+            continue
         if not (src / "config.json").is_file():
             raise DataError(f"{src}: lerobot-train saved no checkpoint at step {step} (expected with "
                             f"--snapshots {n}); train it again with --snapshots")

@@ -173,6 +173,11 @@ def test_act_snapshots_are_chosen_on_validation_and_the_choice_refuses_its_seeds
     assert snaps == ["step-0000002", "step-0000004"]
     # the snapshots keep the policies; of lerobot's checkpoints only the last (for --resume) stays
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000004", "last"]
+    # a rerun after the pruning (a kill between the two, or a finished run resumed) keeps the snapshots it has
+    from ldt.train_lerobot import _take_snapshots
+
+    _take_snapshots(run, 4, 2)
+    assert sorted(p.name for p in (run / "snapshots").iterdir()) == snaps
     assert main(["select-checkpoint", "--policy", str(run), "--episodes", "2", "--max-steps", "20",
                  "--renderer", "fast"]) == 0
     curve = json.loads((run / "validation.json").read_text())
