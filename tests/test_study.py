@@ -192,7 +192,7 @@ def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
         _plan(tmp_path, bad)
 
 
-def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_per_row():
+def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_per_row(tmp_path):
     from ldt.benchmark_study_report import distribution_lines, method_row
 
     best = {"name": "pursuit", "returns": [600.0, 640.0, 700.0]}   # median 640: failures below 320
@@ -202,21 +202,16 @@ def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_p
     assert rows["pursuit"][5] == "0%"
     assert distribution_lines([dt], [], None) == []
     # dt's CPU-seconds are its own cells', not dt-qdt's (whose ids contain "dt/e303/")
-    import tempfile
-    from pathlib import Path
-
     from ldt.benchmark_study import eval_path
 
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        m = next(m for m in PAPER_DATA.methods if m.name == "dt")
-        for seed in range(3):
-            path = eval_path(out, m, 303, seed)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"returns": [1.0, 2.0, 3.0], "seeds": [1, 2, 3]}))
-        ledger = {"train/dt/e303/seed0": 10.0, "eval/dt/e303/seed0": 5.0, "train/dt-qdt/e303/seed0": 100.0,
-                  "train/dt/e60/seed0": 1000.0}
-        assert method_row(out, PAPER_DATA, m, 303, ledger)["cpu_s"] == 15.0
+    m = next(m for m in PAPER_DATA.methods if m.name == "dt")
+    for seed in range(3):
+        path = eval_path(tmp_path, m, 303, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"returns": [1.0, 2.0, 3.0], "seeds": [1, 2, 3]}))
+    ledger = {"train/dt/e303/seed0": 10.0, "eval/dt/e303/seed0": 5.0, "train/dt-qdt/e303/seed0": 100.0,
+              "train/dt/e60/seed0": 1000.0}
+    assert method_row(tmp_path, PAPER_DATA, m, 303, ledger)["cpu_s"] == 15.0
 
 
 def test_the_table_shows_each_paired_difference_with_its_half_width():
