@@ -45,6 +45,7 @@ class StudyMethod:
     relabelled: bool = False     # trains on the QDT-relabelled column's derivative dataset of its size
     conditioned: bool = False    # picks its target return on validation seeds after the checkpoint
     trainer: str = "ldt"         # "lerobot": `ldt train-lerobot MODEL` on the raw frames the latents came from
+    side: bool = False           # a one-seed side question: runs after the table and the data-scaling points
 
 
 @dataclass
@@ -99,17 +100,17 @@ PAPER_DATA = StudyPreset(methods=[
     # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
     # training seed: do more updates close the gap to filtered BC (each of its top-10% frames seen 3-6 times, each
     # of the DT's 0.63 times at 3,000 updates)?
-    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1),
+    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1, side=True),
     # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
     # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
     # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
     StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS),
-    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
+    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1, side=True),
     # what the history changes: the same peers on the current latent only, one training seed
-    StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
-    StudyMethod("iql-k1", "iql", seeds=1, **_Q),
-    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1),
-    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
+    StudyMethod("td3bc-k1", "td3bc", seeds=1, side=True, **_Q),
+    StudyMethod("iql-k1", "iql", seeds=1, side=True, **_Q),
+    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1, side=True),
+    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1, side=True),
 ])
 # the same cells on a few short episodes, for CI: every stage of the study runs, in about a minute
 STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episodes=1, test_episodes=3,

@@ -74,9 +74,11 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
 
 def _chunks(study: StudyPreset, cells: list) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
-    at a time, the full-size table first, so each chunk's rows are finished and reported before the next starts."""
+    at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
+    then the smaller sizes of the data-scaling curve, then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
-    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
+    pairs = sorted([(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods
+                    if s in study.sizes_of(m)], key=lambda p: p[0].side)  # stable: sizes stay largest first
     chunks = [prep]
     for i in range(0, len(pairs), 2):
         tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]

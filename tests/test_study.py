@@ -257,3 +257,21 @@ def test_rows_are_paired_against_filtered_bc_by_test_seed():
     lines = versus_lines([bc10, dt])
     assert lines[-1].startswith("| dt | -66.7 [") and len(lines) == 5  # 0, -100, -100
     assert versus_lines([dt]) == []  # no filtered BC row yet: no section
+
+
+def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_path):
+    from ldt.benchmark_study_run import _chunks
+
+    cells = list(_plan(tmp_path).values())
+    chunks = _chunks(PAPER_DATA, cells)
+    assert sorted(c.id for chunk in chunks for c in chunk) == sorted(c.id for c in cells)  # each cell once
+    when = {}  # (method, size) -> the chunk its chain runs in
+    for i, chunk in enumerate(chunks[1:]):
+        for c in chunk:
+            if c.id.startswith("train/"):
+                when[(c.id.split("/")[1], int(c.id.split("/")[2][1:]))] = i
+    side = {"dt-24k", "cql-k20", "td3bc-k1", "iql-k1", "cql-k1", "bc-mlp-k1"}
+    main_rows = sorted((i, -size) for (name, size), i in when.items() if name not in side)
+    assert [s for _, s in main_rows] == sorted(s for _, s in main_rows)  # 303, then 150, then 60
+    assert max(i for i, _ in main_rows) <= min(i for (n, _), i in when.items() if n in side)
+    assert when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
