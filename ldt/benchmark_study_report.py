@@ -14,17 +14,26 @@ from ldt.stats import summarise
 CI_LEVEL = 0.95
 
 
+def by_test_seed(seeds_list: list[list[int]], returns: list[list[float]]) -> dict[int, list[float]]:
+    """Each test seed's returns, one per training seed that ran it (rows list their seeds in any order)."""
+    out: dict[int, list[float]] = {}
+    for seeds, rets in zip(seeds_list, returns):
+        for seed, ret in zip(seeds, rets):
+            out.setdefault(int(seed), []).append(float(ret))
+    return out
+
+
 def paired_difference(per_seed: list[list[float]], seeds_list: list[list[int]], ref: dict) -> dict:
     """Mean over test seeds of (the method's return, averaged over its training seeds) - the reference's return
     on the same test seed, with a 95% BCa bootstrap CI over test seeds (scipy.stats.bootstrap)."""
     from scipy.stats import bootstrap
 
     ref_by_seed = dict(zip(ref["seeds"], ref["returns"]))
-    common = [s for s in seeds_list[0] if s in ref_by_seed and all(s in sl for sl in seeds_list)]
+    mine = by_test_seed(seeds_list, per_seed)
+    common = [s for s in seeds_list[0] if s in ref_by_seed and len(mine[int(s)]) == len(per_seed)]
     if len(common) < 3:
         return {"n": len(common), "mean": float("nan"), "ci": (float("nan"), float("nan"))}
-    rows = [dict(zip(sl, r)) for sl, r in zip(seeds_list, per_seed)]
-    d = np.array([np.mean([row[s] for row in rows]) - ref_by_seed[s] for s in common], float)
+    d = np.array([np.mean(mine[int(s)]) - ref_by_seed[s] for s in common], float)
     if np.ptp(d) == 0:  # every pair differs alike: no spread to resample (BCa is undefined there)
         return {"n": len(common), "mean": float(d.mean()), "ci": (float(d.mean()), float(d.mean()))}
     res = bootstrap((d,), np.mean, confidence_level=CI_LEVEL, n_resamples=5000, method="BCa",
@@ -65,7 +74,7 @@ def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str
 
 
 def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
-    best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
+    best = best_behaviour(behaviour)
     lines = ["| method | seeds × episodes | return mean ± std | IQM [95% CI] | seed means | "
              f"Δ vs {best['name'] if best else 'best behaviour'} [95% CI], paired | / best | chosen updates "
              "(of max) | CPU-h |", "|---|---|---|---|---|---|---|---|---|"]
@@ -110,7 +119,7 @@ def _save(fig, ax, path: Path, xlabel: str, ylabel: str) -> None:
     plt.close(fig)
 
 
-def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> None:
+def plot_scaling(path: Path, rows: list[dict], best: dict | None) -> None:
     """Return vs episodes: each method's mean over training seeds, band = std of the seed means."""
     fig, ax = _axes()
     for name in dict.fromkeys(r["name"] for r in rows):
@@ -122,9 +131,8 @@ def plot_scaling(path: Path, rows: list[dict], best_behaviour: dict | None) -> N
         band = np.array([p[1].seed_std or 0.0 for p in pts])
         ax.plot(x, y, marker="o", label=name)
         ax.fill_between(x, y - band, y + band, alpha=0.15)
-    if best_behaviour:
-        ax.axhline(best_behaviour["summary"].mean, color="k", ls="--", lw=1,
-                   label=f"{best_behaviour['name']} (best behaviour)")
+    if best:
+        ax.axhline(best["summary"].mean, color="k", ls="--", lw=1, label=f"{best['name']} (best behaviour)")
     _save(fig, ax, path, "episodes in the dataset", "test return (mean over training seeds)")
 
 
@@ -162,12 +170,22 @@ def plot_return_distributions(path: Path, rows: list[dict], behaviour: list[dict
     _save(fig, ax, path, "test return (one point per episode)", "")
 
 
+def best_behaviour(behaviour: list[dict]) -> dict | None:
+    """The behaviour row with the highest mean test return: the bar every method is paired against."""
+    return max(behaviour, key=lambda r: float(np.mean(_pooled(r)))) if behaviour else None
+
+
+def failure_cut(best: dict) -> float:
+    """A failed episode returns less than half the best behaviour policy's median test return."""
+    return 0.5 * float(np.median(_pooled(best)))
+
+
 def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | None) -> list[str]:
     """Quantiles of each row's test returns, and its failures: episodes below half the best behaviour policy's
     median (a mean hides whether a policy drives every track half as well or half the tracks as well)."""
     if not best:
         return []
-    cut = 0.5 * float(np.median(_pooled(best)))
+    cut = failure_cut(best)
     lines = [f"Failures: test episodes below half the median of `{best['name']}` ({cut:.0f}).", "",
              "| row | episodes | P10 | median | P90 | failures | mean of the rest |", "|---|---|---|---|---|---|---|"]
     for r in [*behaviour, *rows]:
@@ -181,10 +199,7 @@ def distribution_lines(rows: list[dict], behaviour: list[dict], best: dict | Non
 
 def as_reference(row: dict) -> dict:
     """A method row as a paired reference: its return on each test seed, averaged over its training seeds."""
-    by_seed: dict[int, list[float]] = {}
-    for seeds, returns in zip(row["seeds_list"], row["returns"]):
-        for seed, ret in zip(seeds, returns):
-            by_seed.setdefault(int(seed), []).append(float(ret))
+    by_seed = by_test_seed(row["seeds_list"], row["returns"])
     full = [s for s, v in by_seed.items() if len(v) == len(row["returns"])]
     return {"name": row["name"], "seeds": full, "returns": [float(np.mean(by_seed[s])) for s in full]}
 
@@ -256,7 +271,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
                         estimates: dict[str, float] | None = None) -> Path:
     """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
     behaviour = behaviour_rows(out, facts["behaviour"])
-    best = max(behaviour, key=lambda r: r["summary"].mean) if behaviour else None
+    best = best_behaviour(behaviour)
     rows = [r for m in study.methods for size in study.sizes_of(m) if (r := method_row(out, study, m, size, ledger_cpu))]
     full = [r for r in rows if r["size"] == study.episodes]
     figs = out / "figures"
@@ -285,4 +300,5 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     return path
 
 
-__all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines"]
+__all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "by_test_seed",
+           "best_behaviour", "failure_cut"]

@@ -17,29 +17,30 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut
 
-def _returns_by_seed(paths: list[Path]) -> dict[int, list[float]]:
-    out: dict[int, list[float]] = {}
-    for p in paths:
-        res = json.loads(p.read_text())
-        for seed, ret in zip(res["seeds"], res["returns"]):
-            out.setdefault(int(seed), []).append(float(ret))
-    return out
+
+def _read(paths: list[Path]) -> dict:
+    """A row as results.md reads it: each file one training seed's test seeds and returns."""
+    runs = [json.loads(p.read_text()) for p in paths]
+    return {"seeds_list": [r["seeds"] for r in runs], "returns": [r["returns"] for r in runs]}
 
 
 def row_returns(out: Path, name: str, size: int) -> dict[int, list[float]]:
     paths = sorted((out / "eval" / f"e{size}" / name).glob("seed*.json"))
     if not paths:
         raise SystemExit(f"{out}: no eval/e{size}/{name}/seed*.json (has the row been tested?)")
-    return _returns_by_seed(paths)
+    row = _read(paths)
+    return by_test_seed(row["seeds_list"], row["returns"])
 
 
-def best_behaviour(out: Path) -> tuple[str, dict[int, list[float]]]:
-    rows = {p.stem: _returns_by_seed([p]) for p in sorted((out / "eval" / "behaviour").glob("*.json"))}
+def best_of_behaviour(out: Path) -> tuple[str, float, dict[int, list[float]]]:
+    """The best behaviour policy (ldt.benchmark_study_report's choice), its failure cut and its returns."""
+    rows = [{"name": p.stem, **_read([p])} for p in sorted((out / "eval" / "behaviour").glob("*.json"))]
     if not rows:
         raise SystemExit(f"{out}: no eval/behaviour/*.json")
-    name = max(rows, key=lambda k: np.mean([r for v in rows[k].values() for r in v]))
-    return name, rows[name]
+    best = best_behaviour(rows)
+    return best["name"], failure_cut(best), by_test_seed(best["seeds_list"], best["returns"])
 
 
 def split(rows: dict[str, dict[int, list[float]]], hard_rows: list[str], cut: float) -> set[int]:
@@ -68,8 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     hard_rows = [n for n in args.rows.split(",") if n]
     names = hard_rows + [n for n in args.compare.split(",") if n and n not in hard_rows]
-    best, best_returns = best_behaviour(args.out)
-    cut = 0.5 * float(np.median([r for v in best_returns.values() for r in v]))
+    best, cut, best_returns = best_of_behaviour(args.out)
     rows = {n: row_returns(args.out, n, args.size) for n in names}
     hard = split(rows, hard_rows, cut)
     rows[f"{best} (behaviour)"] = best_returns
