@@ -25,8 +25,8 @@ import numpy as np
 from ldt.contracts import ContractError
 from ldt.env import DEFAULT_VAL_SEED, add_validation_arguments, draw_seeds, renderer_from_args
 from ldt.evaluation import EvalConfig, evaluate
-from ldt.policies.lerobot_policy import SELECTION, is_lerobot_folder
 from ldt.runs import atomic_write_text
+from ldt.selection_record import policy_spec, record_choice
 from ldt.snapshots import list_snapshots
 
 CURVE = "validation.json"
@@ -54,8 +54,7 @@ def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VA
     for step, folder in snaps:
         if step in scores:
             continue
-        spec = f"lerobot:{folder}" if is_lerobot_folder(folder) else str(folder)
-        res = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=seed, max_steps=max_steps,
+        res = evaluate(EvalConfig(policy=policy_spec(folder), episodes=episodes, seed=seed, max_steps=max_steps,
                                   workers=workers, validation=True, fast_env=renderer))
         scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
         atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
@@ -81,14 +80,7 @@ def _write_selected(run: Path, folder: Path, result: dict) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(folder, tmp)
     search = {k: result[k] for k in ("steps", "means", "chosen_step", "rising", "settings")}
-    if is_lerobot_folder(tmp):
-        (tmp / SELECTION).write_text(json.dumps({"val_seeds": result["val_seeds"], "checkpoint_search": search},
-                                                indent=2) + "\n")
-    else:
-        config = json.loads((tmp / "config.json").read_text())
-        config["val_seeds"] = sorted(set(config.get("val_seeds") or []) | set(result["val_seeds"]))
-        config["checkpoint_search"] = search
-        (tmp / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    record_choice(tmp, result["val_seeds"], checkpoint_search=search)
     old = run / (SELECTED + ".old")
     shutil.rmtree(old, ignore_errors=True)
     if dest.exists():

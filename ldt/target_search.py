@@ -11,7 +11,6 @@ after training; this verb does it on a finished checkpoint without loading its d
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from ldt.contracts import ContractError
 from ldt.env import DEFAULT_VAL_SEED, draw_seeds
 from ldt.evaluation import EvalConfig, evaluate
 from ldt.runs import atomic_write_text, read_json
+from ldt.selection_record import record_choice
 
 STATE_DIR = "training_state"  # = ldt.train_offline.STATE_DIR: its config.json is what --resume reads
 CONDITIONED = ("dt",)          # model types that take a target return (reinformer predicts its own)
@@ -61,12 +61,10 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
               "seed": seed, "max_steps": max_steps, "renderer": renderer}
     update = {"target_return": float(candidates[best]), "val_seeds": draw_seeds(seed, episodes),
               "target_search": search}
-    for path in (out / "config.json", out / STATE_DIR / "config.json"):
-        if path.exists():
-            config = read_json(path)
-            # seeds an earlier search (ldt select-checkpoint) tuned on stay refused to `ldt eval` too
-            config.update(update, val_seeds=sorted(set(config.get("val_seeds") or []) | set(update["val_seeds"])))
-            atomic_write_text(path, json.dumps(config, indent=2) + "\n")  # a kill keeps the old config whole
+    for folder in (out, out / STATE_DIR):  # the training state's copy too: --resume keeps the choice
+        if (folder / "config.json").exists():
+            record_choice(folder, update["val_seeds"],
+                          target_return=update["target_return"], target_search=search)
     card = out / "README.md"
     if card.exists():
         text = card.read_text()
