@@ -12,7 +12,9 @@ folders hold only this run's ranks, whose cells change between runs). A rerun af
 cell whose task datatrove marked complete but whose record is missing, and skips a cell with a record whatever
 datatrove says. A cell that fails, or whose dependency has no record, leaves `OUT/engine/failed/CELL.json`
 and the task still completes, so the other cells of its wave and the later waves run; the command then fails
-with one line naming the failed cell and its log.
+with one line naming the failed cell and its log. A cell's CPU-seconds are those of every attempt at it: a
+running attempt's are sampled to `OUT/engine/attempts/CELL.json`, so one killed with the whole study (no exit
+status, no rusage) counts when a rerun finishes the cell.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from ldt.filenames import slug
 # not d3rlpy's DT (ldt.peers builds d3rlpy's models on the CPU)
 DT_FAMILY_MODELS = ("dt", "reinformer", "bc")
 SAVE_EVERY_S = 60.0  # how often `execute` calls its `on_done` while a wave runs (and once after each wave)
+ATTEMPT_POLL_S = 30.0  # how often a running cell's CPU-seconds are saved (a kill loses at most this much)
 
 
 class CellError(LdtError):
@@ -83,11 +86,16 @@ class Ledger:
     def done(self, cell_id: str) -> bool:
         return self.path(cell_id).is_file()
 
-    def record(self, cell: Cell, seconds: float, cpu_seconds: float | None = None) -> None:
+    def record(self, cell: Cell, seconds: float, cpu_seconds: float | None = None,
+               earlier: list[float] = ()) -> None:
+        """`cpu_seconds`: the attempt that finished; `earlier`: those killed or failed before it (a resumed
+        cell's cost is all of them: the record's cpu_seconds is their sum)."""
         rec = {"cell": cell.id, "argv": cell.argv, "seconds": round(seconds, 1)}
         if cpu_seconds is not None:
-            rec["cpu_seconds"] = round(cpu_seconds, 2)
+            rec["cpu_seconds"] = round(cpu_seconds + sum(earlier), 2)
             rec["host"] = socket.gethostname()
+            if earlier:
+                rec["earlier_attempts_cpu_seconds"] = [round(x, 2) for x in earlier]
         atomic_write_text(self.path(cell.id), json.dumps(rec, indent=2) + "\n")
 
     def records(self) -> dict[str, dict]:
@@ -110,8 +118,57 @@ def _failure(out: Path, cell_id: str) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float]:
-    """Run one cell as `python -m ldt ...` with one torch thread; (exit code, wall seconds, CPU-seconds).
+def _attempts_path(out: Path, cell_id: str) -> Path:
+    return Path(out) / "engine" / "attempts" / f"{_file_name(cell_id)}.json"
+
+
+def _tree_cpu(pid: int) -> float:
+    """user + sys CPU-seconds of a live process and its children so far (0 once it is gone)."""
+    import psutil
+
+    try:
+        procs = [psutil.Process(pid)]
+        procs += procs[0].children(recursive=True)
+    except psutil.Error:
+        return 0.0
+    total = 0.0
+    for p in procs:
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system + t.children_user + t.children_system
+        except psutil.Error:
+            pass
+    return total
+
+
+@contextmanager
+def _attempt(out: Path, cell_id: str, pid_of) -> Iterator[list[float]]:
+    """OUT/engine/attempts/CELL.json: the CPU-seconds of this attempt, sampled every ATTEMPT_POLL_S while it
+    runs, so an attempt killed with the whole study (no exit status, no rusage) still counts when the cell
+    resumes; yields the earlier attempts' CPU-seconds."""
+    path = _attempts_path(out, cell_id)
+    saved = json.loads(path.read_text()) if path.is_file() else {}
+    earlier = [*saved.get("earlier", []), *([saved["current"]] if saved.get("current") else [])]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(ATTEMPT_POLL_S):
+            if (pid := pid_of()) is not None and (cpu := _tree_cpu(pid)) > 0:
+                atomic_write_text(path, json.dumps({"earlier": earlier, "current": round(cpu, 2)}) + "\n")
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        yield earlier
+    finally:
+        stop.set()
+        thread.join()
+
+
+def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float, list[float]]:
+    """Run one cell as `python -m ldt ...` with one torch thread; (exit code, wall seconds, CPU-seconds, the
+    CPU-seconds of earlier attempts that were killed or failed before this one resumed).
 
     The CPU-seconds are the child's own rusage (`os.wait4` on its pid: it and the processes it waited for),
     so cells running in parallel in one task process never mix.
@@ -127,8 +184,8 @@ def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float]:
     log = log_path(out, cell.id)
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TQDM_MININTERVAL": "30"}
-    t0 = time.perf_counter()
-    with open(log, "a") as fh:
+    t0, proc = time.perf_counter(), None
+    with open(log, "a") as fh, _attempt(out, cell.id, lambda: proc.pid if proc else None) as earlier:
         fh.write(f"$ ldt {' '.join(argv)}\n")
         fh.flush()
         proc = subprocess.Popen([sys.executable, "-m", "ldt", *argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
@@ -138,8 +195,8 @@ def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float]:
             proc.kill()
             proc.wait()
             raise
-    proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
-    return proc.returncode, time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
+        proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
+    return proc.returncode, time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, earlier
 
 
 def run_one(cell: Cell, out: Path) -> None:
@@ -156,14 +213,18 @@ def run_one(cell: Cell, out: Path) -> None:
         return
     print(f"[benchmark] {cell.id}: ldt {' '.join(cell.argv)}", flush=True)
     try:
-        rc, seconds, cpu = _run_cell(cell, out)
+        rc, seconds, cpu, earlier = _run_cell(cell, out)
     except OSError as err:  # the cell could not start (its log folder, the interpreter): that cell fails
-        rc, seconds, cpu = -1, 0.0, 0.0
+        rc, seconds, cpu, earlier = -1, 0.0, 0.0, []
         print(f"[benchmark] {cell.id}: could not start: {err}", flush=True)
+    attempts = _attempts_path(out, cell.id)
     if rc == 0:
-        ledger.record(cell, seconds, cpu)
+        ledger.record(cell, seconds, cpu, earlier)
         failed.unlink(missing_ok=True)
+        attempts.unlink(missing_ok=True)
     else:
+        # a failed attempt's CPU is known exactly: counted when a rerun finishes the cell
+        atomic_write_text(attempts, json.dumps({"earlier": [*earlier, round(cpu, 2)]}) + "\n")
         atomic_write_text(failed, json.dumps({"cell": cell.id, "exit": rc, "log": str(log_path(out, cell.id))}) + "\n")
 
 

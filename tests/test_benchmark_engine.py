@@ -227,3 +227,35 @@ def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     logs = "".join(p.read_text() for p in (wave / "logs").glob("task_*.log"))
     assert "ldt benchmark cell a runs on" in logs and "ldt benchmark cell b runs on" in logs
     assert json.loads((wave / "executor.json").read_text())["tasks"] == 2
+
+
+def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
+    """The study is stopped by killing its process group: no exit status, no rusage. The attempt's sampled
+    CPU-seconds (OUT/engine/attempts/) still count in the record of the run that finishes the cell."""
+    import pickle
+    import signal
+    import time
+
+    from ldt.benchmark_cells import run_one
+
+    out = tmp_path / "bench"
+    long = eval_cell(out, "a", 1, episodes=20)
+    long.argv[long.argv.index("--max-steps") + 1] = "1000"
+    code = ("import sys, pickle; import ldt.benchmark_cells as b; b.ATTEMPT_POLL_S = 0.2; "
+            "b.run_one(pickle.loads(bytes.fromhex(sys.argv[1])), b.Path(sys.argv[2]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, pickle.dumps(long).hex(), str(out)], start_new_session=True)
+    attempts = out / "engine" / "attempts" / "a.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (attempts.is_file() and json.loads(attempts.read_text())["current"] > 1.0):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed = json.loads(attempts.read_text())["current"]
+    assert killed > 1.0 and not Ledger(out).done("a")
+    run_one(eval_cell(out, "a", 1), out)  # the rerun finishes the cell
+    rec = Ledger(out).records()["a"]
+    assert rec["earlier_attempts_cpu_seconds"] == [killed]
+    assert rec["cpu_seconds"] > killed and not attempts.exists()
+    # a failed attempt's exact CPU counts too
+    run_one(eval_cell(out, "bad", 5, episodes=0), out)
+    assert json.loads((out / "engine" / "attempts" / "bad.json").read_text())["earlier"][0] > 0
