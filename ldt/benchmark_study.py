@@ -100,7 +100,7 @@ PAPER_DATA = StudyPreset(methods=[
     # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
     # training seed: do more updates close the gap to filtered BC (each of its top-10% frames seen 3-6 times, each
     # of the DT's 0.63 times at 3,000 updates)?
-    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1, side=True),
+    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1),
     # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
     # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
     # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only

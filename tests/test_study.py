@@ -270,8 +270,8 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
         for c in chunk:
             if c.id.startswith("train/"):
                 when[(c.id.split("/")[1], int(c.id.split("/")[2][1:]))] = i
-    side = {"dt-24k", "cql-k20", "td3bc-k1", "iql-k1", "cql-k1", "bc-mlp-k1"}
+    side = {"cql-k20", "td3bc-k1", "iql-k1", "cql-k1", "bc-mlp-k1"}  # dt-24k answers the headline's question
     main_rows = sorted((i, -size) for (name, size), i in when.items() if name not in side)
     assert [s for _, s in main_rows] == sorted(s for _, s in main_rows)  # 303, then 150, then 60
     assert max(i for i, _ in main_rows) <= min(i for (n, _), i in when.items() if n in side)
-    assert when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
+    assert when[("dt-24k", 303)] <= when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
