@@ -46,6 +46,7 @@ class StudyMethod:
     conditioned: bool = False    # picks its target return on validation seeds after the checkpoint
     trainer: str = "ldt"         # "lerobot": `ldt train-lerobot MODEL` on the raw frames the latents came from
     side: bool = False           # a one-seed side question: runs after the table and the data-scaling points
+    more_tests: bool = False     # also tested on the study's `more_test_episodes` (a headline row: a tighter CI)
 
 
 @dataclass
@@ -62,6 +63,9 @@ class StudyPreset:
     select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
     relabel_flags: tuple[str, ...] = ()
     max_steps: int | None = None  # cut every validation and test episode at T steps (the tiny study only)
+    # more test episodes for the `more_tests` rows and every behaviour row, on a second draw of test seeds
+    # (base: the test seed + 1), pooled with the first in the paired differences: they narrow the headline's CIs
+    more_test_episodes: int = 0
     train_preset: str = "cpu"
 
     def sizes_of(self, m: StudyMethod) -> tuple[int, ...]:
@@ -83,28 +87,29 @@ LONG_DT_STEPS = 24000
 _DT = dict(batch_size=64, steps=DT_STEPS)
 _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
-PAPER_DATA = StudyPreset(methods=[
-    StudyMethod("dt", "dt", sizes=SIZES, conditioned=True, **_DT),
+PAPER_DATA = StudyPreset(more_test_episodes=50, methods=[
+    StudyMethod("dt", "dt", sizes=SIZES, conditioned=True, more_tests=True, **_DT),
     StudyMethod("dt-qdt", "dt", ("--rtg-column", "return_to_go_qdt"), sizes=SIZES, relabelled=True,
                 conditioned=True, **_DT),
-    StudyMethod("bc", "bc", sizes=SIZES, **_DT),
-    StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, **_DT),
+    StudyMethod("bc", "bc", sizes=SIZES, more_tests=True, **_DT),
+    StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, more_tests=True, **_DT),
     # the two best peers of the 60-episode `cpu` table (td3bc, iql), chosen before this study, get the curve
     # (2 training seeds at 60 and 150 episodes, 3 at 303)
     StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     # the DT on filtered BC's data (its top 10% of episodes by return), return-conditioned as the DT is: does the
     # conditioning add anything to the filtering? (303 episodes, 3 seeds)
-    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), conditioned=True, **_DT),
+    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), conditioned=True, more_tests=True, **_DT),
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
     # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
     # training seed: do more updates close the gap to filtered BC (each of its top-10% frames seen 3-6 times, each
     # of the DT's 0.63 times at 3,000 updates)?
-    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1),
+    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1,
+                more_tests=True),
     # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
     # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
     # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
-    StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS),
+    StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS, more_tests=True),
     StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1, side=True),
     # what the history changes: the same peers on the current latent only, one training seed
     StudyMethod("td3bc-k1", "td3bc", seeds=1, side=True, **_Q),
@@ -115,8 +120,8 @@ PAPER_DATA = StudyPreset(methods=[
 # the same cells on a few short episodes, for CI: every stage of the study runs, in about a minute
 STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episodes=1, test_episodes=3,
                          scaling_test_episodes=2, max_steps=30, train_preset="tiny", train_flags=(),
-                         select_fractions=(0.5, 1.0), methods=[
-    StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1),
+                         select_fractions=(0.5, 1.0), more_test_episodes=2, methods=[
+    StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1, more_tests=True),
     StudyMethod("iql-k3", "iql", ("--context", "3"), batch_size=32, steps=8, seeds=1),
 ])
 STUDIES = {"paper-data": PAPER_DATA, "study-tiny": STUDY_TINY}
@@ -132,6 +137,16 @@ def eval_path(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
 
 def behaviour_path(out: Path, spec: str) -> Path:
     return out / "eval" / "behaviour" / f"{cell_slug(spec)}.json"
+
+
+def more_test_seed(test_seed: int) -> int:
+    """The base of the second draw of test seeds (`more_test_episodes`)."""
+    return test_seed + 1
+
+
+def more_path(path: Path, out: Path) -> Path:
+    """Where the `more_test_episodes` of an eval_path / behaviour_path go: the same place under OUT/eval-more."""
+    return out / "eval-more" / path.relative_to(out / "eval")
 
 
 def data_cells(out: Path, study: StudyPreset, workers: int):
@@ -195,17 +210,28 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     cells.append(Cell(f"eval/{tag}", ["eval", "--policy", policy, "--episodes", str(episodes),
                                       "--seed", str(test_seed), "--workers", "1", "--force", *cut,
                                       "--out", str(eval_path(out, m, size, seed))], deps=(ready,), weight=0.4))
+    if m.more_tests and study.more_test_episodes and size == study.episodes:
+        cells.append(Cell(f"more/{tag}", ["eval", "--policy", policy, "--episodes", str(study.more_test_episodes),
+                                          "--seed", str(more_test_seed(test_seed)), "--workers", "1", "--force",
+                                          *cut, "--out", str(more_path(eval_path(out, m, size, seed), out))],
+                          deps=(ready,), weight=0.4))
     return cells
 
 
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
     """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
     cells = _data_prep_cells(out, study, latent)
+    cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
     for spec in facts["behaviour"]:
-        cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
         cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, "--episodes", str(study.test_episodes),
                                                      "--seed", str(test_seed), "--workers", "1", "--force", *cut,
                                                      "--out", str(behaviour_path(out, spec))], weight=0.3))
+        if study.more_test_episodes:  # every behaviour row: which one is best is known only once they ran
+            cells.append(Cell(f"more/behaviour/{spec}", ["eval", "--policy", spec, "--episodes",
+                                                         str(study.more_test_episodes), "--seed",
+                                                         str(more_test_seed(test_seed)), "--workers", "1", "--force",
+                                                         *cut, "--out", str(more_path(behaviour_path(out, spec), out))],
+                              weight=0.3))
     for m in study.methods:
         for size in study.sizes_of(m):
             for seed in range(study.seeds_at(m, size)):
@@ -250,8 +276,12 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
                 if m.conditioned:
                     out[f"target/{tag}"] = len(study.select_fractions) * val
                 out[f"eval/{tag}"] = episodes * _length(study) * per_step["dt-exact"]
+                if m.more_tests and study.more_test_episodes and size == study.episodes:
+                    out[f"more/{tag}"] = study.more_test_episodes * _length(study) * per_step["dt-exact"]
     for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
         out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]
+        if study.more_test_episodes:
+            out[f"more/behaviour/{spec}"] = study.more_test_episodes * _length(study) * per_step["dt-exact"]
     return out
 
 
@@ -263,12 +293,14 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     """CPU-seconds by stage (`cell_estimates` summed), the behaviour rows and the data stage (`data_cpu_s`, measured)."""
     cells = cell_estimates(study, costs)
     parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/"))
-             for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"))}
-    parts["behaviour"] = behaviour * study.test_episodes * _length(study) * costs["eval_cpu_s_per_step"]["dt-exact"]
+             for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"),
+                          ("more tests", "more"))}
+    parts["behaviour"] = (behaviour * (study.test_episodes + study.more_test_episodes) * _length(study)
+                          * costs["eval_cpu_s_per_step"]["dt-exact"])
     parts["data"] = float(costs.get("data_cpu_s", 0.0))
     runs = sum(1 for c in cells if c.startswith("train/"))
     return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": sum(parts.values()) / 3600}
 
 
 __all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
-           "eval_path", "behaviour_path", "dataset_of", "SIZES", "cell_estimates"]
+           "eval_path", "behaviour_path", "dataset_of", "SIZES", "cell_estimates", "more_path", "more_test_seed"]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.benchmark_study import StudyPreset, behaviour_path, eval_path, run_dir
+from ldt.benchmark_study import StudyPreset, behaviour_path, eval_path, more_path, run_dir
 from ldt.stats import summarise
 
 CI_LEVEL = 0.95
@@ -46,10 +46,19 @@ def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def _with_more(out: Path, path: Path) -> dict | None:
+    """An eval JSON, its `more_test_episodes` (OUT/eval-more) appended where they have run: one row of tests."""
+    res = _read(path)
+    more = _read(more_path(path, out)) if res else None
+    if more:
+        res = {**res, "seeds": [*res["seeds"], *more["seeds"]], "returns": [*res["returns"], *more["returns"]]}
+    return res
+
+
 def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
     rows = []
     for spec in specs:
-        res = _read(behaviour_path(out, spec))
+        res = _with_more(out, behaviour_path(out, spec))
         if res:
             # a checkpoint spec named by its place in OUT, not the absolute path
             rows.append({"name": spec.replace(f"{Path(out).resolve()}/", ""), "returns": res["returns"], "seeds": res["seeds"],
@@ -63,6 +72,9 @@ def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str
     evals = [_read(eval_path(out, m, size, s)) for s in seeds]
     if not all(evals):
         return None
+    more = [_with_more(out, eval_path(out, m, size, s)) for s in seeds]
+    if all(len(e["seeds"]) > len(f["seeds"]) for e, f in zip(more, evals)):  # every seed's more tests, or none
+        evals = more
     curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in seeds]
     tag = f"/{m.name}/e{size}/"  # whole path parts: dt's cells are not dt-qdt's
     cpu = sum(v for k, v in ledger_cpu.items() if tag in f"/{k}/")
@@ -280,8 +292,11 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     plot_learning_curves(figs / "learning_curves.png", full)
     plot_return_distributions(figs / "returns.png", full, behaviour)
     lines = [f"# ldt benchmark, preset `{name}` ({study.episodes} episodes)", "",
-             f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired); "
-             f"checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
+             f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired)"
+             + (f", {study.test_episodes + study.more_test_episodes} for the headline rows and the behaviour rows "
+                f"once their second draw of {study.more_test_episodes} has run (a row is paired with the best "
+                "behaviour policy on the seeds both ran)" if study.more_test_episodes else "")
+             + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
              *headline_lines(full, behaviour), "", *versus_lines(full), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",

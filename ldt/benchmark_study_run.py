@@ -62,28 +62,36 @@ def check_same_data(out: Path, latent: Path) -> None:
 
 def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
     from ldt.benchmark_data import check_test_seeds, dataset_facts, raw_source
+    from ldt.benchmark_study import more_test_seed
     from ldt.env import DEFAULT_VAL_SEED, draw_seeds
 
     facts = dataset_facts(latent)
     if any(m.trainer == "lerobot" for m in study.methods):  # LeRobot rows train on the frames the latents encode
         facts["raw"] = str(raw_source(latent))
-    check_test_seeds(draw_seeds(test_seed, study.test_episodes), facts["seeds"],
-                     draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes)))
+    test, val = draw_seeds(test_seed, study.test_episodes), draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes))
+    check_test_seeds(test, facts["seeds"], val)
+    if study.more_test_episodes:  # the second draw: new tracks, none a first test, training or validation one
+        check_test_seeds(draw_seeds(more_test_seed(test_seed), study.more_test_episodes), [*facts["seeds"], *test],
+                         val)
     return facts, plan_study(out, study, facts, latent, test_seed)
 
 
 def _chunks(study: StudyPreset, cells: list) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
     at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
-    then the smaller sizes of the data-scaling curve, then the one-seed side questions (`side`)."""
+    then the smaller sizes of the data-scaling curve, then the headline rows' more test episodes (`more/`), then
+    the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
-    pairs = sorted([(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods
-                    if s in study.sizes_of(m)], key=lambda p: p[0].side)  # stable: sizes stay largest first
-    chunks = [prep]
-    for i in range(0, len(pairs), 2):
-        tags = [f"/{m.name}/e{size}/" for m, size in pairs[i:i + 2]]
-        chunks.append([c for c in cells if c not in prep and any(t in f"/{c.id}/" for t in tags)])
-    return chunks
+    more = [c for c in cells if c.id.startswith("more/")]
+    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
+
+    def by_two(chains: list) -> list[list]:
+        tags = [[f"/{m.name}/e{size}/" for m, size in chains[i:i + 2]] for i in range(0, len(chains), 2)]
+        return [[c for c in cells if c not in prep and c not in more and any(t in f"/{c.id}/" for t in ts)]
+                for ts in tags]
+
+    return [prep, *by_two([p for p in pairs if not p[0].side]), *([more] if more else []),
+            *by_two([p for p in pairs if p[0].side])]
 
 
 def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:

@@ -19,7 +19,7 @@ import json
 import shutil
 from pathlib import Path
 
-CHAIN_KINDS = ("train", "select", "target", "eval")
+CHAIN_KINDS = ("train", "select", "target", "eval", "more")  # more: a finished row's second draw of tests
 KEPT = (".ldt_run.json", "data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png",
         "figures/returns.png")
 
@@ -53,7 +53,8 @@ def save(out: Path, dest: Path) -> int:
     runs = [p for p in out.glob("runs/*/*/*/validation.json")] + [p for p in out.glob("runs/*/*/*/selected/config.json")]
     runs += list(out.glob("runs/*/*/*/selected/ldt_selection.json"))  # a LeRobot row's choice (ldt select-checkpoint)
     tag_of = lambda p: "/".join(p.relative_to(out / "runs").parts[:3])  # noqa: E731  eSIZE/METHOD/seedS
-    files = [p for p in out.glob("eval/**/*.json")] + [out / k for k in KEPT if (out / k).is_file()]
+    files = [p for p in out.glob("eval/**/*.json")] + [p for p in out.glob("eval-more/**/*.json")]
+    files += [out / k for k in KEPT if (out / k).is_file()]
     files += [p for p in runs if _chain_tag(tag_of(p)) in done]
     for p in files:
         target = dest / p.relative_to(out)

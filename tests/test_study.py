@@ -84,6 +84,15 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert _flag(cells["train/dt-qdt/e60/seed0"].argv, "--dataset").endswith("relabelled/e60")
     assert cells["relabel/e60"].deps == ("subset/e60",)
     assert _flag(cells["train/bc/e150/seed1"].argv, "--dataset").endswith("subsets/e150/e150")
+    # the headline rows and every behaviour row get a second draw of 50 test seeds, at the full size only
+    more = cells["more/dt-10%/e303/seed1"].argv
+    assert _flag(more, "--episodes") == "50" and _flag(more, "--seed") == str(TEST_SEED + 1)
+    assert _flag(more, "--out").endswith("/eval-more/e303/dt-10%/seed1.json")
+    assert cells["more/dt-10%/e303/seed1"].deps == ("target/dt-10%/e303/seed1",)
+    assert cells["more/act/e303/seed2"].deps == ("select/act/e303/seed2",)
+    assert {c.split("/")[1] for c in cells if c.startswith("more/") and "/behaviour/" not in c} == {
+        "dt", "bc", "bc-10%", "dt-10%", "dt-24k", "act"}
+    assert "more/dt/e150/seed0" not in cells and "more/behaviour/random" in cells
     # validation and test never share a seed
     assert not set(draw_seeds(TEST_SEED, 30)) & set(draw_seeds(DEFAULT_VAL_SEED, 4))
 
@@ -100,7 +109,9 @@ def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
                         + 3 * 2 * 1 * 30 * 0.001                                      # 2 snapshots x 1 val episode
                         + 2 * 2 * 1 * 30 * 0.001                                      # dt's 2 target candidates
                         + (3 + 2 + 3) * 30 * 0.002                                    # test: full 3, scaling 2
-                        + 5 * 3 * 30 * 0.002 + 100.0, rel_tol=1e-9)                   # behaviour rows, data
+                        + 2 * 30 * 0.002                                              # dt's 2 more at full size
+                        + 5 * (3 + 2) * 30 * 0.002 + 100.0, rel_tol=1e-9)             # behaviour rows, data
+    assert est["cpu_s"]["more tests"] == round(2 * 30 * 0.002)
 
 
 def test_paired_difference_pairs_by_test_seed_and_averages_training_seeds():
@@ -127,7 +138,11 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     results = (out / "results.md").read_text()
     for row in ("| random (behaviour) |", "| dt |", "| iql-k3 |"):
         assert row in results
-    assert "| dt | 1 × 3 |" in results and "4 episodes | 8 episodes" in results
+    # dt at the full size: its 3 test episodes and the 2 of the second draw, paired with the behaviour row's 5
+    assert "| dt | 1 × 5 |" in results and "4 episodes | 8 episodes" in results and "| iql-k3 | 1 × 3 |" in results
+    more = json.loads((out / "eval-more" / "e8" / "dt" / "seed0.json").read_text())
+    assert more["seeds"] == draw_seeds(TEST_SEED + 1, 2) and not set(more["seeds"]) & set(draw_seeds(TEST_SEED, 3))
+    assert json.loads((out / "eval-more" / "behaviour" / "random.json").read_text())["episodes"] == 2
     curve = json.loads((out / "runs" / "e8" / "dt" / "seed0" / "validation.json").read_text())
     assert curve["steps"] == [3, 6] and curve["chosen_step"] in (3, 6)
     selected = json.loads((out / "runs" / "e8" / "dt" / "seed0" / "selected" / "config.json").read_text())
@@ -135,9 +150,9 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     ev = json.loads((out / "eval" / "e8" / "iql-k3" / "seed0.json").read_text())
     assert ev["episodes"] == 3 and ev["seeds"] == draw_seeds(TEST_SEED, 3)
     records = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json")]
-    assert len(records) == 13 and all(r["cpu_seconds"] > 0 for r in records)
+    assert len(records) == 15 and all(r["cpu_seconds"] > 0 for r in records)
     assert (out / "figures" / "data_scaling.png").stat().st_size > 1000
-    assert (out / "figures" / "returns.png").stat().st_size > 1000 and "| dt | 3 |" in results  # 3 test episodes
+    assert (out / "figures" / "returns.png").stat().st_size > 1000 and "| dt | 5 |" in results  # 3 + 2 episodes
 
     # the same command again: every cell is recorded, nothing reruns, the same table
     shutil.rmtree(out / "logs")
@@ -275,3 +290,7 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
     assert [s for _, s in main_rows] == sorted(s for _, s in main_rows)  # 303, then 150, then 60
     assert max(i for i, _ in main_rows) <= min(i for (n, _), i in when.items() if n in side)
     assert when[("dt-24k", 303)] <= when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
+    # the second draw of tests: one chunk after the curve, before the side questions
+    (k,) = [i for i, chunk in enumerate(chunks[1:]) if any(c.id.startswith("more/") for c in chunk)]
+    assert all(c.id.startswith("more/") for c in chunks[1 + k]) and len(chunks[1 + k]) == 5 * 3 + 1 + 2  # + behaviour
+    assert max(i for i, _ in main_rows) < k < min(i for (n, _), i in when.items() if n in side)
