@@ -216,18 +216,24 @@ def as_reference(row: dict) -> dict:
     return {"name": row["name"], "seeds": full, "returns": [float(np.mean(by_seed[s])) for s in full]}
 
 
-def versus_lines(rows: list[dict], ref_name: str = "bc-10%") -> list[str]:
-    """Every other row's paired difference to one method row (filtered BC: the row a DT should match or beat)."""
-    ref = next((r for r in rows if r["name"] == ref_name), None)
-    if ref is None:
+def versus_lines(rows: list[dict], ref_names: tuple[str, ...] = ("bc-10%",)) -> list[str]:
+    """Every row's paired difference to each of a few method rows, one column each: filtered BC (the row a DT
+    should match or beat) and a LeRobot pixel policy (does the latent space help against learning from pixels?)."""
+    refs = [r for name in ref_names for r in rows if r["name"] == name]
+    if not refs:
         return []
-    base = as_reference(ref)
-    lines = [f"Paired against `{ref_name}` (each test seed's mean over training seeds, 95% BCa CI):", "",
-             f"| method | Δ vs {ref_name} [95% CI] |", "|---|---|"]
+    bases = [as_reference(r) for r in refs]
+    names = ", ".join(f"`{r['name']}`" for r in refs)
+    lines = [f"Paired against {names} (each test seed's mean over training seeds minus the reference's on the same "
+             "seed, 95% BCa CI; n: the test seeds both ran):", "",
+             "| method | " + " | ".join(f"Δ vs {r['name']} [95% CI] (n)" for r in refs) + " |",
+             "|---|" + "---|" * len(refs)]
     for r in rows:
-        if r is not ref:
-            d = paired_difference(r["returns"], r["seeds_list"], base)
-            lines.append(f"| {r['name']} | {d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] |")
+        cells = []
+        for ref, base in zip(refs, bases):
+            d = paired_difference(r["returns"], r["seeds_list"], base) if r is not ref else None
+            cells.append(f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']})" if d else "–")
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -298,7 +304,8 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
                 "behaviour policy on the seeds both ran)" if study.more_test_episodes else "")
              + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
-             *headline_lines(full, behaviour), "", *versus_lines(full), "", f"## Return distributions ({study.episodes} episodes)", "",
+             *headline_lines(full, behaviour), "",
+             *versus_lines(full, ("bc-10%", *(m.name for m in study.methods if m.trainer == "lerobot"))), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",

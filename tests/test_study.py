@@ -161,11 +161,15 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     assert not list(out.glob("logs/*.log"))  # no cell ran: a cell's log is written when it runs
     assert (out / "results.md").read_text() == results
     assert "done in an earlier run" in capsys.readouterr().out
+    # scripts/study_results.py rewrites the same results.md from the cells alone
+    from clirun import load_script
+
+    (out / "results.md").unlink()
+    assert load_script("study_results").main([str(out), "--preset", "study-tiny", "--dataset", str(tiny_latent)]) == 0
+    assert (out / "results.md").read_text() == results
 
     # the next machine session: finished rows travel as results only (scripts/study_state.py), the same command
     # in an empty folder redoes the data preparation and none of them
-    from clirun import load_script
-
     state = load_script("study_state")
     assert state.save(out, tmp_path / "state") == 0
     assert not list((tmp_path / "state").rglob("*.safetensors")) and not (tmp_path / "state" / "subsets").exists()
@@ -270,8 +274,16 @@ def test_rows_are_paired_against_filtered_bc_by_test_seed():
     assert dict(zip(ref["seeds"], ref["returns"])) == {1: 670.0, 2: 790.0, 3: 660.0}
     dt = row("dt", [[670.0, 690.0, 560.0]], [[1, 2, 3]])
     lines = versus_lines([bc10, dt])
-    assert lines[-1].startswith("| dt | -66.7 [") and len(lines) == 5  # 0, -100, -100
+    assert lines[-1].startswith("| dt | -66.7 [") and lines[-1].endswith("] (3) |")  # 0, -100, -100 on 3 seeds
+    assert lines[-2] == "| bc-10% | – |" and len(lines) == 6
     assert versus_lines([dt]) == []  # no filtered BC row yet: no section
+    # a second reference (a LeRobot row) is a second column; a row with more test seeds pairs on the shared ones
+    act = row("act", [[600.0, 700.0, 500.0, 100.0]], [[1, 2, 3, 4]])
+    two = versus_lines([bc10, dt, act], ("bc-10%", "act"))
+    assert two[2] == "| method | Δ vs bc-10% [95% CI] (n) | Δ vs act [95% CI] (n) |"
+    dt_line = next(x for x in two if x.startswith("| dt |")).split(" | ")
+    assert dt_line[1].startswith("-66.7 [") and dt_line[2].startswith("+40.0 [") and dt_line[2].endswith("(3) |")
+    assert next(x for x in two if x.startswith("| act |")).split(" | ")[1].endswith("(3)")
 
 
 def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_path):
