@@ -37,7 +37,7 @@ def stages(costs: dict, collect_s: float | None = None) -> list[tuple[str, list[
     others = data["train-policy"] + data["train-vae"] + data["encode"]
     per_episode = collect_s if collect_s is not None else (costs["data_cpu_s"] - others) / PAPER_DATA.episodes
     by = lambda prefix: [v for c, v in est.items() if c.startswith(prefix)]  # noqa: E731
-    evals = [v for c, v in est.items() if c.startswith("eval/")]
+    evals = [v for c, v in est.items() if c.startswith(("eval/", "more/"))]  # more/: the second draw of tests
     return [("train-policy (one task)", [data["train-policy"]]),
             ("collect (one task per episode)", [per_episode] * PAPER_DATA.episodes),
             ("train-vae (one task)", [data["train-vae"]]),
