@@ -141,14 +141,20 @@ def _tree_cpu(pid: int) -> float:
     return total
 
 
+def _earlier_attempts(out: Path, cell_id: str) -> list[float]:
+    """CPU-seconds of the attempts at a cell so far: those that ended, and the last sample of one that was killed."""
+    path = _attempts_path(out, cell_id)
+    saved = json.loads(path.read_text()) if path.is_file() else {}
+    return [*saved.get("earlier", []), *([saved["current"]] if saved.get("current") else [])]
+
+
 @contextmanager
 def _attempt(out: Path, cell_id: str, pid_of) -> Iterator[list[float]]:
     """OUT/engine/attempts/CELL.json: the CPU-seconds of this attempt, sampled every ATTEMPT_POLL_S while it
     runs, so an attempt killed with the whole study (no exit status, no rusage) still counts when the cell
     resumes; yields the earlier attempts' CPU-seconds."""
     path = _attempts_path(out, cell_id)
-    saved = json.loads(path.read_text()) if path.is_file() else {}
-    earlier = [*saved.get("earlier", []), *([saved["current"]] if saved.get("current") else [])]
+    earlier = _earlier_attempts(out, cell_id)
     path.parent.mkdir(parents=True, exist_ok=True)
     stop = threading.Event()
 
@@ -215,7 +221,7 @@ def run_one(cell: Cell, out: Path) -> None:
     try:
         rc, seconds, cpu, earlier = _run_cell(cell, out)
     except OSError as err:  # the cell could not start (its log folder, the interpreter): that cell fails
-        rc, seconds, cpu, earlier = -1, 0.0, 0.0, []
+        rc, seconds, cpu, earlier = -1, 0.0, 0.0, _earlier_attempts(out, cell.id)
         print(f"[benchmark] {cell.id}: could not start: {err}", flush=True)
     attempts = _attempts_path(out, cell.id)
     if rc == 0:

@@ -188,6 +188,8 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     flags = study.train_flags if m.model in ("dt", "bc", "bc-mlp") else ()
     cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
     lerobot = m.trainer == "lerobot"
+    if m.side and m.more_tests:  # the `more/` chunk runs before the side questions' chains
+        raise ValueError(f"{m.name}: a side question gets no second draw of tests (more_tests)")
     if lerobot and size != study.episodes:  # the raw frames exist at the full size only (subsets are latent)
         raise ValueError(f"{m.name}: a LeRobot row runs at the study's full size only, not {size} episodes")
     verb, data = (["train-lerobot", m.model], Path(facts["raw"])) if lerobot else (["train", m.model], data)

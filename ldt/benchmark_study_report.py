@@ -32,21 +32,23 @@ def paired_difference(per_seed: list[list[float]], seeds_list: list[list[int]], 
     mine = by_test_seed(seeds_list, per_seed)
     common = [s for s in seeds_list[0] if s in ref_by_seed and len(mine[int(s)]) == len(per_seed)]
     if len(common) < 3:
-        return {"n": len(common), "mean": float("nan"), "ci": (float("nan"), float("nan"))}
+        return {"n": len(common), "mean": float("nan"), "ci": (float("nan"), float("nan")), "ref_mean": float("nan")}
     d = np.array([np.mean(mine[int(s)]) - ref_by_seed[s] for s in common], float)
+    ref_mean = float(np.mean([ref_by_seed[s] for s in common]))  # the reference on the same seeds: a fair ratio
     if np.ptp(d) == 0:  # every pair differs alike: no spread to resample (BCa is undefined there)
-        return {"n": len(common), "mean": float(d.mean()), "ci": (float(d.mean()), float(d.mean()))}
+        return {"n": len(common), "mean": float(d.mean()), "ci": (float(d.mean()), float(d.mean())),
+                "ref_mean": ref_mean}
     res = bootstrap((d,), np.mean, confidence_level=CI_LEVEL, n_resamples=5000, method="BCa",
                     random_state=np.random.default_rng(0))
     lo, hi = res.confidence_interval
-    return {"n": len(common), "mean": float(d.mean()), "ci": (float(lo), float(hi))}
+    return {"n": len(common), "mean": float(d.mean()), "ci": (float(lo), float(hi)), "ref_mean": ref_mean}
 
 
 def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _with_more(out: Path, path: Path) -> dict | None:
+def read_tests(out: Path, path: Path) -> dict | None:
     """An eval JSON, its `more_test_episodes` (OUT/eval-more) appended where they have run: one row of tests."""
     res = _read(path)
     more = _read(more_path(path, out)) if res else None
@@ -58,7 +60,7 @@ def _with_more(out: Path, path: Path) -> dict | None:
 def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
     rows = []
     for spec in specs:
-        res = _with_more(out, behaviour_path(out, spec))
+        res = read_tests(out, behaviour_path(out, spec))
         if res:
             # a checkpoint spec named by its place in OUT, not the absolute path
             rows.append({"name": spec.replace(f"{Path(out).resolve()}/", ""), "returns": res["returns"], "seeds": res["seeds"],
@@ -72,7 +74,7 @@ def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str
     evals = [_read(eval_path(out, m, size, s)) for s in seeds]
     if not all(evals):
         return None
-    more = [_with_more(out, eval_path(out, m, size, s)) for s in seeds]
+    more = [read_tests(out, eval_path(out, m, size, s)) for s in seeds]
     if all(len(e["seeds"]) > len(f["seeds"]) for e, f in zip(more, evals)):  # every seed's more tests, or none
         evals = more
     curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in seeds]
@@ -101,7 +103,8 @@ def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
         # the CI's half-width beside it: how far the test seeds resolve the question
         dtxt = (f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}] "
                 f"(±{(diff['ci'][1] - diff['ci'][0]) / 2:.0f})" if diff else "–")
-        ratio = f"{s.mean / best['summary'].mean:.2f}" if best and best["summary"].mean > 0 else "–"
+        # on the seeds both ran (a row tested on the first draw only vs a best policy tested on both)
+        ratio = (f"{1 + diff['mean'] / diff['ref_mean']:.2f}" if diff and diff["ref_mean"] > 0 else "–")
         chosen = ", ".join(f"{c}{'↑' if up else ''}" for c, up in zip(r["chosen"], r["rising"]))
         lines.append(f"| {r['name']} | {s.seeds} × {s.episodes // s.seeds} | {s.mean:.1f} ± {s.std:.1f} | "
                      f"{s.iqm:.1f} [{s.iqm_ci[0]:.1f}, {s.iqm_ci[1]:.1f}] | "
@@ -268,10 +271,11 @@ def cpu_lines(ledger_cpu: dict[str, float], estimates: dict[str, float]) -> list
     """Per stage: the finished cells' recorded CPU-seconds beside what the estimate said for those same cells."""
     lines = ["| stage | cells finished | estimated CPU-h (those cells) | actual CPU-h | actual / estimated |",
              "|---|---|---|---|---|"]
-    for stage in ("train", "select", "target", "eval", "eval/behaviour", "subset", "relabel", "data"):
+    for stage in ("train", "select", "target", "eval", "eval/behaviour", "more", "more/behaviour", "subset",
+                  "relabel", "data"):
         done = [c for c in ledger_cpu if c.startswith(stage + "/") or c == stage]
-        if stage == "eval":
-            done = [c for c in done if not c.startswith("eval/behaviour/")]
+        if stage in ("eval", "more"):
+            done = [c for c in done if not c.startswith(f"{stage}/behaviour/")]
         if not done:
             continue
         est = [estimates[c] for c in done if c in estimates]
@@ -323,4 +327,4 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
 
 
 __all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "by_test_seed",
-           "best_behaviour", "failure_cut"]
+           "best_behaviour", "failure_cut", "read_tests"]

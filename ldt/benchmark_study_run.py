@@ -36,6 +36,9 @@ def run_study(args) -> int:
     latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
     check_same_data(out, latent)
     facts, cells = _planned(out, study, latent, args.test_seed)
+    for tag in reopen_unweighted(out, cells, ledger):
+        print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
+              "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
@@ -60,6 +63,38 @@ def check_same_data(out: Path, latent: Path) -> None:
         path.write_text(json.dumps({"latent": current, "path": str(latent)}, indent=2) + "\n")
 
 
+def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
+    """Chains whose cells still to run test a checkpoint that is not here, reopened; their tags.
+
+    scripts/study_state.py carries finished rows to the next machine as results only (no weights), so a cell
+    added to a finished row later (its `more/` tests) would find RUN/selected without a model. The chain's
+    train/select/target records and its run folder are set aside under OUT/engine/reopened/, and the chain
+    retrains (deterministic on one machine: the same checkpoint) before that cell runs; its eval record stays.
+    """
+    import shutil
+
+    by_id, reopened = {c.id: c for c in cells}, []
+    for c in cells:
+        if ledger.done(c.id) or "--policy" not in c.argv:
+            continue
+        policy = Path(c.argv[c.argv.index("--policy") + 1].removeprefix("lerobot:"))
+        tag = c.id.split("/", 1)[1]
+        train = by_id.get(f"train/{tag}")
+        if (train is None or not ledger.done(train.id) or policy.name != "selected"
+                or (policy / "model.safetensors").is_file() or tag in reopened):
+            continue
+        aside = out / "engine" / "reopened" / tag
+        aside.mkdir(parents=True, exist_ok=True)
+        for kind in ("train", "select", "target"):
+            if ledger.done(f"{kind}/{tag}"):
+                shutil.move(ledger.path(f"{kind}/{tag}"), aside / f"{kind}.json")
+        if train.output is not None and train.output.exists():
+            shutil.rmtree(aside / "run", ignore_errors=True)
+            shutil.move(train.output, aside / "run")
+        reopened.append(tag)
+    return reopened
+
+
 def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
     from ldt.benchmark_data import check_test_seeds, dataset_facts, raw_source
     from ldt.benchmark_study import more_test_seed
@@ -79,8 +114,8 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
 def _chunks(study: StudyPreset, cells: list) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
     at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
-    then the smaller sizes of the data-scaling curve, then the headline rows' more test episodes (`more/`), then
-    the one-seed side questions (`side`)."""
+    then the headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the
+    smaller sizes of the data-scaling curve, then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
     more = [c for c in cells if c.id.startswith("more/")]
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
@@ -90,7 +125,9 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
         return [[c for c in cells if c not in prep and c not in more and any(t in f"/{c.id}/" for t in ts)]
                 for ts in tags]
 
-    return [prep, *by_two([p for p in pairs if not p[0].side]), *([more] if more else []),
+    full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
+    return [prep, *by_two(full), *([more] if more else []),
+            *by_two([p for p in pairs if not p[0].side and p[1] != study.episodes]),
             *by_two([p for p in pairs if p[0].side])]
 
 

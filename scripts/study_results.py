@@ -22,7 +22,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out", type=Path, help="the study's --out folder")
     parser.add_argument("--preset", default="paper-data", choices=sorted(STUDIES))
-    parser.add_argument("--costs", default="docs/results/paper_data/costs.json",
+    parser.add_argument("--costs", default=str(Path(__file__).resolve().parents[1] / "docs" / "results" /
+                                               "paper_data" / "costs.json"),
                         help="measured costs (scripts/study_costs.py) for the estimate beside each actual")
     parser.add_argument("--dataset", type=Path, default=None, help="the latent dataset (default: OUT/data/latent)")
     args = parser.parse_args(argv)

@@ -6,7 +6,9 @@
 The study (`ldt benchmark --preset paper-data`) takes more CPU-hours than one session of a small machine has, and a
 session keeps no files but the repository's. `save` copies what a finished chain (train -> select [-> target] ->
 eval of one method, size and training seed) leaves that the report reads — its cell records with their CPU-seconds,
-eval.json, validation.json, the selected checkpoint's config.json (a LeRobot row's ldt_selection.json) — and the data's content hash; no dataset or
+eval.json (and its second draw, eval-more/), validation.json, the selected checkpoint's config.json (a LeRobot
+row's ldt_selection.json) — the CPU-seconds of attempts killed at the session's end (engine/attempts/: they
+still count when the cell finishes), and the data's content hash; no dataset or
 checkpoint (they are regenerated: the data stage is deterministic). `restore` puts them back into an empty --out,
 so the same `ldt benchmark` command skips those chains, remakes the data (refused if its hash differs: OUT/
 data_hash.json) and runs the rest. A chain that was not finished is not saved: it reruns whole.
@@ -54,6 +56,7 @@ def save(out: Path, dest: Path) -> int:
     runs += list(out.glob("runs/*/*/*/selected/ldt_selection.json"))  # a LeRobot row's choice (ldt select-checkpoint)
     tag_of = lambda p: "/".join(p.relative_to(out / "runs").parts[:3])  # noqa: E731  eSIZE/METHOD/seedS
     files = [p for p in out.glob("eval/**/*.json")] + [p for p in out.glob("eval-more/**/*.json")]
+    files += list(out.glob("engine/attempts/*.json"))  # CPU of attempts killed at a session's end: still counted
     files += [out / k for k in KEPT if (out / k).is_file()]
     files += [p for p in runs if _chain_tag(tag_of(p)) in done]
     for p in files:

@@ -12,17 +12,17 @@ tracks; a row that does not, on the same latents, rules the representation out a
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut
+from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut, read_tests
 
 
-def _read(paths: list[Path]) -> dict:
-    """A row as results.md reads it: each file one training seed's test seeds and returns."""
-    runs = [json.loads(p.read_text()) for p in paths]
+def _read(out: Path, paths: list[Path]) -> dict:
+    """A row as results.md reads it: each file one training seed's test seeds and returns, with its second draw
+    of test seeds (OUT/eval-more) where that has run."""
+    runs = [read_tests(out, p) for p in paths]
     return {"seeds_list": [r["seeds"] for r in runs], "returns": [r["returns"] for r in runs]}
 
 
@@ -30,13 +30,13 @@ def row_returns(out: Path, name: str, size: int) -> dict[int, list[float]]:
     paths = sorted((out / "eval" / f"e{size}" / name).glob("seed*.json"))
     if not paths:
         raise SystemExit(f"{out}: no eval/e{size}/{name}/seed*.json (has the row been tested?)")
-    row = _read(paths)
+    row = _read(out, paths)
     return by_test_seed(row["seeds_list"], row["returns"])
 
 
 def best_of_behaviour(out: Path) -> tuple[str, float, dict[int, list[float]]]:
     """The best behaviour policy (ldt.benchmark_study_report's choice), its failure cut and its returns."""
-    rows = [{"name": p.stem, **_read([p])} for p in sorted((out / "eval" / "behaviour").glob("*.json"))]
+    rows = [{"name": p.stem, **_read(out, [p])} for p in sorted((out / "eval" / "behaviour").glob("*.json"))]
     if not rows:
         raise SystemExit(f"{out}: no eval/behaviour/*.json")
     best = best_behaviour(rows)

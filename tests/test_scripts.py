@@ -143,3 +143,7 @@ def test_track_failures_splits_the_tracks_by_where_the_named_rows_fail(tmp_path,
     assert rows["pursuit (behaviour)"][1:] == ["0%", "0%", "620", "620"]
     with pytest.raises(SystemExit, match="no eval/e303/iql"):
         tf.main(["--out", str(out), "--rows", "iql"])
+    # the behaviour row's second draw of test seeds counts, as in results.md: median of 6 episodes 600, cut 300
+    write("eval-more/behaviour/pursuit.json", [15, 16], [100.0, 100.0])
+    assert tf.main(["--out", str(out), "--rows", "dt"]) == 0
+    assert "below 300" in capsys.readouterr().out

@@ -171,13 +171,21 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     # the next machine session: finished rows travel as results only (scripts/study_state.py), the same command
     # in an empty folder redoes the data preparation and none of them
     state = load_script("study_state")
+    # dt's second draw of tests as if added to the plan after its row was saved (no weights travel with it)
+    ledger_more = out / "cells" / "more__dt__e8__seed0.json"
+    ledger_more.unlink()
+    (out / "eval-more" / "e8" / "dt" / "seed0.json").unlink()
     assert state.save(out, tmp_path / "state") == 0
     assert not list((tmp_path / "state").rglob("*.safetensors")) and not (tmp_path / "state" / "subsets").exists()
     fresh = tmp_path / "fresh"
     assert state.restore(tmp_path / "state", fresh) == 0
     assert main([*argv[:-4], "--out", str(fresh), "--workers", "2"]) == 0
     ran = sorted(p.stem for p in fresh.glob("logs/*.log"))
-    assert ran == ["subset__e4"], ran  # the 60-episode-style prefix is remade; every finished chain is kept
+    # the 60-episode-style prefix is remade; every finished chain is kept, but dt's at 8 episodes retrains for
+    # the tests it still owes (its first tests stay recorded) and gives the same checkpoint and returns
+    assert ran == ["more__dt__e8__seed0", "select__dt__e8__seed0", "subset__e4", "target__dt__e8__seed0",
+                   "train__dt__e8__seed0"], ran
+    assert "its chain retrains" in capsys.readouterr().out
     # the same rows (the CPU total differs by the remade prefix's seconds)
     assert (fresh / "results.md").read_text().split("## CPU time")[0] == results.split("## CPU time")[0]
 
@@ -302,7 +310,8 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
     assert [s for _, s in main_rows] == sorted(s for _, s in main_rows)  # 303, then 150, then 60
     assert max(i for i, _ in main_rows) <= min(i for (n, _), i in when.items() if n in side)
     assert when[("dt-24k", 303)] <= when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
-    # the second draw of tests: one chunk after the curve, before the side questions
+    # the second draw of tests: one chunk after the full-size table (its checkpoints still on this machine),
+    # before the smaller sizes
     (k,) = [i for i, chunk in enumerate(chunks[1:]) if any(c.id.startswith("more/") for c in chunk)]
     assert all(c.id.startswith("more/") for c in chunks[1 + k]) and len(chunks[1 + k]) == 5 * 3 + 1 + 2  # + behaviour
-    assert max(i for i, _ in main_rows) < k < min(i for (n, _), i in when.items() if n in side)
+    assert max(i for i, s in main_rows if s == -303) < k < min(i for i, s in main_rows if s != -303)
