@@ -75,13 +75,15 @@ def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
 
     by_id, reopened = {c.id: c for c in cells}, []
     for c in cells:
-        if ledger.done(c.id) or "--policy" not in c.argv:
+        # only a cell whose dependencies are all recorded: one still waiting on its chain's select is not stuck
+        if ledger.done(c.id) or "--policy" not in c.argv or not all(ledger.done(d) for d in c.deps):
             continue
         policy = Path(c.argv[c.argv.index("--policy") + 1].removeprefix("lerobot:"))
         tag = c.id.split("/", 1)[1]
         train = by_id.get(f"train/{tag}")
-        if (train is None or not ledger.done(train.id) or policy.name != "selected"
-                or (policy / "model.safetensors").is_file() or tag in reopened):
+        if (train is None or not ledger.done(train.id) or policy.name != "selected" or tag in reopened
+                or (policy / "model.safetensors").is_file()
+                or (train.output is not None and (train.output / "snapshots").is_dir())):  # weights are here
             continue
         aside = out / "engine" / "reopened" / tag
         aside.mkdir(parents=True, exist_ok=True)

@@ -315,3 +315,23 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
     (k,) = [i for i, chunk in enumerate(chunks[1:]) if any(c.id.startswith("more/") for c in chunk)]
     assert all(c.id.startswith("more/") for c in chunks[1 + k]) and len(chunks[1 + k]) == 5 * 3 + 1 + 2  # + behaviour
     assert max(i for i, s in main_rows if s == -303) < k < min(i for i, s in main_rows if s != -303)
+
+
+def test_only_a_restored_chain_without_weights_is_reopened(tmp_path):
+    from ldt.benchmark_cells import Ledger
+    from ldt.benchmark_study_run import reopen_unweighted
+
+    cells = _plan(tmp_path)
+    ledger, run = Ledger(tmp_path), tmp_path / "runs" / "e303" / "act" / "seed0"
+    (run / "snapshots" / "step-0001000").mkdir(parents=True)
+    ledger.record(cells["train/act/e303/seed0"], 1.0, 1.0)
+    everything = list(cells.values())
+    assert reopen_unweighted(tmp_path, everything, ledger) == []  # trained, select still to run: not stuck
+    ledger.record(cells["select/act/e303/seed0"], 1.0, 1.0)
+    (run / "selected").mkdir()
+    assert reopen_unweighted(tmp_path, everything, ledger) == []  # its snapshots are here: nothing to retrain
+    shutil.rmtree(run / "snapshots")  # as scripts/study_state.py restores it: results, no weights
+    (run / "validation.json").write_text("{}")
+    assert reopen_unweighted(tmp_path, everything, ledger) == ["act/e303/seed0"]
+    assert not run.exists() and not ledger.done("train/act/e303/seed0") and not ledger.done("select/act/e303/seed0")
+    assert (tmp_path / "engine" / "reopened" / "act" / "e303" / "seed0" / "run" / "validation.json").is_file()
