@@ -233,7 +233,7 @@ def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_se
                                                          str(study.more_test_episodes), "--seed",
                                                          str(more_test_seed(test_seed)), "--workers", "1", "--force",
                                                          *cut, "--out", str(more_path(behaviour_path(out, spec), out))],
-                              weight=0.3))
+                              weight=0.45))  # first in its wave: every row's 80-seed pairing needs them
     for m in study.methods:
         for size in study.sizes_of(m):
             for seed in range(study.seeds_at(m, size)):
