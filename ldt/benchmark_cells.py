@@ -35,6 +35,7 @@ from pathlib import Path
 from datatrove.pipeline.base import PipelineStep
 
 from ldt.atomic import atomic_write_text
+from ldt.cell_attempts import attempt, earlier_attempts
 from ldt.engine import EngineOptions, make_executor
 from ldt.errors import LdtError, UsageError
 from ldt.filenames import slug
@@ -43,7 +44,6 @@ from ldt.filenames import slug
 # not d3rlpy's DT (ldt.peers builds d3rlpy's models on the CPU)
 DT_FAMILY_MODELS = ("dt", "reinformer", "bc")
 SAVE_EVERY_S = 60.0  # how often `execute` calls its `on_done` while a wave runs (and once after each wave)
-ATTEMPT_POLL_S = 30.0  # how often a running cell's CPU-seconds are saved (a kill loses at most this much)
 
 
 class CellError(LdtError):
@@ -109,6 +109,10 @@ class Ledger:
         return {cell: float(rec["cpu_seconds"]) for cell, rec in self.records().items() if "cpu_seconds" in rec}
 
 
+def _attempts_path(out: Path, cell_id: str) -> Path:
+    return Path(out) / "engine" / "attempts" / f"{_file_name(cell_id)}.json"
+
+
 def _failure_path(out: Path, cell_id: str) -> Path:
     return Path(out) / "engine" / "failed" / f"{_file_name(cell_id)}.json"
 
@@ -116,60 +120,6 @@ def _failure_path(out: Path, cell_id: str) -> Path:
 def _failure(out: Path, cell_id: str) -> dict | None:
     path = _failure_path(out, cell_id)
     return json.loads(path.read_text()) if path.is_file() else None
-
-
-def _attempts_path(out: Path, cell_id: str) -> Path:
-    return Path(out) / "engine" / "attempts" / f"{_file_name(cell_id)}.json"
-
-
-def _tree_cpu(pid: int) -> float:
-    """user + sys CPU-seconds of a live process and its children so far (0 once it is gone)."""
-    import psutil
-
-    try:
-        procs = [psutil.Process(pid)]
-        procs += procs[0].children(recursive=True)
-    except psutil.Error:
-        return 0.0
-    total = 0.0
-    for p in procs:
-        try:
-            t = p.cpu_times()
-            total += t.user + t.system + t.children_user + t.children_system
-        except psutil.Error:
-            pass
-    return total
-
-
-def _earlier_attempts(out: Path, cell_id: str) -> list[float]:
-    """CPU-seconds of the attempts at a cell so far: those that ended, and the last sample of one that was killed."""
-    path = _attempts_path(out, cell_id)
-    saved = json.loads(path.read_text()) if path.is_file() else {}
-    return [*saved.get("earlier", []), *([saved["current"]] if saved.get("current") else [])]
-
-
-@contextmanager
-def _attempt(out: Path, cell_id: str, pid_of) -> Iterator[list[float]]:
-    """OUT/engine/attempts/CELL.json: the CPU-seconds of this attempt, sampled every ATTEMPT_POLL_S while it
-    runs, so an attempt killed with the whole study (no exit status, no rusage) still counts when the cell
-    resumes; yields the earlier attempts' CPU-seconds."""
-    path = _attempts_path(out, cell_id)
-    earlier = _earlier_attempts(out, cell_id)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    stop = threading.Event()
-
-    def sample() -> None:
-        while not stop.wait(ATTEMPT_POLL_S):
-            if (pid := pid_of()) is not None and (cpu := _tree_cpu(pid)) > 0:
-                atomic_write_text(path, json.dumps({"earlier": earlier, "current": round(cpu, 2)}) + "\n")
-
-    thread = threading.Thread(target=sample, daemon=True)
-    thread.start()
-    try:
-        yield earlier
-    finally:
-        stop.set()
-        thread.join()
 
 
 def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float, list[float]]:
@@ -191,7 +141,8 @@ def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float, list[float]]:
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TQDM_MININTERVAL": "30"}
     t0, proc = time.perf_counter(), None
-    with open(log, "a") as fh, _attempt(out, cell.id, lambda: proc.pid if proc else None) as earlier:
+    sampled = attempt(_attempts_path(out, cell.id), lambda: proc.pid if proc else None)
+    with open(log, "a") as fh, sampled as earlier:
         fh.write(f"$ ldt {' '.join(argv)}\n")
         fh.flush()
         proc = subprocess.Popen([sys.executable, "-m", "ldt", *argv], stdout=fh, stderr=subprocess.STDOUT, env=env)
@@ -221,7 +172,7 @@ def run_one(cell: Cell, out: Path) -> None:
     try:
         rc, seconds, cpu, earlier = _run_cell(cell, out)
     except OSError as err:  # the cell could not start (its log folder, the interpreter): that cell fails
-        rc, seconds, cpu, earlier = -1, 0.0, 0.0, _earlier_attempts(out, cell.id)
+        rc, seconds, cpu, earlier = -1, 0.0, 0.0, earlier_attempts(_attempts_path(out, cell.id))
         print(f"[benchmark] {cell.id}: could not start: {err}", flush=True)
     attempts = _attempts_path(out, cell.id)
     if rc == 0:

@@ -241,7 +241,7 @@ def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
     out = tmp_path / "bench"
     long = eval_cell(out, "a", 1, episodes=20)
     long.argv[long.argv.index("--max-steps") + 1] = "1000"
-    code = ("import sys, pickle; import ldt.benchmark_cells as b; b.ATTEMPT_POLL_S = 0.2; "
+    code = ("import sys, pickle; import ldt.cell_attempts as a; a.ATTEMPT_POLL_S = 0.2; import ldt.benchmark_cells as b; "
             "b.run_one(pickle.loads(bytes.fromhex(sys.argv[1])), b.Path(sys.argv[2]))")
     proc = subprocess.Popen([sys.executable, "-c", code, pickle.dumps(long).hex(), str(out)], start_new_session=True)
     attempts = out / "engine" / "attempts" / "a.json"
