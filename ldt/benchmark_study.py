@@ -89,17 +89,19 @@ _Q = dict(batch_size=256, steps=PEER_STEPS)
 _HIST = ("--context", str(K))
 PAPER_DATA = StudyPreset(more_test_episodes=50, methods=[
     StudyMethod("dt", "dt", sizes=SIZES, conditioned=True, more_tests=True, **_DT),
-    StudyMethod("dt-qdt", "dt", ("--rtg-column", "return_to_go_qdt"), sizes=SIZES, relabelled=True,
-                conditioned=True, **_DT),
+    # the QDT-relabelled DT, the best DT variant of the 60-episode `cpu` table; at 303 episodes the best on
+    # validation was dt-10% (its selected checkpoints' validation mean over 3 seeds 838, dt-qdt's 619, dt's 623),
+    # so dt-10% carries the curve instead (changed before either had run at 60 or 150 episodes)
+    StudyMethod("dt-qdt", "dt", ("--rtg-column", "return_to_go_qdt"), relabelled=True, conditioned=True, **_DT),
     StudyMethod("bc", "bc", sizes=SIZES, more_tests=True, **_DT),
     StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, more_tests=True, **_DT),
+    # the DT on filtered BC's data (its top 10% of episodes by return), return-conditioned as the DT is: does the
+    # conditioning add anything to the filtering? The best DT variant at 303 episodes: it carries the curve
+    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), sizes=SIZES, conditioned=True, more_tests=True, **_DT),
     # the two best peers of the 60-episode `cpu` table (td3bc, iql), chosen before this study, get the curve
     # (2 training seeds at 60 and 150 episodes, 3 at 303)
     StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
-    # the DT on filtered BC's data (its top 10% of episodes by return), return-conditioned as the DT is: does the
-    # conditioning add anything to the filtering? (303 episodes, 3 seeds)
-    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), conditioned=True, more_tests=True, **_DT),
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
     # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
     # training seed: do more updates close the gap to filtered BC (each of its top-10% frames seen 3-6 times, each

@@ -117,7 +117,7 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
     at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
     then the headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the
-    smaller sizes of the data-scaling curve, then the one-seed side questions (`side`)."""
+    smaller sizes of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
     more = [c for c in cells if c.id.startswith("more/")]
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
@@ -128,8 +128,11 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
                 for ts in tags]
 
     full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
-    return [prep, *by_two(full), *([more] if more else []),
-            *by_two([p for p in pairs if not p[0].side and p[1] != study.episodes]),
+    # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
+    # curves for the rows listed first
+    scaling = sorted((p for p in pairs if not p[0].side and p[1] != study.episodes),
+                     key=lambda p: study.methods.index(p[0]))
+    return [prep, *by_two(full), *([more] if more else []), *by_two(scaling),
             *by_two([p for p in pairs if p[0].side])]
 
 

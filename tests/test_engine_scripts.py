@@ -32,7 +32,7 @@ def test_project_study_cost_model():
     # the paper-data study's cells: 65 training runs, their validation and test cells, 5 behaviour rows
     assert len(cells["train"]) == 65 and len(cells["select-checkpoint"]) == 65 and len(cells["eval"]) == 65 + 5 + 16 + 5  # + the second draw: 16 headline runs, 5 behaviour rows
     assert len(cells["collect"]) == 303 and cells["collect"][0] == pytest.approx((4130.0 - 1100.0) / 303)
-    # dt and dt-qdt at 3 sizes x 3 seeds, dt-10% at 303 x 3 seeds, dt-24k at 303 x 1 seed
+    # dt and dt-10% at 3 sizes x 3 seeds, dt-qdt at 303 x 3 seeds, dt-24k at 303 x 1 seed
     assert len(cells["select-target"]) == 3 * 3 * 2 + 3 + 1
     one = proj.project(1, 2, stages, 0.0)
     # one node: every stage is bound by its cell-seconds over the node's two slots, or its longest cell

@@ -43,8 +43,8 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert _flag(cells["subset/e150"].argv, "--split") == "e150=0-149"
     assert "subset/e303" not in cells
     for size in (60, 150, 303):  # the scaling methods at every size, 3 training seeds each (the peers 2 below 303)
-        for name in ("dt", "dt-qdt", "bc", "bc-10%", "td3bc-k20", "iql-k20"):
-            seeds = 3 if size == 303 or name in ("dt", "dt-qdt", "bc", "bc-10%") else 2
+        for name in ("dt", "dt-10%", "bc", "bc-10%", "td3bc-k20", "iql-k20"):
+            seeds = 3 if size == 303 or name in ("dt", "dt-10%", "bc", "bc-10%") else 2
             for seed in range(seeds):
                 assert f"eval/{name}/e{size}/seed{seed}" in cells, (name, size, seed)
             assert f"eval/{name}/e{size}/seed{seeds}" not in cells
@@ -73,16 +73,17 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert cells["eval/dt-24k/e303/seed0"].deps == ("target/dt-24k/e303/seed0",)
     # the filtered DT: the DT's flags on filtered BC's episodes, its target chosen on validation
     ft = cells["train/dt-10%/e303/seed2"].argv
-    assert ft[:2] == ["train", "dt"] and _flag(ft, "--top-percent") == "10" and "train/dt-10%/e60/seed0" not in cells
+    assert ft[:2] == ["train", "dt"] and _flag(ft, "--top-percent") == "10"
+    assert _flag(cells["train/dt-10%/e60/seed0"].argv, "--dataset").endswith("subsets/e60/e60")
     # LeRobot's ACT: lerobot-train on the raw frames the latents encode, its snapshots chosen and tested alike
     act = cells["train/act/e303/seed2"].argv
     assert act[:2] == ["train-lerobot", "act"] and _flag(act, "--dataset") == "/data/raw"
     assert _flag(act, "--snapshots") == "4" and _flag(act, "--batch-size") == "16"
     assert _flag(cells["eval/act/e303/seed2"].argv, "--policy") == f"lerobot:{tmp_path}/runs/e303/act/seed2/selected"
     assert "eval/act/e60/seed0" not in cells and "eval/act/e303/seed3" not in cells
-    # the relabelled DT trains on the relabelling of its own size
-    assert _flag(cells["train/dt-qdt/e60/seed0"].argv, "--dataset").endswith("relabelled/e60")
-    assert cells["relabel/e60"].deps == ("subset/e60",)
+    # the relabelled DT trains on the relabelling of the full data, which only it needs
+    assert _flag(cells["train/dt-qdt/e303/seed0"].argv, "--dataset").endswith("relabelled/e303")
+    assert cells["relabel/e303"].deps == () and "relabel/e60" not in cells and "train/dt-qdt/e60/seed0" not in cells
     assert _flag(cells["train/bc/e150/seed1"].argv, "--dataset").endswith("subsets/e150/e150")
     # the headline rows and every behaviour row get a second draw of 50 test seeds, at the full size only
     more = cells["more/dt-10%/e303/seed1"].argv
@@ -307,9 +308,13 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
                 when[(c.id.split("/")[1], int(c.id.split("/")[2][1:]))] = i
     side = {"cql-k20", "td3bc-k1", "iql-k1", "cql-k1", "bc-mlp-k1"}  # dt-24k answers the headline's question
     main_rows = sorted((i, -size) for (name, size), i in when.items() if name not in side)
-    assert [s for _, s in main_rows] == sorted(s for _, s in main_rows)  # 303, then 150, then 60
+    assert max(i for i, s in main_rows if s == -303) < min(i for i, s in main_rows if s != -303)  # the table first
     assert max(i for i, _ in main_rows) <= min(i for (n, _), i in when.items() if n in side)
-    assert when[("dt-24k", 303)] <= when[("act", 303)] <= when[("dt", 150)] < when[("dt", 60)]
+    assert when[("dt-24k", 303)] <= when[("act", 303)] < when[("dt", 150)]
+    # then the curve a method at a time, in the preset's order: a study stopped part-way has whole curves
+    for name in ("dt", "bc", "bc-10%", "dt-10%", "td3bc-k20", "iql-k20"):
+        assert when[(name, 150)] == when[(name, 60)]
+    assert when[("dt", 60)] < when[("bc", 150)] < when[("dt-10%", 150)] < when[("iql-k20", 150)]
     # the second draw of tests: one chunk after the full-size table (its checkpoints still on this machine),
     # before the smaller sizes
     (k,) = [i for i, chunk in enumerate(chunks[1:]) if any(c.id.startswith("more/") for c in chunk)]
