@@ -86,16 +86,13 @@ class Ledger:
     def done(self, cell_id: str) -> bool:
         return self.path(cell_id).is_file()
 
-    def record(self, cell: Cell, seconds: float, cpu_seconds: float | None = None,
-               earlier: list[float] = ()) -> None:
+    def record(self, cell: Cell, seconds: float, cpu_seconds: float, earlier: tuple[float, ...] = ()) -> None:
         """`cpu_seconds`: the attempt that finished; `earlier`: those killed or failed before it (a resumed
         cell's cost is all of them: the record's cpu_seconds is their sum)."""
-        rec = {"cell": cell.id, "argv": cell.argv, "seconds": round(seconds, 1)}
-        if cpu_seconds is not None:
-            rec["cpu_seconds"] = round(cpu_seconds + sum(earlier), 2)
-            rec["host"] = socket.gethostname()
-            if earlier:
-                rec["earlier_attempts_cpu_seconds"] = [round(x, 2) for x in earlier]
+        rec = {"cell": cell.id, "argv": cell.argv, "seconds": round(seconds, 1),
+               "cpu_seconds": round(cpu_seconds + sum(earlier), 2), "host": socket.gethostname()}
+        if earlier:
+            rec["earlier_attempts_cpu_seconds"] = [round(x, 2) for x in earlier]
         atomic_write_text(self.path(cell.id), json.dumps(rec, indent=2) + "\n")
 
     def records(self) -> dict[str, dict]:
@@ -161,7 +158,7 @@ def run_one(cell: Cell, out: Path) -> None:
 
     A failure is recorded, not raised: the task completes, so datatrove goes on with the other cells.
     """
-    ledger, failed = Ledger(out), _failure_path(out, cell.id)
+    ledger, failed, attempts = Ledger(out), _failure_path(out, cell.id), _attempts_path(out, cell.id)
     if ledger.done(cell.id):
         return
     missing = [d for d in cell.deps if not ledger.done(d)]
@@ -172,16 +169,15 @@ def run_one(cell: Cell, out: Path) -> None:
     try:
         rc, seconds, cpu, earlier = _run_cell(cell, out)
     except OSError as err:  # the cell could not start (its log folder, the interpreter): that cell fails
-        rc, seconds, cpu, earlier = -1, 0.0, 0.0, earlier_attempts(_attempts_path(out, cell.id))
+        rc, seconds, cpu, earlier = -1, 0.0, 0.0, earlier_attempts(attempts)
         print(f"[benchmark] {cell.id}: could not start: {err}", flush=True)
-    attempts = _attempts_path(out, cell.id)
     if rc == 0:
         ledger.record(cell, seconds, cpu, earlier)
         failed.unlink(missing_ok=True)
         attempts.unlink(missing_ok=True)
     else:
         # a failed attempt's CPU is known exactly: counted when a rerun finishes the cell
-        atomic_write_text(attempts, json.dumps({"earlier": [*earlier, round(cpu, 2)]}) + "\n")
+        atomic_write_text(attempts, json.dumps({"earlier": [*earlier, *([round(cpu, 2)] if cpu else [])]}) + "\n")
         atomic_write_text(failed, json.dumps({"cell": cell.id, "exit": rc, "log": str(log_path(out, cell.id))}) + "\n")
 
 

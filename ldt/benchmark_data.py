@@ -21,11 +21,14 @@ def dataset_facts(latent: Path) -> dict:
             "best_return": float(cols["return_to_go"][starts].max()), "behaviour": list(dict.fromkeys(specs))}
 
 
-def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int]) -> None:
-    for what, other in (("the dataset's episodes", data_seeds), ("the validation seeds", val)):
+def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int], first: list[int] = (),
+                     name: str = "test") -> None:
+    """Refuse `name` seeds that are also training, validation or (for a second draw) `first` test seeds."""
+    for what, other in (("the dataset's episodes", data_seeds), ("the validation seeds", val),
+                        ("the first draw of test seeds", first)):
         overlap = sorted(set(test) & set(other))
         if overlap:
-            raise UsageError(f"{len(overlap)} test seed(s) are also {what} (e.g. {overlap[:3]}); "
+            raise UsageError(f"{len(overlap)} {name} seed(s) are also {what} (e.g. {overlap[:3]}); "
                              "choose another --test-seed")
 
 

@@ -68,6 +68,10 @@ class StudyPreset:
     more_test_episodes: int = 0
     train_preset: str = "cpu"
 
+    def more_tests_at(self, m: StudyMethod, size: int) -> bool:
+        """Whether the (method, size) runs are also tested on the second draw (the full size's headline rows)."""
+        return m.more_tests and bool(self.more_test_episodes) and size == self.episodes
+
     def sizes_of(self, m: StudyMethod) -> tuple[int, ...]:
         return m.sizes or (self.episodes,)
 
@@ -151,6 +155,14 @@ def more_path(path: Path, out: Path) -> Path:
     return out / "eval-more" / path.relative_to(out / "eval")
 
 
+def _eval_cell(cell_id: str, policy: str, episodes: int, seed: int, dest: Path, study: StudyPreset,
+               deps: tuple[str, ...] = (), weight: float = 0.4) -> Cell:
+    """`ldt eval` of one policy on `episodes` test seeds from `seed`, its JSON at `dest`."""
+    cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
+    return Cell(cell_id, ["eval", "--policy", policy, "--episodes", str(episodes), "--seed", str(seed),
+                          "--workers", "1", "--force", *cut, "--out", str(dest)], deps=deps, weight=weight)
+
+
 def data_cells(out: Path, study: StudyPreset, workers: int):
     return [Cell("data", ["reproduce", "--preset", study.data_preset, "--out", str(out / "data"), "--data-only",
                           "--episodes", str(study.episodes), "--workers", str(workers), "--threads", "1"])]
@@ -211,31 +223,25 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
         ready = cells[-1].id
     episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
     policy = f"lerobot:{run / 'selected'}" if lerobot else str(run / "selected")
-    cells.append(Cell(f"eval/{tag}", ["eval", "--policy", policy, "--episodes", str(episodes),
-                                      "--seed", str(test_seed), "--workers", "1", "--force", *cut,
-                                      "--out", str(eval_path(out, m, size, seed))], deps=(ready,), weight=0.4))
-    if m.more_tests and study.more_test_episodes and size == study.episodes:
-        cells.append(Cell(f"more/{tag}", ["eval", "--policy", policy, "--episodes", str(study.more_test_episodes),
-                                          "--seed", str(more_test_seed(test_seed)), "--workers", "1", "--force",
-                                          *cut, "--out", str(more_path(eval_path(out, m, size, seed), out))],
-                          deps=(ready,), weight=0.4))
+    dest = eval_path(out, m, size, seed)
+    cells.append(_eval_cell(f"eval/{tag}", policy, episodes, test_seed, dest, study, deps=(ready,)))
+    if study.more_tests_at(m, size):
+        cells.append(_eval_cell(f"more/{tag}", policy, study.more_test_episodes, more_test_seed(test_seed),
+                                more_path(dest, out), study, deps=(ready,)))
     return cells
 
 
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
     """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
     cells = _data_prep_cells(out, study, latent)
-    cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
     for spec in facts["behaviour"]:
-        cells.append(Cell(f"eval/behaviour/{spec}", ["eval", "--policy", spec, "--episodes", str(study.test_episodes),
-                                                     "--seed", str(test_seed), "--workers", "1", "--force", *cut,
-                                                     "--out", str(behaviour_path(out, spec))], weight=0.3))
+        dest = behaviour_path(out, spec)
+        cells.append(_eval_cell(f"eval/behaviour/{spec}", spec, study.test_episodes, test_seed, dest, study,
+                                weight=0.3))
         if study.more_test_episodes:  # every behaviour row: which one is best is known only once they ran
-            cells.append(Cell(f"more/behaviour/{spec}", ["eval", "--policy", spec, "--episodes",
-                                                         str(study.more_test_episodes), "--seed",
-                                                         str(more_test_seed(test_seed)), "--workers", "1", "--force",
-                                                         *cut, "--out", str(more_path(behaviour_path(out, spec), out))],
-                              weight=0.45))  # first in its wave: every row's 80-seed pairing needs them
+            cells.append(_eval_cell(f"more/behaviour/{spec}", spec, study.more_test_episodes,
+                                    more_test_seed(test_seed), more_path(dest, out), study,
+                                    weight=0.45))  # first in its wave: every row's 80-seed pairing needs them
     for m in study.methods:
         for size in study.sizes_of(m):
             for seed in range(study.seeds_at(m, size)):
@@ -280,7 +286,7 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
                 if m.conditioned:
                     out[f"target/{tag}"] = len(study.select_fractions) * val
                 out[f"eval/{tag}"] = episodes * _length(study) * per_step["dt-exact"]
-                if m.more_tests and study.more_test_episodes and size == study.episodes:
+                if study.more_tests_at(m, size):
                     out[f"more/{tag}"] = study.more_test_episodes * _length(study) * per_step["dt-exact"]
     for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
         out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]
@@ -295,12 +301,11 @@ def _length(study: StudyPreset) -> int:
 
 def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     """CPU-seconds by stage (`cell_estimates` summed), the behaviour rows and the data stage (`data_cpu_s`, measured)."""
-    cells = cell_estimates(study, costs)
-    parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/"))
+    cells = cell_estimates(study, costs, [f"behaviour-{i}" for i in range(behaviour)])
+    parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/") and "/behaviour/" not in c)
              for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"),
                           ("more tests", "more"))}
-    parts["behaviour"] = (behaviour * (study.test_episodes + study.more_test_episodes) * _length(study)
-                          * costs["eval_cpu_s_per_step"]["dt-exact"])
+    parts["behaviour"] = sum(v for c, v in cells.items() if "/behaviour/" in c)
     parts["data"] = float(costs.get("data_cpu_s", 0.0))
     runs = sum(1 for c in cells if c.startswith("train/"))
     return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": sum(parts.values()) / 3600}

@@ -48,13 +48,25 @@ def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def _with_more(res: dict, more: dict | None) -> dict:
+    return {**res, "seeds": [*res["seeds"], *more["seeds"]], "returns": [*res["returns"], *more["returns"]]} \
+        if more else res
+
+
 def read_tests(out: Path, path: Path) -> dict | None:
     """An eval JSON, its `more_test_episodes` (OUT/eval-more) appended where they have run: one row of tests."""
     res = _read(path)
-    more = _read(more_path(path, out)) if res else None
-    if more:
-        res = {**res, "seeds": [*res["seeds"], *more["seeds"]], "returns": [*res["returns"], *more["returns"]]}
-    return res
+    return _with_more(res, _read(more_path(path, out))) if res else None
+
+
+def row_tests(out: Path, paths: list[Path]) -> list[dict] | None:
+    """One row's tests, a file per training seed (None until every seed is tested): each with its second draw
+    (OUT/eval-more) only once every seed has one, so a row's seeds always cover the same test seeds."""
+    first = [_read(p) for p in paths]
+    if not all(first):
+        return None
+    more = [_read(more_path(p, out)) for p in paths]
+    return [_with_more(f, m) for f, m in zip(first, more)] if all(more) else first
 
 
 def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
@@ -71,12 +83,9 @@ def behaviour_rows(out: Path, specs: list[str]) -> list[dict]:
 def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str, float]) -> dict | None:
     """A method's finished seeds at one size: returns, seeds, chosen snapshots, CPU-seconds of its cells."""
     seeds = range(study.seeds_at(m, size))
-    evals = [_read(eval_path(out, m, size, s)) for s in seeds]
-    if not all(evals):
+    evals = row_tests(out, [eval_path(out, m, size, s) for s in seeds])
+    if evals is None:
         return None
-    more = [read_tests(out, eval_path(out, m, size, s)) for s in seeds]
-    if all(len(e["seeds"]) > len(f["seeds"]) for e, f in zip(more, evals)):  # every seed's more tests, or none
-        evals = more
     curves = [_read(run_dir(out, m, size, s) / "validation.json") or {} for s in seeds]
     tag = f"/{m.name}/e{size}/"  # whole path parts: dt's cells are not dt-qdt's
     cpu = sum(v for k, v in ledger_cpu.items() if tag in f"/{k}/")
@@ -87,8 +96,7 @@ def method_row(out: Path, study: StudyPreset, m, size: int, ledger_cpu: dict[str
             "targets": [e.get("target_return") for e in evals]}
 
 
-def headline_lines(rows: list[dict], behaviour: list[dict]) -> list[str]:
-    best = best_behaviour(behaviour)
+def headline_lines(rows: list[dict], behaviour: list[dict], best: dict | None) -> list[str]:
     lines = ["| method | seeds × episodes | return mean ± std | IQM [95% CI] | seed means | "
              f"Δ vs {best['name'] if best else 'best behaviour'} [95% CI], paired | / best | chosen updates "
              "(of max) | CPU-h |", "|---|---|---|---|---|---|---|---|---|"]
@@ -308,7 +316,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
                 "behaviour policy on the seeds both ran)" if study.more_test_episodes else "")
              + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
-             *headline_lines(full, behaviour), "",
+             *headline_lines(full, behaviour, best), "",
              *versus_lines(full, ("bc-10%", *(m.name for m in study.methods if m.trainer == "lerobot"))), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
@@ -327,4 +335,4 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
 
 
 __all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "by_test_seed",
-           "best_behaviour", "failure_cut", "read_tests"]
+           "best_behaviour", "failure_cut", "read_tests", "row_tests"]

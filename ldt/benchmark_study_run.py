@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from ldt.benchmark_state import open_benchmark
-from ldt.benchmark_study import STUDIES, StudyPreset, data_cells, estimate, plan_study
+from ldt.benchmark_study import STUDIES, StudyPreset, data_cells, estimate, more_test_seed, plan_study
 from ldt.benchmark_study_report import write_study_results
 from ldt.errors import UsageError
 
@@ -81,7 +81,7 @@ def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
         policy = Path(c.argv[c.argv.index("--policy") + 1].removeprefix("lerobot:"))
         tag = c.id.split("/", 1)[1]
         train = by_id.get(f"train/{tag}")
-        if (train is None or not ledger.done(train.id) or policy.name != "selected" or tag in reopened
+        if (train is None or not ledger.done(train.id) or policy.name != "selected"
                 or (policy / "model.safetensors").is_file()
                 or (train.output is not None and (train.output / "snapshots").is_dir())):  # weights are here
             continue
@@ -99,7 +99,6 @@ def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
 
 def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
     from ldt.benchmark_data import check_test_seeds, dataset_facts, raw_source
-    from ldt.benchmark_study import more_test_seed
     from ldt.env import DEFAULT_VAL_SEED, draw_seeds
 
     facts = dataset_facts(latent)
@@ -108,8 +107,8 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
     test, val = draw_seeds(test_seed, study.test_episodes), draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes))
     check_test_seeds(test, facts["seeds"], val)
     if study.more_test_episodes:  # the second draw: new tracks, none a first test, training or validation one
-        check_test_seeds(draw_seeds(more_test_seed(test_seed), study.more_test_episodes), [*facts["seeds"], *test],
-                         val)
+        check_test_seeds(draw_seeds(more_test_seed(test_seed), study.more_test_episodes), facts["seeds"], val,
+                         first=test, name="second-draw test")
     return facts, plan_study(out, study, facts, latent, test_seed)
 
 
@@ -122,17 +121,20 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
     more = [c for c in cells if c.id.startswith("more/")]
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
 
+    skip = {c.id for c in (*prep, *more)}
+
+    def chunk(chains: list) -> list:
+        tags = [f"/{m.name}/e{size}/" for m, size in chains]
+        return [c for c in cells if c.id not in skip and any(t in f"/{c.id}/" for t in tags)]
+
     def by_two(chains: list) -> list[list]:
-        tags = [[f"/{m.name}/e{size}/" for m, size in chains[i:i + 2]] for i in range(0, len(chains), 2)]
-        return [[c for c in cells if c not in prep and c not in more and any(t in f"/{c.id}/" for t in ts)]
-                for ts in tags]
+        return [chunk(chains[i:i + 2]) for i in range(0, len(chains), 2)]
 
     full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
     # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
     # curves for the rows listed first
-    scaling = sorted((p for p in pairs if not p[0].side and p[1] != study.episodes),
-                     key=lambda p: study.methods.index(p[0]))
-    return [prep, *by_two(full), *([more] if more else []), *by_two(scaling),
+    scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
+    return [prep, *by_two(full), *([more] if more else []), *(chunk(ps) for ps in scaling if ps),
             *by_two([p for p in pairs if p[0].side])]
 
 
@@ -157,11 +159,7 @@ def print_estimate(study: StudyPreset, costs_path: Path) -> int:
 
 def cpu_seconds(ledger) -> dict[str, float]:
     """CPU-seconds of every recorded cell (wall seconds for records written before CPU time was kept)."""
-    out = {}
-    for p in sorted(ledger.dir.glob("*.json")):
-        rec = json.loads(p.read_text())
-        out[rec["cell"]] = float(rec.get("cpu_seconds", rec.get("seconds", 0.0)))
-    return out
+    return {cell: float(rec.get("cpu_seconds", rec.get("seconds", 0.0))) for cell, rec in ledger.records().items()}
 
 
 __all__ = ["run_study", "print_estimate", "cpu_seconds"]

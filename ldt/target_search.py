@@ -63,8 +63,7 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
               "target_search": search}
     for folder in (out, out / STATE_DIR):  # the training state's copy too: --resume keeps the choice
         if (folder / "config.json").exists():
-            record_choice(folder, update["val_seeds"],
-                          target_return=update["target_return"], target_search=search)
+            record_choice(folder, update["val_seeds"], **{k: v for k, v in update.items() if k != "val_seeds"})
     card = out / "README.md"
     if card.exists():
         text = card.read_text()

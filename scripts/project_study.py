@@ -37,13 +37,13 @@ def stages(costs: dict, collect_s: float | None = None) -> list[tuple[str, list[
     others = data["train-policy"] + data["train-vae"] + data["encode"]
     per_episode = collect_s if collect_s is not None else (costs["data_cpu_s"] - others) / PAPER_DATA.episodes
     by = lambda prefix: [v for c, v in est.items() if c.startswith(prefix)]  # noqa: E731
-    evals = [v for c, v in est.items() if c.startswith(("eval/", "more/"))]  # more/: the second draw of tests
+    evals = by(("eval/", "more/"))  # more/: the second draw of tests
     return [("train-policy (one task)", [data["train-policy"]]),
             ("collect (one task per episode)", [per_episode] * PAPER_DATA.episodes),
             ("train-vae (one task)", [data["train-vae"]]),
             (f"encode ({ENCODE_SHARDS} shards)", [data["encode"] / ENCODE_SHARDS] * ENCODE_SHARDS),
             ("train", by("train/")), ("select-checkpoint", by("select/")), ("select-target", by("target/")),
-            ("eval (methods and behaviour rows)", evals)]
+            ("eval (methods and behaviour rows, both draws of test seeds)", evals)]
 
 
 def project(nodes: int, slots: int, plan: list[tuple[str, list[float]]], overhead_s: float) -> float:

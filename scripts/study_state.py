@@ -30,9 +30,9 @@ def _records(out: Path) -> dict[str, Path]:
     return {json.loads(p.read_text())["cell"]: p for p in sorted((out / "cells").glob("*.json"))}
 
 
-def finished_chains(out: Path) -> set[str]:
+def finished_chains(records: dict[str, Path]) -> set[str]:
     """Tags (METHOD/eSIZE/seedS) whose eval cell is recorded; and the behaviour rows (eval/behaviour/...)."""
-    return {cid.split("/", 1)[1] for cid in _records(out) if cid.startswith("eval/")}
+    return {cid.split("/", 1)[1] for cid in records if cid.startswith("eval/")}
 
 
 def _chain_tag(run_tag: str) -> str:
@@ -42,10 +42,11 @@ def _chain_tag(run_tag: str) -> str:
 
 
 def save(out: Path, dest: Path) -> int:
-    done = finished_chains(out)
+    records = _records(out)
+    done = finished_chains(records)
     dest.mkdir(parents=True, exist_ok=True)
     n = 0
-    for cid, path in _records(out).items():
+    for cid, path in records.items():
         kind, _, tag = cid.partition("/")
         if kind in CHAIN_KINDS and tag in done:
             (dest / "cells").mkdir(exist_ok=True)

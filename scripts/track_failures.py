@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut, read_tests
+from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut, row_tests
 
 
 def _read(out: Path, paths: list[Path]) -> dict:
-    """A row as results.md reads it: each file one training seed's test seeds and returns, with its second draw
-    of test seeds (OUT/eval-more) where that has run."""
-    runs = [read_tests(out, p) for p in paths]
+    """A row as results.md reads it: each file one training seed's test seeds and returns, with the second draw
+    of test seeds (OUT/eval-more) once every seed has it."""
+    runs = row_tests(out, paths)
     return {"seeds_list": [r["seeds"] for r in runs], "returns": [r["returns"] for r in runs]}
 
 

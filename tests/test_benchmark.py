@@ -108,6 +108,9 @@ def test_test_seeds_that_overlap_data_or_validation_seeds_are_refused():
         check_test_seeds([1, 2], [2, 3], [5])
     with pytest.raises(UsageError, match="validation seeds"):
         check_test_seeds([1, 2], [3], [1])
+    # a second draw of test seeds: none may be a first-draw test seed either
+    with pytest.raises(UsageError, match=r"1 second-draw test seed\(s\) are also the first draw of test seeds"):
+        check_test_seeds([1, 2], [3], [5], first=[2, 7], name="second-draw test")
 
 
 # ---- the command ---------------------------------------------------------------------------------

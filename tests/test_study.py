@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from latent_data import pinned_latent
 
-from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, estimate, plan_study
+from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, cell_estimates, estimate, plan_study
 from ldt.benchmark_study_report import paired_difference
 from ldt.cli import build_verb_parser, main
 from ldt.env import draw_seeds
@@ -98,6 +98,16 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
     assert not set(draw_seeds(TEST_SEED, 30)) & set(draw_seeds(DEFAULT_VAL_SEED, 4))
 
 
+def test_a_side_question_asking_for_a_second_draw_is_refused(tmp_path):
+    from dataclasses import replace
+
+    from ldt.benchmark_study import StudyMethod
+
+    side = StudyMethod("iql-k1", "iql", seeds=1, side=True, more_tests=True)
+    with pytest.raises(ValueError, match="iql-k1: a side question gets no second draw"):
+        _plan(tmp_path, replace(STUDY_TINY, methods=[side]))
+
+
 def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
     costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
                                         "td3bc-k20": 0.0, "cql-k20": 0.0},
@@ -112,7 +122,9 @@ def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
                         + (3 + 2 + 3) * 30 * 0.002                                    # test: full 3, scaling 2
                         + 2 * 30 * 0.002                                              # dt's 2 more at full size
                         + 5 * (3 + 2) * 30 * 0.002 + 100.0, rel_tol=1e-9)             # behaviour rows, data
-    assert est["cpu_s"]["more tests"] == round(2 * 30 * 0.002)
+    cells = cell_estimates(STUDY_TINY, costs, ["random"])
+    assert cells["more/dt/e8/seed0"] == pytest.approx(2 * 30 * 0.002) and "more/dt/e4/seed0" not in cells
+    assert cells["more/behaviour/random"] == pytest.approx(2 * 30 * 0.002)
 
 
 def test_paired_difference_pairs_by_test_seed_and_averages_training_seeds():
@@ -192,7 +204,6 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
 
 
 def test_results_put_each_finished_stage_beside_its_estimate():
-    from ldt.benchmark_study import cell_estimates
     from ldt.benchmark_study_report import cpu_lines
 
     costs = {"train_cpu_s_per_update": {"dt-bf16": 0.5, "iql-k20": 0.1},
@@ -242,6 +253,24 @@ def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_p
     assert method_row(tmp_path, PAPER_DATA, m, 303, ledger)["cpu_s"] == 15.0
 
 
+def test_a_row_pools_its_second_draw_only_once_every_training_seed_has_it(tmp_path):
+    from ldt.benchmark_study_report import row_tests
+
+    paths = [tmp_path / "eval" / "e303" / "dt" / f"seed{s}.json" for s in (0, 1)]
+    for s, p in enumerate(paths):
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps({"seeds": [1, 2], "returns": [10.0 + s, 20.0 + s]}))
+    assert row_tests(tmp_path, [*paths, tmp_path / "eval" / "e303" / "dt" / "seed2.json"]) is None  # untested
+    more = [tmp_path / "eval-more" / "e303" / "dt" / f"seed{s}.json" for s in (0, 1)]
+    more[0].parent.mkdir(parents=True)
+    more[0].write_text(json.dumps({"seeds": [7, 8], "returns": [70.0, 80.0]}))
+    # one seed's second draw: the row stays on the seeds every training seed ran
+    assert [r["seeds"] for r in row_tests(tmp_path, paths)] == [[1, 2], [1, 2]]
+    more[1].write_text(json.dumps({"seeds": [7, 8], "returns": [71.0, 81.0]}))
+    rows = row_tests(tmp_path, paths)
+    assert [r["seeds"] for r in rows] == [[1, 2, 7, 8]] * 2 and rows[1]["returns"] == [11.0, 21.0, 71.0, 81.0]
+
+
 def test_the_table_shows_each_paired_difference_with_its_half_width():
     from ldt.benchmark_study_report import headline_lines
     from ldt.stats import summarise
@@ -252,12 +281,17 @@ def test_the_table_shows_each_paired_difference_with_its_half_width():
     mine = [[r - 100.0 + (5 if k % 2 else -5) for k, r in enumerate(ref)]] * 2
     row = {"name": "dt", "returns": mine, "seeds_list": [seeds, seeds], "summary": summarise(mine),
            "chosen": [1500, 3000], "rising": [False, True], "steps": 3000, "cpu_s": 7200.0}
-    line = headline_lines([row], [best])[-1]
+    line = headline_lines([row], [best], best)[-1]
     cells = line.split(" | ")
     diff = paired_difference(mine, [seeds, seeds], best)
     assert cells[5] == (f"{diff['mean']:+.1f} [{diff['ci'][0]:+.1f}, {diff['ci'][1]:+.1f}] "
                         f"(±{(diff['ci'][1] - diff['ci'][0]) / 2:.0f})")
     assert diff["mean"] == pytest.approx(-100.0) and cells[7] == "1500, 3000↑ (of 3000)" and line.endswith("| 2.00 |")
+    assert cells[6] == "0.84"  # 1 - 100 / 645, the best policy's mean on the same seeds
+    # a best policy tested on more seeds than the row (its second draw): the ratio is still on the shared seeds
+    wider = {**best, "returns": [*ref, *[2000.0] * 10], "seeds": [*seeds, *range(11, 21)]}
+    wider["summary"] = summarise([wider["returns"]])
+    assert headline_lines([row], [wider], wider)[-1].split(" | ")[6] == "0.84"
 
 
 def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():
