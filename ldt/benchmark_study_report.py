@@ -142,21 +142,43 @@ def _save(fig, ax, path: Path, xlabel: str, ylabel: str) -> None:
     plt.close(fig)
 
 
-def plot_scaling(path: Path, rows: list[dict], best: dict | None) -> None:
-    """Return vs episodes: each method's mean over training seeds, band = std of the seed means."""
+def on_seeds(row: dict, seeds: list[int]) -> dict:
+    """A method row restricted to the test seeds `seeds` (every training seed's returns on them, in that order)."""
+    per = [dict(zip(map(int, s), r)) for s, r in zip(row["seeds_list"], row["returns"])]
+    returns = [[p[k] for k in seeds] for p in per]
+    return {**row, "seeds_list": [list(seeds)] * len(per), "returns": returns, "summary": summarise(returns)}
+
+
+def scaling_rows(rows: list[dict], names: list[str], best: dict | None) -> tuple[list[dict], list[int]]:
+    """The curve's rows (methods `names`, at every size they finished) on the test seeds all of them and the best
+    behaviour policy ran: the smaller sizes' first `scaling_test_episodes`. CarRacing's tracks differ in difficulty,
+    so points tested on different seeds would not be comparable."""
+    curve = [r for r in rows if r["name"] in names]
+    if not curve:
+        return [], []
+    common = set.intersection(*(set(map(int, s)) for r in curve for s in r["seeds_list"]))
+    if best:
+        common &= set(map(int, best["seeds"]))
+    seeds = [int(s) for s in curve[0]["seeds_list"][0] if int(s) in common]
+    return ([on_seeds(r, seeds) for r in curve], seeds) if seeds else ([], seeds)
+
+
+def plot_scaling(path: Path, curve: list[dict], best: dict | None, seeds: list[int]) -> None:
+    """Return vs episodes on the shared test seeds: each method's mean over training seeds, band = std of the seed
+    means; the best behaviour policy's mean on the same seeds."""
     fig, ax = _axes()
-    for name in dict.fromkeys(r["name"] for r in rows):
-        pts = sorted((r["size"], r["summary"]) for r in rows if r["name"] == name)
-        if len(pts) < 2:
-            continue
+    for name in dict.fromkeys(r["name"] for r in curve):
+        pts = sorted((r["size"], r["summary"]) for r in curve if r["name"] == name)
         x = [p[0] for p in pts]
         y = np.array([p[1].mean for p in pts])
         band = np.array([p[1].seed_std or 0.0 for p in pts])
         ax.plot(x, y, marker="o", label=name)
         ax.fill_between(x, y - band, y + band, alpha=0.15)
-    if best:
-        ax.axhline(best["summary"].mean, color="k", ls="--", lw=1, label=f"{best['name']} (best behaviour)")
-    _save(fig, ax, path, "episodes in the dataset", "test return (mean over training seeds)")
+    if best and seeds:
+        ref = dict(zip(map(int, best["seeds"]), best["returns"]))
+        ax.axhline(float(np.mean([ref[s] for s in seeds])), color="k", ls="--", lw=1,
+                   label=f"{best['name']} (best behaviour)")
+    _save(fig, ax, path, "episodes in the dataset", f"test return on {len(seeds)} shared test seeds")
 
 
 def plot_learning_curves(path: Path, rows: list[dict]) -> None:
@@ -262,15 +284,28 @@ def selection_lines(rows: list[dict], val_episodes: int) -> list[str]:
     return lines
 
 
-def scaling_lines(rows: list[dict], sizes: list[int]) -> list[str]:
-    names = list(dict.fromkeys(r["name"] for r in rows if r["size"] != max(sizes)))
-    lines = ["| method | " + " | ".join(f"{s} episodes" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
-    for name in names:
+def scaling_lines(curve: list[dict], sizes: list[int], best: dict | None, seeds: list[int]) -> list[str]:
+    """Per method and size: mean ± std over training seeds on the shared test seeds, and the paired difference to
+    the best behaviour policy on them with its 95% CI."""
+    if not curve:
+        return ["(no method has finished more than one size yet)"]
+    ref = dict(zip(map(int, best["seeds"]), best["returns"])) if best else {}
+    lines = [f"On the {len(seeds)} test seeds every point shares"
+             + (f" ({best['name']}, the best behaviour policy: {np.mean([ref[s] for s in seeds]):.1f} on them)"
+                if best else "") + "; Δ: paired, [95% CI].", "",
+             "| method | " + " | ".join(f"{s} episodes" for s in sizes) + " |", "|---|" + "---|" * len(sizes)]
+    for name in dict.fromkeys(r["name"] for r in curve):
         cells = []
         for size in sizes:
-            r = next((r for r in rows if r["name"] == name and r["size"] == size), None)
-            cells.append(f"{r['summary'].mean:.1f} ± {r['summary'].seed_std or 0:.1f} ({r['summary'].seeds} seeds)"
-                         if r else "–")
+            r = next((r for r in curve if r["name"] == name and r["size"] == size), None)
+            if r is None:
+                cells.append("–")
+                continue
+            s = r["summary"]
+            d = paired_difference(r["returns"], r["seeds_list"], best) if best else None
+            cells.append(f"{s.mean:.1f} ± {s.seed_std or 0:.1f} ({s.seeds} seeds)"
+                         + (f", Δ {d['mean']:+.0f} [{d['ci'][0]:+.0f}, {d['ci'][1]:+.0f}]" if d and d["n"] >= 3
+                            else ""))  # fewer seeds: no CI (the tiny study)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
 
@@ -306,7 +341,8 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     full = [r for r in rows if r["size"] == study.episodes]
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
-    plot_scaling(figs / "data_scaling.png", rows, best)
+    curve, shared = scaling_rows(rows, [m.name for m in study.methods if len(study.sizes_of(m)) > 1], best)
+    plot_scaling(figs / "data_scaling.png", curve, best, shared)
     plot_learning_curves(figs / "learning_curves.png", full)
     plot_return_distributions(figs / "returns.png", full, behaviour)
     lines = [f"# ldt benchmark, preset `{name}` ({study.episodes} episodes)", "",
@@ -319,7 +355,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              *headline_lines(full, behaviour, best), "",
              *versus_lines(full, ("bc-10%", *(m.name for m in study.methods if m.trainer == "lerobot"))), "", f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
-             *scaling_lines(rows, study.sizes()), "", "![data scaling](figures/data_scaling.png)", "",
+             *scaling_lines(curve, study.sizes(), best, shared), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",
              *selection_lines(full, study.val_episodes), ""]
     spent = sum(ledger_cpu.values()) / 3600
@@ -334,5 +370,5 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     return path
 
 
-__all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "by_test_seed",
+__all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "scaling_rows", "by_test_seed",
            "best_behaviour", "failure_cut", "read_tests", "row_tests"]

@@ -294,6 +294,28 @@ def test_the_table_shows_each_paired_difference_with_its_half_width():
     assert headline_lines([row], [wider], wider)[-1].split(" | ")[6] == "0.84"
 
 
+def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
+    from ldt.benchmark_study_report import scaling_lines, scaling_rows
+    from ldt.stats import summarise
+
+    def row(name, size, seeds_list, returns):
+        return {"name": name, "size": size, "seeds_list": seeds_list, "returns": returns,
+                "summary": summarise(returns)}
+
+    best = {"name": "pursuit", "seeds": [1, 2, 3, 4, 5], "returns": [600.0, 700.0, 800.0, 0.0, 0.0]}
+    rows = [row("dt", 60, [[3, 1, 2]] * 2, [[310.0, 110.0, 210.0], [330.0, 130.0, 230.0]]),
+            # the full size ran more seeds (4 and 5: hard tracks the smaller sizes never saw)
+            row("dt", 303, [[1, 2, 3, 4, 5]], [[500.0, 600.0, 700.0, -50.0, -50.0]]),
+            row("act", 303, [[1, 2, 3, 4, 5]], [[0.0] * 5])]
+    curve, seeds = scaling_rows(rows, ["dt"], best)
+    assert sorted(seeds) == [1, 2, 3] and [r["size"] for r in curve] == [60, 303]
+    assert curve[0]["summary"].mean == pytest.approx(220.0) and curve[1]["summary"].mean == pytest.approx(600.0)
+    lines = scaling_lines(curve, [60, 303], best, seeds)
+    assert "pursuit, the best behaviour policy: 700.0 on them" in lines[0]
+    # 60: seed means 210 and 230; Δ -480 on every seed; 303: -100 on each of the shared seeds
+    assert lines[-1].startswith("| dt | 220.0 ± 14.1 (2 seeds), Δ -480 [-480, -480] | 600.0 ± 0.0 (1 seeds), Δ -100")
+
+
 def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():
     from ldt.benchmark_study_report import selection_lines
     from ldt.stats import summarise
