@@ -130,7 +130,21 @@ STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episod
     StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1, more_tests=True),
     StudyMethod("iql-k3", "iql", ("--context", "3"), batch_size=32, steps=8, seeds=1),
 ])
-STUDIES = {"paper-data": PAPER_DATA, "study-tiny": STUDY_TINY}
+# What the history changes (issue item 1), answered on one dataset: each peer at K = 20 and K = 1, one training
+# seed, the paper-data budgets and test seeds. Its own preset because paper-data's K = 20 rows were trained on a
+# 303-episode dataset a later data stage did not remake bit for bit (docs/results/paper_data.md, "Status"): a K = 1
+# row on the remade data paired with those would compare two VAE-GANs, not two inputs. The cheap pairs first.
+PAPER_HISTORY = StudyPreset(methods=[
+    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
+    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
+    StudyMethod("td3bc-k20", "td3bc", _HIST, seeds=1, **_Q),
+    StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
+    StudyMethod("iql-k20", "iql", _HIST, seeds=1, **_Q),
+    StudyMethod("iql-k1", "iql", seeds=1, **_Q),
+    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
+    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1),
+])
+STUDIES = {"paper-data": PAPER_DATA, "paper-history": PAPER_HISTORY, "study-tiny": STUDY_TINY}
 
 
 def run_dir(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
@@ -311,5 +325,5 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": sum(parts.values()) / 3600}
 
 
-__all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
+__all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "PAPER_HISTORY", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
            "eval_path", "behaviour_path", "dataset_of", "SIZES", "cell_estimates", "more_path", "more_test_seed"]

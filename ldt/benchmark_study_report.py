@@ -136,9 +136,10 @@ def _save(fig, ax, path: Path, xlabel: str, ylabel: str) -> None:
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
+        # beside the axes, not on them: a legend inside covers the lowest line's first points
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -270,6 +271,34 @@ def versus_lines(rows: list[dict], ref_names: tuple[str, ...] = ("bc-10%",)) -> 
     return lines
 
 
+def _stack_of(name: str) -> tuple[str, int] | None:
+    """`iql-k20` -> ("iql", 20): a peer row named by its history length K (ldt's `--context` / `--stack`)."""
+    base, _, k = name.rpartition("-k")
+    return (base, int(k)) if base and k.isdigit() else None
+
+
+def history_lines(rows: list[dict]) -> list[str]:
+    """What the history changes, per peer: its K = 1 row (one training seed) against the same peer with the longest
+    stack at the same training seed (seed 0), paired on the test seeds both ran. Both train on the same data with
+    the same budget, so the difference is the input alone."""
+    by = {(st[0], st[1]): r for r in rows if (st := _stack_of(r["name"]))}
+    lines = ["| peer | K = 1 (seed 0) | K (seed 0) | Δ (K − 1) [95% CI] (n), paired | K, every training seed |",
+             "|---|---|---|---|---|"]
+    for (base, k1), one in by.items():
+        longest = max((k for b, k in by if b == base and k > 1), default=None)
+        if k1 != 1 or longest is None:
+            continue
+        many = by[(base, longest)]
+        first = {**many, "returns": many["returns"][:1], "seeds_list": many["seeds_list"][:1]}
+        d = paired_difference(first["returns"], first["seeds_list"], as_reference(one))
+        s = many["summary"]
+        # both means on the paired seeds: K = 1's there, and K's = K = 1's + the mean difference
+        lines.append(f"| {base} | {d['ref_mean']:.1f} | K = {longest}: {d['ref_mean'] + d['mean']:.1f} | "
+                     f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']}) | "
+                     f"{s.mean:.1f} ({s.seeds} seeds) |")
+    return lines if len(lines) > 2 else []
+
+
 def selection_lines(rows: list[dict], val_episodes: int) -> list[str]:
     """Validation at the chosen snapshot beside the test return of the same checkpoints: how optimistic the choice
     on a few validation episodes was (the best of several noisy means is biased upwards)."""
@@ -358,6 +387,8 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              *scaling_lines(curve, study.sizes(), best, shared), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",
              *selection_lines(full, study.val_episodes), ""]
+    if history := history_lines(full):
+        lines += ["## What the history changes (K = 1 vs K latents)", "", *history, ""]
     spent = sum(ledger_cpu.values()) / 3600
     lines += ["## CPU time", "", f"Cells finished: {len(ledger_cpu)}, {spent:.2f} CPU-h in all.", ""]
     if estimates:
@@ -371,4 +402,4 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
 
 
 __all__ = ["paired_difference", "write_study_results", "headline_lines", "scaling_lines", "scaling_rows", "by_test_seed",
-           "best_behaviour", "failure_cut", "read_tests", "row_tests"]
+           "best_behaviour", "failure_cut", "read_tests", "row_tests", "history_lines"]

@@ -396,3 +396,21 @@ def test_only_a_restored_chain_without_weights_is_reopened(tmp_path):
     assert reopen_unweighted(tmp_path, everything, ledger) == ["act/e303/seed0"]
     assert not run.exists() and not ledger.done("train/act/e303/seed0") and not ledger.done("select/act/e303/seed0")
     assert (tmp_path / "engine" / "reopened" / "act" / "e303" / "seed0" / "run" / "validation.json").is_file()
+
+
+def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_same_training_seed():
+    from ldt.benchmark_study_report import history_lines
+    from ldt.stats import summarise
+
+    def row(name, returns, seeds):
+        return {"name": name, "returns": returns, "seeds_list": seeds, "summary": summarise(returns)}
+
+    rows = [row("iql-k20", [[500.0, 600.0, 700.0, 900.0], [0.0, 0.0, 0.0, 0.0]], [[1, 2, 3, 4], [4, 3, 2, 1]]),
+            row("iql-k1", [[100.0, 300.0, 200.0]], [[1, 3, 2]]),  # fewer test seeds: paired on the 3 shared
+            row("dt-24k", [[1.0, 2.0, 3.0]], [[1, 2, 3]]),  # not a stack length: no row
+            row("cql-k20", [[1.0, 2.0, 3.0]], [[1, 2, 3]])]  # no K = 1 row yet: no row
+    lines = history_lines(rows)
+    assert len(lines) == 3 and lines[0].startswith("| peer | K = 1 (seed 0)")
+    # seed 0 of K = 20 only: 500 - 100, 600 - 200, 700 - 300 on seeds 1, 2, 3 -> +400 on each
+    assert lines[2] == ("| iql | 200.0 | K = 20: 600.0 | +400.0 [+400.0, +400.0] (3) | 337.5 (2 seeds) |")
+    assert history_lines(rows[2:]) == []
