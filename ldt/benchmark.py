@@ -116,9 +116,10 @@ def _lerobot_preset(preset: BenchPreset) -> str:
 # ---- the command -----------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=[*PRESETS, *STUDIES], default="tiny",
-                        help="a table (tiny, cpu, cpu-best) or the paper-scale study (paper-data: ldt.benchmark_study)")
+                        help="a table (tiny, cpu, cpu-best) or the paper-scale study (paper-data; paper-history: "
+                             "its K = 1 vs K = 20 question on one seed; ldt.benchmark_study)")
     parser.add_argument("--estimate", action="store_true",
-                        help="paper-data: print the study's CPU-hours from measured costs (--costs) and stop")
+                        help="paper-data / paper-history: print the study's CPU-hours from measured costs (--costs) and stop")
     parser.add_argument("--costs", type=Path, default=Path("docs/results/paper_data/costs.json"),
                         help="per-update and per-env-step CPU costs (scripts/study_costs.py) for --estimate")
     parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")

@@ -141,8 +141,10 @@ PAPER_HISTORY = StudyPreset(methods=[
     StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, seeds=1, **_Q),
     StudyMethod("iql-k1", "iql", seeds=1, **_Q),
-    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1),
-    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1),
+    # CQL at half paper-data's 2,000 updates (~1.3 CPU-s each at K = 20: 2,000 would not fit the session that ran
+    # this); both of its rows alike, so the pair still isolates the input
+    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS // 2, seeds=1),
+    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS // 2, seeds=1),
 ])
 STUDIES = {"paper-data": PAPER_DATA, "paper-history": PAPER_HISTORY, "study-tiny": STUDY_TINY}
 

@@ -22,7 +22,7 @@ def run_study(args) -> int:
 
     study = STUDIES[args.preset]
     if getattr(args, "estimate", False):
-        return print_estimate(study, args.costs)
+        return print_estimate(study, args.costs, args.preset)
     engine = engine_options(args, args.workers or os.cpu_count() or 1)
     out = args.out.resolve()
     save_wall = open_benchmark(out, {"preset": args.preset, "test_seed": args.test_seed,
@@ -49,18 +49,29 @@ def run_study(args) -> int:
 
 
 def check_same_data(out: Path, latent: Path) -> None:
-    """OUT/data_hash.json pins the latent dataset every recorded cell used (the data stage is deterministic, so a
-    rerun that remakes it must give the same one); other data is refused before any cell reads it."""
-    from ldt.contracts import dataset_hash
+    """OUT/data_hash.json pins the latent dataset every recorded cell used; other data is refused before any cell
+    reads it. The data stage repeats itself for the same command on the same machine (its torch stages at the
+    data cell's --threads 1: a thread count changes the floating-point sums), so a remade dataset normally passes.
+    Beside the latent's hash the file keeps the raw dataset's and the VAE-GAN's (meta/ldt.json records both), so a
+    refusal says which stage made different data."""
+    from ldt.contracts import dataset_hash, read_ldt_meta
 
     path, current = out / "data_hash.json", dataset_hash(latent)
+    meta = read_ldt_meta(latent)
+    inputs = {"raw": (meta.get("source") or {}).get("content_hash"), "encoder": (meta.get("encoder") or {}).get("hash")}
     if path.is_file():
-        recorded = json.loads(path.read_text())["latent"]
-        if recorded != current:
-            raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {recorded[:12]}… the "
-                             f"recorded cells of {out} were trained and tested on; use another --out")
+        pinned = json.loads(path.read_text())
+        if pinned["latent"] != current:
+            if pinned.get("raw") and pinned["raw"] != inputs["raw"]:
+                where = "; the raw dataset already differs (collect, or the PPO behaviour policy it drove)"
+            elif pinned.get("encoder") and pinned["encoder"] != inputs["encoder"]:
+                where = "; the raw dataset is the same, the VAE-GAN trained on it differs"
+            else:
+                where = ""
+            raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {pinned['latent'][:12]}… "
+                             f"the recorded cells of {out} were trained and tested on{where}; use another --out")
     else:
-        path.write_text(json.dumps({"latent": current, "path": str(latent)}, indent=2) + "\n")
+        path.write_text(json.dumps({"latent": current, **inputs, "path": str(latent)}, indent=2) + "\n")
 
 
 def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
@@ -146,11 +157,11 @@ def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, floa
     return cell_estimates(study, json.loads(path.read_text()), behaviour) if path.is_file() else None
 
 
-def print_estimate(study: StudyPreset, costs_path: Path) -> int:
+def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data") -> int:
     if not Path(costs_path).is_file():
         raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
     est = estimate(study, json.loads(Path(costs_path).read_text()))
-    print(f"paper-data: {est['runs']} training runs; estimated CPU-hours by stage:")
+    print(f"{name}: {est['runs']} training runs; estimated CPU-hours by stage:")
     for k, v in est["cpu_s"].items():
         print(f"  {k:10s} {v / 3600:6.2f}")
     print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")

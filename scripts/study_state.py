@@ -9,9 +9,11 @@ eval of one method, size and training seed) leaves that the report reads — its
 eval.json (and its second draw, eval-more/), validation.json, the selected checkpoint's config.json (a LeRobot
 row's ldt_selection.json) — the CPU-seconds of attempts killed at the session's end (engine/attempts/: they
 still count when the cell finishes), and the data's content hash; no dataset or
-checkpoint (they are regenerated: the data stage is deterministic). `restore` puts them back into an empty --out,
-so the same `ldt benchmark` command skips those chains, remakes the data (refused if its hash differs: OUT/
-data_hash.json) and runs the rest. A chain that was not finished is not saved: it reruns whole.
+checkpoint (they are regenerated: the benchmark's data cell repeats itself bit for bit on one machine). `restore`
+puts them back into an empty --out, so the same `ldt benchmark` command skips those chains, remakes the data
+(refused if its hash differs: OUT/data_hash.json, which also names the stage that differs) and runs the rest. A
+chain that was not finished is not saved: it reruns whole. paper-data's first data was made by hand, outside the
+data cell, and its remake differs (docs/results/paper_data.md, "Status"): that state is results only.
 """
 
 from __future__ import annotations

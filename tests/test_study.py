@@ -414,3 +414,46 @@ def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_s
     # seed 0 of K = 20 only: 500 - 100, 600 - 200, 700 - 300 on seeds 1, 2, 3 -> +400 on each
     assert lines[2] == ("| iql | 200.0 | K = 20: 600.0 | +400.0 [+400.0, +400.0] (3) | 337.5 (2 seeds) |")
     assert history_lines(rows[2:]) == []
+
+
+def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_path):
+    from ldt.benchmark_study_run import check_same_data
+    from ldt.errors import UsageError
+
+    latent = pinned_latent(tmp_path, [12, 10])
+    out = tmp_path / "out"
+    out.mkdir()
+    check_same_data(out, latent)  # the first run pins the latent and its inputs
+    pinned = json.loads((out / "data_hash.json").read_text())
+    assert pinned["raw"] == "0" * 64 and len(pinned["encoder"]) == 64 and len(pinned["latent"]) == 64
+    check_same_data(out, latent)  # the same data passes
+    for changed, says in (({"encoder": "e" * 64}, "the raw dataset is the same, the VAE-GAN"),
+                          ({"raw": "r" * 64}, "the raw dataset already differs"), ({}, "use another --out")):
+        (out / "data_hash.json").write_text(json.dumps({**pinned, "latent": "l" * 64, **changed}))
+        with pytest.raises(UsageError, match=says) as err:
+            check_same_data(out, latent)
+        assert "recorded cells" in str(err.value)
+        if not changed:  # the same raw data and VAE-GAN (encode made other latents): no stage named
+            assert "differs (" not in str(err.value) and "VAE-GAN" not in str(err.value)
+
+
+def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budgets_and_tests(tmp_path):
+    from ldt.benchmark_study import PAPER_HISTORY
+
+    cells, full = _plan(tmp_path, PAPER_HISTORY), _plan(tmp_path / "full")
+    peers = ("bc-mlp", "td3bc", "iql", "cql")
+    trains = sorted(c for c in cells if c.startswith("train/"))
+    assert trains == sorted(f"train/{p}-k{k}/e303/seed0" for p in peers for k in (1, 20))
+    for p in peers:
+        k20, k1 = cells[f"train/{p}-k20/e303/seed0"].argv, cells[f"train/{p}-k1/e303/seed0"].argv
+        assert ("--stack" if p == "bc-mlp" else "--context") in k20 and "20" in k20
+        assert "--stack" not in k1 and "--context" not in k1
+        # the same budget as paper-data's row of that name (CQL: half of it, both rows alike), the same tests
+        assert _flag(k20, "--steps") == _flag(k1, "--steps") and _flag(k20, "--batch-size") == _flag(k1, "--batch-size")
+        for name in (f"{p}-k20", f"{p}-k1"):
+            mine, theirs = cells[f"train/{name}/e303/seed0"].argv, full[f"train/{name}/e303/seed0"].argv
+            share = 2 if p == "cql" else 1
+            assert int(_flag(mine, "--steps")) * share == int(_flag(theirs, "--steps"))
+            assert _flag(mine, "--batch-size") == _flag(theirs, "--batch-size")
+            ev = cells[f"eval/{name}/e303/seed0"].argv
+            assert _flag(ev, "--seed") == str(TEST_SEED) and _flag(ev, "--episodes") == "30"
