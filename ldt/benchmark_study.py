@@ -130,10 +130,10 @@ STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episod
     StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1, more_tests=True),
     StudyMethod("iql-k3", "iql", ("--context", "3"), batch_size=32, steps=8, seeds=1),
 ])
-# What the history changes (issue item 1), answered on one dataset: each peer at K = 20 and K = 1, one training
-# seed, the paper-data budgets and test seeds. Its own preset because paper-data's K = 20 rows were trained on a
-# 303-episode dataset a later data stage did not remake bit for bit (docs/results/paper_data.md, "Status"): a K = 1
-# row on the remade data paired with those would compare two VAE-GANs, not two inputs. The cheap pairs first.
+# What the history changes, answered on one dataset: each peer at K = 20 and K = 1, one training seed, the
+# paper-data budgets and test seeds. paper-data's own K = 1 rows pair with its K = 20 rows, but only on a CPU that
+# remakes its data bit for bit (check_same_cpu); this preset makes its own data, so it runs on any machine: a K = 1
+# row on other data paired with paper-data's K = 20 rows would compare two VAE-GANs, not two inputs.
 PAPER_HISTORY = StudyPreset(methods=[
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
     StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),

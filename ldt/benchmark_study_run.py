@@ -29,6 +29,8 @@ def run_study(args) -> int:
                                      "dataset": str(args.dataset.resolve()) if args.dataset else None})
     ledger = Ledger(out)
     if args.dataset is None:
+        if not ledger.done("data"):
+            check_same_cpu(out)  # before an hour of data stage, not after it
         if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
                               save_wall)) is None:
             return 0  # submitted to Slurm: rerun the same command once the data is made
@@ -55,6 +57,7 @@ def check_same_data(out: Path, latent: Path) -> None:
     Beside the latent's hash the file keeps the raw dataset's and the VAE-GAN's (meta/ldt.json records both), so a
     refusal says which stage made different data."""
     from ldt.contracts import dataset_hash, read_ldt_meta
+    from ldt.precision import cpu_kernels
 
     path, current = out / "data_hash.json", dataset_hash(latent)
     meta = read_ldt_meta(latent)
@@ -71,7 +74,27 @@ def check_same_data(out: Path, latent: Path) -> None:
             raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {pinned['latent'][:12]}… "
                              f"the recorded cells of {out} were trained and tested on{where}; use another --out")
     else:
-        path.write_text(json.dumps({"latent": current, **inputs, "path": str(latent)}, indent=2) + "\n")
+        path.write_text(json.dumps({"latent": current, **inputs, "path": str(latent), "cpu": cpu_kernels()},
+                                   indent=2) + "\n")
+
+
+def check_same_cpu(out: Path) -> None:
+    """Refuses to remake a pinned study's data on a CPU whose kernel instruction sets differ from the one that made
+    it: torch's fp32 kernels round differently there, so the PPO and the VAE-GAN, and every latent, would differ
+    (seen: paper-data's 303 episodes, made on an AMX CPU, came out different remade on an AVX2-only one, after
+    68 minutes of data stage)."""
+    from ldt.precision import cpu_kernels
+
+    path = out / "data_hash.json"
+    pinned = json.loads(path.read_text()).get("cpu") if path.is_file() else None
+    here = cpu_kernels()
+    if pinned and pinned.get("isa") != here["isa"]:
+        def named(cpu: dict) -> str:
+            return f"{'+'.join(cpu.get('isa') or []) or 'no AVX2 / AVX-512'} ({cpu.get('model', 'unknown')})"
+
+        raise UsageError(f"{out}: its data was made on a CPU with {named(pinned)}; this one has {named(here)}. "
+                         "Remade here, the data would differ from the one its recorded cells used (torch's kernels "
+                         "round differently): run it on a CPU like the first, or use another --out")
 
 
 def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import warnings
 from typing import ContextManager
 
 from ldt.errors import UsageError
@@ -72,7 +73,28 @@ def resolve_precision(name: str, device: torch.device | str) -> str:
         raise UsageError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {name!r}")
     if name == "auto":
         return "bf16" if native_bf16(device) else "fp32"
+    if name == "bf16" and not native_bf16(device):
+        # honoured (a study pins one precision for every row), but said: emulated bf16 measured ~2.8x slower than
+        # fp32 for a 5,120-wide MLP on an AVX2-only CPU
+        warnings.warn(f"--precision bf16 on {device} without native bf16 (AMX / AVX512-BF16 / CUDA >= 8.0): "
+                      "emulated, slower than fp32 (--precision auto picks fp32 here)", RuntimeWarning, stacklevel=2)
     return name
+
+
+# The instruction sets that choose torch's CPU kernels (and so how their float sums round): a dataset trained by
+# torch (the PPO behaviour policy, the VAE-GAN) is remade bit for bit only on a CPU with the same ones.
+KERNEL_ISA = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+
+
+def cpu_kernels() -> dict:
+    """This CPU's model name and the KERNEL_ISA flags it has."""
+    model = "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    return {"model": model, "isa": [flag for flag in KERNEL_ISA if flag in _cpu_flags()]}
 
 
 def autocast(precision: str, device: torch.device | str) -> ContextManager:

@@ -457,3 +457,31 @@ def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budget
             assert _flag(mine, "--batch-size") == _flag(theirs, "--batch-size")
             ev = cells[f"eval/{name}/e303/seed0"].argv
             assert _flag(ev, "--seed") == str(TEST_SEED) and _flag(ev, "--episodes") == "30"
+
+
+def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
+    import ldt.precision
+    from ldt.benchmark_study_run import check_same_cpu, check_same_data
+    from ldt.errors import UsageError
+
+    latent = pinned_latent(tmp_path, [12, 10])
+    out = tmp_path / "out"
+    out.mkdir()
+    check_same_cpu(out)  # nothing pinned yet: nothing to compare
+    check_same_data(out, latent)
+    pinned = json.loads((out / "data_hash.json").read_text())["cpu"]
+    assert pinned == ldt.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.precision.KERNEL_ISA)
+    check_same_cpu(out)  # the same CPU passes
+    other = {"model": "AMD EPYC", "isa": ["avx2"]} if pinned["isa"] != ["avx2"] else {"model": "X", "isa": []}
+    monkeypatch.setattr(ldt.precision, "cpu_kernels", lambda: other)
+    with pytest.raises(UsageError, match="its data was made on a CPU with .* this one has .*run it on a CPU like"):
+        check_same_cpu(out)
+
+
+def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypatch):
+    import ldt.precision
+
+    monkeypatch.setattr(ldt.precision, "native_bf16", lambda device: False)
+    with pytest.warns(RuntimeWarning, match="emulated, slower than fp32"):
+        assert ldt.precision.resolve_precision("bf16", "cpu") == "bf16"
+    assert ldt.precision.resolve_precision("auto", "cpu") == "fp32"
