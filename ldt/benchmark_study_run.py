@@ -183,11 +183,19 @@ def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, floa
 def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data") -> int:
     if not Path(costs_path).is_file():
         raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
-    est = estimate(study, json.loads(Path(costs_path).read_text()))
+    from ldt.precision import cpu_kernels
+
+    costs = json.loads(Path(costs_path).read_text())
+    est = estimate(study, costs)
     print(f"{name}: {est['runs']} training runs; estimated CPU-hours by stage:")
     for k, v in est["cpu_s"].items():
         print(f"  {k:10s} {v / 3600:6.2f}")
     print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
+    measured, here = costs.get("cpu"), cpu_kernels()
+    if measured and measured.get("isa") != here["isa"]:
+        print(f"note: {costs_path} was measured on a CPU with {'+'.join(measured['isa'])}; this one has "
+              f"{'+'.join(here['isa']) or 'none of them'}, so the estimate can be far off here (bf16 rows most): "
+              "remeasure with scripts/study_costs.py")
     return 0
 
 

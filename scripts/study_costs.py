@@ -87,7 +87,11 @@ def main() -> None:
     vae.save_pretrained(work / "vae")
     encoder = {"repo_id": str(work / "vae"), "hash": folder_hash(work / "vae")}
     data = write_latent_dataset(work / "lat", [1000] * 20, dim=vae.latent_dim, encoder=encoder)
-    out = {"load_average": os.getloadavg(), "threads": 1, "train_cpu_s_per_update": {}, "eval_cpu_s_per_step": {}}
+    from ldt.precision import cpu_kernels
+
+    # the CPU they were measured on: costs move with its instruction sets (emulated bf16 is ~3x fp32 on AVX2)
+    out = {"load_average": os.getloadavg(), "threads": 1, "cpu": cpu_kernels(), "train_cpu_s_per_update": {},
+           "eval_cpu_s_per_step": {}}
     if args.out.is_file():  # a rerun of some rows keeps the others' numbers
         old = json.loads(args.out.read_text())
         for key in ("train_cpu_s_per_update", "eval_cpu_s_per_step", "data_cpu_s"):

@@ -485,3 +485,17 @@ def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypa
     with pytest.warns(RuntimeWarning, match="emulated, slower than fp32"):
         assert ldt.precision.resolve_precision("bf16", "cpu") == "bf16"
     assert ldt.precision.resolve_precision("auto", "cpu") == "fp32"
+
+
+def test_the_estimate_says_when_its_costs_were_measured_on_another_kind_of_cpu(tmp_path, capsys):
+    from ldt.benchmark_study_run import print_estimate
+    from ldt.precision import cpu_kernels
+
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "iql-k20": 0.01},
+             "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}
+    for cpu, noted in ((cpu_kernels(), False), ({"model": "elsewhere", "isa": ["avx2", "amx_bf16", "x"]}, True)):
+        path = tmp_path / "costs.json"
+        path.write_text(json.dumps({**costs, "cpu": cpu}))
+        assert print_estimate(STUDY_TINY, path, "study-tiny") == 0
+        printed = capsys.readouterr().out
+        assert printed.startswith("study-tiny: 3 training runs") and ("was measured on a CPU with" in printed) == noted
