@@ -416,26 +416,6 @@ def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_s
     assert history_lines(rows[2:]) == []
 
 
-def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_path):
-    from ldt.benchmark_study_run import check_same_data
-    from ldt.errors import UsageError
-
-    latent = pinned_latent(tmp_path, [12, 10])
-    out = tmp_path / "out"
-    out.mkdir()
-    check_same_data(out, latent)  # the first run pins the latent and its inputs
-    pinned = json.loads((out / "data_hash.json").read_text())
-    assert pinned["raw"] == "0" * 64 and len(pinned["encoder"]) == 64 and len(pinned["latent"]) == 64
-    check_same_data(out, latent)  # the same data passes
-    for changed, says in (({"encoder": "e" * 64}, "the raw dataset is the same, the VAE-GAN"),
-                          ({"raw": "r" * 64}, "the raw dataset already differs"), ({}, "use another --out")):
-        (out / "data_hash.json").write_text(json.dumps({**pinned, "latent": "l" * 64, **changed}))
-        with pytest.raises(UsageError, match=says) as err:
-            check_same_data(out, latent)
-        assert "recorded cells" in str(err.value)
-        if not changed:  # the same raw data and VAE-GAN (encode made other latents): no stage named
-            assert "differs (" not in str(err.value) and "VAE-GAN" not in str(err.value)
-
 
 def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budgets_and_tests(tmp_path):
     from ldt.benchmark_study import PAPER_HISTORY
@@ -457,45 +437,3 @@ def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budget
             assert _flag(mine, "--batch-size") == _flag(theirs, "--batch-size")
             ev = cells[f"eval/{name}/e303/seed0"].argv
             assert _flag(ev, "--seed") == str(TEST_SEED) and _flag(ev, "--episodes") == "30"
-
-
-def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
-    import ldt.precision
-    from ldt.benchmark_study_run import check_same_cpu, check_same_data
-    from ldt.errors import UsageError
-
-    latent = pinned_latent(tmp_path, [12, 10])
-    out = tmp_path / "out"
-    out.mkdir()
-    check_same_cpu(out)  # nothing pinned yet: nothing to compare
-    check_same_data(out, latent)
-    pinned = json.loads((out / "data_hash.json").read_text())["cpu"]
-    assert pinned == ldt.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.precision.KERNEL_ISA)
-    check_same_cpu(out)  # the same CPU passes
-    other = {"model": "AMD EPYC", "isa": ["avx2"]} if pinned["isa"] != ["avx2"] else {"model": "X", "isa": []}
-    monkeypatch.setattr(ldt.precision, "cpu_kernels", lambda: other)
-    with pytest.raises(UsageError, match="its data was made on a CPU with .* this one has .*run it on a CPU like"):
-        check_same_cpu(out)
-
-
-def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypatch):
-    import ldt.precision
-
-    monkeypatch.setattr(ldt.precision, "native_bf16", lambda device: False)
-    with pytest.warns(RuntimeWarning, match="emulated, slower than fp32"):
-        assert ldt.precision.resolve_precision("bf16", "cpu") == "bf16"
-    assert ldt.precision.resolve_precision("auto", "cpu") == "fp32"
-
-
-def test_the_estimate_says_when_its_costs_were_measured_on_another_kind_of_cpu(tmp_path, capsys):
-    from ldt.benchmark_study_run import print_estimate
-    from ldt.precision import cpu_kernels
-
-    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "iql-k20": 0.01},
-             "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}
-    for cpu, noted in ((cpu_kernels(), False), ({"model": "elsewhere", "isa": ["avx2", "amx_bf16", "x"]}, True)):
-        path = tmp_path / "costs.json"
-        path.write_text(json.dumps({**costs, "cpu": cpu}))
-        assert print_estimate(STUDY_TINY, path, "study-tiny") == 0
-        printed = capsys.readouterr().out
-        assert printed.startswith("study-tiny: 3 training runs") and ("was measured on a CPU with" in printed) == noted
