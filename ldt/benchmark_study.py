@@ -134,13 +134,15 @@ STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episod
 # paper-data budgets and test seeds. paper-data's own K = 1 rows pair with its K = 20 rows, but only on a CPU that
 # remakes its data bit for bit (check_same_cpu); this preset makes its own data, so it runs on any machine: a K = 1
 # row on other data paired with paper-data's K = 20 rows would compare two VAE-GANs, not two inputs.
-PAPER_HISTORY = StudyPreset(methods=[
-    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
-    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
+# fp32: these rows are peers (d3rlpy ignores --precision; BC-MLP would run emulated bf16 ~3x slower on a CPU
+# without native bf16), and each pair is compared only within itself. TD3+BC and IQL, the curve's peers, first.
+PAPER_HISTORY = StudyPreset(train_flags=(), methods=[
     StudyMethod("td3bc-k20", "td3bc", _HIST, seeds=1, **_Q),
     StudyMethod("td3bc-k1", "td3bc", seeds=1, **_Q),
     StudyMethod("iql-k20", "iql", _HIST, seeds=1, **_Q),
     StudyMethod("iql-k1", "iql", seeds=1, **_Q),
+    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
+    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
     # CQL at half paper-data's 2,000 updates (~1.3 CPU-s each at K = 20: 2,000 would not fit the session that ran
     # this); both of its rows alike, so the pair still isolates the input
     StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS // 2, seeds=1),
