@@ -83,16 +83,14 @@ def check_same_cpu(out: Path) -> None:
     it: torch's fp32 kernels round differently there, so the PPO and the VAE-GAN, and every latent, would differ
     (seen: paper-data's 303 episodes, made on an AMX CPU, came out different remade on an AVX2-only one, after
     68 minutes of data stage)."""
-    from ldt.precision import cpu_kernels
+    from ldt.precision import cpu_kernels, describe_cpu
 
     path = out / "data_hash.json"
     pinned = json.loads(path.read_text()).get("cpu") if path.is_file() else None
     here = cpu_kernels()
     if pinned and pinned.get("isa") != here["isa"]:
-        def named(cpu: dict) -> str:
-            return f"{'+'.join(cpu.get('isa') or []) or 'no AVX2 / AVX-512'} ({cpu.get('model', 'unknown')})"
-
-        raise UsageError(f"{out}: its data was made on a CPU with {named(pinned)}; this one has {named(here)}. "
+        raise UsageError(f"{out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
+                         f"{describe_cpu(here)}. "
                          "Remade here, the data would differ from the one its recorded cells used (torch's kernels "
                          "round differently): run it on a CPU like the first, or use another --out")
 
@@ -183,7 +181,7 @@ def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, floa
 def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data") -> int:
     if not Path(costs_path).is_file():
         raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
-    from ldt.precision import cpu_kernels
+    from ldt.precision import cpu_kernels, describe_cpu
 
     costs = json.loads(Path(costs_path).read_text())
     est = estimate(study, costs)
@@ -193,8 +191,8 @@ def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data
     print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
     measured, here = costs.get("cpu"), cpu_kernels()
     if measured and measured.get("isa") != here["isa"]:
-        print(f"note: {costs_path} was measured on a CPU with {'+'.join(measured['isa'])}; this one has "
-              f"{'+'.join(here['isa']) or 'none of them'}, so the estimate can be far off here (bf16 rows most): "
+        print(f"note: {costs_path} was measured on a CPU with {describe_cpu(measured)}; this one has "
+              f"{describe_cpu(here)}, so the estimate can be far off here (bf16 rows most): "
               "remeasure with scripts/study_costs.py")
     return 0
 

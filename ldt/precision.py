@@ -97,6 +97,11 @@ def cpu_kernels() -> dict:
     return {"model": model, "isa": [flag for flag in KERNEL_ISA if flag in _cpu_flags()]}
 
 
+def describe_cpu(cpu: dict) -> str:
+    """`avx2+avx512f (Model)`: a cpu_kernels() record as the refusals and notes name it."""
+    return f"{'+'.join(cpu.get('isa') or []) or 'no AVX2 / AVX-512'} ({cpu.get('model', 'unknown')})"
+
+
 def autocast(precision: str, device: torch.device | str) -> ContextManager:
     """A context manager running torch compute at `precision` ("fp32", "bf16" or "auto") on `device`."""
     import torch
