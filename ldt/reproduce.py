@@ -106,7 +106,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-only", action="store_true",
                         help="stop after the latent dataset (online policies, collect, VAE, encode)")
     parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads of the training and encoding stages (on a shared 2-core machine one "
+                        help="torch threads of the training (PPO, VAE-GAN, offline) and encoding stages; the same "
+                             "count remakes the same data (on a shared 2-core machine one "
                              "thread measured up to 5x faster than two for the VAE's convolutions)")
     # None keeps each verb's own default (train-vae / encode / eval: auto; train: fp32), so the default run is
     # the one the README reports; `--precision fp32 --envs-per-worker 1` is the pre-bf16, one-env-at-a-time run
@@ -125,7 +126,7 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stages = Stages(out, args.preset)
     t_start = time.perf_counter()
-    behaviour = list(args.behaviour or preset.behaviour) + _train_policies(stages, preset, out)
+    behaviour = list(args.behaviour or preset.behaviour) + _train_policies(stages, preset, out, args.threads)
     if not behaviour:
         raise UsageError("no behaviour policies: give --behaviour SPEC")
     latent = _data_stages(stages, preset, args, out, behaviour)
@@ -153,8 +154,9 @@ def _torch_flags(args) -> list[str]:
     return ["--threads", str(args.threads), *(["--precision", precision] if precision else [])]
 
 
-def _train_policies(stages: "Stages", preset: Preset, out: Path) -> list[str]:
-    """The paper's online behaviour policies (`train-policy`), as behaviour specs."""
+def _train_policies(stages: "Stages", preset: Preset, out: Path, threads: int = 1) -> list[str]:
+    """The paper's online behaviour policies (`train-policy`), as behaviour specs; `threads`: reproduce's --threads,
+    which the PPO stage takes too (its thread count decides how its sums round, so the data it collects)."""
     specs = []
     for k, algo in enumerate(preset.train_policies):
         ckpt = out / f"{algo}-{k}"
@@ -163,7 +165,8 @@ def _train_policies(stages: "Stages", preset: Preset, out: Path) -> list[str]:
             budget = pa[pa.index("--time-limit-min"):][:2] if "--time-limit-min" in pa else []
             argv = ["train-policy", algo, "--out", str(ckpt), "--resume", *budget]
         else:
-            argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k)]
+            argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k),
+                    "--torch-threads", str(threads)]
         _run_stage(stages, f"train-policy-{k}", argv)
         specs.append(f"{algo}:{ckpt}")
     return specs

@@ -90,6 +90,24 @@ def test_every_preset_is_bounded_by_steps_not_minutes():
     assert "pursuit:skill=1" in best and set(PRESETS["cpu"].behaviour) < set(best)
 
 
+def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, capsys):
+    """--threads decides how PPO's sums round (so the data it collects): a fresh PPO stage gets it; a resumed one
+    keeps its saved settings (train-policy refuses --torch-threads with --resume)."""
+    import ldt.reproduce as reproduce
+
+    argvs = []
+    monkeypatch.setattr(reproduce, "_run_stage", lambda stages, name, argv: argvs.append(argv))
+    preset = PRESETS["cpu"]
+    specs = reproduce._train_policies(None, preset, tmp_path, threads=3)
+    assert specs == [f"ppo:{tmp_path / 'ppo-0'}"]
+    assert argvs[0][argvs[0].index("--torch-threads") + 1] == "3" and "--resume" not in argvs[0]
+    (tmp_path / "ppo-0").mkdir()
+    reproduce._train_policies(None, preset, tmp_path, threads=3)
+    assert "--resume" in argvs[1] and "--torch-threads" not in argvs[1]
+    assert main(["train-policy", "ppo", "--out", str(tmp_path / "x"), "--resume", "--torch-threads", "2"]) != 0
+    assert "--torch-threads" in capsys.readouterr().err
+
+
 def test_data_only_stops_after_the_latent_dataset(tiny, tmp_path):
     # on the finished tiny run every data stage is done: --data-only returns without training or evaluating
     import shutil
