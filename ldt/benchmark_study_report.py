@@ -295,8 +295,12 @@ def history_lines(rows: list[dict]) -> list[str]:
         # both means on the paired seeds: K = 1's there, and K's = K = 1's + the mean difference
         lines.append(f"| {base} | {d['ref_mean']:.1f} | K = {longest}: {d['ref_mean'] + d['mean']:.1f} | "
                      f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']}) | "
-                     f"{s.mean:.1f} ({s.seeds} seeds) |")
+                     f"{s.mean:.1f} ({_seeds(s.seeds)}) |")
     return lines if len(lines) > 2 else []
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
 
 
 def selection_lines(rows: list[dict], val_episodes: int) -> list[str]:
@@ -332,7 +336,7 @@ def scaling_lines(curve: list[dict], sizes: list[int], best: dict | None, seeds:
                 continue
             s = r["summary"]
             d = paired_difference(r["returns"], r["seeds_list"], best) if best else None
-            cells.append(f"{s.mean:.1f} ± {s.seed_std or 0:.1f} ({s.seeds} seeds)"
+            cells.append(f"{s.mean:.1f} ± {s.seed_std or 0:.1f} ({_seeds(s.seeds)})"
                          + (f", Δ {d['mean']:+.0f} [{d['ci'][0]:+.0f}, {d['ci'][1]:+.0f}]" if d and d["n"] >= 3
                             else ""))  # fewer seeds: no CI (the tiny study)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")

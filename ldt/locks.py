@@ -3,7 +3,8 @@
 Two `ldt` processes on one `--out` (two terminals, a re-submitted cluster job, one run resumed twice) would
 interleave their saves; `ldt.runs.claim` takes this lock first, so the second is refused at once, naming the
 first one's pid, verb and start time. The kernel drops a flock when its process dies, so a lock file left by a
-`kill -9` names a dead holder and blocks nothing: the next run takes it over. The lock file is the hidden
+`kill -9` names a dead holder and blocks nothing: the next run takes it over (once the workers the dead holder
+forked, which share its lock, have died too: `DEAD_HOLDER_GRACE_S`). The lock file is the hidden
 sibling `.NAME.ldt-lock` (beside, not inside, because encode/pull/merge swap a whole new folder into place).
 
 Readers: a dataset folder a verb reads is held with a shared flock on `.NAME.ldt-publish` until the verb has
@@ -58,8 +59,27 @@ def _describe(info: dict | None) -> str:
     return f"pid {info.get('pid')}{host}, `{info.get('command', '?')}`, since {info.get('since', '?')}"
 
 
+# A `kill -9` of a whole process group: the named holder is gone at once, but the workers it forked share its lock
+# and take a moment longer to die (measured: ~40 ms on a loaded 2-core machine); the next run waits that out.
+DEAD_HOLDER_GRACE_S = 10.0
+
+
+def _dead_here(info: dict | None) -> bool:
+    """True where the lock file names a process of this host that no longer exists."""
+    if not info or not isinstance(info.get("pid"), int) or info.get("host") != socket.gethostname():
+        return False
+    try:
+        os.kill(info["pid"], 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # another user's live process
+        return False
+    return False
+
+
 def _open_locked(path: Path, flag: str, folder: Path) -> int:
     """An fd of `path` holding its exclusive flock; OutputFolderError naming the holder if another has it."""
+    give_up = None
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -68,7 +88,17 @@ def _open_locked(path: Path, flag: str, folder: Path) -> int:
             os.close(fd)
             if err.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 raise
-            raise OutputFolderError(f"{flag} {folder}: in use by another ldt process ({_describe(holder(folder))}); "
+            info = holder(folder)
+            if _dead_here(info):  # its dying workers still hold it: wait for them, not for a live writer
+                give_up = give_up or time.monotonic() + DEAD_HOLDER_GRACE_S
+                if time.monotonic() < give_up:
+                    time.sleep(0.05)
+                    continue
+                raise OutputFolderError(
+                    f"{flag} {folder}: pid {info['pid']}, which held it, has exited, but a process it started "
+                    f"still holds it after {DEAD_HOLDER_GRACE_S:.0f} s (`fuser {path}` names it); stop that "
+                    "process, or choose another folder") from None
+            raise OutputFolderError(f"{flag} {folder}: in use by another ldt process ({_describe(info)}); "
                                     "wait for it to finish, or choose another folder") from None
         try:  # a holder that released (and unlinked) the file between our open and flock: take the new file
             same = os.fstat(fd).st_ino == os.stat(path).st_ino

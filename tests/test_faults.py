@@ -161,6 +161,61 @@ def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_block
     assert not lock_path(out).exists()  # released (and removed) when the verb returned
 
 
+_FORKING_HOLDER = """
+import os, sys, time
+from pathlib import Path
+from ldt import locks
+with locks.scope("ldt train dt --out run"):
+    locks.hold(Path(sys.argv[1]))
+    if os.fork() == 0:  # a worker: it shares the lock, as a pool worker forked mid-run does
+        time.sleep(float(sys.argv[2]))
+        os._exit(0)
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def _killed_forking_holder(out: Path, worker_s: float) -> subprocess.Popen:
+    """A process holding `out` that forked a worker living `worker_s` more seconds, killed with -9 (not its worker)."""
+    proc = subprocess.Popen([sys.executable, "-c", _FORKING_HOLDER, str(out), str(worker_s)], stdout=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    assert proc.stdout.readline().strip() == "held"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    return proc
+
+
+def test_a_killed_holders_dying_worker_is_waited_for_and_a_stuck_one_is_named(tmp_path, monkeypatch):
+    """kill -9 of a run: the named holder is gone, but a worker it forked holds the lock a moment longer (seen as
+    a flaky `in use by another ldt process (pid N)` where N was dead). The next run waits for it; one that never
+    lets go is refused saying the holder exited and how to find what still holds the folder."""
+    import os
+    import time
+
+    from ldt import locks
+    from ldt.errors import OutputFolderError
+
+    out = tmp_path / "run"
+    proc = _killed_forking_holder(out, worker_s=1.0)
+    assert locks.holder(out)["pid"] == proc.pid
+    t0 = time.monotonic()
+    with locks.scope("ldt train dt --resume"):
+        locks.hold(out)  # waits for the worker, then takes the folder
+        waited = time.monotonic() - t0
+        assert locks.holder(out)["pid"] == os.getpid()
+    assert 0.3 < waited < locks.DEAD_HOLDER_GRACE_S, waited
+
+    monkeypatch.setattr(locks, "DEAD_HOLDER_GRACE_S", 0.5)
+    proc = _killed_forking_holder(out, worker_s=60.0)
+    try:
+        with pytest.raises(OutputFolderError) as err, locks.scope("ldt train dt --resume"):
+            locks.hold(out)
+        assert f"pid {proc.pid}, which held it, has exited, but a process it started still holds it" in str(err.value)
+        assert "fuser" in str(err.value)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the worker: it kept the holder's session
+
+
 # ---------------------------------------------------------------- 3. a full disk
 
 

@@ -313,7 +313,7 @@ def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
     lines = scaling_lines(curve, [60, 303], best, seeds)
     assert "pursuit, the best behaviour policy: 700.0 on them" in lines[0]
     # 60: seed means 210 and 230; Δ -480 on every seed; 303: -100 on each of the shared seeds
-    assert lines[-1].startswith("| dt | 220.0 ± 14.1 (2 seeds), Δ -480 [-480, -480] | 600.0 ± 0.0 (1 seeds), Δ -100")
+    assert lines[-1].startswith("| dt | 220.0 ± 14.1 (2 seeds), Δ -480 [-480, -480] | 600.0 ± 0.0 (1 seed), Δ -100")
 
 
 def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():
