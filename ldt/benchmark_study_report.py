@@ -271,6 +271,10 @@ def versus_lines(rows: list[dict], ref_names: tuple[str, ...] = ("bc-10%",)) -> 
     return lines
 
 
+def _first_seeds(row: dict, n: int) -> dict:
+    return {**row, "returns": row["returns"][:n], "seeds_list": row["seeds_list"][:n]}
+
+
 def _stack_of(name: str) -> tuple[str, int] | None:
     """`iql-k20` -> ("iql", 20): a peer row named by its history length K (ldt's `--context` / `--stack`)."""
     base, _, k = name.rpartition("-k")
@@ -278,24 +282,22 @@ def _stack_of(name: str) -> tuple[str, int] | None:
 
 
 def history_lines(rows: list[dict]) -> list[str]:
-    """What the history changes, per peer: its K = 1 row (one training seed) against the same peer with the longest
-    stack at the same training seed (seed 0), paired on the test seeds both ran. Both train on the same data with
-    the same budget, so the difference is the input alone."""
+    """What the history changes, per peer: its K = 1 row against the same peer with the longest stack, on the
+    training seeds both ran (each test seed's mean over them), paired on the test seeds both ran. Both train on the
+    same data with the same budget, so the difference is the input alone."""
     by = {(st[0], st[1]): r for r in rows if (st := _stack_of(r["name"]))}
-    lines = ["| peer | K = 1 (seed 0) | K (seed 0) | Δ (K − 1) [95% CI] (n), paired | K, every training seed |",
+    lines = ["| peer | training seeds (each K) | K = 1 | K | Δ (K − 1) [95% CI] (test seeds), paired |",
              "|---|---|---|---|---|"]
     for (base, k1), one in by.items():
         longest = max((k for b, k in by if b == base and k > 1), default=None)
         if k1 != 1 or longest is None:
             continue
         many = by[(base, longest)]
-        first = {**many, "returns": many["returns"][:1], "seeds_list": many["seeds_list"][:1]}
-        d = paired_difference(first["returns"], first["seeds_list"], as_reference(one))
-        s = many["summary"]
+        n = min(len(one["returns"]), len(many["returns"]))  # training seeds 0..n-1 of each K
+        d = paired_difference(many["returns"][:n], many["seeds_list"][:n], as_reference(_first_seeds(one, n)))
         # both means on the paired seeds: K = 1's there, and K's = K = 1's + the mean difference
-        lines.append(f"| {base} | {d['ref_mean']:.1f} | K = {longest}: {d['ref_mean'] + d['mean']:.1f} | "
-                     f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']}) | "
-                     f"{s.mean:.1f} ({_seeds(s.seeds)}) |")
+        lines.append(f"| {base} | {n} | {d['ref_mean']:.1f} | K = {longest}: {d['ref_mean'] + d['mean']:.1f} | "
+                     f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']}) |")
     return lines if len(lines) > 2 else []
 
 

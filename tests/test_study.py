@@ -410,10 +410,15 @@ def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_s
             row("dt-24k", [[1.0, 2.0, 3.0]], [[1, 2, 3]]),  # not a stack length: no row
             row("cql-k20", [[1.0, 2.0, 3.0]], [[1, 2, 3]])]  # no K = 1 row yet: no row
     lines = history_lines(rows)
-    assert len(lines) == 3 and lines[0].startswith("| peer | K = 1 (seed 0)")
+    assert len(lines) == 3 and lines[0].startswith("| peer | training seeds (each K) | K = 1 | K |")
     # seed 0 of K = 20 only: 500 - 100, 600 - 200, 700 - 300 on seeds 1, 2, 3 -> +400 on each
-    assert lines[2] == ("| iql | 200.0 | K = 20: 600.0 | +400.0 [+400.0, +400.0] (3) | 337.5 (2 seeds) |")
+    assert lines[2] == "| iql | 1 | 200.0 | K = 20: 600.0 | +400.0 [+400.0, +400.0] (3) |"
     assert history_lines(rows[2:]) == []
+    # with a second seed at K = 1 too, each side is its mean over both seeds on each test seed
+    rows[1] = row("iql-k1", [[100.0, 300.0, 200.0], [300.0, 100.0, 0.0]], [[1, 3, 2], [1, 2, 3]])
+    # K = 20: seed 1 -> (500+0)/2, seed 2 -> (600+0)/2, seed 3 -> (700+0)/2; K = 1: 200, 100, 200
+    line = history_lines(rows)[2]
+    assert line.startswith("| iql | 2 | 166.7 | K = 20: 300.0 | +133.3 [") and line.endswith("] (3) |"), line
 
 
 
@@ -423,7 +428,9 @@ def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budget
     cells, full = _plan(tmp_path, PAPER_HISTORY), _plan(tmp_path / "full")
     peers = ("bc-mlp", "td3bc", "iql", "cql")
     trains = sorted(c for c in cells if c.startswith("train/"))
-    assert trains == sorted(f"train/{p}-k{k}/e303/seed0" for p in peers for k in (1, 20))
+    # TD3+BC and IQL at 3 training seeds (each K alike), BC-MLP and CQL at one
+    assert trains == sorted(f"train/{p}-k{k}/e303/seed{s}" for p in peers for k in (1, 20)
+                            for s in range(3 if p in ("td3bc", "iql") else 1))
     for p in peers:
         k20, k1 = cells[f"train/{p}-k20/e303/seed0"].argv, cells[f"train/{p}-k1/e303/seed0"].argv
         assert ("--stack" if p == "bc-mlp" else "--context") in k20 and "20" in k20
