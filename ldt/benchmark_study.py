@@ -135,14 +135,15 @@ STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episod
 # remakes its data bit for bit (check_same_cpu); this preset makes its own data, so it runs on any machine: a K = 1
 # row on other data paired with paper-data's K = 20 rows would compare two VAE-GANs, not two inputs.
 # fp32: these rows are peers (d3rlpy ignores --precision; BC-MLP would run emulated bf16 ~3x slower on a CPU
-# without native bf16), and each pair is compared only within itself. TD3+BC and IQL, the curve's peers, first,
-# at 3 training seeds each: on seed 0 alone their differences (+81, -73) had CIs of +-110; the others one seed.
+# without native bf16), and each pair is compared only within itself. TD3+BC and IQL, the curve's peers, first;
+# TD3+BC at 3 training seeds (on seed 0 alone its +81 had a CI of +-116, the one pair that did not resolve), the
+# others at one (a row is reported once every seed of it is tested: more seeds here hide it until they run).
 HISTORY_SEEDS = 3
 PAPER_HISTORY = StudyPreset(train_flags=(), methods=[
     StudyMethod("td3bc-k20", "td3bc", _HIST, seeds=HISTORY_SEEDS, **_Q),
     StudyMethod("td3bc-k1", "td3bc", seeds=HISTORY_SEEDS, **_Q),
-    StudyMethod("iql-k20", "iql", _HIST, seeds=HISTORY_SEEDS, **_Q),
-    StudyMethod("iql-k1", "iql", seeds=HISTORY_SEEDS, **_Q),
+    StudyMethod("iql-k20", "iql", _HIST, seeds=1, **_Q),
+    StudyMethod("iql-k1", "iql", seeds=1, **_Q),
     StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
     StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
     # CQL at half paper-data's 2,000 updates (~1.3 CPU-s each at K = 20: 2,000 would not fit the session that ran

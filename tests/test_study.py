@@ -428,9 +428,9 @@ def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budget
     cells, full = _plan(tmp_path, PAPER_HISTORY), _plan(tmp_path / "full")
     peers = ("bc-mlp", "td3bc", "iql", "cql")
     trains = sorted(c for c in cells if c.startswith("train/"))
-    # TD3+BC and IQL at 3 training seeds (each K alike), BC-MLP and CQL at one
+    # TD3+BC at 3 training seeds (each K alike), the others at one
     assert trains == sorted(f"train/{p}-k{k}/e303/seed{s}" for p in peers for k in (1, 20)
-                            for s in range(3 if p in ("td3bc", "iql") else 1))
+                            for s in range(3 if p == "td3bc" else 1))
     for p in peers:
         k20, k1 = cells[f"train/{p}-k20/e303/seed0"].argv, cells[f"train/{p}-k1/e303/seed0"].argv
         assert ("--stack" if p == "bc-mlp" else "--context") in k20 and "20" in k20
