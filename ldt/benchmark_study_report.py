@@ -294,7 +294,8 @@ def history_lines(rows: list[dict]) -> list[str]:
             continue
         many = by[(base, longest)]
         n = min(len(one["returns"]), len(many["returns"]))  # training seeds 0..n-1 of each K
-        d = paired_difference(many["returns"][:n], many["seeds_list"][:n], as_reference(_first_seeds(one, n)))
+        k, k1_row = _first_seeds(many, n), _first_seeds(one, n)
+        d = paired_difference(k["returns"], k["seeds_list"], as_reference(k1_row))
         # both means on the paired seeds: K = 1's there, and K's = K = 1's + the mean difference
         lines.append(f"| {base} | {n} | {d['ref_mean']:.1f} | K = {longest}: {d['ref_mean'] + d['mean']:.1f} | "
                      f"{d['mean']:+.1f} [{d['ci'][0]:+.1f}, {d['ci'][1]:+.1f}] ({d['n']}) |")

@@ -73,7 +73,7 @@ def _dead_here(info: dict | None) -> bool:
     except ProcessLookupError:
         return True
     except OSError:  # another user's live process
-        return False
+        pass
     return False
 
 
