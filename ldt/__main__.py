@@ -2,6 +2,6 @@
 
 import sys
 
-from ldt.cli import main
+from ldt.cli.main import main
 
 sys.exit(main())

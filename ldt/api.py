@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ldt.errors import UsageError
+from ldt.core.errors import UsageError
 from ldt.policies import make_policy
 
 

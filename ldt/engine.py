@@ -19,8 +19,8 @@ from pathlib import Path
 
 from datatrove.pipeline.base import PipelineStep
 
-from ldt.argtypes import positive_int
-from ldt.errors import LdtError, UsageError
+from ldt.core.argtypes import positive_int
+from ldt.core.errors import LdtError, UsageError
 
 EXECUTORS = ("local", "ray", "slurm")
 
@@ -36,7 +36,7 @@ class EngineOptions:
     workers: int = 1              # tasks running at once
     cpus_per_task: int = 1
     gpus_per_task: int = 0
-    gpus_per_train_task: int = 0  # benchmark: GPUs of a DT-family training cell's task (ldt.benchmark_cells)
+    gpus_per_train_task: int = 0  # benchmark: GPUs of a DT-family training cell's task (ldt.benchmark.cells)
     mem_per_cpu_gb: float = 2.0
     partition: str | None = None  # slurm
     time: str | None = None       # slurm time limit, e.g. 01:00:00

@@ -1,4 +1,4 @@
-"""Why ldt keeps numpy's BLAS on one thread (ldt/blas.py): the stall, measured.
+"""Why ldt keeps numpy's BLAS on one thread (ldt/core/blas.py): the stall, measured.
 
     python scripts/bench_blas_stall.py [--seconds 30] [--procs 2] [--busy 3]
 

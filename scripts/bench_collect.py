@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 import ldt  # noqa: F401  (registers ldt/CarRacing-v3)
-from ldt.env import draw_seeds
-from ldt.recording import run_episode
-from ldt.env import make_env
+from ldt.env.factory import draw_seeds
+from ldt.collect.recording import run_episode
+from ldt.env.factory import make_env
 from ldt.policies import make_policy
 
 

@@ -12,7 +12,7 @@ table shows what each bought:
                 dropped, the last block computed at the state tokens only (same numbers)
   ldt-compiled  + torch.compile
 
-Each variant runs in float32 and under bf16 autocast (`ldt.precision`, what `--precision bf16` does;
+Each variant runs in float32 and under bf16 autocast (`ldt.core.precision`, what `--precision bf16` does;
 weights and optimizer stay float32), side by side. Steps are interleaved one at a time (hf/fp32,
 hf/bf16, ldt-plain/fp32, ...), so load from other processes on a shared machine hits all variants
 alike; each variant's median step (and best, least disturbed, step) is reported as samples/s and as
@@ -61,7 +61,7 @@ def hf_variant(args):
 
 
 def ldt_variant(args, mode: str):
-    from ldt.dt import DecisionTransformer, DTConfig
+    from ldt.models.dt import DecisionTransformer, DTConfig
 
     model = DecisionTransformer(DTConfig(state_dim=args.state_dim, hidden_size=args.hidden, n_layer=args.layers,
                                          n_head=1, context=args.context, dropout=0.1))
@@ -76,7 +76,7 @@ def ldt_variant(args, mode: str):
 
 def timed_step(model, loss_fn, batch, precision: str) -> float:
     """Seconds for one full training step (forward under `precision`'s autocast, backward, clip, AdamW)."""
-    from ldt.precision import autocast
+    from ldt.core.precision import autocast
 
     opt = model._bench_opt
     t0 = time.perf_counter()
@@ -102,7 +102,7 @@ def main(argv=None) -> dict:
     p.add_argument("--no-compile", action="store_true")
     p.add_argument("--json", help="write the results here")
     args = p.parse_args(argv)
-    from ldt.precision import resolve_precision
+    from ldt.core.precision import resolve_precision
 
     if args.threads:
         torch.set_num_threads(args.threads)

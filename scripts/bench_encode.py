@@ -35,13 +35,13 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from ldt.encode import encode_dataset
-    from ldt.encoders import load_encoder
-    from ldt.latents import encode_latents
-    from ldt.frames import EpisodeFrames
+    from ldt.encode.dataset import encode_dataset
+    from ldt.models.encoders import load_encoder
+    from ldt.encode.latents import encode_latents
+    from ldt.data.frames import EpisodeFrames
     from ldt.hub import resolve_dataset
-    from ldt.precision import resolve_precision
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.core.precision import resolve_precision
+    from ldt.models.vae import VAEGAN, preset_config
 
     src = resolve_dataset(args.dataset)
     with tempfile.TemporaryDirectory() as tmp:
@@ -94,8 +94,8 @@ def _time_frame_writer(root: Path, model, k: int, out: Path) -> dict:
     import pandas as pd
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.contracts import COMMON_FEATURES, LATENT_KEY, TASK, latent_features
-    from ldt.frames import EpisodeFrames
+    from ldt.data.contracts import COMMON_FEATURES, LATENT_KEY, TASK, latent_features
+    from ldt.data.frames import EpisodeFrames
 
     frames = EpisodeFrames(root)
     df = pd.concat(pd.read_parquet(p) for p in sorted((root / "data").glob("*/*.parquet"))).sort_values("index")

@@ -31,7 +31,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ldt  # noqa: E402, F401  (registers ldt/CarRacing-v3)
-from ldt.env import RENDERERS, env_id, make_env  # noqa: E402
+from ldt.env.factory import RENDERERS, env_id, make_env  # noqa: E402
 
 NAMES = list(RENDERERS)  # stock, exact, fast
 
@@ -112,7 +112,7 @@ def profile_fast(episodes, top: int) -> None:
     import pygame
     from gymnasium.envs.box2d.car_dynamics import Car
 
-    from ldt import fast_carracing as fc
+    from ldt.env import exact_renderer as fc
 
     env = make_env(fast=True)
     spent: dict[str, float] = {}

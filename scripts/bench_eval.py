@@ -11,7 +11,7 @@ trained one). Modes, all on the same seeds and `--workers` processes:
   batched-fp32      --envs-per-worker N --precision fp32
   sequential-auto   --envs-per-worker 1 --precision auto   (bf16 where the CPU has AMX / AVX512-BF16)
   batched-auto      --envs-per-worker N --precision auto   (ldt eval's default)
-  batched-auto-fast the same with --renderer fast (CarRacing drawn at the frame's resolution, ldt/lowres_carracing.py)
+  batched-auto-fast the same with --renderer fast (CarRacing drawn at the frame's resolution, ldt/env/lowres_renderer.py)
 
 Modes are interleaved round by round, so load from other processes hits them alike; each mode's episodes/s per
 round and its ratio to the first mode given (`before`) in the same round (median, min–max over rounds) are
@@ -44,9 +44,9 @@ def make_checkpoint(root: Path) -> Path:
     """An untrained DT of the cpu preset's size on an untrained cpu-preset VAE-GAN, as a loadable checkpoint."""
     import torch
 
-    from ldt.contracts import folder_hash
-    from ldt.dt import PRESETS, DecisionTransformer, DTConfig
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.data.contracts import folder_hash
+    from ldt.models.dt import PRESETS, DecisionTransformer, DTConfig
+    from ldt.models.vae import VAEGAN, preset_config
 
     torch.manual_seed(0)
     vae = VAEGAN(preset_config("cpu"))
@@ -80,8 +80,8 @@ def main() -> int:
     import os
 
     os.environ.setdefault("TQDM_DISABLE", "1")
-    from ldt.evaluation import EvalConfig, evaluate
-    from ldt.precision import resolve_precision
+    from ldt.evaluation.loop import EvalConfig, evaluate
+    from ldt.core.precision import resolve_precision
 
     modes = [m for m in args.modes.split(",") if m]
     tmp = tempfile.TemporaryDirectory(prefix="bench_eval_")

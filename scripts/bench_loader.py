@@ -26,7 +26,7 @@ def write_dataset(root: Path, episodes: int, frames: int, dim: int, seed: int = 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm.auto import tqdm
 
-    from ldt.contracts import TASK, base_meta, latent_features, return_to_go, write_ldt_meta
+    from ldt.data.contracts import TASK, base_meta, latent_features, return_to_go, write_ldt_meta
 
     rng = np.random.default_rng(seed)
     ds = LeRobotDataset.create("bench/latent", fps=50, features=latent_features(dim), root=root, use_videos=False)
@@ -51,7 +51,7 @@ def write_dataset(root: Path, episodes: int, frames: int, dim: int, seed: int = 
 def lerobot_dataset(root: Path, context: int):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.contracts import LATENT_KEY
+    from ldt.data.contracts import LATENT_KEY
 
     deltas = [(i - (context - 1)) / 50 for i in range(context)]  # K steps ending at "now", at 50 fps
     return LeRobotDataset("bench/latent", root=root,
@@ -60,7 +60,7 @@ def lerobot_dataset(root: Path, context: int):
 
 def check_same_windows(ldt_eps, lr_ds, context: int, n: int = 20) -> None:
     """Both loaders agree on the windows' unpadded contents (lerobot repeats edge frames where ldt zeros)."""
-    from ldt.contracts import LATENT_KEY
+    from ldt.data.contracts import LATENT_KEY
 
     rng = np.random.default_rng(1)
     rows = np.concatenate([[0, 1, context - 2], rng.integers(0, ldt_eps.num_frames, n)])
@@ -96,7 +96,7 @@ def rate_lerobot(lr_ds, batch_size: int, seconds: float, workers: int) -> float:
 
 def rate_trainer(eps, batch_size: int, context: int, steps: int) -> float:
     """Samples/s one DT training step consumes (the paper's size), with data already in memory."""
-    from ldt.dt import DecisionTransformer, DTConfig
+    from ldt.models.dt import DecisionTransformer, DTConfig
 
     model = DecisionTransformer(DTConfig(state_dim=eps.latent_dim, context=context))
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
@@ -113,7 +113,7 @@ def rate_trainer(eps, batch_size: int, context: int, steps: int) -> float:
 
 
 def main(argv=None) -> dict:
-    from ldt.windows import LatentEpisodes
+    from ldt.data.windows import LatentEpisodes
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--dataset", help="an existing latent dataset folder (else one is written)")

@@ -54,7 +54,7 @@ def run_both(out: Path, preset: str, workers: int) -> None:
     for v, extra in VARIANTS.items():
         if (out / v / "results.md").exists():
             continue
-        argv = [sys.executable, "-m", "ldt.cli", "reproduce", "--preset", preset, "--out", str(out / v),
+        argv = [sys.executable, "-m", "ldt.cli.main", "reproduce", "--preset", preset, "--out", str(out / v),
                 "--workers", str(workers), *extra]
         # a variant that already finished a stage of its own (an interrupted earlier run) is timed only in part
         done = json.loads((out / v / "reproduce.json").read_text())["done"]

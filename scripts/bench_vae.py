@@ -21,7 +21,7 @@ import torch
 
 def _time_train(model, loss_fn, opt_g, opt_d, x, steps: int, step0: int, precision: str) -> float:
     """Seconds per training step (generator + discriminator when step0 >= disc_start)."""
-    from ldt.precision import autocast
+    from ldt.core.precision import autocast
 
     t = time.perf_counter()
     for i in range(steps):
@@ -42,7 +42,7 @@ def _time_train(model, loss_fn, opt_g, opt_d, x, steps: int, step0: int, precisi
 
 
 def _time_encode(model, frames: np.ndarray, batch_size: int, precision: str) -> float:
-    from ldt.precision import autocast
+    from ldt.core.precision import autocast
 
     t = time.perf_counter()
     with autocast(precision, "cpu"):
@@ -63,9 +63,9 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
 
-    from ldt.precision import native_bf16
-    from ldt.vae import VAEGAN, preset_config
-    from ldt.vae.losses import VAEGANLoss
+    from ldt.core.precision import native_bf16
+    from ldt.models.vae import VAEGAN, preset_config
+    from ldt.models.vae.losses import VAEGANLoss
 
     cfg = preset_config(args.preset, **({"batch_size": args.batch_size} if args.batch_size else {}))
     torch.manual_seed(0)

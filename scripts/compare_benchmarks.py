@@ -46,7 +46,7 @@ def compare(a: dict[int, dict], b: dict[int, dict]) -> dict:
 
 
 def latent_distance(a_root: Path, b_root: Path) -> dict:
-    from ldt.windows import LatentEpisodes
+    from ldt.data.windows import LatentEpisodes
 
     za, zb = LatentEpisodes.load(str(a_root)).states, LatentEpisodes.load(str(b_root)).states  # rows in index order
     if za.shape != zb.shape:

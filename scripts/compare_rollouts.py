@@ -20,7 +20,7 @@ import numpy as np
 
 def rollout(spec: str, seed: int, steps: int, renderer: str) -> dict:
     import ldt
-    from ldt.env import make_env
+    from ldt.env.factory import make_env
 
     policy = ldt.load_policy(spec)
     env = make_env(max_episode_steps=steps, renderer=renderer)
@@ -42,7 +42,7 @@ def reconstructions(vae_dir: Path, frames: np.ndarray) -> np.ndarray:
     """decode(encode(frame)) of each frame, grey frames as RGB, resized to the env frame for the figure."""
     from PIL import Image
 
-    from ldt.vae import VAEGAN
+    from ldt.models.vae import VAEGAN
 
     vae = VAEGAN.from_pretrained(str(vae_dir))
     rec = vae.decode_latents(vae.encode_frames(frames))

@@ -25,7 +25,7 @@ from pathlib import Path
 
 
 def _ldt(argv: list[str]) -> None:
-    from ldt.cli import main as ldt
+    from ldt.cli.main import main as ldt
 
     if ldt(argv) != 0:
         raise SystemExit(f"failed: ldt {' '.join(argv)}")
@@ -47,7 +47,7 @@ def train_vae(dataset: str, out: Path, preset: str, seed: int, variant: list[str
 
 
 def encode(dataset: str, vae: Path, out: Path, info_path: Path, precision: str) -> dict:
-    from ldt.encode import encode_dataset
+    from ldt.encode.dataset import encode_dataset
 
     if not info_path.exists():
         if out.exists():  # encode writes atomically: a folder at --out is complete, but its timing was lost
@@ -70,10 +70,11 @@ def downstream(latent: Path, bench: Path, preset: str, seeds: int, workers: int,
     `reuse` names a finished benchmark whose latent set was encoded by this variant's encoder (checked by the
     encoder hash both datasets record), so the variant the results table already used is not trained again.
     """
-    from ldt.benchmark import METHODS, _dataset_facts
-    from ldt.benchmark_report import collect_rows
-    from ldt.contracts import read_ldt_meta
-    from ldt.runs import read_json
+    from ldt.benchmark.presets import METHODS
+    from ldt.benchmark.data import dataset_facts as _dataset_facts
+    from ldt.benchmark.report import collect_rows
+    from ldt.data.contracts import read_ldt_meta
+    from ldt.core.checked_reads import read_json
 
     if reuse is not None:
         settings = read_json(reuse / "benchmark.json")["settings"]

@@ -3,7 +3,7 @@
     .venv/bin/python scripts/project_study.py [--bench runs/bench-engine/bench_engine.json]
 
 Cost model: the study (`ldt benchmark --preset paper-data`: its cells and their estimated CPU-seconds from
-ldt.benchmark_study.cell_estimates, the data stage as measured, docs/results/paper_data/costs.json) is stages
+ldt.benchmark.study.cell_estimates, the data stage as measured, docs/results/paper_data/costs.json) is stages
 run in order (PPO -> collect -> train-vae -> encode -> train -> select -> eval); within
 a stage every cell (or shard) is independent. A node runs `slots` cells at once (2: this 2-core machine, one
 torch thread per cell, as `ldt benchmark` runs them). A stage then takes max(its longest cell, its total
@@ -25,11 +25,11 @@ ENCODE_SHARDS = 30  # `ldt encode --tasks 30`: ~10 episodes a shard
 def stages(costs: dict, collect_s: float | None = None) -> list[tuple[str, list[float]]]:
     """The `ldt benchmark --preset paper-data` study as stages of independent cells, CPU-seconds each.
 
-    The method cells are ldt.benchmark_study.cell_estimates (measured per-update and per-env-step costs); the data
+    The method cells are ldt.benchmark.study.cell_estimates (measured per-update and per-env-step costs); the data
     stage is the measured one (`data_stages_s`: PPO, collect, VAE, encode; `data_cpu_s`), its collect split into one
     cell per episode (`collect_s` overrides the per-episode cost, e.g. from bench_engine.json), encode into shards.
     """
-    from ldt.benchmark_study import PAPER_DATA, cell_estimates
+    from ldt.benchmark.study import PAPER_DATA, cell_estimates
 
     est = cell_estimates(PAPER_DATA, costs, behaviour=[f"behaviour{i}" for i in range(BEHAVIOUR_ROWS)])
     data = costs["data_stages_s"]

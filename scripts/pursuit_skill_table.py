@@ -13,8 +13,8 @@ import numpy as np
 
 def episode_return(job: tuple[float, int]) -> tuple[float, int, float]:
     import ldt  # noqa: F401  (registers the fast env in a spawned worker)
-    from ldt.recording import run_episode
-    from ldt.env import make_env
+    from ldt.collect.recording import run_episode
+    from ldt.env.factory import make_env
     from ldt.policies import make_policy
 
     skill, seed = job

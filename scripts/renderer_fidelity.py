@@ -9,7 +9,7 @@
    computed from the stock env's state; the physics are identical, which tests/test_lowres_env.py asserts
    step by step), one driver per regime: on the road, on the grass beside it, off the playfield, each
    drive's first second being the zoom-in. PSNR of every frame at 96x96 RGB and at the model's input
-   (64x64 grayscale, `ldt.env.ObsTransform`), per regime.
+   (64x64 grayscale, `ldt.env.factory.ObsTransform`), per regime.
 2. Latents: both frame sets through an encoder (`--vae`); |z_fast - z_stock| per dimension as a fraction of
    that dimension's std over a latent dataset (`--latents`, else over the stock frames' latents).
 3. Returns: each `--policy` evaluated with `ldt eval`'s code on the same `--episodes` test seeds with the
@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_env import DRIVERS  # noqa: E402  (the same regimes as the speed benchmark)
 
 import ldt  # noqa: E402, F401
-from ldt.env import ObsTransform, make_env  # noqa: E402
+from ldt.env.factory import ObsTransform, make_env  # noqa: E402
 
 ZOOM_STEPS = 50  # the camera zooms in over the first second (CarRacing's t < 1)
 
@@ -86,12 +86,12 @@ def frame_table(frames: dict[str, tuple[list, list]]) -> dict[str, dict]:
 
 
 def latent_table(frames: dict[str, tuple[list, list]], vae: str, latents: str | None) -> dict[str, dict]:
-    from ldt.encoders import load_encoder
+    from ldt.models.encoders import load_encoder
 
     enc, _, _ = load_encoder(vae, device="cpu")  # (encoder, resolved id, content hash)
     coded = {r: (enc.encode_frames(np.stack(s)), enc.encode_frames(np.stack(f))) for r, (s, f) in frames.items()}
     if latents:
-        from ldt.contracts import read_columns
+        from ldt.data.contracts import read_columns
 
         std = read_columns(latents, ["observation.latent"])["observation.latent"].std(axis=0)
         std_from = f"the latent dataset {latents}"
@@ -113,7 +113,7 @@ def paired_returns(policies: list[str], episodes: int, seed: int, best: float | 
                    target_return: float | None) -> dict[str, dict]:
     from scipy import stats
 
-    from ldt.evaluation import EvalConfig, evaluate
+    from ldt.evaluation.loop import EvalConfig, evaluate
 
     rows = {}
     for spec in policies:

@@ -42,7 +42,7 @@ ROWS = {  # name: (model type, overrides)
 
 
 def _cpu_per_update(model: str, overrides: dict, data: Path, short: int, long: int, precision: str) -> float:
-    from ldt.train_offline import train
+    from ldt.training.offline import train
 
     spent = []
     for steps in (short, long):
@@ -55,7 +55,7 @@ def _cpu_per_update(model: str, overrides: dict, data: Path, short: int, long: i
 
 
 def _cpu_per_env_step(policy: str, renderer: str, short: int, long: int) -> float:
-    from ldt.evaluate import EvalConfig, evaluate
+    from ldt.evaluation.loop import EvalConfig, evaluate
 
     spent = []
     for steps in (short, long):
@@ -69,8 +69,8 @@ def main() -> None:
     import torch
     from latent_data import write_latent_dataset
 
-    from ldt.contracts import folder_hash
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.data.contracts import folder_hash
+    from ldt.models.vae import VAEGAN, preset_config
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs/results/paper_data/costs.json"))
@@ -87,7 +87,7 @@ def main() -> None:
     vae.save_pretrained(work / "vae")
     encoder = {"repo_id": str(work / "vae"), "hash": folder_hash(work / "vae")}
     data = write_latent_dataset(work / "lat", [1000] * 20, dim=vae.latent_dim, encoder=encoder)
-    from ldt.precision import cpu_kernels
+    from ldt.core.precision import cpu_kernels
 
     # the CPU they were measured on: costs move with its instruction sets (emulated bf16 is ~3x fp32 on AVX2)
     out = {"load_average": os.getloadavg(), "threads": 1, "cpu": cpu_kernels(), "train_cpu_s_per_update": {},
@@ -103,7 +103,7 @@ def main() -> None:
         cost = _cpu_per_update(model, overrides, data, args.short, args.long, precision)
         out["train_cpu_s_per_update"][name] = round(cost, 5)
         print(f"{name}: {cost * 1000:.1f} CPU ms per update (batch {overrides['batch_size']})", flush=True)
-    from ldt.train_offline import train
+    from ldt.training.offline import train
 
     ckpt = train("dt", str(data), work / "dt", preset="cpu", progress=False, overrides={"steps": 2})
     for renderer in () if args.no_eval else ("exact", "fast"):

@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ldt.benchmark_cells import Ledger
-from ldt.benchmark_data import dataset_facts
-from ldt.benchmark_study import STUDIES
-from ldt.benchmark_study_report import write_study_results
-from ldt.benchmark_study_run import _estimates, cpu_seconds
+from ldt.benchmark.cells import Ledger
+from ldt.benchmark.data import dataset_facts
+from ldt.benchmark.study import STUDIES
+from ldt.benchmark.study_report import write_study_results
+from ldt.benchmark.study_run import _estimates, cpu_seconds
 
 
 def main(argv: list[str] | None = None) -> int:

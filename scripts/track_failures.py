@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.benchmark_study_report import best_behaviour, by_test_seed, failure_cut, row_tests
+from ldt.benchmark.study_report import best_behaviour, by_test_seed, failure_cut, row_tests
 
 
 def _read(out: Path, paths: list[Path]) -> dict:
@@ -35,7 +35,7 @@ def row_returns(out: Path, name: str, size: int) -> dict[int, list[float]]:
 
 
 def best_of_behaviour(out: Path) -> tuple[str, float, dict[int, list[float]]]:
-    """The best behaviour policy (ldt.benchmark_study_report's choice), its failure cut and its returns."""
+    """The best behaviour policy (ldt.benchmark.study_report's choice), its failure cut and its returns."""
     rows = [{"name": p.stem, **_read(out, [p])} for p in sorted((out / "eval" / "behaviour").glob("*.json"))]
     if not rows:
         raise SystemExit(f"{out}: no eval/behaviour/*.json")

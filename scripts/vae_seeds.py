@@ -23,7 +23,7 @@ import numpy as np
 
 
 def train_seed(dataset: str, out: Path, preset: str, seed: int, extra: list[str]) -> dict:
-    from ldt.cli import main as ldt
+    from ldt.cli.main import main as ldt
 
     if not (out / "metrics.json").exists():
         resume = ["--resume"] if (out / "training_state" / "state.pt").exists() else []
@@ -37,7 +37,7 @@ def train_seed(dataset: str, out: Path, preset: str, seed: int, extra: list[str]
 
 def probe_seed(dataset: str, vae: Path, out: Path, precision: str, threads: int) -> dict:
     """Held-out R² per probed quantity of one seed's encoder (encode, then `ldt probe`; both skipped when done)."""
-    from ldt.cli import main as ldt
+    from ldt.cli.main import main as ldt
 
     latent, probe = out / "latent", out / "probe"
     if not (probe / "probes.json").exists():

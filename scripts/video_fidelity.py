@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.contracts import RAW_FEATURES, RAW_IMAGE_KEY, TASK
-from ldt.env import FPS, ObsTransform, make_env
+from ldt.data.contracts import RAW_FEATURES, RAW_IMAGE_KEY, TASK
+from ldt.env.factory import FPS, ObsTransform, make_env
 from ldt.policies import make_policy
 
 

@@ -99,6 +99,6 @@ if __name__ == "__main__":
     opts, ldt_args = argv[:split], argv[split + 1:]
     n = int(opts[opts.index("--hang-at-save") + 1])
     _hang_at_save(n, Path(opts[opts.index("--signal") + 1]))
-    from ldt.cli import main
+    from ldt.cli.main import main
 
     sys.exit(main(ldt_args))

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from ldt.cli import main
+from ldt.cli.main import main
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPTS = REPO / "scripts"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.contracts import TASK, base_meta, latent_features, return_to_go, write_ldt_meta
+from ldt.data.contracts import TASK, base_meta, latent_features, return_to_go, write_ldt_meta
 
 
 def target_actions(states: np.ndarray) -> np.ndarray:
@@ -22,8 +22,8 @@ def pinned_latent(base: Path, lengths: list[int]) -> Path:
     `ldt eval` of a policy trained on it can encode env frames online."""
     import torch
 
-    from ldt.contracts import folder_hash
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.data.contracts import folder_hash
+    from ldt.models.vae import VAEGAN, preset_config
 
     torch.manual_seed(0)
     vae = VAEGAN(preset_config("tiny"))

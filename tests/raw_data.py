@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.contracts import (COLLECT_FEATURES, COMMON_FEATURES, RAW_FEATURES, RAW_IMAGE_KEY, STATE_FEATURES, STATE_KEY,
+from ldt.data.contracts import (COLLECT_FEATURES, COMMON_FEATURES, RAW_FEATURES, RAW_IMAGE_KEY, STATE_FEATURES, STATE_KEY,
                            TASK, base_meta, return_to_go, write_ldt_meta)
 
 POLICIES = [{"index": 0, "spec": "random"}, {"index": 1, "spec": "pursuit:skill=1"}]
@@ -21,7 +21,7 @@ def write_raw_dataset(root: Path, episodes: int = 3, steps: int = 30, seed: int 
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.env import car_telemetry, make_env
+    from ldt.env.factory import car_telemetry, make_env
 
     features = {**(RAW_FEATURES if image else COMMON_FEATURES), **(STATE_FEATURES if state else {})}
     assert not (image and state) or features == COLLECT_FEATURES

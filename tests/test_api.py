@@ -11,9 +11,9 @@ import pytest
 from test_eval_batched import make_tiny_dt
 
 import ldt
-from ldt.env import make_env
-from ldt.errors import UsageError
-from ldt.lockstep import run_lockstep
+from ldt.env.factory import make_env
+from ldt.core.errors import UsageError
+from ldt.env.lockstep import run_lockstep
 
 STEPS = 25
 
@@ -87,7 +87,7 @@ def test_load_policy_takes_any_eval_spec_and_checks_the_encoder(tiny_dt, tmp_pat
     assert pursuit.select_action(obs, None).shape == (3,)
     env.close()
     assert ldt.load_policy(str(dt), encoder=str(vae)).config.model_type == "dt"
-    from ldt.contracts import ContractError
+    from ldt.data.contracts import ContractError
 
     with pytest.raises(ContractError, match="refusing to mix"):
         ldt.load_policy(str(dt), encoder=str(other))

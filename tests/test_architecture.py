@@ -3,7 +3,7 @@
 - no import circle between ldt's modules, counting imports inside functions (a lazy import hides a circle
   from Python's import machinery, not from a reader);
 - no function over MAX_FUNCTION lines and no file under ldt/ over MAX_FILE lines;
-- verbs are leaves: no module imports a verb module (`ldt/cli.py:VERBS`; the CLI loads them by name).
+- verbs are leaves: no module imports a verb module (`ldt/cli/main.py:VERBS`; the CLI loads them by name).
 
 PENDING lists what the files still being reworked hold today (by path, `path::function`, or `circle:` with the
 modules of the circle): allowed, but never larger than the recorded size. Shrink an entry when its code
@@ -19,6 +19,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = REPO_ROOT / "ldt"
 MAX_FUNCTION = 60
 MAX_FILE = 450
+MAX_VERB = 130
 
 PENDING: dict[str, int] = {}
 
@@ -55,7 +56,7 @@ def imports_of(source: str, mod: str, is_package: bool, mods: dict) -> set[str]:
             if node.level:  # relative: `from . import x`, `from ..hub import ids`
                 parent = package.split(".")[: len(package.split(".")) - (node.level - 1)]
                 base = ".".join(parent + ([base] if base else []))
-            # `from ldt import runs` imports the module ldt.runs; `from ldt.env import FPS` imports ldt.env
+            # `from ldt import runs` imports the module ldt.core.runs; `from ldt.env.factory import FPS` imports ldt.env.factory
             names = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names]
         else:
             continue
@@ -63,7 +64,17 @@ def imports_of(source: str, mod: str, is_package: bool, mods: dict) -> set[str]:
             target = _owner(name, mods) if name.split(".")[0] == "ldt" else None
             if target and target != mod:
                 found.add(target)
+                found.update(_packages_run(target, mod, mods))
     return found
+
+
+def _packages_run(target: str, importer: str, mods: dict) -> set[str]:
+    """The package `__init__` modules that importing `target` runs (its ancestors, below `ldt` itself), but not
+    the importer's own packages, which are already running when it imports anything."""
+    parts = target.split(".")
+    ancestors = {".".join(parts[:i]) for i in range(2, len(parts))}
+    own = {".".join(importer.split(".")[:i]) for i in range(1, len(importer.split(".")) + 1)}
+    return {a for a in ancestors if a in mods and a not in own}
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -158,8 +169,8 @@ def test_functions_and_files_within_limits():
 
 
 def _verb_modules() -> set[str]:
-    """The modules of `ldt/cli.py:VERBS`, read from its source (the verb -> (module, help) table)."""
-    tree = ast.parse((PACKAGE / "cli.py").read_text())
+    """The modules of `ldt/cli/main.py:VERBS`, read from its source (the verb -> (module, help) table)."""
+    tree = ast.parse((PACKAGE / "cli" / "main.py").read_text())
     table = next(n.value for n in tree.body if isinstance(n, ast.AnnAssign) and getattr(n.target, "id", "") == "VERBS")
     return {ast.literal_eval(v)[0] for v in table.values}
 
@@ -168,10 +179,15 @@ def test_verbs_are_leaves():
     graph = import_graph()
     verbs = _verb_modules()
     found = {(m, d) for m, deps in graph.items() for d in deps & verbs}
-    assert len(verbs) >= 15 and "ldt.collect" in verbs
+    assert len(verbs) >= 15 and "ldt.cli.collect" in verbs
     new = sorted(found - PENDING_VERB_IMPORTS)
     assert not new, "modules importing a verb (move the name they need down a layer):\n" + "\n".join(
         f"  {m} -> {d}" for m, d in new)
+    outside = sorted(v for v in verbs if not v.startswith("ldt.cli."))
+    assert not outside, f"verb modules outside ldt/cli/: {outside}"
+    long = {v: n for v in verbs if (n := len((REPO_ROOT / (v.replace(".", "/") + ".py")).read_text().splitlines()))
+            > MAX_VERB}
+    assert not long, f"verb modules over {MAX_VERB} lines (move the work a layer down): {long}"
     stale = sorted(PENDING_VERB_IMPORTS - found)
     assert not stale, f"stale PENDING_VERB_IMPORTS (delete them): {stale}"
 
@@ -192,7 +208,20 @@ def test_the_checker_sees_function_level_imports_and_circles():
     """The graph reader itself: a lazy import inside a function is an edge, and a two-module loop is found."""
     mods = {"ldt": 0, "ldt.a": 0, "ldt.b": 0, "ldt.hub": 0, "ldt.hub.ids": 0}
     source = "from ldt import b\ndef f():\n    from ldt.hub.ids import parse_id\n    from ..a import x\n"
-    assert imports_of(source, "ldt.hub.pulling", False, mods) == {"ldt.a", "ldt.b", "ldt.hub.ids"}
+    assert imports_of(source, "ldt.cli.pull", False, mods) == {"ldt.a", "ldt.b", "ldt.hub", "ldt.hub.ids"}
     assert imports_of("def f():\n    import ldt.a.y\n", "ldt.b", False, mods) == {"ldt.a"}
     assert circles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
     assert _cycle_path(["a", "b"], {"a": {"b"}, "b": {"a"}}) == "a -> b -> a"
+
+
+def test_a_package_init_that_re_exports_is_part_of_the_graph():
+    """`ldt.p.config` imported by `ldt.q` also runs `ldt/p/__init__.py`: an `__init__` that eagerly imports a module
+    which imports `ldt.q` back closes a circle that a module-only reading would miss."""
+    mods = {"ldt": 0, "ldt.p": 0, "ldt.p.config": 0, "ldt.p.training": 0, "ldt.q": 0}
+    graph = {"ldt.p": imports_of("from ldt.p.training import train\n", "ldt.p", True, mods),
+             "ldt.p.training": imports_of("import ldt.q\n", "ldt.p.training", False, mods),
+             "ldt.q": imports_of("from ldt.p.config import X\n", "ldt.q", False, mods),
+             "ldt.p.config": set(), "ldt": set()}
+    assert graph["ldt.q"] == {"ldt.p.config", "ldt.p"}
+    assert graph["ldt.p.training"] == {"ldt.q"}  # its own package is already running: no edge back to it
+    assert circles(graph) == [["ldt.p", "ldt.p.training", "ldt.q"]]

@@ -1,4 +1,4 @@
-"""`ldt benchmark` and `ldt.stats`: known statistics, a tiny table that survives `kill -9` and comes out identical."""
+"""`ldt benchmark` and `ldt.benchmark.statistics`: known statistics, a tiny table that survives `kill -9` and comes out identical."""
 
 from __future__ import annotations
 
@@ -14,11 +14,15 @@ import pytest
 import torch
 from latent_data import write_latent_dataset
 
-from ldt.benchmark import METHODS, PRESETS, check_test_seeds, method_steps, plan
-from ldt.cli import main
-from ldt.contracts import folder_hash
-from ldt.errors import UsageError
-from ldt.stats import iqm, iqm_ci, summarise
+from ldt.benchmark.presets import METHODS, PRESETS, method_steps
+
+from ldt.benchmark.data import check_test_seeds
+
+from ldt.benchmark.plan import plan
+from ldt.cli.main import main
+from ldt.data.contracts import folder_hash
+from ldt.core.errors import UsageError
+from ldt.benchmark.statistics import iqm, iqm_ci, summarise
 
 
 # ---- statistics on known inputs -------------------------------------------------------------------
@@ -89,7 +93,7 @@ def test_validation_renderer_draws_only_the_target_search(tmp_path):
 
 
 def test_results_list_each_seeds_target_search(tmp_path):
-    from ldt.benchmark_report import _selection_lines
+    from ldt.benchmark.report import _selection_lines
 
     for seed, chosen in ((0, 960.0), (1, 800.0)):
         run = tmp_path / "runs" / "dt" / f"seed{seed}"
@@ -116,7 +120,7 @@ def test_test_seeds_that_overlap_data_or_validation_seeds_are_refused():
 # ---- the command ---------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def latent(tmp_path_factory):
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     base = tmp_path_factory.mktemp("bench")
     torch.manual_seed(0)

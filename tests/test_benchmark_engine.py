@@ -1,4 +1,4 @@
-"""Issue 22: `ldt benchmark`'s cells as datatrove tasks (ldt.benchmark_cells): waves, the ledger, faults, Slurm, Ray.
+"""Issue 22: `ldt benchmark`'s cells as datatrove tasks (ldt.benchmark.cells): waves, the ledger, faults, Slurm, Ray.
 
 The cells are real, cheap `ldt eval` commands (one random-policy episode of 20 steps each).
 """
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from ldt.benchmark import Cell, Ledger, execute
-from ldt.benchmark_cells import CellError, check_failed, log_path, task_gpus, waves
+from ldt.benchmark.cells import Cell, Ledger, execute
+from ldt.benchmark.cells import CellError, check_failed, log_path, task_gpus, waves
 from ldt.engine import EngineOptions
-from ldt.errors import UsageError
+from ldt.core.errors import UsageError
 
 
 def eval_cell(out: Path, cid: str, seed: int, deps: tuple[str, ...] = (), episodes: int = 1) -> Cell:
@@ -64,7 +64,7 @@ def test_only_dt_family_training_cells_get_the_training_gpus():
 
 
 def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, capsys):
-    from ldt.cli import main
+    from ldt.cli.main import main
 
     base = ["benchmark", "--preset", "tiny", "--out", str(tmp_path / "b")]
     assert main([*base, "--executor", "slurm"]) == 2
@@ -76,9 +76,9 @@ def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, cap
 
 
 def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys, monkeypatch):
-    import ldt.benchmark_cells
+    import ldt.benchmark.cells
 
-    monkeypatch.setattr(ldt.benchmark_cells, "SAVE_EVERY_S", 0.5)
+    monkeypatch.setattr(ldt.benchmark.cells, "SAVE_EVERY_S", 0.5)
     out = tmp_path / "bench"
     cells, ledger, saves = _cells(out), Ledger(out), []
     failed = execute(cells, out, ledger, EngineOptions(workers=2), on_done=lambda: saves.append(1))
@@ -124,7 +124,7 @@ def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledg
 
 def test_a_lost_task_is_one_line_not_a_silent_skip(tmp_path):
     """A task that died without a record or a failure (a lost node) stops the command before the next wave."""
-    from ldt.benchmark_cells import _check_finished
+    from ldt.benchmark.cells import _check_finished
 
     out = tmp_path / "bench"
     cell = eval_cell(out, "a", 1)
@@ -236,12 +236,12 @@ def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
     import signal
     import time
 
-    from ldt.benchmark_cells import run_one
+    from ldt.benchmark.cells import run_one
 
     out = tmp_path / "bench"
     long = eval_cell(out, "a", 1, episodes=20)
     long.argv[long.argv.index("--max-steps") + 1] = "1000"
-    code = ("import sys, pickle; import ldt.cell_attempts as a; a.ATTEMPT_POLL_S = 0.2; import ldt.benchmark_cells as b; "
+    code = ("import sys, pickle; import ldt.benchmark.attempts as a; a.ATTEMPT_POLL_S = 0.2; import ldt.benchmark.cells as b; "
             "b.run_one(pickle.loads(bytes.fromhex(sys.argv[1])), b.Path(sys.argv[2]))")
     proc = subprocess.Popen([sys.executable, "-c", code, pickle.dumps(long).hex(), str(out)], start_new_session=True)
     attempts = out / "engine" / "attempts" / "a.json"

@@ -1,11 +1,11 @@
-"""numpy's BLAS runs single-threaded in ldt (see ldt/blas.py: a threaded SVD beside torch stalled reproduce)."""
+"""numpy's BLAS runs single-threaded in ldt (see ldt/core/blas.py: a threaded SVD beside torch stalled reproduce)."""
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ldt.blas import blas_threads, single_threaded_blas
-from ldt.cli import main
-from ldt.vae.figures import fitted_gaussian_samples
+from ldt.core.blas import blas_threads, single_threaded_blas
+from ldt.cli.main import main
+from ldt.models.vae.figures import fitted_gaussian_samples
 
 
 def test_the_context_limits_blas_for_its_block_only():

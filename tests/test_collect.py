@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from ldt.cli import main
-from ldt.env import draw_seeds
-from ldt.contracts import COLLECT_FEATURES, STATE_KEY
-from ldt.env import TELEMETRY_NAMES, ObsTransform, car_telemetry
+from ldt.cli.main import main
+from ldt.env.factory import draw_seeds
+from ldt.data.contracts import COLLECT_FEATURES, STATE_KEY
+from ldt.env.factory import TELEMETRY_NAMES, ObsTransform, car_telemetry
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -121,8 +121,8 @@ def test_state_is_the_stock_envs_car_telemetry_at_each_frame(mixed):
 def test_skipping_lerobots_noop_image_embedding_writes_the_same_parquet(tmp_path):
     import pyarrow.parquet as pq
 
-    from ldt.recording import run_episode, write_episode_dataset
-    from ldt.env import make_env
+    from ldt.collect.recording import run_episode, write_episode_dataset
+    from ldt.env.factory import make_env
     from ldt.policies import make_policy
 
     episode = run_episode(make_env(max_episode_steps=12), make_policy("pursuit:skill=0.5"), 3)
@@ -232,5 +232,5 @@ def test_refusals_touch_nothing(mixed, tmp_path, capsys):
     ds.finalize()
     before = _snapshot(other)
     assert main(["collect", "--policy", "random", "--episodes", "2", "--out", str(other), "--resume"]) == 2
-    assert "was not made by ldt" in capsys.readouterr().err  # refused by ownership (ldt.runs), before its features
+    assert "was not made by ldt" in capsys.readouterr().err  # refused by ownership (ldt.core.runs), before its features
     assert _snapshot(other) == before

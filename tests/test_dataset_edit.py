@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from ldt.cli import main
-from ldt.contracts import LDT_META, check_ldt_dataset, read_columns, read_ldt_meta
+from ldt.cli.main import main
+from ldt.data.contracts import LDT_META, check_ldt_dataset, read_columns, read_ldt_meta
 
 COLS = ["episode_index", "frame_index", "seed", "policy_index", "next.reward", "return_to_go", "action"]
 
@@ -138,7 +138,7 @@ def test_lerobot_tools_drop_ldt_metadata_and_every_verb_refuses_alike(runs, tmp_
     assert {r.split(": ", 1)[1] for r in reasons} == {
         f"no {LDT_META} (ldt's policy table and provenance): not written by ldt, or edited by a lerobot tool "
         "that drops it (use `ldt merge` / `ldt split`)"}
-    # collect --resume refuses it earlier: a folder ldt did not make is never written into (ldt.runs)
+    # collect --resume refuses it earlier: a folder ldt did not make is never written into (ldt.core.runs)
     assert main(["collect", "--episodes", "2", "--max-steps", "20", "--out", str(root), "--resume"]) == 2
     assert "not made by ldt" in capsys.readouterr().err
     for name in ("l", "v", "s", "m"):

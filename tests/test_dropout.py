@@ -1,4 +1,4 @@
-"""ldt.dt.dropout: the packed-bits keep mask (one random draw per four elements) behaves as nn.Dropout's."""
+"""ldt.models.dt.dropout: the packed-bits keep mask (one random draw per four elements) behaves as nn.Dropout's."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import math
 import pytest
 import torch
 
-import ldt.dt.dropout as packed
-import ldt.dt.modeling_dt as modeling_dt
-from ldt.dt import DecisionTransformer, DTConfig
-from ldt.dt.dropout import PackedDropout, keep_mask
+import ldt.models.dt.dropout as packed
+import ldt.models.dt.modeling_dt as modeling_dt
+from ldt.models.dt import DecisionTransformer, DTConfig
+from ldt.models.dt.dropout import PackedDropout, keep_mask
 
 
 @pytest.mark.parametrize("p", [0.1, 0.5, 0.03])

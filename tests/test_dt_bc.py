@@ -10,13 +10,13 @@ import torch
 from latent_data import write_latent_dataset
 from safetensors.torch import load_file
 
-from ldt.bc import BCMLP, BCConfig, BCTransformer
-from ldt.cli import main
-from ldt.contracts import ContractError, folder_hash
-from ldt.dt import DecisionTransformer, DTConfig, Reinformer, ReinformerConfig
+from ldt.models.bc import BCMLP, BCConfig, BCTransformer
+from ldt.cli.main import main
+from ldt.data.contracts import ContractError, folder_hash
+from ldt.models.dt import DecisionTransformer, DTConfig, Reinformer, ReinformerConfig
 from ldt.policies.latent_policy import load_latent_model
-from ldt.train_offline import train
-from ldt.windows import LatentEpisodes
+from ldt.training.offline import train
+from ldt.data.windows import LatentEpisodes
 
 FAST = {"lr": 1e-3, "steps": 150, "warmup_steps": 10}
 
@@ -124,7 +124,7 @@ def test_resume_continues_exactly_where_it_stopped(dataset, tmp_path):
 @pytest.fixture(scope="module")
 def vae_setup(tmp_path_factory):
     """An untrained tiny VAE checkpoint, a D=256 latent dataset pinned to it, and a DT / BC-MLP on it."""
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     base = tmp_path_factory.mktemp("v")
     torch.manual_seed(0)
@@ -140,7 +140,7 @@ def vae_setup(tmp_path_factory):
 
 
 def test_latent_policy_drives_the_real_env(vae_setup):
-    from ldt.env import make_env
+    from ldt.env.factory import make_env
     from ldt.policies import make_policy
 
     base, dt, mlp = vae_setup
@@ -182,7 +182,7 @@ def test_use_state_appends_the_telemetry_and_is_off_by_default(vae_setup, datase
     """`--use-state`: observation.state (7 floats) joins each latent, recorded in config.json and normalised with
     it; a dataset without the column is refused in one line; the default run reads latents only; the checkpoint
     evaluates online from the env's telemetry."""
-    from ldt.contracts import STATE_KEY
+    from ldt.data.contracts import STATE_KEY
 
     base, default_dt, _ = vae_setup
     encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}

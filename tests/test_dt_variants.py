@@ -10,13 +10,13 @@ import pytest
 import torch
 from latent_data import write_latent_dataset
 
-from ldt.cli import main
-from ldt.contracts import folder_hash, read_columns
-from ldt.dt import DTConfig, Reinformer, ReinformerConfig, expectile_loss
+from ldt.cli.main import main
+from ldt.data.contracts import folder_hash, read_columns
+from ldt.models.dt import DTConfig, Reinformer, ReinformerConfig, expectile_loss
 from ldt.policies.latent_policy import load_latent_model
-from ldt.relabel import ValueConfig, fit_value, relabel_dataset, relabel_returns
-from ldt.train_offline import train
-from ldt.windows import LatentEpisodes
+from ldt.data.relabel import ValueConfig, fit_value, relabel_dataset, relabel_returns
+from ldt.training.offline import train
+from ldt.data.windows import LatentEpisodes
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_relabel_writes_a_new_column_lerobot_reads_back_and_dt_trains_on_it(tmp_
     assert meta["encoder"] == json.loads((src / "meta" / "ldt.json").read_text())["encoder"]
     assert "rtg_qdt" in (out / "README.md").read_text()
     assert summary["episodes"] == 3 and summary["frames"] == 28
-    from ldt.runs import read_marker
+    from ldt.core.runs import read_marker
 
     assert read_marker(out)["kind"] == "relabel"  # the folder says which verb made it
     # a DT on the relabelled column: its return tokens and default target come from it
@@ -81,7 +81,7 @@ def test_relabel_writes_a_new_column_lerobot_reads_back_and_dt_trains_on_it(tmp_
     assert config["rtg_column"] == "rtg_qdt"
     assert config["target_return"] == pytest.approx(max(expected[0], expected[12], expected[21]))
     ep = LatentEpisodes.load(str(out))
-    from ldt.columns import load_rtg_column
+    from ldt.data.columns import load_rtg_column
 
     np.testing.assert_allclose(load_rtg_column(ep, "rtg_qdt"), expected, atol=1e-4)
     # refusals, one line each: an unknown column, an existing --out
@@ -213,7 +213,7 @@ def test_history_dropout_masks_only_the_oldest_steps():
 @pytest.fixture(scope="module")
 def vae_setup(tmp_path_factory):
     """An untrained tiny VAE and a D=256 latent dataset pinned to it (as in test_dt_bc)."""
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     base = tmp_path_factory.mktemp("v")
     torch.manual_seed(0)
@@ -224,7 +224,7 @@ def vae_setup(tmp_path_factory):
 
 
 def test_reinformer_trains_saves_loads_and_evaluates_through_ldt_eval(vae_setup, tmp_path):
-    from ldt.env import make_env
+    from ldt.env.factory import make_env
     from ldt.policies import make_policy
 
     base, lat = vae_setup
@@ -250,7 +250,7 @@ def test_reinformer_trains_saves_loads_and_evaluates_through_ldt_eval(vae_setup,
     batch = {k: torch.from_numpy(v) for k, v in (("states", policy.states), ("actions", policy.actions),
                                                   ("returns_to_go", policy.rtg), ("timesteps", policy.timesteps),
                                                   ("mask", policy.mask))}
-    from ldt.precision import autocast
+    from ldt.core.precision import autocast
 
     with autocast(policy.precision, "cpu"):  # the policy's own inference precision (bf16 where native)
         _, rtg = policy.model.act_with_return(batch)
@@ -261,7 +261,7 @@ def test_reinformer_trains_saves_loads_and_evaluates_through_ldt_eval(vae_setup,
 
 # ---- target return chosen on validation seeds ----------------------------------------------------
 def test_target_chosen_on_validation_seeds_which_eval_then_refuses(vae_setup, tmp_path):
-    from ldt.env import draw_seeds
+    from ldt.env.factory import draw_seeds
 
     base, lat = vae_setup
     ck = tmp_path / "dt"
@@ -281,7 +281,7 @@ def test_target_chosen_on_validation_seeds_which_eval_then_refuses(vae_setup, tm
 
 
 def test_select_target_verb_on_a_finished_checkpoint(vae_setup, tmp_path, capsys):
-    from ldt.env import draw_seeds
+    from ldt.env.factory import draw_seeds
 
     base, lat = vae_setup
     ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
@@ -311,7 +311,7 @@ def test_eval_refusal_names_the_validation_seeds(vae_setup, tmp_path, capsys):
     base, lat = vae_setup
     ck = train("dt", str(lat), tmp_path / "dt", preset="tiny", overrides={"steps": 2, "context": 4}, progress=False)
     config = json.loads((ck / "config.json").read_text())
-    from ldt.env import draw_seeds
+    from ldt.env.factory import draw_seeds
 
     config["val_seeds"] = draw_seeds(5, 1)
     (ck / "config.json").write_text(json.dumps(config))

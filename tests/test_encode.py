@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from raw_data import POLICIES, write_raw_dataset
 
-from ldt.cli import main
-from ldt.contracts import LATENT_KEY, check_latent_features, folder_hash, read_ldt_meta
-from ldt.frames import EpisodeFrames
-from ldt.vae import VAEGAN, preset_config
+from ldt.cli.main import main
+from ldt.data.contracts import LATENT_KEY, check_latent_features, folder_hash, read_ldt_meta
+from ldt.data.frames import EpisodeFrames
+from ldt.models.vae import VAEGAN, preset_config
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_bf16_encode_stays_close_to_fp32(raw, vae, latent, tmp_path):
     max 9.5%), and records which precision computed them."""
     out = tmp_path / "bf16"
     assert main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(out), "--precision", "bf16"]) == 0
-    from ldt.contracts import read_columns
+    from ldt.data.contracts import read_columns
 
     a = read_columns(latent, [LATENT_KEY])[LATENT_KEY]
     b = read_columns(out, [LATENT_KEY])[LATENT_KEY]

@@ -17,8 +17,8 @@ from bad_inputs import truncate
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from raw_data import write_raw_dataset
 
-from ldt.cli import main
-from ldt.env import draw_seeds
+from ldt.cli.main import main
+from ldt.env.factory import draw_seeds
 
 COLLECT = ["collect", "--policy", "random", "--policy", "pursuit:skill=0.7", "--episodes", "3", "--max-steps", "15",
            "--seed", "11", "--repo-id", "local/engine"]
@@ -127,7 +127,7 @@ def test_eval_tasks_same_returns_per_seed(tmp_path):
 def raw_and_vae(tmp_path_factory):
     import torch
 
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     root = tmp_path_factory.mktemp("enc")
     raw = write_raw_dataset(root / "raw", episodes=3, steps=20, seed=2)
@@ -151,7 +151,7 @@ def test_encode_tasks_same_latent_dataset(raw_and_vae, tmp_path):
 
 
 def VAEGAN_DIM(vae: Path) -> int:
-    from ldt.vae import VAEGAN
+    from ldt.models.vae import VAEGAN
 
     return int(VAEGAN.from_pretrained(vae).latent_dim)
 
@@ -174,7 +174,7 @@ def test_encode_bad_shard_fails_whole_command_naming_it(raw_and_vae, tmp_path, c
 
 
 def test_slurm_sbatch_script_names_ldt_job_and_resources(tmp_path):
-    from ldt.collect_shards import CollectShard
+    from ldt.collect.shards import CollectShard
     from ldt.engine import EngineOptions, make_executor, shard_pipeline
 
     opts = EngineOptions(executor="slurm", tasks=8, workers=4, cpus_per_task=2, gpus_per_task=1,

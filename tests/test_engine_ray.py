@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from test_engine import COLLECT, EVAL, assert_same_dataset
 
-from ldt.cli import main
+from ldt.cli.main import main
 
 ray = pytest.importorskip("ray", reason="the Ray tests need ldt[ray] (scripts/setup.sh installs it)")
 psutil = pytest.importorskip("psutil")

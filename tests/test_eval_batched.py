@@ -11,23 +11,23 @@ import pytest
 import torch
 from latent_data import write_latent_dataset
 
-from ldt.cli import main
-from ldt.errors import UsageError
-from ldt.env import draw_seeds
-from ldt.env import make_env
-from ldt.evaluation import EvalConfig, evaluate
-from ldt.lockstep import run_lockstep
+from ldt.cli.main import main
+from ldt.core.errors import UsageError
+from ldt.env.factory import draw_seeds
+from ldt.env.factory import make_env
+from ldt.evaluation.loop import EvalConfig, evaluate
+from ldt.env.lockstep import run_lockstep
 from ldt.policies import make_policy
-from ldt.precision import resolve_precision
+from ldt.core.precision import resolve_precision
 
 STEPS = 40  # per episode: long enough for the car to move off the start and the DT's actions to vary
 
 
 def make_tiny_dt(base: Path) -> tuple[Path, Path, Path]:
     """(DT checkpoint, its VAE, another VAE): an untrained tiny VAE, a latent dataset pinned to it, a DT on it."""
-    from ldt.contracts import folder_hash
-    from ldt.train_offline import train
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.data.contracts import folder_hash
+    from ldt.training.offline import train
+    from ldt.models.vae import VAEGAN, preset_config
 
     torch.manual_seed(0)
     VAEGAN(preset_config("tiny")).save_pretrained(base / "vae")
@@ -166,7 +166,7 @@ def test_latents_stay_float32_under_bf16(tiny_dt):
 
 
 def test_jobs_are_split_evenly_over_the_workers():
-    from ldt.evaluation import _chunks
+    from ldt.evaluation.loop import _chunks
 
     jobs = list(range(50))
     chunks = _chunks(jobs, workers=2, per_worker=16)

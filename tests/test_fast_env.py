@@ -14,8 +14,8 @@ import pygame
 import pytest
 
 import ldt  # noqa: F401  (registers ldt/CarRacing-v3)
-from ldt import fast_carracing as fc
-from ldt.env import make_env
+from ldt.env import exact_renderer as fc
+from ldt.env.factory import make_env
 
 from drives import actions as drive_actions  # noqa: E402  (tests/ is on the path)
 
@@ -37,7 +37,7 @@ def test_other_gymnasium_version_warns(monkeypatch):
 
 def test_registered_on_import_with_stock_spec():
     fast, stock = gymnasium.spec("ldt/CarRacing-v3"), gymnasium.spec("CarRacing-v3")
-    assert fast.entry_point == "ldt.fast_carracing:FastCarRacing"
+    assert fast.entry_point == "ldt.env.exact_renderer:FastCarRacing"
     assert (fast.max_episode_steps, fast.reward_threshold) == (stock.max_episode_steps, stock.reward_threshold)
     env = make_env(fast=True)
     assert isinstance(env.unwrapped, fc.FastCarRacing)
@@ -123,7 +123,7 @@ def test_human_mode_runs_and_stays_identical():
     """`human` mode opens a window (SDL's dummy driver here); run apart so that no display stays open."""
     code = (
         "import numpy as np, ldt\n"
-        "from ldt.env import make_env\n"
+        "from ldt.env.factory import make_env\n"
         "s, f = make_env(False, render_mode='human'), make_env(True, render_mode='human')\n"
         "a, b = s.reset(seed=4)[0], f.reset(seed=4)[0]\n"
         "assert np.array_equal(a, b)\n"

@@ -22,7 +22,7 @@ from clirun import cli, start_hung
 from latent_data import write_latent_dataset
 from raw_data import write_raw_dataset
 
-from ldt.cli import main
+from ldt.cli.main import main
 
 REPO = Path(__file__).resolve().parent.parent
 DT_TINY = ["--preset", "tiny", "--threads", "1"]
@@ -88,9 +88,9 @@ def test_an_empty_raw_dataset_is_one_line_in_encode(raw, vae, tmp_path, capsys):
 
 
 def _config_classes() -> dict:
-    from ldt.models import model_entry, model_types
-    from ldt.ppo.config import TrainPolicyConfig, _ConfigFile
-    from ldt.vae import VAEGANConfig
+    from ldt.models.registry import model_entry, model_types
+    from ldt.models.ppo.config import TrainPolicyConfig, _ConfigFile
+    from ldt.models.vae import VAEGANConfig
 
     classes = {name: model_entry(name)[1] for name in model_types()}
     return {**classes, "vaegan": VAEGANConfig, "train-policy": TrainPolicyConfig, "train-policy file": _ConfigFile}
@@ -106,8 +106,8 @@ def _wrong_value(hint):
 @pytest.mark.parametrize("name", list(_config_classes()))
 def test_every_field_of_every_checkpoint_config_is_type_checked(name):
     """A default config round-tripped through JSON passes; each field set to a wrong-typed value is refused."""
-    from ldt.config_types import check_config_types
-    from ldt.errors import DataError
+    from ldt.core.config_types import check_config_types
+    from ldt.core.errors import DataError
 
     cls = _config_classes()[name]
     good = json.loads(json.dumps(dataclasses.asdict(cls()), default=list))
@@ -119,8 +119,8 @@ def test_every_field_of_every_checkpoint_config_is_type_checked(name):
 
 
 def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(tmp_path):
-    from ldt.errors import DataError
-    from ldt.ppo.config import PRESETS, read_config, write_config
+    from ldt.core.errors import DataError
+    from ldt.models.ppo.config import PRESETS, read_config, write_config
 
     write_config(tmp_path, "ppo", "quick", PRESETS["quick"], fast=True)
     read_config(tmp_path)
@@ -138,7 +138,7 @@ def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(
 
 def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_blocks_nothing(latent, tmp_path,
                                                                                           capsys):
-    from ldt.locks import holder, lock_path
+    from ldt.core.locks import holder, lock_path
 
     out = tmp_path / "dt"
     argv = ["train", "dt", "--dataset", latent, *DT_TINY, "--steps", "30", "--out", out]
@@ -164,7 +164,7 @@ def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_block
 _FORKING_HOLDER = """
 import os, sys, time
 from pathlib import Path
-from ldt import locks
+from ldt.core import locks
 with locks.scope("ldt train dt --out run"):
     locks.hold(Path(sys.argv[1]))
     if os.fork() == 0:  # a worker: it shares the lock, as a pool worker forked mid-run does
@@ -192,8 +192,8 @@ def test_a_killed_holders_dying_worker_is_waited_for_and_a_stuck_one_is_named(tm
     import os
     import time
 
-    from ldt import locks
-    from ldt.errors import OutputFolderError
+    from ldt.core import locks
+    from ldt.core.errors import OutputFolderError
 
     out = tmp_path / "run"
     proc = _killed_forking_holder(out, worker_s=1.0)
@@ -351,17 +351,17 @@ def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_i
     """train-vae is paused mid-read (after its hash and the first episode's frames); a real `collect --resume`
     then reaches its publish and waits; the reader finishes on the old copy, and only then is the new one
     swapped in."""
-    import ldt.frames
+    import ldt.data.frames
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     raw = tmp_path / "raw"
     collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
     assert cli(capsys, *collect, "--episodes", "1")[0] == 0
-    from ldt.contracts import dataset_hash
+    from ldt.data.contracts import dataset_hash
 
     old, old_hash = tree_hash(raw), dataset_hash(raw)
     writer: list[subprocess.Popen] = []
-    real_episode = ldt.frames.EpisodeFrames.episode
+    real_episode = ldt.data.frames.EpisodeFrames.episode
 
     def episode(self, ep):  # the reader, mid-read: start the republish and let it reach its swap
         frames = real_episode(self, ep)
@@ -375,7 +375,7 @@ def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_i
             assert tree_hash(raw) == old  # not swapped while this read is under way
         return frames
 
-    monkeypatch.setattr(ldt.frames.EpisodeFrames, "episode", episode)
+    monkeypatch.setattr(ldt.data.frames.EpisodeFrames, "episode", episode)
     vae = tmp_path / "vae"
     assert cli(capsys, "train-vae", "--dataset", raw, "--out", vae, "--preset", "tiny", "--steps", "2",
                "--threads", "1")[0] == 0

@@ -15,8 +15,8 @@ from huggingface_hub import HfApi, ModelCard, PyTorchModelHubMixin, constants
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from hub_server import READ_TOKEN
-from ldt import cli
-from ldt.contracts import (
+from ldt.cli import main as cli
+from ldt.data.contracts import (
     LATENT_KEY,
     RAW_FEATURES,
     RAW_IMAGE_KEY,
@@ -262,12 +262,12 @@ def test_offline_uses_cache_and_names_the_pull(loopback_hub, tmp_path, monkeypat
 
 def test_vae_encode_dt_from_ids_alone(loopback_hub, tmp_path):
     """raw + VAE -> `ldt encode` -> latent -> `ldt train dt` -> DT -> latent policy, every input a Hub id."""
-    from ldt.contracts import folder_hash
-    from ldt.env import make_env
+    from ldt.data.contracts import folder_hash
+    from ldt.env.factory import make_env
     from ldt.policies import make_policy
     from ldt.policies.latent_policy import load_latent_model
-    from ldt.vae import VAEGAN
-    from ldt.vae.configuration_vaegan import preset_config
+    from ldt.models.vae import VAEGAN
+    from ldt.models.vae.configuration_vaegan import preset_config
 
     torch.manual_seed(0)
     vae = VAEGAN(preset_config("tiny")).eval()
@@ -329,7 +329,11 @@ def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
     from dataclasses import replace
 
     from ldt.policies import make_policy
-    from ldt.train_policy import PRESETS, build_model, make_training_env, write_card, write_config
+    from ldt.models.ppo.config import PRESETS
+    from ldt.training.ppo import build_model
+    from ldt.models.ppo.envs import make_training_env
+    from ldt.models.ppo.card import write_card
+    from ldt.models.ppo.config import write_config
 
     cfg = replace(PRESETS["quick"], n_envs=1, n_steps=16, batch_size=16, norm_reward=False)
     out = tmp_path / "ppo"
@@ -381,10 +385,10 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     HF_HOME with every local folder deleted, `ldt eval --policy ID` works from the id alone."""
     import shutil
 
-    from ldt.contracts import dataset_hash, folder_hash
+    from ldt.data.contracts import dataset_hash, folder_hash
     from ldt.hub.provenance import MARKER
-    from ldt.vae import VAEGAN
-    from ldt.vae.configuration_vaegan import preset_config
+    from ldt.models.vae import VAEGAN
+    from ldt.models.vae.configuration_vaegan import preset_config
 
     torch.manual_seed(0)
     work = tmp_path / "work"

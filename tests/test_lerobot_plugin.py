@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ldt.cli import main
-from ldt.env import draw_seeds
+from ldt.cli.main import main
+from ldt.env.factory import draw_seeds
 
 BIN = Path(sys.executable).parent
 EPISODE = 80  # steps per evaluation episode: long enough for the policy's actions to move the return
@@ -95,7 +95,7 @@ def test_eval_refuses_the_seeds_the_policy_was_trained_on(trained, capsys):
 
 def test_load_policy_drives_a_plain_env_to_the_same_return(trained):
     import ldt
-    from ldt.env import make_env
+    from ldt.env.factory import make_env
 
     policy = ldt.load_policy(f"lerobot:{trained['ckpt']}")
     env = make_env(fast=True, max_episode_steps=EPISODE)
@@ -123,7 +123,8 @@ def test_bad_lerobot_specs_are_one_line_errors(tmp_path, capsys):
 
 
 def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys):
-    from ldt.benchmark import METHODS, PRESETS, plan
+    from ldt.benchmark.presets import METHODS, PRESETS
+    from ldt.benchmark.plan import plan
     from ldt.policies.lerobot_policy import load_lerobot_policy
 
     data, out = trained["tmp"] / "raw", tmp_path / "act"
@@ -147,8 +148,8 @@ def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys)
 
 def test_lockstep_episodes_keep_their_own_action_queues(trained):
     # side by side, each env's copy of the policy has its own ACT chunk queue (weights shared): the same actions
-    from ldt.env import make_env
-    from ldt.lockstep import run_lockstep
+    from ldt.env.factory import make_env
+    from ldt.env.lockstep import run_lockstep
     from ldt.policies import make_policy
 
     policy = make_policy(f"lerobot:{trained['ckpt']}")
@@ -163,7 +164,7 @@ def test_lockstep_episodes_keep_their_own_action_queues(trained):
 
 def test_act_snapshots_are_chosen_on_validation_and_the_choice_refuses_its_seeds(trained, tmp_path, capsys):
     # the study's ACT chain: log-spaced snapshots of lerobot-train, chosen on validation seeds, tested elsewhere
-    from ldt.env import DEFAULT_VAL_SEED
+    from ldt.env.factory import DEFAULT_VAL_SEED
     from ldt.policies.lerobot_policy import SELECTION, load_lerobot_policy
 
     run = tmp_path / "act"
@@ -174,7 +175,7 @@ def test_act_snapshots_are_chosen_on_validation_and_the_choice_refuses_its_seeds
     # the snapshots keep the policies; of lerobot's checkpoints only the last (for --resume) stays
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["000004", "last"]
     # a rerun after the pruning (a kill between the two, or a finished run resumed) keeps the snapshots it has
-    from ldt.train_lerobot import _take_snapshots
+    from ldt.training.lerobot import take_snapshots as _take_snapshots
 
     _take_snapshots(run, 4, 2)
     assert sorted(p.name for p in (run / "snapshots").iterdir()) == snaps

@@ -9,9 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ldt.cli import main
-from ldt.contracts import STATE_KEY
-from ldt.env import TELEMETRY_NAMES
+from ldt.cli.main import main
+from ldt.data.contracts import STATE_KEY
+from ldt.env.factory import TELEMETRY_NAMES
 
 LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
 

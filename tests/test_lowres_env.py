@@ -12,8 +12,8 @@ import pytest
 from clirun import ldt as run_ldt
 
 import ldt  # noqa: F401  (registers the envs)
-from ldt import lowres_carracing as lr
-from ldt.env import ObsTransform, make_env, meta_renderer, resolve_renderer
+from ldt.env import lowres_renderer as lr
+from ldt.env.factory import ObsTransform, make_env, meta_renderer, resolve_renderer
 
 from drives import labelled_actions  # noqa: E402  (tests/ is on the path)
 
@@ -96,7 +96,7 @@ def test_frames_differ_from_exact_but_stay_close():
 
 def test_registered_with_the_stock_spec_and_renderer_names():
     spec, stock = gymnasium.spec("ldt/CarRacingLowRes-v3"), gymnasium.spec("CarRacing-v3")
-    assert spec.entry_point == "ldt.lowres_carracing:LowResCarRacing"
+    assert spec.entry_point == "ldt.env.lowres_renderer:LowResCarRacing"
     assert (spec.max_episode_steps, spec.reward_threshold) == (stock.max_episode_steps, stock.reward_threshold)
     env = make_env(renderer="fast")
     assert isinstance(env.unwrapped, lr.LowResCarRacing)

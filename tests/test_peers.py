@@ -10,10 +10,10 @@ from huggingface_hub import ModelCard
 import torch
 from latent_data import pinned_latent, target_actions, write_latent_dataset
 
-from ldt.cli import main
-from ldt.contracts import folder_hash, sha256_file
-from ldt.peers import PEER_TYPES
-from ldt.windows import LatentEpisodes, top_episodes
+from ldt.cli.main import main
+from ldt.data.contracts import folder_hash, sha256_file
+from ldt.models.peers import PEER_TYPES
+from ldt.data.windows import LatentEpisodes, top_episodes
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def pinned(tmp_path_factory):
 def test_peer_trains_saves_loads_and_is_evaluated_by_ldt_eval(pinned, tmp_path, model_type):
     import d3rlpy
 
-    from ldt.peers.modeling_peers import PeerModel
+    from ldt.models.peers.modeling_peers import PeerModel
 
     base, lat = pinned
     ckpt = tmp_path / model_type
@@ -92,8 +92,8 @@ def test_a_corrupt_or_tampered_checkpoint_is_refused(pinned, tmp_path, capsys):
 def test_q_learning_peers_learn_the_behaviour_actions(tmp_path, model_type):
     """On data whose actions are a smooth function of the latent (and rewards are noise), the actor ends far
     below a mean predictor: IQL's advantage-weighted regression, and TD3+BC with a small alpha (BC-dominated)."""
-    from ldt.peers.modeling_peers import PeerModel
-    from ldt.peers.train_peers import train
+    from ldt.models.peers.modeling_peers import PeerModel
+    from ldt.training.peers import train
 
     lat = write_latent_dataset(tmp_path / "lat", [300, 200, 250, 150], dim=8)
     ckpt = train(model_type, str(lat), tmp_path / "ck", preset="tiny", progress=False,
@@ -109,7 +109,7 @@ def test_q_learning_peers_learn_the_behaviour_actions(tmp_path, model_type):
 
 
 def test_resume_continues_exactly_where_it_stopped(pinned, tmp_path):
-    from ldt.peers.modeling_peers import PeerModel
+    from ldt.models.peers.modeling_peers import PeerModel
 
     _, lat = pinned
     straight, split = tmp_path / "straight", tmp_path / "split"
@@ -160,9 +160,9 @@ def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_
     """Actions that are a function of the latent 2 steps back: with `--context 3` (a stack of the last 3 latents)
     the actor predicts them, with the current latent alone it cannot; config.json records K, and the evaluation
     window (left-padded, masked, oldest first) gives d3rlpy exactly the stack its training picker built."""
-    from ldt.peers.data import load_transitions
-    from ldt.peers.modeling_peers import PeerModel
-    from ldt.peers.train_peers import train
+    from ldt.models.peers.data import load_transitions
+    from ldt.models.peers.modeling_peers import PeerModel
+    from ldt.training.peers import train
 
     lat = write_latent_dataset(tmp_path / "lat", [300, 200, 250, 150], dim=6, lag=2)
     mse = {}
@@ -194,7 +194,7 @@ def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_
 def test_every_q_peer_takes_a_k_latent_history_from_the_command_line_to_ldt_eval(pinned, tmp_path, model_type):
     """`ldt train PEER --context 4`: config.json records K, the networks take 4 x D inputs, and `ldt eval` drives
     the car with the same zero-padded stack (its actions equal d3rlpy's on the stacked vector)."""
-    from ldt.peers.modeling_peers import PeerModel
+    from ldt.models.peers.modeling_peers import PeerModel
 
     _, lat = pinned
     ckpt = tmp_path / model_type

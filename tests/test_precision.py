@@ -7,9 +7,9 @@ import argparse
 import pytest
 import torch
 
-from ldt import precision
-from ldt.errors import UsageError
-from ldt.precision import add_precision_argument, autocast, native_bf16, resolve_precision
+from ldt.core import precision
+from ldt.core.errors import UsageError
+from ldt.core.precision import add_precision_argument, autocast, native_bf16, resolve_precision
 
 
 def _cpuinfo_flags() -> set[str]:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from raw_data import write_raw_dataset
 
-from ldt.cli import main
-from ldt.probe import QUANTITIES, TELEMETRY_QUANTITIES, fit_probes, replay_quantities, track_pose
+from ldt.cli.main import main
+from ldt.evaluation.probe import QUANTITIES, TELEMETRY_QUANTITIES, fit_probes, replay_quantities, track_pose
 
 
 def _synthetic(n_eps=10, length=300, dim=32, seed=0):
@@ -42,7 +42,7 @@ def test_probe_is_scored_on_unseen_episodes_only():
 
 
 def test_track_pose_is_zero_at_the_start_and_follows_the_car():
-    from ldt.env import make_env
+    from ldt.env.factory import make_env
 
     env = make_env()
     env.reset(seed=3)
@@ -58,7 +58,7 @@ def test_track_pose_is_zero_at_the_start_and_follows_the_car():
 
 
 def test_replay_detects_actions_that_do_not_reproduce_the_rewards(tmp_path):
-    from ldt.errors import ContractError
+    from ldt.core.errors import ContractError
 
     seeds, actions = np.array([4] * 20), np.tile(np.array([[0.0, 0.5, 0.0]], np.float32), (20, 1))
     with pytest.raises(ContractError, match="seed 4 diverged at frame 0"):

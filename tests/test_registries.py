@@ -1,7 +1,7 @@
 """Issue 12: a new encoder and a new offline model type are one module plus one registry line each.
 
 This file is that module: a tiny pooling encoder and a linear latent policy, registered with
-`ldt.encoders.register_encoder` and `ldt.models.register_model`, then driven through the real verbs
+`ldt.models.encoders.register_encoder` and `ldt.models.registry.register_model`, then driven through the real verbs
 `ldt encode` -> `ldt train` -> `ldt eval` with no other edit. Also: the policy-scheme table checks and
 builds a spec through one entry.
 """
@@ -18,14 +18,14 @@ import torch.nn as nn
 from huggingface_hub import PyTorchModelHubMixin
 from raw_data import write_raw_dataset
 
-from ldt.cli import main
-from ldt.contracts import LATENT_KEY, folder_hash, read_columns, read_ldt_meta
-from ldt.dt import DTConfig
-from ldt.dt.modeling_dt import LatentPolicyModel
-from ldt.encoders import LatentEncoder, load_encoder, register_encoder, unregister_encoder
-from ldt.env import ObsTransform
-from ldt.frames import EpisodeFrames
-from ldt.models import MODEL_TYPES, model_entry, register_model, unregister_model
+from ldt.cli.main import main
+from ldt.data.contracts import LATENT_KEY, folder_hash, read_columns, read_ldt_meta
+from ldt.models.dt import DTConfig
+from ldt.models.dt.modeling_dt import LatentPolicyModel
+from ldt.models.encoders import LatentEncoder, load_encoder, register_encoder, unregister_encoder
+from ldt.env.factory import ObsTransform
+from ldt.data.frames import EpisodeFrames
+from ldt.models.registry import MODEL_TYPES, model_entry, register_model, unregister_model
 
 POOL = 8  # the pooling encoder averages 8x8 blocks of the 64x64 gray frame: D = 64
 
@@ -89,7 +89,7 @@ def registered():
 
 
 def test_vaegan_satisfies_the_encoder_protocol(tmp_path):
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     VAEGAN(preset_config("tiny")).save_pretrained(tmp_path / "vae")
     model, resolved, content_hash = load_encoder(str(tmp_path / "vae"), device="cpu")
@@ -100,7 +100,7 @@ def test_vaegan_satisfies_the_encoder_protocol(tmp_path):
 
 
 def test_unknown_types_name_the_registered_ones(tmp_path):
-    from ldt.errors import ContractError
+    from ldt.core.errors import ContractError
 
     with pytest.raises(ContractError, match="unknown model type 'nope'.*dt"):
         model_entry("nope")

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from ldt.cli import main
-from ldt.env import draw_seeds
-from ldt.reproduce import PRESETS
+from ldt.cli.main import main
+from ldt.env.factory import draw_seeds
+from ldt.benchmark.reproduce import PRESETS
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_every_preset_is_bounded_by_steps_not_minutes():
 def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, capsys):
     """--threads decides how PPO's sums round (so the data it collects): a fresh PPO stage gets it; a resumed one
     keeps its saved settings (train-policy refuses --torch-threads with --resume)."""
-    import ldt.reproduce as reproduce
+    import ldt.cli.reproduce as reproduce
 
     argvs = []
     monkeypatch.setattr(reproduce, "_run_stage", lambda stages, name, argv: argvs.append(argv))

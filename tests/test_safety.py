@@ -23,8 +23,8 @@ from latent_data import write_latent_dataset
 from raw_data import write_raw_dataset
 from safetensors.torch import load_file
 
-from ldt.cli import main
-from ldt.runs import MARKER, read_marker
+from ldt.cli.main import main
+from ldt.core.runs import MARKER, read_marker
 
 REPO = Path(__file__).resolve().parent.parent
 DT_TINY = ["--preset", "tiny", "--threads", "1"]
@@ -76,7 +76,7 @@ def test_1_probe_refuses_a_dt_checkpoint_folder_before_any_work(ckpt, latent, ca
 
 
 def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode(tmp_path, capsys, monkeypatch):
-    import ldt.collect as collect
+    import ldt.cli.collect as collect
 
     out = tmp_path / "raw"
     argv = ["collect", "--policy", "random", "--max-steps", "8", "--seed", "5", "--out", out]
@@ -219,7 +219,7 @@ def test_6_non_finite_data_is_refused_naming_column_episode_and_frame(latent, tm
 
 
 def test_6_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(latent, tmp_path, capsys, monkeypatch):
-    from ldt.dt import DecisionTransformer
+    from ldt.models.dt import DecisionTransformer
 
     out = tmp_path / "ck"
     assert cli(capsys, "train", "dt", "--dataset", latent, "--out", out, *DT_TINY, "--steps", "100")[0] == 0
@@ -421,7 +421,7 @@ def test_train_vae_killed_before_its_first_save_restarts_on_rerun_or_resume(raw,
 
 
 def test_a_save_cut_between_its_two_renames_is_put_back_by_the_next_claim(tmp_path):
-    from ldt import runs
+    from ldt.core import runs
 
     out = tmp_path / "run"
     has_state = lambda d: (d / "training_state" / "config.json").is_file()  # noqa: E731

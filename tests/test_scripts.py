@@ -108,7 +108,7 @@ def test_compare_rollouts_drives_each_policy_on_the_same_track(tmp_path, capsys)
     with pytest.raises(SystemExit):
         cr.main(["--seed", "3", "--policy", "random", "--out", str(out)])
     # --vae: a row of what a latent policy sees of the first policy's frames (an untrained tiny VAE here)
-    from ldt.vae import VAEGAN, preset_config
+    from ldt.models.vae import VAEGAN, preset_config
 
     VAEGAN(preset_config("tiny")).save_pretrained(tmp_path / "vae")
     rec = cr.reconstructions(tmp_path / "vae", a["frames"][:3])

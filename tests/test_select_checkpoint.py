@@ -7,11 +7,11 @@ import json
 import pytest
 from latent_data import pinned_latent
 
-from ldt.cli import main
-from ldt.env import draw_seeds
-from ldt.contracts import folder_hash
-from ldt.env import DEFAULT_VAL_SEED
-from ldt.snapshots import list_snapshots, snapshot_steps
+from ldt.cli.main import main
+from ldt.env.factory import draw_seeds
+from ldt.data.contracts import folder_hash
+from ldt.env.factory import DEFAULT_VAL_SEED
+from ldt.training.snapshots import list_snapshots, snapshot_steps
 
 
 @pytest.fixture(scope="module")

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from latent_data import pinned_latent
 
-from ldt.benchmark_study import PAPER_DATA, STUDY_TINY, cell_estimates, estimate, plan_study
-from ldt.benchmark_study_report import paired_difference
-from ldt.cli import build_verb_parser, main
-from ldt.env import draw_seeds
-from ldt.env import DEFAULT_VAL_SEED
+from ldt.benchmark.study import PAPER_DATA, STUDY_TINY, cell_estimates, estimate, plan_study
+from ldt.benchmark.study_report import paired_difference
+from ldt.cli.main import build_verb_parser, main
+from ldt.env.factory import draw_seeds
+from ldt.env.factory import DEFAULT_VAL_SEED
 
 FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"],
          "raw": "/data/raw"}
@@ -101,7 +101,7 @@ def test_the_study_plans_each_chain_on_validation_then_test_and_the_prefixes_for
 def test_a_side_question_asking_for_a_second_draw_is_refused(tmp_path):
     from dataclasses import replace
 
-    from ldt.benchmark_study import StudyMethod
+    from ldt.benchmark.study import StudyMethod
 
     side = StudyMethod("iql-k1", "iql", seeds=1, side=True, more_tests=True)
     with pytest.raises(ValueError, match="iql-k1: a side question gets no second draw"):
@@ -204,7 +204,7 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
 
 
 def test_results_put_each_finished_stage_beside_its_estimate():
-    from ldt.benchmark_study_report import cpu_lines
+    from ldt.benchmark.study_report import cpu_lines
 
     costs = {"train_cpu_s_per_update": {"dt-bf16": 0.5, "iql-k20": 0.1},
              "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005}}
@@ -224,7 +224,7 @@ def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
     # its raw frames exist at the study's full size; the prefixes are latent subsets
     from dataclasses import replace
 
-    from ldt.benchmark_study import StudyMethod
+    from ldt.benchmark.study import StudyMethod
 
     bad = replace(PAPER_DATA, methods=[StudyMethod("act", "act", trainer="lerobot", sizes=(60, 303))])
     with pytest.raises(ValueError, match="full size only, not 60 episodes"):
@@ -232,7 +232,7 @@ def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
 
 
 def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_per_row(tmp_path):
-    from ldt.benchmark_study_report import distribution_lines, method_row
+    from ldt.benchmark.study_report import distribution_lines, method_row
 
     best = {"name": "pursuit", "returns": [600.0, 640.0, 700.0]}   # median 640: failures below 320
     dt = {"name": "dt", "returns": [[10.0, 700.0], [319.0, 900.0]], "seeds_list": [[1, 2], [1, 2]]}
@@ -241,7 +241,7 @@ def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_p
     assert rows["pursuit"][5] == "0%"
     assert distribution_lines([dt], [], None) == []
     # dt's CPU-seconds are its own cells', not dt-qdt's (whose ids contain "dt/e303/")
-    from ldt.benchmark_study import eval_path
+    from ldt.benchmark.study import eval_path
 
     m = next(m for m in PAPER_DATA.methods if m.name == "dt")
     for seed in range(3):
@@ -254,7 +254,7 @@ def test_failures_are_episodes_below_half_the_best_behaviour_median_and_cpu_is_p
 
 
 def test_a_row_pools_its_second_draw_only_once_every_training_seed_has_it(tmp_path):
-    from ldt.benchmark_study_report import row_tests
+    from ldt.benchmark.study_report import row_tests
 
     paths = [tmp_path / "eval" / "e303" / "dt" / f"seed{s}.json" for s in (0, 1)]
     for s, p in enumerate(paths):
@@ -272,8 +272,8 @@ def test_a_row_pools_its_second_draw_only_once_every_training_seed_has_it(tmp_pa
 
 
 def test_the_table_shows_each_paired_difference_with_its_half_width():
-    from ldt.benchmark_study_report import headline_lines
-    from ldt.stats import summarise
+    from ldt.benchmark.study_report import headline_lines
+    from ldt.benchmark.statistics import summarise
 
     seeds = list(range(1, 11))
     ref = [600.0 + 10 * k for k in range(10)]
@@ -295,8 +295,8 @@ def test_the_table_shows_each_paired_difference_with_its_half_width():
 
 
 def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
-    from ldt.benchmark_study_report import scaling_lines, scaling_rows
-    from ldt.stats import summarise
+    from ldt.benchmark.study_report import scaling_lines, scaling_rows
+    from ldt.benchmark.statistics import summarise
 
     def row(name, size, seeds_list, returns):
         return {"name": name, "size": size, "seeds_list": seeds_list, "returns": returns,
@@ -317,8 +317,8 @@ def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
 
 
 def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():
-    from ldt.benchmark_study_report import selection_lines
-    from ldt.stats import summarise
+    from ldt.benchmark.study_report import selection_lines
+    from ldt.benchmark.statistics import summarise
 
     curves = [{"steps": [1, 2], "means": [500.0, 700.0], "chosen_step": 2},
               {"steps": [1, 2], "means": [650.0, 600.0], "chosen_step": 1}]
@@ -328,8 +328,8 @@ def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test(
 
 
 def test_rows_are_paired_against_filtered_bc_by_test_seed():
-    from ldt.benchmark_study_report import as_reference, versus_lines
-    from ldt.stats import summarise
+    from ldt.benchmark.study_report import as_reference, versus_lines
+    from ldt.benchmark.statistics import summarise
 
     def row(name, returns, seeds):
         return {"name": name, "returns": returns, "seeds_list": seeds, "summary": summarise(returns)}
@@ -352,7 +352,7 @@ def test_rows_are_paired_against_filtered_bc_by_test_seed():
 
 
 def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_path):
-    from ldt.benchmark_study_run import _chunks
+    from ldt.benchmark.study_run import _chunks
 
     cells = list(_plan(tmp_path).values())
     chunks = _chunks(PAPER_DATA, cells)
@@ -379,8 +379,8 @@ def test_the_study_runs_the_table_then_the_curve_then_the_side_questions(tmp_pat
 
 
 def test_only_a_restored_chain_without_weights_is_reopened(tmp_path):
-    from ldt.benchmark_cells import Ledger
-    from ldt.benchmark_study_run import reopen_unweighted
+    from ldt.benchmark.cells import Ledger
+    from ldt.benchmark.study_run import reopen_unweighted
 
     cells = _plan(tmp_path)
     ledger, run = Ledger(tmp_path), tmp_path / "runs" / "e303" / "act" / "seed0"
@@ -399,8 +399,8 @@ def test_only_a_restored_chain_without_weights_is_reopened(tmp_path):
 
 
 def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_same_training_seed():
-    from ldt.benchmark_study_report import history_lines
-    from ldt.stats import summarise
+    from ldt.benchmark.study_report import history_lines
+    from ldt.benchmark.statistics import summarise
 
     def row(name, returns, seeds):
         return {"name": name, "returns": returns, "seeds_list": seeds, "summary": summarise(returns)}
@@ -423,7 +423,7 @@ def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_s
 
 
 def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budgets_and_tests(tmp_path):
-    from ldt.benchmark_study import PAPER_HISTORY
+    from ldt.benchmark.study import PAPER_HISTORY
 
     cells, full = _plan(tmp_path, PAPER_HISTORY), _plan(tmp_path / "full")
     peers = ("bc-mlp", "td3bc", "iql", "cql")

@@ -9,12 +9,12 @@ import json
 import pytest
 from latent_data import pinned_latent
 
-from ldt.benchmark_study import STUDY_TINY
+from ldt.benchmark.study import STUDY_TINY
 
 
 def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_path):
-    from ldt.benchmark_study_run import check_same_data
-    from ldt.errors import UsageError
+    from ldt.benchmark.study_run import check_same_data
+    from ldt.core.errors import UsageError
 
     latent = pinned_latent(tmp_path, [12, 10])
     out = tmp_path / "out"
@@ -34,9 +34,9 @@ def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_p
 
 
 def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
-    import ldt.precision
-    from ldt.benchmark_study_run import check_same_cpu, check_same_data
-    from ldt.errors import UsageError
+    import ldt.core.precision
+    from ldt.benchmark.study_run import check_same_cpu, check_same_data
+    from ldt.core.errors import UsageError
 
     latent = pinned_latent(tmp_path, [12, 10])
     out = tmp_path / "out"
@@ -44,26 +44,26 @@ def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(t
     check_same_cpu(out)  # nothing pinned yet: nothing to compare
     check_same_data(out, latent)
     pinned = json.loads((out / "data_hash.json").read_text())["cpu"]
-    assert pinned == ldt.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.precision.KERNEL_ISA)
+    assert pinned == ldt.core.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.core.precision.KERNEL_ISA)
     check_same_cpu(out)  # the same CPU passes
     other = {"model": "AMD EPYC", "isa": ["avx2"]} if pinned["isa"] != ["avx2"] else {"model": "X", "isa": []}
-    monkeypatch.setattr(ldt.precision, "cpu_kernels", lambda: other)
+    monkeypatch.setattr(ldt.core.precision, "cpu_kernels", lambda: other)
     with pytest.raises(UsageError, match="its data was made on a CPU with .* this one has .*run it on a CPU like"):
         check_same_cpu(out)
 
 
 def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypatch):
-    import ldt.precision
+    import ldt.core.precision
 
-    monkeypatch.setattr(ldt.precision, "native_bf16", lambda device: False)
+    monkeypatch.setattr(ldt.core.precision, "native_bf16", lambda device: False)
     with pytest.warns(RuntimeWarning, match="emulated, slower than fp32"):
-        assert ldt.precision.resolve_precision("bf16", "cpu") == "bf16"
-    assert ldt.precision.resolve_precision("auto", "cpu") == "fp32"
+        assert ldt.core.precision.resolve_precision("bf16", "cpu") == "bf16"
+    assert ldt.core.precision.resolve_precision("auto", "cpu") == "fp32"
 
 
 def test_the_estimate_says_when_its_costs_were_measured_on_another_kind_of_cpu(tmp_path, capsys):
-    from ldt.benchmark_study_run import print_estimate
-    from ldt.precision import cpu_kernels
+    from ldt.benchmark.study_run import print_estimate
+    from ldt.core.precision import cpu_kernels
 
     costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "iql-k20": 0.01},
              "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}

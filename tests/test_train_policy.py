@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 import torch.nn as nn
 
-from ldt.cli import main
-from ldt.env import make_env
+from ldt.cli.main import main
+from ldt.env.factory import make_env
 from ldt.policies import PolicySpecError, make_policy
-from ldt.train_policy import (PRESETS, TrainPolicyConfig, build_model, latest_checkpoint, make_training_env,
-                              read_episodes)
+from ldt.models.ppo.config import PRESETS, TrainPolicyConfig
+from ldt.training.ppo import build_model, latest_checkpoint
+from ldt.models.ppo.envs import make_training_env
+from ldt.models.ppo.card import read_episodes
 
 # a run that finishes in seconds: 2 envs x 16 steps per update, 20-frame training episodes
 TINY = ["--n-envs", "2", "--n-steps", "16", "--batch-size", "16", "--save-every", "32",
@@ -203,7 +205,7 @@ def test_missing_and_corrupt_checkpoints_name_the_file(runs, tmp_path, capsys):
 def test_policies_plug_into_collect_and_eval(runs, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.contracts import read_ldt_meta
+    from ldt.data.contracts import read_ldt_meta
 
     data = tmp_path / "raw"
     assert main(["collect", "--policy", f"ppo:{runs['ppo']}", "--policy", f"ppo-lstm:{runs['ppo-lstm']}",

@@ -9,11 +9,11 @@ import pytest
 import torch
 from raw_data import write_raw_dataset
 
-from ldt.cli import main
-from ldt.env import ObsTransform
-from ldt.frames import EpisodeFrames
-from ldt.vae import VAEGAN, VAEGANConfig, preset_config
-from ldt.vae.metrics import psnr, ssim
+from ldt.cli.main import main
+from ldt.env.factory import ObsTransform
+from ldt.data.frames import EpisodeFrames
+from ldt.models.vae import VAEGAN, VAEGANConfig, preset_config
+from ldt.models.vae.metrics import psnr, ssim
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_train_vae_without_image_names_it(tmp_path, capsys):
 
 def test_train_vae_refuses_existing_out(raw, tmp_path, capsys):
     (tmp_path / "v").mkdir()
-    (tmp_path / "v" / "notes.txt").write_text("not ldt's\n")  # an empty folder is taken (ldt.runs.claim)
+    (tmp_path / "v" / "notes.txt").write_text("not ldt's\n")  # an empty folder is taken (ldt.core.runs.claim)
     assert main(["train-vae", "--dataset", str(raw), "--out", str(tmp_path / "v")]) == 2
     assert "already exists" in capsys.readouterr().err
 
@@ -130,7 +130,7 @@ def test_psnr_and_ssim_values():
 
 def _train(raw, out, precision="fp32", **overrides):
     from ldt.hub import resolve_dataset
-    from ldt.train_vae import train_vae
+    from ldt.training.vae import train_vae
 
     return train_vae(resolve_dataset(str(raw)), out, preset_config("tiny", **overrides), progress=False,
                      precision=precision)
@@ -139,8 +139,9 @@ def _train(raw, out, precision="fp32", **overrides):
 def test_a_diverging_adversarial_phase_keeps_the_best_holdout_checkpoint(raw, tmp_path):
     """A discriminator made to win (adaptive weight x 1e4) wrecks the reconstructions after disc_start;
     the checkpoint left at the top level is the best holdout evaluation, not the wrecked last step."""
-    from ldt.train_vae import STATE_DIR, evaluate
-    from ldt.frames import load_transformed
+    from ldt.training.vae import STATE_DIR
+    from ldt.training.vae import evaluate
+    from ldt.data.frames import load_transformed
 
     out = tmp_path / "vae"
     m = _train(raw, out, steps=60, disc_start=30, eval_every=10, disc_weight=1e4)
@@ -191,7 +192,7 @@ def test_bf16_training_matches_fp32_within_tolerance(raw, tmp_path):
 
 
 def test_bar_weight_counts_the_indicator_rows_that_many_times(raw, tmp_path):
-    from ldt.vae.losses import reconstruction_loss
+    from ldt.models.vae.losses import reconstruction_loss
 
     x = torch.zeros(2, 1, 64, 64)
     in_bar, above = x.clone(), x.clone()

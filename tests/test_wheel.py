@@ -92,8 +92,8 @@ def test_peers_without_d3rlpy_name_the_extra(monkeypatch):
     """d3rlpy is the optional extra `ldt[peers]`: without it a peer's first use is one line naming the extra."""
     import importlib.util
 
-    from ldt.errors import UsageError
-    from ldt.models import model_entry
+    from ldt.core.errors import UsageError
+    from ldt.models.registry import model_entry
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "d3rlpy" else real(name, *a))

@@ -8,9 +8,9 @@ import torch
 from latent_data import write_latent_dataset
 from torch.utils.data import DataLoader
 
-from ldt.cli import main
-from ldt.contracts import ContractError
-from ldt.windows import LatentEpisodes, WindowDataset
+from ldt.cli.main import main
+from ldt.data.contracts import ContractError
+from ldt.data.windows import LatentEpisodes, WindowDataset
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_window_stream_feeds_a_dataloader_reproducibly(hand_made):
 def test_raw_dataset_is_refused_by_loader_and_trainer(tmp_path, capsys):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from ldt.contracts import RAW_FEATURES, TASK, base_meta, write_ldt_meta
+    from ldt.data.contracts import RAW_FEATURES, TASK, base_meta, write_ldt_meta
 
     root = tmp_path / "raw"
     ds = LeRobotDataset.create("local/raw", fps=50, features=RAW_FEATURES, root=root, use_videos=True)

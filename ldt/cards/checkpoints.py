@@ -11,7 +11,7 @@ import json
 import logging
 from pathlib import Path
 
-from ldt.atomic import atomic_write_text
+from ldt.core.atomic import atomic_write_text
 from ldt.cards.common import ENV_ID, LICENSE, hub_id, render, with_yaml
 
 # latent-policy: an offline policy over an encoder's latents (dt, bc, reinformer, the d3rlpy peers, ...);

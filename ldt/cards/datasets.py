@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.cards.common import DATA_FILES, LICENSE, hub_id, render, size_category, with_yaml
-from ldt.contracts import read_columns
+from ldt.data.contracts import read_columns
 
 
 def episode_summary(root: Path) -> list[dict]:

@@ -4,7 +4,7 @@ One module per concern: `ids` (parsing, resolution), `errors` (error mapping, re
 inputs an artefact records and how a push re-points them), `pushing` (`ldt push`), `pulling` (`ldt pull`),
 and `card_compat` (the one huggingface_hub work-around, version-checked).
 This package re-exports the library half (ids and errors: `from ldt.hub import resolve_dataset`); the verbs
-are leaves, imported from their own modules (`from ldt.hub.pushing import push`), so resolving an id never
+are leaves, imported from their own modules (`from ldt.cli.push import push`), so resolving an id never
 imports the push path and its cards.
 """
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
 
-from ldt.errors import HubError
+from ldt.core.errors import HubError
 
 log = logging.getLogger("ldt.hub")
 T = TypeVar("T")

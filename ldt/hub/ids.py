@@ -6,9 +6,9 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ldt.errors import UsageError
+from ldt.core.errors import UsageError
 from ldt.hub.errors import HubError, NotFoundError, hub_error, is_transient, offline, with_retries
-from ldt.locks import read_lock
+from ldt.core.locks import read_lock
 
 # A Hub id is `namespace/name` (letters, digits, `-`, `_`, `.`); `@REV` may follow.
 REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
@@ -108,7 +108,7 @@ def _resolve(id_or_dir: str, repo_type: str, noun: str) -> Resolved:
 def resolve_dataset(id_or_dir: str) -> Resolved:
     """A local dataset folder, or a Hub dataset id (`user/name[@rev]`, default lerobot's v3.0 tag) in the cache.
 
-    A local folder is read-locked first (ldt.locks): a republish (`collect --resume`) waits until this verb has
+    A local folder is read-locked first (ldt.core.locks): a republish (`collect --resume`) waits until this verb has
     read it, so it reads the old copy whole or the new one, never a mix.
     """
     if Path(id_or_dir).exists() or not is_repo_id(id_or_dir):

@@ -16,10 +16,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from ldt.errors import ContractError, HubError
+from ldt.core.errors import ContractError, HubError
 from ldt.hub.ids import is_repo_id
-from ldt.atomic import atomic_write_text
-from ldt.contracts import dataset_hash, folder_hash
+from ldt.core.atomic import atomic_write_text
+from ldt.data.contracts import dataset_hash, folder_hash
 
 MARKER = ".ldt_push.json"  # written into a folder by its successful `ldt push`; never uploaded
 HASH_KEYS = ("hash", "content_hash")
@@ -86,14 +86,14 @@ def inputs_of(meta: dict, kind: str) -> Iterator[Input]:
 
 
 def content_hash(root: Path, kind: str) -> str:
-    """The hash consumers pin an input by: ldt.contracts.dataset_hash for a dataset, folder_hash for a checkpoint."""
+    """The hash consumers pin an input by: ldt.data.contracts.dataset_hash for a dataset, folder_hash for a checkpoint."""
 
     return dataset_hash(root) if kind == "dataset" else folder_hash(root)
 
 
 def read_push_marker(folder: Path) -> dict | None:
     """The `.ldt_push.json` of a folder's last push (its Hub id, commit and hashes), or None.
-    Not the run marker of ldt.runs, which says which verb made a folder."""
+    Not the run marker of ldt.core.runs, which says which verb made a folder."""
     path = folder / MARKER
     if not path.is_file():
         return None

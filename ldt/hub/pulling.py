@@ -1,16 +1,17 @@
-"""`ldt pull ID[@REV]`: fetch a dataset or checkpoint into the Hub cache, and copy it to a folder if asked."""
+"""Pulling a dataset or checkpoint from the Hub into a folder, verified against the snapshot's hashes."""
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 
-from ldt.errors import UsageError
+from ldt.core.errors import UsageError
 from ldt.hub.errors import HubError, NotFoundError, hub_error, offline, with_retries
 from ldt.hub.ids import Resolved, download, is_repo_id, parse_id
-from ldt.atomic import atomic_dir
-from ldt.contracts import sha256_file
-from ldt.runs import MARKER, claim, write_marker
+from ldt.core.atomic import atomic_dir
+from ldt.data.contracts import sha256_file
+from ldt.core.runs import MARKER, claim, write_marker
+
 
 
 def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
@@ -22,7 +23,7 @@ def pull(spec: str, out: str | Path | None = None, revision: str | None = None,
     if revision and at_rev and revision != at_rev:
         raise UsageError(f"two revisions given: {spec!r} and --revision {revision}")
     revision = revision or at_rev
-    if out is not None:  # --out is owned (ldt.runs): refused unless missing or empty, before any download
+    if out is not None:  # --out is owned (ldt.core.runs): refused unless missing or empty, before any download
         claim(Path(out), "pull", resume=False, create=False)
     if repo_type is None:
         repo_type = guess_repo_type(repo_id)
@@ -102,17 +103,3 @@ def guess_repo_type(repo_id: str) -> str:
     raise hub_error(last, repo_id, "dataset or model", "pulling")
 
 
-def add_arguments(parser) -> None:
-    parser.add_argument("id", metavar="ID[@REV]", help="Hub id of a dataset or checkpoint")
-    parser.add_argument("--out", default=None,
-                        help="folder to copy it into (default: only fetch it into the Hub cache)")
-    parser.add_argument("--revision", default=None,
-                        help="branch, tag or commit (default: lerobot's v3.0 tag for datasets, main for models)")
-    parser.add_argument("--repo-type", choices=("dataset", "model"), default=None,
-                        help="default: whichever exists on the Hub")
-
-
-def run(args) -> int:
-    resolved = pull(args.id, out=args.out, revision=args.revision, repo_type=args.repo_type)
-    print(f"pulled {resolved.repo_id} @ {resolved.revision[:12]} -> {resolved.root}")
-    return 0

@@ -3,7 +3,7 @@
 One table, `SCHEMES`, maps a spec's scheme (the text before `:`) to `(validate, factory)`: `validate_spec`
 and `make_policy` both look the spec up there, so a spec that passes the check is one the factory accepts.
 A spec with no registered scheme that names a folder or a Hub id is a checkpoint, built by the model type
-its config.json records (`ldt.models`), so a newly registered offline model type is evaluable with no edit here.
+its config.json records (`ldt.models.registry`), so a newly registered offline model type is evaluable with no edit here.
 Each scheme's module is imported by its factory, so a spec loads only its own driver (torch, SB3, lerobot).
 """
 
@@ -100,7 +100,7 @@ def _is_checkpoint_ref(spec: str) -> bool:
 
 
 def make_checkpoint_policy(spec: str, **kwargs) -> BehaviourPolicy:
-    """A checkpoint folder or Hub id, built by the model type its config.json records (see ldt.models)."""
+    """A checkpoint folder or Hub id, built by the model type its config.json records (see ldt.models.registry)."""
     from ldt.policies.latent_policy import load_latent_policy
 
     return load_latent_policy(spec, **kwargs)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ldt.errors import UsageError
+from ldt.core.errors import UsageError
+from ldt.env.factory import clip_action  # noqa: F401  (every policy clips with the env's own box)
 
 
 class PolicySpecError(UsageError, ValueError):
@@ -20,7 +21,7 @@ class BehaviourPolicy:
     The collector and the evaluator call, per episode: `reset(env, seed)`, then per step
     `act(obs, env)` -> float32 (3,) action (steer, gas, brake), then `observe(reward)`.
     `obs` is always the env's own (96, 96, 3) uint8 frame; a policy applies its own
-    observation transform (ldt.env.ObsTransform) so that datasets stay raw.
+    observation transform (ldt.env.factory.ObsTransform) so that datasets stay raw.
     """
 
     spec: str = ""
@@ -41,15 +42,3 @@ class BehaviourPolicy:
         """The reward the last action earned (a DT decrements its target return with it)."""
 
 
-_ACTION_LOW = np.array([-1.0, 0.0, 0.0])
-_ACTION_HIGH = np.array([1.0, 1.0, 1.0])
-
-
-def clip_action(action: np.ndarray) -> np.ndarray:
-    """Into CarRacing's box (steer [-1, 1], gas and brake [0, 1]), as float32: what the env is given.
-
-    One action (any shape holding 3 values) -> (3,); a batch (B, 3) -> (B, 3), clipped in one call.
-    """
-    a = np.asarray(action, dtype=np.float64)
-    a = a.reshape(3) if a.size == 3 else a.reshape(-1, 3)
-    return np.clip(a, _ACTION_LOW, _ACTION_HIGH).astype(np.float32)

@@ -11,20 +11,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ldt.contracts import ContractError, folder_hash
+from ldt.data.contracts import ContractError, folder_hash
 from ldt.policies.base import BehaviourPolicy, clip_action
 
 
 def load_latent_model(path_or_id: str):
     """(model in eval mode, Resolved) for a dt/bc/bc-mlp checkpoint folder or Hub id."""
     from ldt.hub import resolve_checkpoint
-    from ldt.models import MODEL_TYPES, model_entry
+    from ldt.models.registry import MODEL_TYPES, model_entry
 
     resolved = resolve_checkpoint(path_or_id)
     config_path = Path(resolved.root) / "config.json"
     if not config_path.exists():
         raise ContractError(f"{path_or_id}: no config.json; not an ldt checkpoint")
-    from ldt.runs import check_config_types, check_safetensors, read_json
+    from ldt.core.checked_reads import check_safetensors, read_json
+    from ldt.core.config_types import check_config_types
 
     config = read_json(config_path)  # a corrupt or hand-edited file: one line naming it
     target = config.get("target_return")
@@ -48,8 +49,8 @@ def load_latent_model(path_or_id: str):
 
 def _load_encoder(config, explicit: str | None):
     """The VAE the checkpoint was trained on, verified by content hash; a different explicit one is refused."""
-    from ldt.encoders import load_encoder
-    from ldt.env import ObsTransform
+    from ldt.models.encoders import load_encoder
+    from ldt.env.factory import ObsTransform
 
     recorded = config.encoder or {}
     if not recorded.get("hash"):
@@ -78,7 +79,7 @@ class LatentPolicy(BehaviourPolicy):
     A DT is conditioned on `target_return`, decreased by each reward the env gives (`observe`); a model that
     predicts its own conditioning (`act_with_return`, e.g. Reinformer) writes its prediction into the context.
 
-    The context holds B independent episodes ("slots") so `ldt.evaluate` can step B envs in lockstep with one
+    The context holds B independent episodes ("slots") so `ldt.cli.eval` can step B envs in lockstep with one
     encoder call and one model call per step (`start_batch`, `reset_slot`, `act_batch`, `observe_batch`); the
     per-episode BehaviourPolicy interface (`reset` / `act` / `observe`) is slot 0 of a batch of one. Slots never
     mix: a slot's action depends on the rest of the batch only through the kernels' rounding, which in bf16
@@ -91,7 +92,7 @@ class LatentPolicy(BehaviourPolicy):
 
     def __init__(self, model, encoder, spec: str, checkpoint_hash: str, target_return: float | None = None,
                  precision: str = "auto"):
-        from ldt.precision import resolve_precision
+        from ldt.core.precision import resolve_precision
 
         self.model, self.encoder, self.spec = model, encoder, spec
         self.config = model.config
@@ -115,11 +116,11 @@ class LatentPolicy(BehaviourPolicy):
                 "encoder": dict(getattr(self.config, "encoder", {}) or {}), "target_return": self.target_return,
                 "context": self.context}
 
-    # ---- B episodes side by side (ldt.evaluate's lockstep loop) -----------------------------------
+    # ---- B episodes side by side (ldt.cli.eval's lockstep loop) -----------------------------------
     def start_batch(self, n: int) -> None:
         """Room for n episodes; every slot starts empty (call `reset_slot` before a slot's first step)."""
         k, d = self.context, int(self.config.state_dim)
-        # left-padded contexts, oldest first: the same layout as ldt.windows' training windows
+        # left-padded contexts, oldest first: the same layout as ldt.data.windows' training windows
         self.states = np.zeros((n, k, d), np.float32)
         self.actions = np.zeros((n, k, 3), np.float32)
         self.rtg = np.zeros((n, k, 1), np.float32)
@@ -137,7 +138,7 @@ class LatentPolicy(BehaviourPolicy):
 
     def encode(self, frames: np.ndarray) -> np.ndarray:
         """Raw frames (B, 96, 96, 3) uint8 -> latents (B, D) float32, under the policy's precision."""
-        from ldt.precision import autocast
+        from ldt.core.precision import autocast
 
         frames = np.asarray(frames, dtype=np.uint8)
         lone = self.pad_lone_frame and len(frames) == 1
@@ -149,14 +150,14 @@ class LatentPolicy(BehaviourPolicy):
         """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames.
 
         A checkpoint trained with `use_state` also reads each episode's env (`envs`, B of them): the car's
-        telemetry (`ldt.env.car_telemetry`) is appended to its latent, as the training windows did.
+        telemetry (`ldt.env.factory.car_telemetry`) is appended to its latent, as the training windows did.
         """
-        from ldt.precision import autocast
+        from ldt.core.precision import autocast
 
         slots = np.asarray(slots, dtype=np.int64)
         states = self.encode(frames)                                                          # (B, D)
         if getattr(self.config, "use_state", False):
-            from ldt.env import car_telemetry
+            from ldt.env.factory import car_telemetry
 
             if envs is None or len(envs) != len(slots):
                 raise ContractError("this policy was trained with use_state (observation.state): act_batch needs "
@@ -211,9 +212,9 @@ class LatentPolicy(BehaviourPolicy):
 
 def load_latent_policy(path_or_id: str, encoder: str | None = None, target_return: float | None = None,
                        precision: str = "auto") -> LatentPolicy:
-    """A latent-policy checkpoint (any `ldt.models` type) as a BehaviourPolicy, with the encoder its config
+    """A latent-policy checkpoint (any `ldt.models.registry` type) as a BehaviourPolicy, with the encoder its config
     records (or `encoder`, which must have the recorded content hash); `precision` as `--precision`."""
-    from ldt.contracts import TELEMETRY_NAMES
+    from ldt.data.contracts import TELEMETRY_NAMES
 
     model, resolved = load_latent_model(path_or_id)
     vae, _ = _load_encoder(model.config, encoder)

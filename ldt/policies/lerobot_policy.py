@@ -1,6 +1,6 @@
 """`lerobot:PATH_OR_ID`: a LeRobot pretrained policy (e.g. ACT from `lerobot-train`) driving ldt's CarRacing.
 
-The policy runs exactly as `lerobot-eval` runs it: the env-side observation of `ldt.lerobot_env` (frame and
+The policy runs exactly as `lerobot-eval` runs it: the env-side observation of `ldt.env.lerobot_layout` (frame and
 telemetry), LeRobot's own `preprocess_observation`, the checkpoint's own pre-processor (its normalisation
 stats), `select_action`, its own post-processor, and the action clipped as the plugin's env clips it.
 """
@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.errors import ContractError, LdtError, UsageError
+from ldt.core.errors import ContractError, LdtError, UsageError
 from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
-from ldt.contracts import folder_hash, read_columns
-from ldt.env import car_telemetry
+from ldt.data.contracts import folder_hash, read_columns
+from ldt.env.factory import car_telemetry
 from ldt.hub import resolve_checkpoint
-from ldt.lerobot_env import TASK, lerobot_observation
-from ldt.precision import autocast
+from ldt.env.lerobot_layout import TASK, lerobot_observation
+from ldt.core.precision import autocast
 
 IMAGE_KEY, STATE_KEY = "observation.image", "observation.state"
 # what ldt's env gives a LeRobot policy (channel-first, as LeRobot's features record images)
@@ -92,7 +92,7 @@ def _selection(folder: Path) -> dict:
 class LeRobotPolicy(BehaviourPolicy):
     """A LeRobot `PreTrainedPolicy` with its pre/post-processors, one episode per instance.
 
-    `ldt.evaluate` runs episodes side by side with a copy per slot; a copy shares the weights (`__deepcopy__`)
+    `ldt.cli.eval` runs episodes side by side with a copy per slot; a copy shares the weights (`__deepcopy__`)
     and owns the policy's episode state (ACT's action queue). A policy that samples (not in DETERMINISTIC_TYPES)
     draws from torch's global RNG, seeded per episode, so its episodes run one at a time (`uses_global_rng`).
     """
@@ -173,7 +173,7 @@ def load_lerobot_policy(path_or_id: str, precision: str = "auto", target_return:
     model.eval()
     overrides = {"device_processor": {"device": "cpu"}}
     pre, post = make_pre_post_processors(config, pretrained_path=str(folder), preprocessor_overrides=overrides)
-    config.train_seeds = _training_seeds(folder)  # ldt.evaluate refuses test seeds the data was collected on
+    config.train_seeds = _training_seeds(folder)  # ldt.cli.eval refuses test seeds the data was collected on
     config.val_seeds = _selection(folder).get("val_seeds", [])  # ... and those its checkpoint was chosen on
     record = resolved.record(folder_hash(folder))
     return LeRobotPolicy(model, pre, post, spec=f"lerobot:{path_or_id}", record=record,

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ldt.policies.base import BehaviourPolicy, clip_action
-from ldt.errors import ConfigError
+from ldt.core.errors import ConfigError
 
 
 class PursuitPolicy(BehaviourPolicy):

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.env import ObsTransform
-from ldt.errors import ContractError, LdtError
+from ldt.env.factory import ObsTransform
+from ldt.core.errors import ContractError, LdtError
 from ldt.policies.base import BehaviourPolicy, PolicySpecError, clip_action
-from ldt.thirdparty import quiet_gym
-from ldt.contracts import folder_hash
+from ldt.core.thirdparty import quiet_gym
+from ldt.data.contracts import folder_hash
 from ldt.hub import resolve_checkpoint
-from ldt.ppo.config import check_config
+from ldt.models.ppo.config import check_config
 
 quiet_gym()  # before stable-baselines3 (imported on load) imports old gym and it prints its banner
 
@@ -34,7 +34,7 @@ class SB3Policy(BehaviourPolicy):
     """
 
     stochastic = True
-    # SB3 samples from torch's process-global RNG (seeded per episode in `reset`): ldt.evaluate runs such a
+    # SB3 samples from torch's process-global RNG (seeded per episode in `reset`): ldt.cli.eval runs such a
     # policy's episodes one at a time, since side-by-side episodes would steal each other's draws
     uses_global_rng = True
 

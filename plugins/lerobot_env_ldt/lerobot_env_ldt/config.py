@@ -11,8 +11,8 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import FreezeAfterEpisodeEnd
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
-from ldt.env import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES, resolve_renderer
-from ldt.lerobot_env import EPISODE_LENGTH, PIXELS, STATE, TASK, make_lerobot_env
+from ldt.env.factory import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES, resolve_renderer
+from ldt.env.lerobot_layout import EPISODE_LENGTH, PIXELS, STATE, TASK, make_lerobot_env
 
 
 def _make_frozen(fast: bool | str, episode_length: int) -> gym.Env:
@@ -25,10 +25,10 @@ def _make_frozen(fast: bool | str, episode_length: int) -> gym.Env:
 @dataclass
 class CarRacingEnv(EnvConfig):
     """CarRacing-v3 with continuous actions as ldt's datasets record it: observation.image (96x96 RGB),
-    observation.state (the 7 telemetry values of `ldt.env.car_telemetry`), action (steer, gas, brake), 50 fps.
+    observation.state (the 7 telemetry values of `ldt.env.factory.car_telemetry`), action (steer, gas, brake), 50 fps.
 
     `fast` (default true) is ldt's pixel-identical fast CarRacing; `--env.fast=false` is gymnasium's own;
-    `--env.renderer=exact|fast|stock` names the renderer instead (ldt.env.RENDERERS; `fast` draws at the frame's
+    `--env.renderer=exact|fast|stock` names the renderer instead (ldt.env.factory.RENDERERS; `fast` draws at the frame's
     resolution: the same physics, other pixels).
     """
 

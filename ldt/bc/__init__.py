@@ -1,6 +1,0 @@
-"""Behaviour cloning baselines in latent space: a return-free transformer and an MLP."""
-
-from ldt.bc.configuration_bc import PRESETS, BCConfig
-from ldt.bc.modeling_bc import BCMLP, BCTransformer, bc_model_class
-
-__all__ = ["BCConfig", "BCTransformer", "BCMLP", "bc_model_class", "PRESETS"]

@@ -1,0 +1,205 @@
+"""Runs the paper-scale study (`ldt benchmark --preset paper-data`): the data, then its cells chunk by chunk on
+the engine (ldt.benchmark.cells), a results.md after each chunk (ldt.benchmark.study_report)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ldt.benchmark.state import open_benchmark
+from ldt.benchmark.study import STUDIES, StudyPreset, data_cells, estimate, more_test_seed, plan_study
+from ldt.benchmark.study_report import write_study_results
+from ldt.core.errors import UsageError
+
+
+
+def run_study(args) -> int:
+    """`ldt benchmark --preset paper-data`: data, then the cells chunk by chunk on the engine, then results.md."""
+    from dataclasses import replace
+
+    from ldt.benchmark.cells import Ledger, check_failed, engine_options, execute
+
+    study = STUDIES[args.preset]
+    if getattr(args, "estimate", False):
+        return print_estimate(study, args.costs, args.preset)
+    engine = engine_options(args, args.workers or os.cpu_count() or 1)
+    out = args.out.resolve()
+    save_wall = open_benchmark(out, {"preset": args.preset, "test_seed": args.test_seed,
+                                     "dataset": str(args.dataset.resolve()) if args.dataset else None})
+    ledger = Ledger(out)
+    if args.dataset is None:
+        if not ledger.done("data"):
+            check_same_cpu(out)  # before an hour of data stage, not after it
+        if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
+                              save_wall)) is None:
+            return 0  # submitted to Slurm: rerun the same command once the data is made
+        check_failed(out, failed)
+    latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
+    check_same_data(out, latent)
+    facts, cells = _planned(out, study, latent, args.test_seed)
+    for tag in reopen_unweighted(out, cells, ledger):
+        print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
+              "for the cells still to test it", flush=True)
+    failed, estimates = [], _estimates(study, args, facts["behaviour"])
+    for group in _chunks(study, cells):
+        failed += list(execute(group, out, ledger, engine, save_wall) or [])
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset, estimates=estimates)
+    print(f"[benchmark] results: {out / 'results.md'}")
+    check_failed(out, failed)
+    return 0
+
+
+def check_same_data(out: Path, latent: Path) -> None:
+    """OUT/data_hash.json pins the latent dataset every recorded cell used; other data is refused before any cell
+    reads it. The data stage repeats itself for the same command on the same machine (its torch stages at the
+    data cell's --threads 1: a thread count changes the floating-point sums), so a remade dataset normally passes.
+    Beside the latent's hash the file keeps the raw dataset's and the VAE-GAN's (meta/ldt.json records both), so a
+    refusal says which stage made different data."""
+    from ldt.data.contracts import dataset_hash, read_ldt_meta
+    from ldt.core.precision import cpu_kernels
+
+    path, current = out / "data_hash.json", dataset_hash(latent)
+    meta = read_ldt_meta(latent)
+    inputs = {"raw": (meta.get("source") or {}).get("content_hash"), "encoder": (meta.get("encoder") or {}).get("hash")}
+    if path.is_file():
+        pinned = json.loads(path.read_text())
+        if pinned["latent"] != current:
+            if pinned.get("raw") and pinned["raw"] != inputs["raw"]:
+                where = "; the raw dataset already differs (collect, or the PPO behaviour policy it drove)"
+            elif pinned.get("encoder") and pinned["encoder"] != inputs["encoder"]:
+                where = "; the raw dataset is the same, the VAE-GAN trained on it differs"
+            else:
+                where = ""
+            raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {pinned['latent'][:12]}… "
+                             f"the recorded cells of {out} were trained and tested on{where}; use another --out")
+    else:
+        path.write_text(json.dumps({"latent": current, **inputs, "path": str(latent), "cpu": cpu_kernels()},
+                                   indent=2) + "\n")
+
+
+def check_same_cpu(out: Path) -> None:
+    """Refuses to remake a pinned study's data on a CPU whose kernel instruction sets differ from the one that made
+    it: torch's fp32 kernels round differently there, so the PPO and the VAE-GAN, and every latent, would differ
+    (seen: paper-data's 303 episodes, made on an AMX CPU, came out different remade on an AVX2-only one, after
+    68 minutes of data stage)."""
+    from ldt.core.precision import cpu_kernels, describe_cpu
+
+    path = out / "data_hash.json"
+    pinned = json.loads(path.read_text()).get("cpu") if path.is_file() else None
+    here = cpu_kernels()
+    if pinned and pinned.get("isa") != here["isa"]:
+        raise UsageError(f"{out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
+                         f"{describe_cpu(here)}. "
+                         "Remade here, the data would differ from the one its recorded cells used (torch's kernels "
+                         "round differently): run it on a CPU like the first, or use another --out")
+
+
+def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
+    """Chains whose cells still to run test a checkpoint that is not here, reopened; their tags.
+
+    scripts/study_state.py carries finished rows to the next machine as results only (no weights), so a cell
+    added to a finished row later (its `more/` tests) would find RUN/selected without a model. The chain's
+    train/select/target records and its run folder are set aside under OUT/engine/reopened/, and the chain
+    retrains (deterministic on one machine: the same checkpoint) before that cell runs; its eval record stays.
+    """
+    import shutil
+
+    by_id, reopened = {c.id: c for c in cells}, []
+    for c in cells:
+        # only a cell whose dependencies are all recorded: one still waiting on its chain's select is not stuck
+        if ledger.done(c.id) or "--policy" not in c.argv or not all(ledger.done(d) for d in c.deps):
+            continue
+        policy = Path(c.argv[c.argv.index("--policy") + 1].removeprefix("lerobot:"))
+        tag = c.id.split("/", 1)[1]
+        train = by_id.get(f"train/{tag}")
+        if (train is None or not ledger.done(train.id) or policy.name != "selected"
+                or (policy / "model.safetensors").is_file()
+                or (train.output is not None and (train.output / "snapshots").is_dir())):  # weights are here
+            continue
+        aside = out / "engine" / "reopened" / tag
+        aside.mkdir(parents=True, exist_ok=True)
+        for kind in ("train", "select", "target"):
+            if ledger.done(f"{kind}/{tag}"):
+                shutil.move(ledger.path(f"{kind}/{tag}"), aside / f"{kind}.json")
+        if train.output is not None and train.output.exists():
+            shutil.rmtree(aside / "run", ignore_errors=True)
+            shutil.move(train.output, aside / "run")
+        reopened.append(tag)
+    return reopened
+
+
+def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
+    from ldt.benchmark.data import check_test_seeds, dataset_facts, raw_source
+    from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
+
+    facts = dataset_facts(latent)
+    if any(m.trainer == "lerobot" for m in study.methods):  # LeRobot rows train on the frames the latents encode
+        facts["raw"] = str(raw_source(latent))
+    test, val = draw_seeds(test_seed, study.test_episodes), draw_seeds(DEFAULT_VAL_SEED, max(50, study.val_episodes))
+    check_test_seeds(test, facts["seeds"], val)
+    if study.more_test_episodes:  # the second draw: new tracks, none a first test, training or validation one
+        check_test_seeds(draw_seeds(more_test_seed(test_seed), study.more_test_episodes), facts["seeds"], val,
+                         first=test, name="second-draw test")
+    return facts, plan_study(out, study, facts, latent, test_seed)
+
+
+def _chunks(study: StudyPreset, cells: list) -> list[list]:
+    """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
+    at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
+    then the headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the
+    smaller sizes of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
+    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
+    more = [c for c in cells if c.id.startswith("more/")]
+    pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
+
+    skip = {c.id for c in (*prep, *more)}
+
+    def chunk(chains: list) -> list:
+        tags = [f"/{m.name}/e{size}/" for m, size in chains]
+        return [c for c in cells if c.id not in skip and any(t in f"/{c.id}/" for t in tags)]
+
+    def by_two(chains: list) -> list[list]:
+        return [chunk(chains[i:i + 2]) for i in range(0, len(chains), 2)]
+
+    full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
+    # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
+    # curves for the rows listed first
+    scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
+    return [prep, *by_two(full), *([more] if more else []), *(chunk(ps) for ps in scaling if ps),
+            *by_two([p for p in pairs if p[0].side])]
+
+
+def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:
+    """Each cell's estimated CPU-seconds from --costs, shown beside its actual ones in results.md (none: no file)."""
+    from ldt.benchmark.study import cell_estimates
+
+    path = Path(getattr(args, "costs", "") or "")
+    return cell_estimates(study, json.loads(path.read_text()), behaviour) if path.is_file() else None
+
+
+def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data") -> int:
+    if not Path(costs_path).is_file():
+        raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
+    from ldt.core.precision import cpu_kernels, describe_cpu
+
+    costs = json.loads(Path(costs_path).read_text())
+    est = estimate(study, costs)
+    print(f"{name}: {est['runs']} training runs; estimated CPU-hours by stage:")
+    for k, v in est["cpu_s"].items():
+        print(f"  {k:10s} {v / 3600:6.2f}")
+    print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
+    measured, here = costs.get("cpu"), cpu_kernels()
+    if measured and measured.get("isa") != here["isa"]:
+        print(f"note: {costs_path} was measured on a CPU with {describe_cpu(measured)}; this one has "
+              f"{describe_cpu(here)}, so the estimate can be far off here (bf16 rows most): "
+              "remeasure with scripts/study_costs.py")
+    return 0
+
+
+def cpu_seconds(ledger) -> dict[str, float]:
+    """CPU-seconds of every recorded cell (wall seconds for records written before CPU time was kept)."""
+    return {cell: float(rec.get("cpu_seconds", rec.get("seconds", 0.0))) for cell, rec in ledger.records().items()}
+
+
+__all__ = ["run_study", "print_estimate", "cpu_seconds"]

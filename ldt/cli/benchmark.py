@@ -1,0 +1,129 @@
+"""`ldt benchmark`: every offline method × training seeds on one latent dataset, evaluated alike, into results.md.
+
+    ldt benchmark --preset cpu --out runs/bench          # data (ldt reproduce's stages) + the whole table
+    ldt benchmark --preset tiny --dataset LATENT --out D # on an existing latent dataset
+
+The work is a set of cells, each one `ldt` command run as its own process (its log in `OUT/logs/`):
+`data` (`ldt reproduce --data-only`: online policies, collect, VAE, encode), `relabel` (QDT's column),
+`train/METHOD/seedS`, `select/METHOD/seedS` (`ldt select-target`), `eval/METHOD/seedS`, `eval/behaviour/SPEC` and `curve/METHOD/target=R` (the DT's
+achieved-vs-target return). Cells run in parallel on `--workers` cores (default: every core), longest
+first, each on one torch thread; a cell is done once `OUT/cells/CELL.json` is written (after its command
+exited 0), so after an interruption the same command skips finished cells and continues a half-trained
+one with `--resume`. Every stage is seeded and bounded by steps, so the same command gives the same table.
+
+Protocol (issue 10): every offline method is trained with `--seeds` training seeds on the same data and
+the same sample budget (`epochs` passes over the dataset's frames: steps = epochs × frames / batch), and
+the LAST checkpoint of each run is evaluated (no checkpoint or target is picked on test episodes; a DT
+that picks its target return does so on validation seeds, `ldt select-target`). Every row, the
+behaviour policies included, is evaluated on the same test seeds (`ldt eval --seed TEST_SEED`), which are
+checked disjoint from the data's seeds and from the validation seeds before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+from ldt.core.argtypes import positive_float, positive_int
+from ldt.benchmark.data import raw_source
+from ldt.benchmark.cells import Cell, Ledger, cell_slug, execute  # noqa: F401  (the cells run on datatrove)
+from ldt.benchmark.cells import add_arguments as add_engine_arguments
+from ldt.benchmark.cells import check_failed, engine_options
+from ldt.benchmark.data import check_test_seeds
+from ldt.benchmark.data import dataset_facts as _dataset_facts
+from ldt.benchmark.presets import (CPU_METHODS, DT_FAMILY, LDT_METHODS, METHODS, PRESETS, Q_FAMILY,  # noqa: F401
+                                   QDT_COLUMN, BenchPreset, Method, method_steps)
+from ldt.benchmark.state import MARKER_KIND, open_benchmark  # noqa: F401
+from ldt.benchmark.study import STUDIES
+from ldt.benchmark.study_run import run_study
+from ldt.core.errors import UsageError
+from ldt.benchmark.plan import TEST_SEED, plan
+
+
+# ---- the command -----------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", choices=[*PRESETS, *STUDIES], default="tiny",
+                        help="a table (tiny, cpu, cpu-best) or the paper-scale study (paper-data; paper-history: "
+                             "its K = 1 vs K = 20 question on one seed; ldt.benchmark.study)")
+    parser.add_argument("--estimate", action="store_true",
+                        help="paper-data / paper-history: print the study's CPU-hours from measured costs (--costs) and stop")
+    parser.add_argument("--costs", type=Path, default=Path("docs/results/paper_data/costs.json"),
+                        help="per-update and per-env-step CPU costs (scripts/study_costs.py) for --estimate")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")
+    parser.add_argument("--dataset", type=Path, default=None, metavar="LATENT_DIR",
+                        help="use this latent dataset instead of making the preset's data (no `data` cell)")
+    parser.add_argument("--methods", default=None, metavar="M1,M2,...",
+                        help=f"rows to run (default: the preset's): {', '.join(METHODS).replace('%', '%%')}")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="training seeds per method (default 3)")
+    parser.add_argument("--epochs", type=positive_float, default=None,
+                        help="passes over the data's frames for every method (the preset's sample budget)")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="cells in parallel (default: every core, os.cpu_count())")
+    parser.add_argument("--test-seed", type=positive_int, default=TEST_SEED, help="draws the test seeds")
+    parser.add_argument("--validation-renderer", choices=["exact", "fast"], default="exact",
+                        help="draws the validation episodes of the DT's target search (fast: ~2x cheaper episodes, "
+                             "other pixels; see the README's Renderers); test episodes always use exact")
+    add_engine_arguments(parser)  # --executor local|ray|slurm: the cells as datatrove tasks (ldt.benchmark.cells)
+
+
+def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
+    """What a resume must repeat: benchmark.json keeps it, and another command on the same --out is refused."""
+    settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
+                "test_seed": args.test_seed,
+                "dataset": str(args.dataset.resolve()) if args.dataset else None}
+    if args.validation_renderer != "exact":  # (absent when exact: benchmarks started before the flag resume)
+        settings["validation_renderer"] = args.validation_renderer
+    return settings
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ldt.env.factory import draw_seeds
+
+    if args.preset in STUDIES:  # the paper-scale study: its own plan, chunks and report (ldt.benchmark.study)
+        return run_study(args)
+
+    preset = replace(PRESETS[args.preset], seeds=args.seeds or PRESETS[args.preset].seeds,
+                     epochs=args.epochs or PRESETS[args.preset].epochs)
+    names = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(preset.methods)
+    unknown = [m for m in names if m not in METHODS]
+    if unknown:
+        raise UsageError(f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+    methods = [METHODS[m] for m in names]
+    engine = engine_options(args, args.workers or os.cpu_count() or 1)  # --workers: cells at once
+    out = args.out.resolve()
+    save_wall = open_benchmark(out, _settings(args, preset, names))
+    ledger, t0 = Ledger(out), time.perf_counter()
+
+    if args.dataset is None:
+        data = Cell("data", ["reproduce", "--preset", preset.data_preset, "--out", str(out / "data"), "--data-only",
+                             "--workers", str(engine.workers), "--threads", "1"])
+        if (failed := execute([data], out, ledger, replace(engine, workers=1), save_wall)) is None:
+            return 0  # submitted to Slurm: the same command, rerun once it is done, plans the table
+        check_failed(out, failed)  # one line: the data cell failed, and its log
+        latent = out / "data" / "latent"
+    else:
+        latent = args.dataset.resolve()
+    facts = {**_dataset_facts(latent), "latent": str(latent)}
+    if any(m.trainer == "lerobot" for m in methods):
+        facts["raw"] = str(raw_source(latent))
+    from ldt.env.factory import DEFAULT_VAL_SEED
+
+    test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
+    check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
+    cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)
+    if (failed := execute(cells, out, ledger, engine, save_wall)) is None:
+        return 0  # submitted to Slurm: the same command, rerun once the cells are done, writes the table
+    wall = save_wall()
+    from ldt.benchmark.report import write_results
+
+    write_results(out, preset, methods, facts, ledger, wall_s=wall, session_s=time.perf_counter() - t0)
+    print(f"[benchmark] wall time {(time.perf_counter() - t0) / 60:.1f} min this run, "
+          f"{wall / 60:.1f} min in all runs of {out}; results: {out / 'results.md'}")
+    check_failed(out, failed)  # one line: the failed cell(s), their logs, the cells that waited on them
+    return 0
+
+

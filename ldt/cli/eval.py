@@ -1,0 +1,71 @@
+"""`ldt eval`: any policy in CarRacing over seeds disjoint from its training data: mean ± std return.
+
+The verb: its flags, the --out file and the card's model-index. The loop itself is ldt/evaluation/loop.py
+(`evaluate`), the lockstep stepping ldt/env/lockstep.py, the datatrove shards ldt/evaluation/shards.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ldt.core.argtypes import finite_float, nonneg_int, positive_int
+from ldt.core.atomic import atomic_write_text
+from ldt.cards.checkpoints import record_eval_in_checkpoint
+from ldt.engine import add_engine_arguments, engine_options
+from ldt.env.factory import add_renderer_argument, renderer_from_args
+from ldt.core.errors import OutputFolderError, UsageError
+from ldt.evaluation.loop import DEFAULT_ENVS_PER_WORKER, DEFAULT_EVAL_SEED, EvalConfig, evaluate, plot_returns
+from ldt.core.precision import add_precision_argument
+from ldt.core.runs import claim_file
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help="random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH, "
+                                                       "or a dt/bc checkpoint folder or Hub id")
+    parser.add_argument("--episodes", type=positive_int, default=10)
+    parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_EVAL_SEED, help="draws the evaluation env seeds")
+    parser.add_argument("--target-return", type=finite_float, default=None,
+                        help="DT conditioning (default: from the best returns of its training data)")
+    parser.add_argument("--encoder", default=None, metavar="ID_OR_DIR",
+                        help="a latent policy's encoder (folder or Hub id) instead of the one its config.json "
+                             "records; refused unless its content hash is the recorded one")
+    parser.add_argument("--workers", type=positive_int, default=1, help="worker processes")
+    parser.add_argument("--envs-per-worker", type=int, default=DEFAULT_ENVS_PER_WORKER,
+                        help="environments each worker steps in lockstep, batching the encoder and the policy "
+                             f"across them; 1 = one episode at a time (default: {DEFAULT_ENVS_PER_WORKER})")
+    add_precision_argument(parser)
+    add_engine_arguments(parser)
+    parser.add_argument("--max-steps", type=positive_int, default=None, help="cut episodes at T steps")
+    parser.add_argument("--out", type=Path, default=None, help="results JSON (a return histogram PNG beside it)")
+    parser.add_argument("--video", type=Path, default=None, help="folder for rollout videos")
+    parser.add_argument("--video-episodes", type=nonneg_int, default=3, help="how many rollouts --video saves")
+    add_renderer_argument(parser)  # recorded in eval.json
+    parser.add_argument("--force", action="store_true",
+                        help="overwrite an --out file that `ldt eval` did not write")
+
+
+def run(args) -> int:
+    cfg = EvalConfig(policy=args.policy, episodes=args.episodes, seed=args.seed,
+                     target_return=args.target_return, workers=args.workers,
+                     envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder,
+                     fast_env=renderer_from_args(args), max_steps=args.max_steps, video_dir=args.video,
+                     video_episodes=args.video_episodes, engine=engine_options(args), out=args.out)
+    if args.max_steps is not None and args.max_steps <= 0:
+        raise UsageError(f"--max-steps must be positive, got {args.max_steps}")
+    if args.out:  # refused before any episode runs: a folder, or a file eval did not write (ldt.core.runs)
+        claim_file(args.out, "eval", args.force)
+        png = args.out.with_suffix(".png")
+        if png.exists() and not args.out.exists() and not args.force:
+            raise OutputFolderError(f"--out {args.out}: would overwrite {png}, which `ldt eval` did not write "
+                                    "(pass --force to overwrite)")
+    res = evaluate(cfg)
+    if res.get("submitted"):
+        return 0
+    print(f"{res['policy']}: {res['mean']:.1f} ± {res['std']:.1f} over {res['episodes']} episodes")
+    record_eval_in_checkpoint(cfg.policy, res)  # a local checkpoint folder's card gets the model-index
+    if args.out:
+        atomic_write_text(args.out, json.dumps({**res, "ldt_kind": "eval"}, indent=2) + "\n")
+        plot_returns(args.out.with_suffix(".png"), res["returns"], f"{res['policy']} ({res['episodes']} episodes)")
+    return 0

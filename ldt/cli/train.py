@@ -1,0 +1,125 @@
+"""`ldt train MODEL`: train a latent policy (dt, bc, bc-mlp, reinformer, or a d3rlpy peer) on a latent dataset.
+
+The training itself is ldt.training.offline's (`train(...)`, the library call); this module is the command: its
+flags, their checks, and the optional target search on validation seeds after training (ldt.evaluation.target_search).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ldt.core.argtypes import finite_float, nonneg_float, nonneg_int, positive_float, positive_int
+from ldt.data.contracts import ContractError
+from ldt.env.factory import DEFAULT_VAL_SEED
+from ldt.core.errors import UsageError
+from ldt.models.registry import MODEL_TYPES  # the registry of model types (ldt.models.registry), a live view
+from ldt.core.precision import add_precision_argument
+from ldt.evaluation.target_search import parse_candidates, select_target
+from ldt.training.offline import STATE_DIR, train
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("model", choices=MODEL_TYPES, help="dt (return-conditioned), bc (transformer), bc-mlp, "
+                        "reinformer (DT conditioned on its own max-return prediction)")
+    parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
+    parser.add_argument("--preset", choices=("tiny", "cpu", "paper"), default="paper",
+                        help="number presets (paper = the DT paper's defaults)")
+    parser.add_argument("--steps", type=positive_int, help="gradient steps")
+    parser.add_argument("--epochs", type=positive_float,
+                        help="instead of --steps: passes over the dataset's frames (steps = epochs x frames / batch)")
+    parser.add_argument("--context", type=positive_int, metavar="K", help="window length K")
+    parser.add_argument("--batch-size", type=positive_int)
+    parser.add_argument("--lr", type=positive_float)
+    parser.add_argument("--warmup-steps", type=nonneg_int, help="linear lr warm-up steps (default: --warmup-fraction)")
+    parser.add_argument("--warmup-fraction", type=nonneg_float, help="warm-up as a fraction of the steps (default 0.1)")
+    parser.add_argument("--hidden-size", type=positive_int)
+    parser.add_argument("--n-layer", type=positive_int)
+    parser.add_argument("--stack", type=positive_int, help="bc-mlp: most recent states the MLP sees")
+    parser.add_argument("--action-mode", choices=("continuous", "discrete"))
+    parser.add_argument("--target-return", type=finite_float,
+                        help="default evaluation target recorded in the checkpoint (default: best episode return)")
+    parser.add_argument("--policies", metavar="IDX,...", help="train only on these behaviour-policy indices")
+    parser.add_argument("--top-percent", type=positive_float, metavar="X",
+                        help="train only on the best X%% of episodes by return (filtered BC: CORL's 10%%-BC is 10)")
+    parser.add_argument("--rtg-column", metavar="NAME",
+                        help="dataset column the return tokens read (default return_to_go; e.g. one that "
+                             "`ldt relabel` wrote)")
+    parser.add_argument("--use-state", action="store_true",
+                        help="also feed the car's telemetry (the dataset's observation.state: speed, wheel speeds, "
+                             "steering, angular velocity) with each latent; off by default (the paper's latent-only "
+                             "input)")
+    parser.add_argument("--expectile", type=float, help="reinformer: tau of the max-return expectile (default 0.99)")
+    parser.add_argument("--history-dropout", type=float,
+                        help="reinformer: probability a training window keeps only its last L steps (Elastic DT)")
+    parser.add_argument("--eval-contexts", metavar="K1,K2,...",
+                        help="reinformer: history lengths searched at each evaluation step (Elastic DT)")
+    parser.add_argument("--select-target", metavar="R1,R2,...",
+                        help="after training, choose the evaluation target return among these on validation seeds "
+                             "(recorded in config.json; `ldt eval` then refuses those seeds)")
+    parser.add_argument("--val-episodes", type=positive_int, default=5,
+                        help="validation episodes per --select-target candidate")
+    parser.add_argument("--val-seed", type=nonneg_int, default=None,
+                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
+    parser.add_argument("--val-max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
+    parser.add_argument("--seed", type=nonneg_int)
+    parser.add_argument("--snapshots", type=nonneg_int, metavar="N",
+                        help="keep N log-spaced checkpoints (steps/2^(N-1) ... steps) in DIR/snapshots/ for "
+                             "`ldt select-checkpoint`")
+    parser.add_argument("--threads", type=positive_int,
+                        help="torch CPU threads (default: torch's choice; 1 is faster on a busy machine)")
+    parser.add_argument("--compile", action="store_true",
+                        help="torch.compile the model (on 2 CPU cores it did not pay: see scripts/bench_dt.py)")
+    parser.add_argument("--resume", action="store_true", help=f"continue from DIR/{STATE_DIR}")
+    add_precision_argument(parser, default="fp32")
+
+
+def _parse_floats(text: str | None, flag: str, kind=float) -> list | None:
+    if not text:
+        return None
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ContractError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+
+
+def _parse_policies(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        return sorted({int(x) for x in text.split(",") if x.strip()})
+    except ValueError:
+        raise ContractError(f"--policies must be comma-separated integers, got {text!r}") from None
+
+
+def run(args) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.steps is not None and args.epochs is not None:
+        raise UsageError("give --steps or --epochs, not both")
+    overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "batch_size", "lr", "warmup_steps",
+                                               "warmup_fraction", "hidden_size", "n_layer", "stack", "action_mode",
+                                               "seed", "rtg_column", "expectile", "history_dropout", "snapshots")
+                 if getattr(args, k, None) is not None}
+    if getattr(args, "use_state", False):
+        overrides["use_state"] = True
+    if args.eval_contexts:
+        overrides["eval_contexts"] = _parse_floats(args.eval_contexts, "--eval-contexts", int)
+    candidates = parse_candidates(args.select_target, "--select-target") if args.select_target else None
+    if candidates and args.model != "dt":  # bc ignores returns; reinformer predicts its own conditioning
+        raise UsageError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
+    try:
+        out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
+                    policies=_parse_policies(args.policies), target_return=args.target_return,
+                    resume=args.resume, compile=args.compile, precision=args.precision,
+                    top_percent=args.top_percent)
+        if candidates:
+            select_target(out, candidates, episodes=args.val_episodes,
+                          seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,
+                          max_steps=args.val_max_steps)
+    except FileNotFoundError as err:  # LdtErrors reach the CLI as they are; other errors are bugs
+        raise UsageError(str(err)) from None
+    return 0
+
+
+__all__ = ["add_arguments", "run"]

@@ -1,0 +1,78 @@
+"""Choosing a run's snapshot on validation seeds: every snapshot scored, the best copied to RUN/selected/."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ldt.data.contracts import ContractError
+from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
+from ldt.evaluation.loop import EvalConfig, evaluate
+from ldt.core.runs import atomic_write_text
+from ldt.evaluation.selection_record import policy_spec, record_choice
+from ldt.training.snapshots import list_snapshots
+
+
+CURVE = "validation.json"
+SELECTED = "selected"
+
+
+def _load_curve(path: Path, settings: dict) -> dict:
+    """Scores already saved by an earlier, interrupted search with the same settings (else none)."""
+    if not path.is_file():
+        return {}
+    saved = json.loads(path.read_text())
+    return {int(k): v for k, v in saved.get("scores", {}).items()} if saved.get("settings") == settings else {}
+
+
+def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VAL_SEED, max_steps: int | None = None,
+                      workers: int = 1, renderer: str = "exact") -> dict:
+    """Score every snapshot of `run` on validation seeds; write RUN/validation.json and RUN/selected/."""
+    run = Path(run)
+    snaps = list_snapshots(run)
+    if not snaps:
+        raise ContractError(f"{run}: no snapshots/ to choose from; train with `--snapshots N` (ldt train)")
+    settings = {"episodes": episodes, "seed": seed, "max_steps": max_steps, "renderer": renderer}
+    curve_path = run / CURVE
+    scores = _load_curve(curve_path, settings)
+    for step, folder in snaps:
+        if step in scores:
+            continue
+        res = evaluate(EvalConfig(policy=policy_spec(folder), episodes=episodes, seed=seed, max_steps=max_steps,
+                                  workers=workers, validation=True, fast_env=renderer))
+        scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
+        atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
+                                                                                   sorted(scores.items())}},
+                                                 indent=2) + "\n")
+    steps = [s for s, _ in snaps]
+    means = [scores[s]["mean"] for s in steps]
+    best = int(np.argmax(means))  # the first of equal means: the cheaper checkpoint
+    chosen = steps[best]
+    result = {"settings": settings, "scores": {str(s): scores[s] for s in steps}, "steps": steps, "means": means,
+              "chosen_step": chosen, "rising": best == len(steps) - 1, "val_seeds": draw_seeds(seed, episodes)}
+    _write_selected(run, dict(snaps)[chosen], result)
+    atomic_write_text(curve_path, json.dumps(result, indent=2) + "\n")
+    note = " (the last snapshot: the curve is still rising)" if result["rising"] else ""
+    print(f"ldt select-checkpoint: step {chosen}{note}; validation means "
+          f"{', '.join(f'{s}: {m:.1f}' for s, m in zip(steps, means))} -> {run / SELECTED}")
+    return result
+
+
+def _write_selected(run: Path, folder: Path, result: dict) -> None:
+    """RUN/selected: the chosen snapshot, its config.json recording the search (replaced whole on a rerun)."""
+    dest, tmp = run / SELECTED, run / (SELECTED + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(folder, tmp)
+    search = {k: result[k] for k in ("steps", "means", "chosen_step", "rising", "settings")}
+    record_choice(tmp, result["val_seeds"], checkpoint_search=search)
+    old = run / (SELECTED + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        dest.rename(old)
+    tmp.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+
+

@@ -1,6 +1,0 @@
-"""`ldt split`: an ldt dataset into parts that keep its metadata and card (the work is in ldt.dataset_edit)."""
-
-from ldt.dataset_edit import add_split_arguments as add_arguments
-from ldt.dataset_edit import run_split as run
-
-__all__ = ["add_arguments", "run"]

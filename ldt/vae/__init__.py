@@ -1,6 +1,0 @@
-"""The VAE-GAN representation model: `VAEGAN`, its `VAEGANConfig`, and the size presets."""
-
-from ldt.vae.configuration_vaegan import PRESETS, VAEGANConfig, preset_config
-from ldt.vae.modeling_vaegan import VAEGAN
-
-__all__ = ["VAEGAN", "VAEGANConfig", "PRESETS", "preset_config"]
