@@ -36,7 +36,7 @@ from ldt.policies import make_policy
 
 def record(policy: str, seeds: list[int], max_steps: int | None) -> list[tuple[int, np.ndarray]]:
     """The actions `ldt collect` takes in these episodes (the fast env is pixel- and physics-identical)."""
-    env = make_env(fast=True, max_episode_steps=max_steps)
+    env = make_env("exact", max_episode_steps=max_steps)
     pol = make_policy(policy)
     out = [(s, run_episode(env, pol, s)["action"]) for s in seeds]
     env.close()
@@ -45,7 +45,7 @@ def record(policy: str, seeds: list[int], max_steps: int | None) -> list[tuple[i
 
 def stock_rate(episodes: list[tuple[int, np.ndarray]], max_steps: int | None) -> tuple[float, float]:
     """(steps/s, CPU seconds a step) of gymnasium's own CarRacing-v3 replaying `episodes`, resets included."""
-    env = make_env(fast=False, max_episode_steps=max_steps)
+    env = make_env("stock", max_episode_steps=max_steps)
     steps, t, cpu = 0, time.perf_counter(), time.process_time()
     for seed, actions in episodes:
         env.reset(seed=seed)

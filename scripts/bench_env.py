@@ -31,9 +31,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ldt  # noqa: E402, F401  (registers ldt/CarRacing-v3)
-from ldt.env.factory import RENDERERS, env_id, make_env  # noqa: E402
+from ldt.env.factory import Renderer, env_id, make_env  # noqa: E402
 
-NAMES = list(RENDERERS)  # stock, exact, fast
+NAMES = [r.value for r in Renderer]  # exact, fast, stock
 
 
 ALL_CORES = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
@@ -49,7 +49,7 @@ def pin_to_one_core() -> str:
 
 def record_actions(seed: int, steps: int) -> list[np.ndarray]:
     """A noisy centre-line follower's actions for one episode (replayed open loop by both envs)."""
-    env = make_env(fast=True)
+    env = make_env("exact")
     env.reset(seed=seed)
     u, rng, actions = env.unwrapped, np.random.default_rng(seed), []
     track = np.asarray([t[2:4] for t in u.track])
@@ -114,7 +114,7 @@ def profile_fast(episodes, top: int) -> None:
 
     from ldt.env import exact_renderer as fc
 
-    env = make_env(fast=True)
+    env = make_env("exact")
     spent: dict[str, float] = {}
     patched: list[tuple[object, str, object]] = []
 
@@ -132,12 +132,12 @@ def profile_fast(episodes, top: int) -> None:
 
     stages = [
         (Car, "step", "physics: car.step (Python)"),
-        (fc.FastCarRacing, "_render", "render: all"),
-        (fc.FastCarRacing, "_render_road", "render: road (numpy culling + draw loop)"),
+        (fc.ExactCarRacing, "_render", "render: all"),
+        (fc.ExactCarRacing, "_render_road", "render: road (numpy culling + draw loop)"),
         (fc.gfxdraw, "filled_polygon", "render: road gfxdraw.filled_polygon"),
         (fc.gfxdraw, "aapolygon", "render: road gfxdraw.aapolygon"),
-        (fc.FastCarRacing, "_draw_car", "render: car"),
-        (fc.FastCarRacing, "_render_indicators", "render: indicators (stock code)"),
+        (fc.ExactCarRacing, "_draw_car", "render: car"),
+        (fc.ExactCarRacing, "_render_indicators", "render: indicators (stock code)"),
         (pygame.transform, "smoothscale", "render: smoothscale passes"),
         (pygame.transform, "flip", "render: flip (96 wide)"),
     ]

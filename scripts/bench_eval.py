@@ -97,7 +97,7 @@ def main() -> int:
             os.environ["LDT_UNPADDED_FP32"] = unpadded  # read by the policy in every worker process
             cfg = EvalConfig(policy=policy, episodes=args.episodes, seed=args.seed, workers=args.workers,
                              envs_per_worker=envs or args.envs_per_worker, precision=precision,
-                             max_steps=args.max_steps, fast_env=renderer)
+                             max_steps=args.max_steps, renderer=renderer)
             t0 = time.perf_counter()
             res = evaluate(cfg)
             wall = time.perf_counter() - t0

@@ -6,7 +6,7 @@
         --episodes 50 --best-return 659.5 --out docs/results/renderer_fidelity.json          # + paired returns
 
 1. Frames: the stock env and the fast env step side by side under closed-loop drivers (the actions are
-   computed from the stock env's state; the physics are identical, which tests/test_lowres_env.py asserts
+   computed from the stock env's state; the physics are identical, which tests/test_lowres_renderer.py asserts
    step by step), one driver per regime: on the road, on the grass beside it, off the playfield, each
    drive's first second being the zoom-in. PSNR of every frame at 96x96 RGB and at the model's input
    (64x64 grayscale, `ldt.env.factory.ObsTransform`), per regime.
@@ -120,7 +120,7 @@ def paired_returns(policies: list[str], episodes: int, seed: int, best: float | 
         res = {}
         for renderer in ("exact", "fast"):
             res[renderer] = evaluate(EvalConfig(policy=spec, episodes=episodes, seed=seed, workers=workers,
-                                                fast_env=renderer, target_return=target_return))
+                                                renderer=renderer, target_return=target_return))
         assert res["exact"]["seeds"] == res["fast"]["seeds"]
         d = np.asarray(res["fast"]["returns"]) - np.asarray(res["exact"]["returns"])
         half = float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")

@@ -1,5 +1,5 @@
 """Recorded drives for the renderer tests: a seeded mix of closed-loop driving, random actions, sweeps,
-skids, leaving the playfield and finishing a lap (tests/test_fast_env.py, tests/test_lowres_env.py)."""
+skids, leaving the playfield and finishing a lap (tests/test_exact_renderer.py, tests/test_lowres_renderer.py)."""
 
 from __future__ import annotations
 

@@ -53,6 +53,6 @@ def write_raw_dataset(root: Path, episodes: int = 3, steps: int = 30, seed: int 
         ds.save_episode()
     ds.finalize()
     env.close()
-    write_ldt_meta(root, {**base_meta("raw", fast_env=True), "policies": POLICIES,
+    write_ldt_meta(root, {**base_meta("raw", renderer="exact"), "policies": POLICIES,
                           "seeds": list(range(seed, seed + episodes))})
     return Path(root)

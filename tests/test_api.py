@@ -47,7 +47,7 @@ def test_the_readme_loop_takes_ldt_evals_actions(tiny_dt):
     expected = policy.behaviour.target_return - (total - last_reward)
     assert policy.behaviour.return_to_go == pytest.approx(expected, abs=1e-6)
     # ldt eval's path (batched lockstep loop, stock env) with the same seed: the same actions and return
-    envs = [make_env(fast=False, max_episode_steps=STEPS) for _ in range(2)]
+    envs = [make_env("stock", max_episode_steps=STEPS) for _ in range(2)]
     res = run_lockstep(envs, ldt.load_policy(str(dt)).behaviour, [(4, None), (5, None)], record_actions=True)
     np.testing.assert_allclose(np.stack(actions), res[0]["actions"], rtol=0, atol=1e-5)
     assert res[0]["return"] == pytest.approx(total, abs=1e-9)

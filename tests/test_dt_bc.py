@@ -144,7 +144,7 @@ def test_latent_policy_drives_the_real_env(vae_setup):
     from ldt.policies import make_policy
 
     base, dt, mlp = vae_setup
-    env = make_env(fast=True)
+    env = make_env("exact")
     for ckpt in (dt, mlp):
         policy = make_policy(str(ckpt))  # a checkpoint folder dispatches to the latent policy
         assert policy.describe()["model_type"] == ("dt" if ckpt == dt else "bc-mlp")

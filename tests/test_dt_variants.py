@@ -240,7 +240,7 @@ def test_reinformer_trains_saves_loads_and_evaluates_through_ldt_eval(vae_setup,
     assert result["episodes"] == 2 and all(n == 15 for n in result["lengths"])
     # the context holds the model's own predictions as return tokens, not a target minus rewards
     policy = make_policy(str(ck))
-    env = make_env(fast=True)
+    env = make_env("exact")
     obs, _ = env.reset(seed=11)
     policy.reset(env, 11)
     for _ in range(3):

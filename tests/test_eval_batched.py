@@ -46,7 +46,7 @@ def tiny_dt(tmp_path_factory):
 
 
 def _rollouts(policy, jobs, n_envs, stock=False):
-    envs = [make_env(fast=not stock, max_episode_steps=STEPS) for _ in range(n_envs)]
+    envs = [make_env("stock" if stock else "exact", max_episode_steps=STEPS) for _ in range(n_envs)]
     try:
         return run_lockstep(envs, policy, jobs, record_actions=True)
     finally:

@@ -122,7 +122,7 @@ def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(
     from ldt.core.errors import DataError
     from ldt.models.ppo.config import PRESETS, read_config, write_config
 
-    write_config(tmp_path, "ppo", "quick", PRESETS["quick"], fast=True)
+    write_config(tmp_path, "ppo", "quick", PRESETS["quick"], "exact")
     read_config(tmp_path)
     edit_json(tmp_path / "config.json", lambda c: {**c, "frame_stack": "two"})
     with pytest.raises(DataError, match=r"config.json: frame_stack must be int, got 'two'$"):

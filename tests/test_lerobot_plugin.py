@@ -98,7 +98,7 @@ def test_load_policy_drives_a_plain_env_to_the_same_return(trained):
     from ldt.env.factory import make_env
 
     policy = ldt.load_policy(f"lerobot:{trained['ckpt']}")
-    env = make_env(fast=True, max_episode_steps=EPISODE)
+    env = make_env("exact", max_episode_steps=EPISODE)
     obs, _ = env.reset(seed=trained["seed"])
     policy.reset(seed=trained["seed"], env=env)
     reward, done, total, actions = None, False, 0.0, []
@@ -154,7 +154,7 @@ def test_lockstep_episodes_keep_their_own_action_queues(trained):
 
     policy = make_policy(f"lerobot:{trained['ckpt']}")
     jobs = [(s, None) for s in draw_seeds(EVAL_SEED, 3)]
-    envs = [make_env(fast=True, max_episode_steps=30) for _ in jobs]
+    envs = [make_env("exact", max_episode_steps=30) for _ in jobs]
     side_by_side = run_lockstep(envs, policy, jobs, record_actions=True)
     one_by_one = [run_lockstep(envs[:1], policy, [job], record_actions=True)[0] for job in jobs]
     for a, b in zip(side_by_side, one_by_one):

@@ -50,7 +50,7 @@ def run(args) -> int:
     cfg = EvalConfig(policy=args.policy, episodes=args.episodes, seed=args.seed,
                      target_return=args.target_return, workers=args.workers,
                      envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder,
-                     fast_env=renderer_from_args(args), max_steps=args.max_steps, video_dir=args.video,
+                     renderer=renderer_from_args(args), max_steps=args.max_steps, video_dir=args.video,
                      video_episodes=args.video_episodes, engine=engine_options(args), out=args.out)
     if args.max_steps is not None and args.max_steps <= 0:
         raise UsageError(f"--max-steps must be positive, got {args.max_steps}")

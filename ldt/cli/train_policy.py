@@ -54,7 +54,7 @@ def run(args) -> int:
     if cfg is not None and cfg.n_envs * cfg.n_steps % cfg.batch_size and not args.resume:
         print(f"note: rollout size {cfg.n_envs * cfg.n_steps} is not a multiple of batch size {cfg.batch_size}")
     # train raises ldt.core.errors for bad input (cli.main prints them); anything else is a bug with its traceback
-    config = train(args.algo, args.out, args.preset, cfg, resume=args.resume, fast=renderer_from_args(args),
+    config = train(args.algo, args.out, args.preset, cfg, resume=args.resume, renderer=renderer_from_args(args),
                    subproc=args.subproc, verbose=args.verbose, timesteps=args.timesteps,
                    time_limit_min=args.time_limit_min)
     ev = config.get("eval")

@@ -5,18 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import torch
 
 from ldt.core.argtypes import nonneg_int, positive_float, positive_int
-from ldt.core.checked_reads import read_json
-from ldt.core.config_types import check_config_types
-from ldt.data.contracts import dataset_hash
-from ldt.core.errors import LdtError, UsageError
-from ldt.hub import resolve_dataset
-from ldt.core.runs import claim
 from ldt.core.precision import add_precision_argument
-from ldt.models.vae import PRESETS, VAEGANConfig, preset_config
-from ldt.training.vae import STATE_DIR, train_vae
+from ldt.models.vae import PRESETS
+from ldt.training.vae import STATE_DIR, run_training
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,51 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    threads = torch.get_num_threads()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    run_ = None
-    try:
-        has_state = lambda d: (d / STATE_DIR / "state.pt").is_file()  # noqa: E731
-        # --out is owned (ldt.core.runs); a run that died before its first save starts afresh, with or without --resume
-        run_ = claim(out, "train-vae", args.resume, resumable=has_state, legacy=has_state)
-        args.resume = run_.resumed
-        if args.resume:
-            saved = read_json(out / "config.json")
-            check_config_types(saved, VAEGANConfig, out / "config.json")
-            config = VAEGANConfig(**saved)
-        else:
-            overrides = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size,
-                                           "disc_start": args.disc_start, "latent_channels": args.latent_channels,
-                                           "seed": args.seed, "variant": args.variant,
-                                           "split_seed": args.split_seed, "bar_weight": args.bar_weight}.items()
-                         if v is not None}
-            config = preset_config(args.preset, **overrides)
-        if args.resume and args.steps is not None:
-            config.steps = args.steps
-        try:
-            resolved = resolve_dataset(args.dataset)
-        except FileNotFoundError as err:
-            raise UsageError(str(err)) from None
-        inputs = {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
-                              "hash": dataset_hash(resolved.root)}}
-        if args.resume:  # by content: another dataset would silently continue the run on other frames
-            run_.check_inputs(dataset={"hash": inputs["dataset"]["hash"]})
-        else:
-            run_.record_inputs(**inputs)
-        metrics = train_vae(resolved, out, config, resume=args.resume, device=args.device,
-                            frame_stride=args.frame_stride, time_limit_s=60 * args.time_limit_min
-                            if args.time_limit_min else None, precision=args.precision)
-    except LdtError:
-        if run_ is not None:
-            run_.fail()  # a start that failed before its first save leaves no folder behind
-        raise
-    finally:
-        torch.set_num_threads(threads)  # in-process callers (tests, reproduce) keep their setting
+    overrides = {"steps": args.steps, "batch_size": args.batch_size, "disc_start": args.disc_start,
+                 "latent_channels": args.latent_channels, "seed": args.seed, "variant": args.variant,
+                 "split_seed": args.split_seed, "bar_weight": args.bar_weight}
+    metrics = run_training(args.dataset, Path(args.out), args.preset, overrides, resume=args.resume,
+                           device=args.device, frame_stride=args.frame_stride, threads=args.threads,
+                           time_limit_min=args.time_limit_min, precision=args.precision)
     h = metrics["holdout"]
     print(f"holdout PSNR {h['psnr']:.2f} dB  SSIM {h['ssim']:.4f}  ({h['frames']} frames, "
-          f"{len(metrics['holdout_episodes'])} episodes)  -> {out}")
+          f"{len(metrics['holdout_episodes'])} episodes)  -> {args.out}")
     return 0
-
-

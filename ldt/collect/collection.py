@@ -15,7 +15,7 @@ from ldt.cards.datasets import episode_summary, policy_rows
 from ldt.collect.parts import check_same_features, is_dataset, merge_parts
 from ldt.collect.shards import collect_sharded
 from ldt.data.contracts import LDT_META, ContractError, base_meta, check_ldt_dataset
-from ldt.env.factory import meta_renderer, renderer_from_args
+from ldt.env.factory import renderer_from_args, renderer_of_meta
 from ldt.core.errors import UsageError
 from ldt.collect.recording import VIDEO_CODEC, EpisodeResult, collect_one, worker_init
 
@@ -63,9 +63,10 @@ def resumed_plan(args, out: Path, parts: Path) -> tuple[dict | None, list[str]]:
         specs = prior_specs
         if prior.get("collection", {}).get("seed", args.seed) != args.seed:
             raise UsageError(f"--seed {args.seed} differs from the dataset's seed {prior['collection']['seed']}")
-        if meta_renderer(prior) != renderer_from_args(args):  # one dataset, one renderer's pixels
+        prior_renderer = renderer_of_meta(prior, str(out / LDT_META))
+        if prior_renderer != renderer_from_args(args):  # one dataset, one renderer's pixels
             raise UsageError(f"--renderer {renderer_from_args(args)} differs from the dataset's renderer "
-                           f"{meta_renderer(prior)}; resume with --renderer {meta_renderer(prior)}")
+                             f"{prior_renderer}; resume with --renderer {prior_renderer}")
         if prior.get("collection", {}).get("max_steps") != args.max_steps:
             raise UsageError(f"--max-steps {args.max_steps} differs from the dataset's "
                            f"{prior['collection'].get('max_steps')}")
@@ -78,7 +79,7 @@ def resumed_plan(args, out: Path, parts: Path) -> tuple[dict | None, list[str]]:
 
 def plan_meta(args, described: list[dict], repo_id: str) -> dict:
     """meta/ldt.json of this collection: the env and renderer, the policy table, the plan, the codec."""
-    return {**base_meta("raw", fast_env=renderer_from_args(args)), "repo_id": repo_id,
+    return {**base_meta("raw", renderer=renderer_from_args(args)), "repo_id": repo_id,
             "policies": [{"index": i, **d} for i, d in enumerate(described)],
             "collection": {"seed": args.seed, "episodes": args.episodes, "max_steps": args.max_steps},
             "video": dict(VIDEO_CODEC)}
@@ -105,7 +106,7 @@ def collect_in_shards(opts, out: Path, parts: Path, meta: dict, specs, seeds, ar
 def collect_episodes(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str, n_before: int) -> None:
     from tqdm import tqdm  # lazy: only the in-process path draws a bar
 
-    fast = renderer_from_args(args)  # a renderer's name (ldt.env.factory.resolve_renderer)
+    renderer = renderer_from_args(args)
     returns: dict[int, list[float]] = defaultdict(list)
     frames = 0
     t0 = time.perf_counter()
@@ -131,14 +132,14 @@ def collect_episodes(todo, specs, args, out: Path, parts: Path, meta: dict, repo
             since_publish = 0
 
     if args.workers == 1:
-        worker_init(specs, args.max_steps, fast, str(parts))
+        worker_init(specs, args.max_steps, renderer, str(parts))
         for task in todo:
             on_result(collect_one(task))
     else:
         # spawn: no forked torch / pygame state in the workers; an executor (unlike mp.Pool) raises
         # BrokenProcessPool when a worker dies instead of waiting forever for its episode
         with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"), initializer=worker_init,
-                                 initargs=(specs, args.max_steps, fast, str(parts))) as pool:
+                                 initargs=(specs, args.max_steps, renderer, str(parts))) as pool:
             for fut in as_completed([pool.submit(collect_one, t) for t in todo]):
                 on_result(fut.result())
     bar.close()

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.data.contracts import COLLECT_FEATURES, RAW_IMAGE_KEY, ROBOT_TYPE, STATE_KEY, TASK, return_to_go
-from ldt.env.factory import FPS, car_telemetry, make_env
+from ldt.env.factory import FPS, Renderer, car_telemetry, make_env
 from ldt.policies import make_policy
 
 # Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
@@ -153,12 +153,12 @@ class _Worker:
     parts: Path | None = None
 
 
-def worker_init(specs: list[str], max_steps: int | None, fast_env: bool, parts: str) -> None:
+def worker_init(specs: list[str], max_steps: int | None, renderer: Renderer, parts: str) -> None:
     """Build this process's env and policies; episodes are then written as parts under `parts`."""
     import torch
 
     torch.set_num_threads(1)  # W processes share the cores; one thread each avoids oversubscription
-    _Worker.env = make_env(fast=fast_env, max_episode_steps=max_steps)
+    _Worker.env = make_env(renderer, max_episode_steps=max_steps)
     _Worker.policies = [make_policy(s) for s in specs]
     _Worker.parts = Path(parts)
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from ldt.collect.parts import merge_parts
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
 from ldt.core.errors import DataError
+from ldt.env.factory import Renderer
 from ldt.collect.recording import collect_one, worker_init
 
 SHARD_GLOB = "shard-[0-9][0-9][0-9][0-9][0-9]"
@@ -29,7 +30,7 @@ class CollectShard:
     specs: list[str]
     seeds: list[int]
     max_steps: int | None
-    fast_env: bool | str  # a renderer name (ldt.env.factory.resolve_renderer) or the older flag
+    renderer: Renderer
     shards: str
 
     def describe(self, rank: int, world_size: int) -> str:
@@ -47,7 +48,7 @@ class CollectShard:
         parts.mkdir(parents=True, exist_ok=True)
         for stale in parts.glob(".tmp-ep-*"):  # an episode a kill cut short
             shutil.rmtree(stale, ignore_errors=True)
-        worker_init(self.specs, self.max_steps, self.fast_env, str(parts))
+        worker_init(self.specs, self.max_steps, self.renderer, str(parts))
         lo, hi = shard_range(len(self.seeds), world_size, rank)
         for i in range(lo, hi):
             if not (parts / f"ep-{i:06d}").is_dir():
@@ -85,14 +86,14 @@ class CollectMerge:
 
 
 def collect_sharded(opts: EngineOptions, out: Path, meta: dict, specs: list[str], seeds: list[int],
-                    max_steps: int | None, fast_env: bool | str, repo_id: str) -> bool:
+                    max_steps: int | None, renderer: Renderer, repo_id: str) -> bool:
     """Collect the plan as `--tasks` shards and merge them into `out`; False when submitted to Slurm."""
     tasks = task_count(opts, len(seeds), "episodes")
     shards = out.with_name(out.name + ".shards")
     logging_dir = opts.logging_dir or shards / "logs"
     # the plan pins everything that decides an episode: a rerun reuses finished shards only for the same plan
     pin_plan(shards, {"verb": "collect", "tasks": tasks, "meta": meta, "seeds": seeds}, logging_dir)
-    job = CollectShard(specs, seeds, max_steps, fast_env, str(shards))
+    job = CollectShard(specs, seeds, max_steps, renderer, str(shards))
     merge = CollectMerge(str(out), str(shards), meta, repo_id, tasks)
     if not run_shards(opts, job, tasks, shards, logging_dir, f"ldt-collect-{out.name}", merge_job=merge):
         return False

@@ -10,7 +10,7 @@ import gymnasium
 import numpy as np
 
 from ldt.version import __version__
-from ldt.env.factory import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES, resolve_renderer
+from ldt.env.factory import ACTION_NAMES, FPS, FRAME_SHAPE, TELEMETRY_NAMES, Renderer
 from ldt.core.errors import DataError
 
 LDT_META = "meta/ldt.json"
@@ -155,9 +155,9 @@ def write_ldt_meta(root: str | Path, meta: dict) -> None:
     tmp.replace(path)  # atomic: a crash never leaves half a file
 
 
-def base_meta(kind: str, fast_env: bool | str | None = None) -> dict:
-    """Fields every ldt.json carries: what wrote it and against which env (`fast_env`: a renderer's name
-    or the older flag, see ldt.env.factory.resolve_renderer; recorded as `renderer` and the `fast_env` flag)."""
+def base_meta(kind: str, renderer: Renderer | None = None) -> dict:
+    """Fields every ldt.json carries: what wrote it and against which env (`renderer`: what drew its frames;
+    older datasets carry a boolean flag instead, read by ldt.env.factory.renderer_of_meta)."""
     meta = {
         "kind": kind,
         "ldt_version": __version__,
@@ -165,9 +165,8 @@ def base_meta(kind: str, fast_env: bool | str | None = None) -> dict:
         "gymnasium_version": gymnasium.__version__,
         "fps": FPS,
     }
-    if fast_env is not None:
-        meta["renderer"] = resolve_renderer(fast_env)
-        meta["fast_env"] = meta["renderer"] != "stock"
+    if renderer is not None:
+        meta["renderer"] = str(Renderer.parse(renderer))
     return meta
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ldt.data.contracts import (LDT_META, ContractError, base_meta, check_ldt_dataset, dataset_hash, read_columns,
                            read_ldt_meta, write_ldt_meta)
-from ldt.env.factory import meta_renderer
+from ldt.env.factory import renderer_of_meta
 from ldt.core.errors import UsageError
 from ldt.core.atomic import atomic_dir
 from ldt.cards.datasets import episode_summary, write_latent_card, write_raw_card
@@ -181,8 +181,8 @@ def _check_mergeable(sources: list[str], roots: list[Path], metas: list[dict]) -
         if len(values) > 1:
             raise ContractError(f"the datasets were written with different {key!r} settings in {LDT_META}: "
                                 f"{sorted(values)}")
-    renderers = sorted({meta_renderer(m) for m in metas})
-    if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.factory.RENDERERS)
+    renderers = sorted({renderer_of_meta(m) for m in metas})
+    if len(renderers) > 1:  # one dataset, one renderer's pixels (ldt.env.factory.Renderer)
         raise ContractError(f"the datasets were drawn by different renderers ({', '.join(renderers)}); "
                             "merge only datasets of one renderer")
     return renderers[0], infos
@@ -240,7 +240,7 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
         _rewrite_policy_index(staging, new_policy)
         recompute_stats(_open(None, staging))
         meta = {
-            **base_meta("raw", fast_env=renderer),  # the sources' one renderer (and its fast_env flag)
+            **base_meta("raw", renderer=renderer),  # the sources' one renderer
             "repo_id": repo_id,
             "policies": policies,
             "collection": {"seed": [m.get("collection", {}).get("seed") for m in metas],

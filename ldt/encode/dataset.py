@@ -10,6 +10,7 @@ import pandas as pd
 
 from ldt.core.atomic import atomic_dir
 from ldt.cards.datasets import write_latent_card
+from ldt.env.factory import renderer_of_meta
 from ldt.data.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, dataset_hash,
                            latent_features, write_ldt_meta)
 from ldt.encode.shards import EncodeShard, encode_sharded
@@ -105,9 +106,9 @@ def _latent_meta(src, src_meta: dict, model, enc, enc_hash: str, precision: str)
         "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
         "policies": src_meta.get("policies", []),
     }
-    for key in ("seeds", "fast_env", "renderer"):
-        if key in src_meta:
-            meta[key] = src_meta[key]
+    if "seeds" in src_meta:
+        meta["seeds"] = src_meta["seeds"]
+    meta["renderer"] = str(renderer_of_meta(src_meta))  # an older source's flag is carried as its renderer
     return meta
 
 

@@ -17,7 +17,7 @@ Only rendering is overridden, and every override writes the very same bytes:
   surfaces are reused.
 
 `rgb_array` and `human` frames go through the same code except the last point (stock flip and
-`Car.draw` with skid marks). `tests/test_fast_env.py` steps this env and gymnasium's side by side
+`Car.draw` with skid marks). `tests/test_exact_renderer.py` steps this env and gymnasium's side by side
 and asserts `np.array_equal` on every frame; verified against gymnasium 1.4.0 with pygame-ce 2.5.8.
 """
 
@@ -149,14 +149,14 @@ def field_covers_window(zoom: float, translation, angle: float, margin: float = 
     return True
 
 
-class FastCarRacing(CarRacing):
+class ExactCarRacing(CarRacing):
     """gymnasium's CarRacing with faster, pixel-identical rendering (see the module docstring)."""
 
     def __init__(self, *args, **kwargs):
         if gymnasium.__version__ != VERIFIED_GYMNASIUM:
             warnings.warn(
-                f"ldt's FastCarRacing was verified pixel-identical against gymnasium "
-                f"{VERIFIED_GYMNASIUM}, found {gymnasium.__version__}: run tests/test_fast_env.py",
+                f"ldt's ExactCarRacing was verified pixel-identical against gymnasium "
+                f"{VERIFIED_GYMNASIUM}, found {gymnasium.__version__}: run tests/test_exact_renderer.py",
                 RuntimeWarning, stacklevel=2)
         super().__init__(*args, **kwargs)
         self._font: pygame.font.Font | None = None

@@ -3,21 +3,45 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from enum import StrEnum
 
 import cv2
 import gymnasium as gym
 import numpy as np
 
 from ldt.core.argtypes import nonneg_int, positive_int
-from ldt.core.errors import UsageError
+from ldt.core.errors import ContractError, UsageError
 
 STOCK_ENV_ID = "CarRacing-v3"
-FAST_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical to STOCK_ENV_ID
+EXACT_ENV_ID = "ldt/CarRacing-v3"  # registered on `import ldt`; pixel-identical to STOCK_ENV_ID
 LOWRES_ENV_ID = "ldt/CarRacingLowRes-v3"  # registered on `import ldt`; same physics, frames drawn at 4x96
-# Which code draws the frames (physics, rewards and tracks are gymnasium's in all three):
-# gymnasium's own, ldt's pixel-identical faster copy (the default), or ldt's drawing at the model's scale.
-RENDERERS = {"stock": STOCK_ENV_ID, "exact": FAST_ENV_ID, "fast": LOWRES_ENV_ID}
-DEFAULT_RENDERER = "exact"
+
+
+class Renderer(StrEnum):
+    """Which code draws the frames; physics, rewards and tracks are gymnasium's in all three.
+
+    One value goes from `--renderer` to every worker's env and into meta/ldt.json and config.json (a `str`, so it
+    pickles and serialises as its name)."""
+
+    EXACT = "exact"  # ldt's pixel-identical, faster copy of gymnasium's drawing (ldt/env/exact_renderer.py)
+    FAST = "fast"  # ldt's drawing at the frame's own resolution: other pixels, ~8x stock (ldt/env/lowres_renderer.py)
+    STOCK = "stock"  # gymnasium's own CarRacing-v3
+
+    @property
+    def env_id(self) -> str:
+        return {Renderer.EXACT: EXACT_ENV_ID, Renderer.FAST: LOWRES_ENV_ID, Renderer.STOCK: STOCK_ENV_ID}[self]
+
+    @classmethod
+    def parse(cls, value: "Renderer | str", where: str = "renderer") -> "Renderer":
+        """A renderer from its name; anything else is refused naming where it came from."""
+        try:
+            return cls(value)
+        except ValueError:
+            raise ContractError(f"{where}: unknown renderer {value!r}; choose one of "
+                                f"{', '.join(r.value for r in cls)}") from None
+
+
+DEFAULT_RENDERER = Renderer.EXACT
 FPS = 50  # CarRacing's own metadata["render_fps"]
 ACTION_NAMES = ["steer", "gas", "brake"]
 FRAME_SHAPE = (96, 96, 3)
@@ -26,22 +50,9 @@ TELEMETRY_NAMES = ["speed", "wheel_omega_0", "wheel_omega_1", "wheel_omega_2", "
                    "steering_angle", "angular_velocity"]
 
 
-def resolve_renderer(fast: bool | str = True, renderer: str | None = None) -> str:
-    """The renderer's name (a key of RENDERERS).
-
-    `fast` is the older flag every stage passes along (True: exact, False: stock) or a renderer's name,
-    so one value travels from the command line to each worker's env; `renderer`, if given, wins."""
-    if renderer is None and not isinstance(fast, str):
-        return DEFAULT_RENDERER if fast else "stock"
-    name = renderer if renderer is not None else fast
-    if name not in RENDERERS:
-        raise ValueError(f"unknown renderer {name!r}: choose one of {', '.join(RENDERERS)}")
-    return name
-
-
 def add_renderer_argument(parser) -> None:
     """`--renderer` (and the older `--stock-env`, the same as `--renderer stock`) on a verb's parser."""
-    parser.add_argument("--renderer", choices=list(RENDERERS), default=None,
+    parser.add_argument("--renderer", choices=[r.value for r in Renderer], default=None,
                         help="what draws the frames: exact (default; pixel-identical to gymnasium's CarRacing-v3, "
                              "faster), fast (the same physics, drawn at the frame's resolution: other pixels, "
                              "~8x stock), stock (gymnasium's own)")
@@ -59,21 +70,22 @@ def add_validation_arguments(parser, per: str) -> None:
     add_renderer_argument(parser)  # recorded beside the choice
 
 
-def renderer_from_args(args) -> str:
+def renderer_from_args(args) -> Renderer:
     """The renderer a verb's `--renderer` / `--stock-env` name; both at once must agree."""
     renderer = getattr(args, "renderer", None)
     if getattr(args, "stock_env", False):
         if renderer not in (None, "stock"):
             raise UsageError(f"--stock-env contradicts --renderer {renderer}: give one of them")
-        return "stock"
-    return resolve_renderer(True, renderer)
+        return Renderer.STOCK
+    return DEFAULT_RENDERER if renderer is None else Renderer.parse(renderer, "--renderer")
 
 
-def meta_renderer(meta: dict) -> str:
-    """The renderer that made a dataset, from its meta/ldt.json (older datasets: their `fast_env` flag)."""
+def renderer_of_meta(meta: dict, where: str = "meta/ldt.json") -> Renderer:
+    """The renderer that made a dataset or checkpoint, from its metadata. The one reader of the older
+    `fast_env` flag (true: exact, false: stock), which nothing writes any more."""
     if "renderer" in meta:
-        return resolve_renderer(True, meta["renderer"])
-    return resolve_renderer(bool(meta.get("fast_env", True)))
+        return Renderer.parse(meta["renderer"], f"{where} field 'renderer'")
+    return DEFAULT_RENDERER if meta.get("fast_env", True) else Renderer.STOCK
 
 
 SEED_HIGH = 2**31 - 1
@@ -96,11 +108,11 @@ def draw_seeds(seed: int, n: int) -> list[int]:
     return out
 
 
-def make_env(fast: bool | str = True, render_mode: str | None = None, max_episode_steps: int | None = None,
-             renderer: str | None = None, **kwargs) -> gym.Env:
-    """CarRacing with continuous actions, drawn by a renderer (see `resolve_renderer`; default exact)."""
-    return gym.make(RENDERERS[resolve_renderer(fast, renderer)], render_mode=render_mode,
-                    max_episode_steps=max_episode_steps, continuous=True, **kwargs)
+def make_env(renderer: Renderer | str = DEFAULT_RENDERER, render_mode: str | None = None,
+             max_episode_steps: int | None = None, **kwargs) -> gym.Env:
+    """CarRacing with continuous actions, its frames drawn by `renderer`."""
+    return gym.make(Renderer.parse(renderer).env_id, render_mode=render_mode, max_episode_steps=max_episode_steps,
+                    continuous=True, **kwargs)
 
 
 def car_telemetry(env: gym.Env) -> np.ndarray:
@@ -120,8 +132,8 @@ def car_telemetry(env: gym.Env) -> np.ndarray:
                      car.hull.angularVelocity], dtype=np.float32)
 
 
-def env_id(fast: bool | str, renderer: str | None = None) -> str:
-    return RENDERERS[resolve_renderer(fast, renderer)]
+def env_id(renderer: Renderer | str) -> str:
+    return Renderer.parse(renderer).env_id
 
 
 # CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of every frame: rows

@@ -12,7 +12,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from ldt.env.factory import FPS, FRAME_SHAPE, TELEMETRY_NAMES, car_telemetry, clip_action, make_env
+from ldt.env.factory import (DEFAULT_RENDERER, FPS, FRAME_SHAPE, TELEMETRY_NAMES, Renderer, car_telemetry, clip_action,
+                             make_env)
 
 PIXELS, STATE = "pixels", "agent_pos"  # the env keys LeRobot renames to observation.image / observation.state
 TASK = "drive the car around the track"  # each step's "task" (lerobot-eval reads the env's task_description)
@@ -66,11 +67,11 @@ class LeRobotCarRacing(gym.Wrapper):
         return self._frame.copy()
 
 
-def make_lerobot_env(fast: bool | str = True, episode_length: int = EPISODE_LENGTH) -> gym.Env:
-    """ldt's env (`fast`: the pixel-identical fast CarRacing, else gymnasium's) with LeRobot's observations."""
+def make_lerobot_env(renderer: Renderer | str = DEFAULT_RENDERER, episode_length: int = EPISODE_LENGTH) -> gym.Env:
+    """ldt's env, drawn by `renderer`, with LeRobot's observations."""
     if episode_length <= 0:
         raise ValueError(f"episode_length must be positive, got {episode_length}")
-    return LeRobotCarRacing(make_env(fast=fast, max_episode_steps=episode_length))
+    return LeRobotCarRacing(make_env(renderer, max_episode_steps=episode_length))
 
 
 __all__ = ["LeRobotCarRacing", "make_lerobot_env", "lerobot_observation", "PIXELS", "STATE", "TASK",

@@ -9,9 +9,9 @@ rectangles and the score text, is drawn on a numpy strip at the window's own res
 so its values (what `observation.state` holds) look as in stock frames.
 
 Only `state_pixels` (the observation) is drawn this way; `rgb_array` / `human` frames (videos) are
-the pixel-identical `FastCarRacing`'s. Everything that is not drawing is gymnasium's own code, inherited
+the pixel-identical `ExactCarRacing`'s. Everything that is not drawing is gymnasium's own code, inherited
 unchanged: physics, rewards, termination, info and seeding are identical to CarRacing-v3
-(tests/test_lowres_env.py checks it over recorded drives), only the pixels differ
+(tests/test_lowres_renderer.py checks it over recorded drives), only the pixels differ
 (scripts/bench_env.py --faithful measures by how much).
 """
 
@@ -24,7 +24,7 @@ import numpy as np
 import pygame
 from gymnasium.envs.box2d.car_racing import SCALE, STATE_H, STATE_W, WINDOW_H, WINDOW_W, ZOOM
 
-from ldt.env.exact_renderer import _FIELD, _N_GRASS, FastCarRacing, drawn_mask, field_covers_window, near_window, to_screen
+from ldt.env.exact_renderer import _FIELD, _N_GRASS, ExactCarRacing, drawn_mask, field_covers_window, near_window, to_screen
 
 SUPERSAMPLE = 4   # canvas pixels per observation pixel along each axis
 _SHIFT = 4        # OpenCV fixed-point bits: vertices at 1/16 of a canvas pixel
@@ -46,7 +46,7 @@ def halve(image: np.ndarray, factor: int) -> np.ndarray:
     return image
 
 
-class LowResCarRacing(FastCarRacing):
+class LowResCarRacing(ExactCarRacing):
     """gymnasium's CarRacing whose observations are drawn at 4x their size, not at 1000x800."""
 
     def __init__(self, *args, **kwargs):

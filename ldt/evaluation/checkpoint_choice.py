@@ -42,7 +42,7 @@ def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VA
         if step in scores:
             continue
         res = evaluate(EvalConfig(policy=policy_spec(folder), episodes=episodes, seed=seed, max_steps=max_steps,
-                                  workers=workers, validation=True, fast_env=renderer))
+                                  workers=workers, validation=True, renderer=renderer))
         scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
         atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
                                                                                    sorted(scores.items())}},

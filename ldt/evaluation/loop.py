@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ldt.engine import EngineOptions
-from ldt.env.factory import draw_seeds, env_id, make_env, resolve_renderer
+from ldt.env.factory import DEFAULT_RENDERER, Renderer, draw_seeds, make_env
 from ldt.core.errors import LdtError, UsageError
 from ldt.evaluation.shards import EvalShard, eval_sharded, shards_folder
 from ldt.env.lockstep import lockstep_capacity, run_lockstep
@@ -40,7 +40,7 @@ class EvalConfig:
     envs_per_worker: int = DEFAULT_ENVS_PER_WORKER  # envs stepped in lockstep per worker; 1 = one at a time
     precision: str = "auto"       # encoder + model inference: auto | fp32 | bf16 (ldt.core.precision)
     encoder: str | None = None    # a latent policy's encoder, instead of the one its config records (hash-checked)
-    fast_env: bool | str = True  # a renderer's name, or the older flag (ldt.env.factory.resolve_renderer)
+    renderer: Renderer = DEFAULT_RENDERER  # what draws the frames (ldt.env.factory.Renderer)
     max_steps: int | None = None
     video_dir: Path | None = None
     video_episodes: int = 3  # rollouts saved under --video (the first ones)
@@ -78,13 +78,13 @@ class _Worker:
     policy = None
 
 
-def _worker_init(spec: str, kwargs: dict, fast_env: bool, max_steps: int | None, n_envs: int) -> None:
+def _worker_init(spec: str, kwargs: dict, renderer: Renderer, max_steps: int | None, n_envs: int) -> None:
     import torch
 
     # batched inference is still small matrices: extra threads per worker only add synchronisation
     torch.set_num_threads(1)
     _Worker.policy = make_policy(spec, **kwargs)
-    _Worker.envs = [make_env(fast=fast_env, max_episode_steps=max_steps) for _ in range(n_envs)]
+    _Worker.envs = [make_env(renderer, max_episode_steps=max_steps) for _ in range(n_envs)]
 
 
 def _eval_chunk(jobs: list[tuple[int, str | None]]) -> list[dict]:
@@ -190,7 +190,7 @@ def _run_jobs(cfg: EvalConfig, policy, jobs: list, workers: int, per_worker: int
         # with two busy processes of 2 threads on 2 cores)
         torch.set_num_threads(1)
         n_envs = min(per_worker, len(jobs))
-        envs = [make_env(fast=cfg.fast_env, max_episode_steps=cfg.max_steps) for _ in range(n_envs)]
+        envs = [make_env(cfg.renderer, max_episode_steps=cfg.max_steps) for _ in range(n_envs)]
         run_lockstep(envs, policy, jobs, on_result=lambda r: done([r]))
         for env in envs:
             env.close()
@@ -200,7 +200,7 @@ def _run_jobs(cfg: EvalConfig, policy, jobs: list, workers: int, per_worker: int
     # an executor raises BrokenProcessPool if a worker dies, where mp.Pool would wait forever
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
                                initargs=(cfg.policy, policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision),
-                                         cfg.fast_env, cfg.max_steps, n_envs))
+                                         cfg.renderer, cfg.max_steps, n_envs))
     try:
         for chunk in pool.map(_eval_chunk, chunks):
             done(chunk)
@@ -222,8 +222,8 @@ def _summary(cfg: EvalConfig, policy, jobs: list, results: list[dict], workers: 
         "std": float(np.std(returns)),
         "seeds": [int(r["seed"]) for r in results],
         "lengths": [int(r["length"]) for r in results],
-        "env_id": env_id(cfg.fast_env),
-        "renderer": resolve_renderer(cfg.fast_env),
+        "env_id": Renderer.parse(cfg.renderer).env_id,
+        "renderer": str(Renderer.parse(cfg.renderer)),
         "max_steps": cfg.max_steps,
         "workers": workers,
         "envs_per_worker": n_envs,
@@ -239,8 +239,8 @@ def _summary(cfg: EvalConfig, policy, jobs: list, results: list[dict], workers: 
 def _eval_sharded(cfg: EvalConfig, jobs: list, per_worker: int) -> list[dict] | None:
     shards, temporary = shards_folder(cfg.out)
     kwargs = policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision)
-    shard = EvalShard(cfg.policy, kwargs, cfg.fast_env, cfg.max_steps, per_worker, jobs, str(shards))
-    plan = {"policy": cfg.policy, "kwargs": kwargs, "jobs": jobs, "fast_env": cfg.fast_env,
+    shard = EvalShard(cfg.policy, kwargs, cfg.renderer, cfg.max_steps, per_worker, jobs, str(shards))
+    plan = {"policy": cfg.policy, "kwargs": kwargs, "jobs": jobs, "renderer": str(cfg.renderer),
             "max_steps": cfg.max_steps, "per_task_envs": per_worker}
     try:
         return eval_sharded(cfg.engine, shard, plan)

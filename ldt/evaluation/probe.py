@@ -12,7 +12,7 @@ from ldt.core.atomic import atomic_write_text
 from ldt.core.blas import single_threaded_blas
 from ldt.cards.vae import PROBES_FILE, write_vae_card
 from ldt.core.checked_reads import read_json
-from ldt.env.factory import TELEMETRY_NAMES, car_telemetry, make_env, meta_renderer
+from ldt.env.factory import TELEMETRY_NAMES, car_telemetry, Renderer, make_env, renderer_of_meta
 from ldt.core.errors import ContractError, UsageError
 from ldt.data.frames import dataset_features, split_episodes
 from ldt.hub import resolve_dataset
@@ -51,14 +51,14 @@ def on_road_mask(lateral_offset: np.ndarray, frame_index: np.ndarray) -> np.ndar
 
 
 def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarray, starts: np.ndarray,
-                      ends: np.ndarray, fast: bool | str = True, progress: bool = True) -> dict[str, np.ndarray]:
+                      ends: np.ndarray, renderer: Renderer = Renderer.EXACT, progress: bool = True) -> dict[str, np.ndarray]:
     """Every frame's QUANTITIES by replaying each episode's actions from its seed; float32 (N,) each."""
     from tqdm import tqdm
 
     n = int(ends[-1]) if len(ends) else 0
     out = {q: np.empty(n, np.float32) for q in QUANTITIES}
     cols = [TELEMETRY_NAMES.index(q) for q in TELEMETRY_QUANTITIES]
-    env = make_env(fast=fast, max_episode_steps=int(np.max(ends - starts)) + 1)
+    env = make_env(renderer, max_episode_steps=int(np.max(ends - starts)) + 1)
     try:
         for lo, hi in tqdm(list(zip(starts, ends)), desc="replaying episodes", unit="ep", disable=not progress):
             env.reset(seed=int(seeds[lo]))
@@ -170,7 +170,7 @@ def probe_dataset(dataset: str, holdout_fraction: float = 0.2, seed: int = 0, ma
         raise ContractError(f"dataset {src.repo_id}: {len(episodes)} episode(s); the probe needs at least 2 "
                             "(training and holdout episodes)")
     targets = replay_quantities(cols["seed"], cols["action"].astype(np.float32), cols["next.reward"],
-                                starts, ends, fast=meta_renderer(meta), progress=progress)
+                                starts, ends, renderer=renderer_of_meta(meta), progress=progress)
     source = {q: "replay" for q in QUANTITIES}
     if has_state:
         names = features[STATE_KEY].get("names") or TELEMETRY_NAMES

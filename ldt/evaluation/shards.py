@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ldt.core.atomic import atomic_write_text
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
-from ldt.env.factory import make_env
+from ldt.env.factory import Renderer, make_env
 from ldt.core.errors import DataError
 from ldt.env.lockstep import run_lockstep
 from ldt.policies import make_policy
@@ -28,7 +28,7 @@ class EvalShard:
 
     spec: str
     kwargs: dict
-    fast_env: bool | str  # a renderer name (ldt.env.factory.resolve_renderer) or the older flag
+    renderer: Renderer
     max_steps: int | None
     per_task_envs: int
     jobs: list  # [(seed, video path or None), ...] in seed order
@@ -48,7 +48,7 @@ class EvalShard:
         lo, hi = shard_range(len(self.jobs), world_size, rank)
         jobs = [tuple(j) for j in self.jobs[lo:hi]]
         policy = make_policy(self.spec, **self.kwargs)
-        envs = [make_env(fast=self.fast_env, max_episode_steps=self.max_steps)
+        envs = [make_env(self.renderer, max_episode_steps=self.max_steps)
                 for _ in range(min(self.per_task_envs, len(jobs)))]
         results = run_lockstep(envs, policy, jobs)
         for env in envs:

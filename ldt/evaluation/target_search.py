@@ -43,7 +43,7 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
 
     Each candidate drives `episodes` episodes on the seeds drawn from `seed`; the best mean wins (ties: the
     first listed). config.json (and the training state's copy, so --resume keeps it) then records the target,
-    the validation seeds and the search, with the renderer its episodes were drawn by (ldt.env.factory.RENDERERS).
+    the validation seeds and the search, with the renderer its episodes were drawn by (ldt.env.factory.Renderer).
     """
     out = Path(out)
     if not candidates:
@@ -55,7 +55,7 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
     means = []
     for target in candidates:
         res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
-                                  max_steps=max_steps, workers=workers, validation=True, fast_env=renderer))
+                                  max_steps=max_steps, workers=workers, validation=True, renderer=renderer))
         means.append(round(float(res["mean"]), 3))
     best = int(np.argmax(means))  # argmax keeps the first of equal means
     search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,

@@ -19,6 +19,7 @@ import torch
 from ldt.data.contracts import ContractError
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.registry import MODEL_TYPES  # noqa: F401  (re-exported: the registry of model types, a live view)
+from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
 from ldt.training.snapshots import snapshot_steps, take_snapshot
 
 STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
@@ -156,13 +157,13 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
     """Claim `out`, load the episodes and settle the config; (run, episodes, inputs, config). Writes nothing."""
     from ldt.data.windows import LatentEpisodes
 
-    from ldt.core import checked_reads, config_types, runs
+    from ldt.core import checked_reads, config_types
 
     state_dir = out / STATE_DIR
     has_state = lambda d: (d / STATE_DIR / "config.json").is_file()  # noqa: E731
     # --out is owned (ldt.core.runs): a folder this verb did not make is refused before anything is read
     # create=False: a bad dataset or flag found while reading leaves no folder behind (run.create() in _setup)
-    run = runs.claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
+    run = claim_run(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
     resume = run.resumed  # a run that died before its first save starts afresh
     if resume:
         saved = checked_reads.read_json(state_dir / "config.json")
@@ -174,13 +175,13 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
 
     use_state = bool(saved.get("use_state", False) if resume else (overrides or {}).get("use_state", False))
     episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent, use_state=use_state)
-    inputs = _inputs(episodes)
+    inputs = latent_inputs(episodes)
     from ldt.core.locks import release_read
 
     release_read(episodes.root)  # the data is in memory: a republish of the folder may go ahead (ldt.core.locks)
     if resume:
         # by content, not shape: another dataset or another encoder would silently mix into the run
-        run.check_inputs(**{k: {"hash": v["hash"]} for k, v in inputs.items()})
+        pin_inputs(run, inputs)
         if saved.get("encoder", {}).get("hash") not in (None, inputs["encoder"]["hash"]):
             raise ContractError(f"--resume {out}: the dataset's encoder hash {inputs['encoder']['hash'][:12]}… "
                                 f"differs from the run's {saved['encoder']['hash'][:12]}…")
@@ -223,7 +224,7 @@ def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dic
     resume, state_dir = run.resumed, out / STATE_DIR
     run.create()
     if not resume:
-        run.record_inputs(**inputs)
+        pin_inputs(run, inputs)
     accelerator = Accelerator(log_with="tensorboard",
                               project_config=ProjectConfiguration(project_dir=str(out), logging_dir=str(out / "logs")))
     if not resume:
@@ -243,6 +244,7 @@ def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dic
     accelerator.register_for_checkpointing(sampler)
     if resume:  # restores model, optimizer, scheduler, the RNGs and the sampler (step, history)
         checked_reads.load_training_state(accelerator, state_dir)
+        check_resume_length(out, sampler.step, (overrides or {}).get("steps"))
     unwrapped = accelerator.unwrap_model(model)
     forward = torch.compile(model) if compile else model
     accelerator.init_trackers("train", config={k: v for k, v in asdict(config).items()
@@ -306,16 +308,6 @@ def _finish(t: _Training, progress: bool) -> None:
         final = t.sampler.history[-1][1] if t.sampler.history else float("nan")
         print(f"ldt train {t.config.model_type}: {t.sampler.step} steps, final loss {final:.4f} "
               f"(mean-action predictor {t.baseline:.4f}), checkpoint {t.out}")
-
-
-def _inputs(episodes) -> dict:
-    """What the run reads, by content: recorded at the first run, compared on --resume (ldt.core.runs)."""
-    from ldt.data.contracts import dataset_hash
-
-    data_hash = dataset_hash(episodes.root)  # (a latent dataset has no videos: the same value as before them)
-    encoder = dict(episodes.meta.get("encoder") or {})
-    return {"dataset": {"repo_id": str(episodes.repo_id), "revision": episodes.revision, "hash": data_hash},
-            "encoder": {"repo_id": str(encoder.get("repo_id")), "hash": str(encoder.get("hash"))}}
 
 
 def _save(accelerator, model, config, out: Path, state_dir: Path, sampler, episodes, baseline: float) -> None:

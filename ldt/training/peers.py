@@ -30,6 +30,7 @@ from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.peers.data import load_transitions
 from ldt.models.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
+from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
 from ldt.training.snapshots import snapshot_steps, take_snapshot
 from ldt.core.thirdparty import quiet_d3rlpy
 
@@ -91,16 +92,17 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
           progress: bool = True, top_percent: float | None = None, **_ignored) -> Path:
     """Train a d3rlpy peer and write the checkpoint folder `out`; returns it."""
-    from ldt.core.runs import claim
-
     out = Path(out)
-    run = claim(out, f"train {model_type}", resume, resumable=_resumable)
+    run = claim_run(out, f"train {model_type}", resume, resumable=_resumable)
     with run.guard():
         config, episodes = _settle(model_type, dataset, out, run.resumed, preset, overrides, policies,
                                    target_return, top_percent)
+        pin_inputs(run, latent_inputs(episodes))  # a resume on other data or another encoder is refused here
         data = load_transitions(episodes).to_mdp_dataset(stack=1 if model_type == "d3rlpy-dt" else config.context)
         quiet_d3rlpy().seed(config.seed)
         algo, step, history = _start(out, config, data, run.resumed)
+        if run.resumed:
+            check_resume_length(out, step, (overrides or {}).get("steps"))
         step = _loop(out, run, algo, config, data, episodes, step, history, progress)
         if not (out / "config.json").exists():  # a resumed run that was already at its last step
             _save(out, algo, config, step, history, episodes)

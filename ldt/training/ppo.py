@@ -15,14 +15,14 @@ from ldt.core.thirdparty import quiet_gym
 
 quiet_gym()  # before stable-baselines3 imports old gym and it prints its banner
 
-from ldt.env.factory import env_id
+from ldt.env.factory import DEFAULT_RENDERER, Renderer, renderer_of_meta
 from ldt.core.errors import ContractError, OutputFolderError, UsageError
 from ldt.models.ppo.card import plot_learning_curve, write_card
 from ldt.models.ppo.config import (ALGOS, CKPT_DIR, CKPT_RE, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
                             TrainPolicyConfig, read_config, write_config)
 from ldt.models.ppo.envs import make_training_env
 from ldt.evaluation.loop import EvalConfig, evaluate as run_eval
-from ldt.core.runs import claim
+from ldt.training.base import check_resume_length, claim_run
 
 EVAL_SEED = 10_000  # base of the final evaluation's seeds (drawn by ldt.cli.eval)
 
@@ -132,13 +132,13 @@ def _trim_episode_log(out: Path, upto: int) -> None:
         csv.writer(f).writerows(rows)
 
 
-def evaluate(out: str | Path, episodes: int, seed: int = EVAL_SEED, fast: bool = True,
+def evaluate(out: str | Path, episodes: int, seed: int = EVAL_SEED, renderer: Renderer = DEFAULT_RENDERER,
              max_steps: int | None = None) -> dict:
     """The saved policy through `ldt.cli.eval` (the raw env, as `ldt collect` / `ldt eval` drive it)."""
 
     config = read_config(Path(out))
     # one env at a time: an SB3 policy is not batched, so lockstep envs would only interleave its episodes
-    res = run_eval(EvalConfig(policy=f"{config['algo']}:{out}", episodes=episodes, seed=seed, fast_env=fast,
+    res = run_eval(EvalConfig(policy=f"{config['algo']}:{out}", episodes=episodes, seed=seed, renderer=renderer,
                               max_steps=max_steps, envs_per_worker=1))
     return {**res, "returns": [round(r, 2) for r in res["returns"]]}
 
@@ -151,18 +151,18 @@ class _Run:
     algo: str
     preset: str
     cfg: TrainPolicyConfig
-    fast: bool
+    renderer: Renderer
     resume_from: tuple[int, Path] | None = None
 
 
-def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, resume: bool, fast: bool,
+def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, resume: bool, renderer: Renderer,
            timesteps: int | None, time_limit_min: float | None) -> _Run:
     """A fresh run (refusing a folder that holds one) or the resumed run's saved settings."""
     algo_class(algo)  # an unknown algorithm is refused before anything is written
 
     # --out is owned (ldt.core.runs): a folder train-policy did not make (a DT checkpoint, a dataset) is refused
     has_state = lambda d: latest_checkpoint(d) is not None or (d / MODEL_FILE).exists()  # noqa: E731
-    resume = claim(out, "train-policy", resume, resumable=has_state, legacy=has_state).resumed
+    resume = claim_run(out, "train-policy", resume, resumable=has_state, legacy=has_state).resumed
     if resume:
         old = read_config(out)
         if old["algo"] != algo:
@@ -173,14 +173,16 @@ def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, res
         found = latest_checkpoint(out)
         if found is None:
             raise ContractError(f"{out / CKPT_DIR}: no checkpoint (model_*_steps.zip) to resume from")
-        return _Run(out, algo, old["preset"], cfg, old["env_id"] == env_id(True), found)
+        check_resume_length(out, found[0], timesteps, "timesteps", "--timesteps")
+        # the run keeps the renderer it was trained with (was: a non-exact one resumed as stock)
+        return _Run(out, algo, old["preset"], cfg, renderer_of_meta(old, str(out / "config.json")), found)
     cfg = replace(cfg or PRESETS[preset], **({"timesteps": timesteps} if timesteps else {}),
                   **({"time_limit_min": time_limit_min} if time_limit_min else {}))
     if (out / MODEL_FILE).exists() or latest_checkpoint(out) is not None:
         raise OutputFolderError(f"{out}: already holds a run; use --resume to continue it or pick a new --out")
     out.mkdir(parents=True, exist_ok=True)
     (out / EPISODES_CSV).write_text("timesteps,env_steps,return,length\n")
-    return _Run(out, algo, preset, cfg, fast)
+    return _Run(out, algo, preset, cfg, Renderer.parse(renderer))
 
 
 def _load_or_build(run: _Run, env, verbose: int):
@@ -214,33 +216,33 @@ def _finish(run: _Run, model, env, episode_log) -> dict:
         vec.save(str(out / VECNORM_FILE))
         vec.save(str(out / CKPT_DIR / f"model_vecnormalize_{model.num_timesteps}_steps.pkl"))
     env.close()
-    plot_learning_curve(out, title=f"{run.algo} ({run.preset}) on {env_id(run.fast)}")
+    plot_learning_curve(out, title=f"{run.algo} ({run.preset}) on {run.renderer.env_id}")
     extra = {"status": "done", "num_timesteps": int(model.num_timesteps),
              "steps_per_s": getattr(episode_log, "steps_per_s", None),
              "train_seconds": getattr(episode_log, "seconds", None)}
-    write_config(out, run.algo, run.preset, run.cfg, run.fast, **extra)  # SB3Policy.load reads it for the eval
+    write_config(out, run.algo, run.preset, run.cfg, run.renderer, **extra)  # SB3Policy.load reads it for the eval
     if run.cfg.eval_episodes > 0:
-        extra["eval"] = evaluate(out, run.cfg.eval_episodes, fast=run.fast, max_steps=run.cfg.eval_max_steps)
-    config = write_config(out, run.algo, run.preset, run.cfg, run.fast, **extra)
+        extra["eval"] = evaluate(out, run.cfg.eval_episodes, renderer=run.renderer, max_steps=run.cfg.eval_max_steps)
+    config = write_config(out, run.algo, run.preset, run.cfg, run.renderer, **extra)
     write_card(out, config)
     return config
 
 
 def train(algo: str, out: str | Path, preset: str = "quick", cfg: TrainPolicyConfig | None = None,
-          resume: bool = False, fast: bool = True, subproc: bool = False, verbose: int = 0,
+          resume: bool = False, renderer: Renderer | str = DEFAULT_RENDERER, subproc: bool = False, verbose: int = 0,
           timesteps: int | None = None, time_limit_min: float | None = None) -> dict:
     """Train (or resume) a policy into `out`; returns the final config.json contents.
 
     On resume the run's saved hyperparameters are used; `timesteps` (the new total) and
     `time_limit_min` are the only overrides.
     """
-    run = _setup(algo, Path(out), preset, cfg, resume, fast, timesteps, time_limit_min)
-    write_config(run.out, algo, run.preset, run.cfg, run.fast, status="training")
+    run = _setup(algo, Path(out), preset, cfg, resume, renderer, timesteps, time_limit_min)
+    write_config(run.out, algo, run.preset, run.cfg, run.renderer, status="training")
     if run.cfg.torch_threads:
         import torch
 
         torch.set_num_threads(run.cfg.torch_threads)
-    env = make_training_env(run.cfg, fast=run.fast, monitor_dir=run.out / "monitor", resume=resume,
+    env = make_training_env(run.cfg, renderer=run.renderer, monitor_dir=run.out / "monitor", resume=resume,
                             subproc=subproc)
     model, env = _load_or_build(run, env, verbose)
     episode_log, ckpt = _callbacks(run.out, run.cfg, run.cfg.timesteps)

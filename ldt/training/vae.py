@@ -14,11 +14,15 @@ import torch
 
 from ldt.core.atomic import atomic_files, atomic_write_text, save_pretrained_atomic
 from ldt.cards.vae import FIG_PRIOR, FIG_RECON, write_vae_card
-from ldt.data.contracts import check_ldt_dataset
-from ldt.core.errors import DataError, NonFiniteLossError
+from ldt.core.checked_reads import read_json
+from ldt.core.config_types import check_config_types
+from ldt.data.contracts import check_ldt_dataset, dataset_hash
+from ldt.core.errors import DataError, LdtError, NonFiniteLossError, UsageError
+from ldt.hub import resolve_dataset
+from ldt.training.base import check_resume_length, claim_run, pin_inputs
 from ldt.data.frames import EpisodeFrames, load_transformed, split_episodes
 from ldt.core.precision import autocast, resolve_precision
-from ldt.models.vae import VAEGAN, VAEGANConfig
+from ldt.models.vae import VAEGAN, VAEGANConfig, preset_config
 from ldt.core.locks import release_read
 from ldt.models.vae.losses import VAEGANLoss
 from ldt.models.vae.metrics import psnr, ssim
@@ -76,6 +80,43 @@ class _Training:
 
     def amp(self):
         return autocast(self.precision, self.device)  # weights and optimiser stay float32
+
+
+def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: bool = False,
+                 device: str | None = None, frame_stride: int = 1, threads: int | None = None,
+                 time_limit_min: float | None = None, precision: str = "auto") -> dict:
+    """`ldt train-vae`: claim `out`, settle the config (a resumed run's own; only its length may grow), pin the
+    dataset by content, train. `overrides` with None values keep the preset's."""
+    before = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    run = None
+    try:
+        has_state = lambda d: (d / STATE_DIR / "state.pt").is_file()  # noqa: E731
+        # a run that died before its first save starts afresh, with or without --resume
+        run = claim_run(out, "train-vae", resume, resumable=has_state, legacy=has_state)
+        steps = overrides.get("steps")
+        if run.resumed:
+            saved = read_json(out / "config.json")
+            check_config_types(saved, VAEGANConfig, out / "config.json")
+            config = VAEGANConfig(**saved)
+            config.steps = steps if steps is not None else config.steps
+        else:
+            config = preset_config(preset, **{k: v for k, v in overrides.items() if v is not None})
+        try:
+            resolved = resolve_dataset(dataset)
+        except FileNotFoundError as err:
+            raise UsageError(str(err)) from None
+        pin_inputs(run, {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
+                                     "hash": dataset_hash(resolved.root)}})
+        return train_vae(resolved, out, config, resume=run.resumed, device=device, frame_stride=frame_stride,
+                         time_limit_s=60 * time_limit_min if time_limit_min else None, precision=precision)
+    except LdtError:
+        if run is not None:
+            run.fail()  # a start that failed before its first save leaves no folder behind
+        raise
+    finally:
+        torch.set_num_threads(before)  # in-process callers (tests, reproduce) keep their setting
 
 
 def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, device: str | None = None,
@@ -136,6 +177,7 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
         opt_g.load_state_dict(state["opt_g"])
         opt_d.load_state_dict(state["opt_d"])
         step, history = state["step"], state["history"]
+        check_resume_length(out, step, config.steps)
         train_eps, hold_eps = state["train_episodes"], state["holdout_episodes"]
         torch.set_rng_state(state["torch_rng"])
         rng.bit_generator.state = state["numpy_rng"]

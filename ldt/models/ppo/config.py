@@ -7,7 +7,7 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ldt.env.factory import ObsTransform, env_id, resolve_renderer
+from ldt.env.factory import ObsTransform, Renderer
 from ldt.core.errors import ContractError, DataError
 from ldt.core.config_types import check_config_types
 
@@ -75,7 +75,7 @@ PRESETS: dict[str, TrainPolicyConfig] = {
 }
 
 
-def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, fast: bool, **extra) -> dict:
+def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, renderer: Renderer, **extra) -> dict:
     config = {
         "model_type": algo,
         "algo": algo,
@@ -83,8 +83,8 @@ def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, fast
         "sb3_class": "PPO" if algo == "ppo" else "RecurrentPPO",
         "policy": "CnnLstmPolicy" if algo == "ppo-lstm" else "CnnPolicy",
         "preset": preset,
-        "env_id": env_id(fast),
-        "renderer": resolve_renderer(fast),
+        "env_id": Renderer.parse(renderer).env_id,
+        "renderer": str(Renderer.parse(renderer)),
         "transform": cfg.transform,
         "frame_stack": cfg.frame_stack,
         "action_repeat": cfg.action_repeat,

@@ -10,7 +10,7 @@ from ldt.core.thirdparty import quiet_gym
 
 quiet_gym()  # before stable-baselines3 imports old gym and it prints its banner
 
-from ldt.env.factory import ObsTransform, TransformObservation, make_env
+from ldt.env.factory import DEFAULT_RENDERER, ObsTransform, Renderer, TransformObservation, make_env
 from ldt.models.ppo.config import TrainPolicyConfig
 
 
@@ -31,7 +31,8 @@ class ActionRepeat(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
-def make_training_env(cfg: TrainPolicyConfig, fast: bool = True, monitor_dir: str | Path | None = None,
+def make_training_env(cfg: TrainPolicyConfig, renderer: Renderer = DEFAULT_RENDERER,
+                      monitor_dir: str | Path | None = None,
                       resume: bool = False, subproc: bool = False):
     """raw CarRacing -> Monitor (true returns) -> ActionRepeat -> ObsTransform -> VecFrameStack [-> VecNormalize].
 
@@ -47,7 +48,7 @@ def make_training_env(cfg: TrainPolicyConfig, fast: bool = True, monitor_dir: st
             env = ActionRepeat(env, cfg.action_repeat)
         return TransformObservation(env, transform)
 
-    venv = make_vec_env(lambda: make_env(fast=fast, max_episode_steps=cfg.episode_steps), n_envs=cfg.n_envs,
+    venv = make_vec_env(lambda: make_env(renderer, max_episode_steps=cfg.episode_steps), n_envs=cfg.n_envs,
                         seed=cfg.seed,
                         monitor_dir=None if monitor_dir is None else str(monitor_dir),
                         monitor_kwargs={"override_existing": not resume}, wrapper_class=wrap,

@@ -11,14 +11,14 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import FreezeAfterEpisodeEnd
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
-from ldt.env.factory import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES, resolve_renderer
+from ldt.env.factory import FPS, FRAME_SHAPE, STOCK_ENV_ID, TELEMETRY_NAMES, Renderer
 from ldt.env.lerobot_layout import EPISODE_LENGTH, PIXELS, STATE, TASK, make_lerobot_env
 
 
-def _make_frozen(fast: bool | str, episode_length: int) -> gym.Env:
+def _make_frozen(renderer: str, episode_length: int) -> gym.Env:
     # LeRobot sums a batch's rewards up to one step past each env's end; a frozen env replays its last step with
     # reward 0 instead of starting a new episode, so an episode that ends early is not charged a step of the next
-    return FreezeAfterEpisodeEnd(make_lerobot_env(fast=fast, episode_length=episode_length))
+    return FreezeAfterEpisodeEnd(make_lerobot_env(renderer, episode_length=episode_length))
 
 
 @EnvConfig.register_subclass("ldt_carracing")
@@ -27,16 +27,15 @@ class CarRacingEnv(EnvConfig):
     """CarRacing-v3 with continuous actions as ldt's datasets record it: observation.image (96x96 RGB),
     observation.state (the 7 telemetry values of `ldt.env.factory.car_telemetry`), action (steer, gas, brake), 50 fps.
 
-    `fast` (default true) is ldt's pixel-identical fast CarRacing; `--env.fast=false` is gymnasium's own;
-    `--env.renderer=exact|fast|stock` names the renderer instead (ldt.env.factory.RENDERERS; `fast` draws at the frame's
-    resolution: the same physics, other pixels).
+    `--env.renderer=exact|fast|stock` (ldt.env.factory.Renderer): `exact` (default) is ldt's pixel-identical copy of
+    gymnasium's drawing, `fast` draws at the frame's resolution (the same physics, other pixels), `stock` is
+    gymnasium's own. (The older `--env.fast` flag is gone: `--env.fast=true` chose `exact`, not `fast`.)
     """
 
     task: str | None = STOCK_ENV_ID
     fps: int = FPS
     episode_length: int = EPISODE_LENGTH
-    fast: bool = True
-    renderer: str | None = None
+    renderer: str = Renderer.EXACT.value
     features: dict[str, PolicyFeature] = field(default_factory=lambda: {
         ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(3,)),
         PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=FRAME_SHAPE),
@@ -51,13 +50,16 @@ class CarRacingEnv(EnvConfig):
             raise ValueError(f"--env.episode_length must be positive, got {self.episode_length}")
         if self.fps != FPS:
             raise ValueError(f"--env.fps is CarRacing's own {FPS} (its physics step), got {self.fps}")
-        if self.renderer is not None:
-            resolve_renderer(self.fast, self.renderer)  # an unknown name is refused here, not in a worker
+        # an unknown name is refused here (as a ValueError, which draccus reports), not in a worker
+        try:
+            Renderer(self.renderer)
+        except ValueError:
+            raise ValueError(f"--env.renderer {self.renderer!r}: choose one of "
+                             f"{', '.join(r.value for r in Renderer)}") from None
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"fast": self.renderer if self.renderer is not None else self.fast,
-                "episode_length": self.episode_length}
+        return {"renderer": self.renderer, "episode_length": self.episode_length}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         make_one = partial(_make_frozen, **self.gym_kwargs)  # picklable: async workers rebuild it by reference

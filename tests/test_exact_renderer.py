@@ -28,28 +28,28 @@ def test_gymnasium_is_the_verified_version():
 def test_other_gymnasium_version_warns(monkeypatch):
     monkeypatch.setattr(gymnasium, "__version__", "9.9.9")
     with pytest.warns(RuntimeWarning, match="verified pixel-identical against gymnasium 1.4.0"):
-        fc.FastCarRacing()
+        fc.ExactCarRacing()
     monkeypatch.undo()
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        fc.FastCarRacing()
+        fc.ExactCarRacing()
 
 
 def test_registered_on_import_with_stock_spec():
     fast, stock = gymnasium.spec("ldt/CarRacing-v3"), gymnasium.spec("CarRacing-v3")
-    assert fast.entry_point == "ldt.env.exact_renderer:FastCarRacing"
+    assert fast.entry_point == "ldt.env.exact_renderer:ExactCarRacing"
     assert (fast.max_episode_steps, fast.reward_threshold) == (stock.max_episode_steps, stock.reward_threshold)
-    env = make_env(fast=True)
-    assert isinstance(env.unwrapped, fc.FastCarRacing)
-    assert env.observation_space == make_env(fast=False).observation_space
-    assert env.action_space == make_env(fast=False).action_space
+    env = make_env("exact")
+    assert isinstance(env.unwrapped, fc.ExactCarRacing)
+    assert env.observation_space == make_env("stock").observation_space
+    assert env.action_space == make_env("stock").action_space
 
 
 # ---- the driver: tests/drives.py ----
 
 def _episode_pair(seed: int, max_steps: int = 1000, **kwargs):
     """Steps stock and fast side by side; yields (step, stock result, fast result, stock, fast)."""
-    stock, fast = make_env(fast=False, **kwargs), make_env(fast=True, **kwargs)
+    stock, fast = make_env("stock", **kwargs), make_env("exact", **kwargs)
     obs_s, info_s = stock.reset(seed=seed)
     obs_f, info_f = fast.reset(seed=seed)
     yield 0, (obs_s, 0.0, False, False, info_s), (obs_f, 0.0, False, False, info_f), stock, fast
@@ -104,10 +104,10 @@ def test_rgb_array_and_domain_randomize_are_identical():
 def test_tall_indicator_bars_take_the_stock_path(monkeypatch):
     """A wheel spinning fast enough draws its bar above the black strip: still the stock frame."""
     fallbacks = []
-    fits = fc.FastCarRacing._overlay_fits
-    monkeypatch.setattr(fc.FastCarRacing, "_overlay_fits",
+    fits = fc.ExactCarRacing._overlay_fits
+    monkeypatch.setattr(fc.ExactCarRacing, "_overlay_fits",
                         lambda self, rect: fallbacks.append(not fits(self, rect)) or not fallbacks[-1])
-    stock, fast = make_env(fast=False), make_env(fast=True)
+    stock, fast = make_env("stock"), make_env("exact")
     assert np.array_equal(stock.reset(seed=6)[0], fast.reset(seed=6)[0])
     for step in range(80):
         for env in (stock, fast):  # the same push on both: a wheel's omega drives its bar's height
@@ -155,7 +155,7 @@ def test_to_screen_matches_vector2_rotation_bit_for_bit():
 def test_culling_only_drops_polygons_that_draw_no_visible_pixel():
     """Every polygon the stock code draws and the fast path skips leaves the visible rows unchanged;
     `near_window` never drops a polygon that `drawn_mask` keeps."""
-    env = fc.FastCarRacing()
+    env = fc.ExactCarRacing()
     env.reset(seed=5)
     verts, centres, reach, _ = env._polygons()
     rng = np.random.default_rng(1)
@@ -187,7 +187,7 @@ def test_culling_only_drops_polygons_that_draw_no_visible_pixel():
 
 def test_background_fill_equals_the_stock_polygon():
     """When the playfield covers the window, one fill paints what gfxdraw's polygon would."""
-    env = fc.FastCarRacing(domain_randomize=True)
+    env = fc.ExactCarRacing(domain_randomize=True)
     rng = np.random.default_rng(2)
     covered = 0
     for k in range(30):

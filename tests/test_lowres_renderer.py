@@ -13,7 +13,8 @@ from clirun import ldt as run_ldt
 
 import ldt  # noqa: F401  (registers the envs)
 from ldt.env import lowres_renderer as lr
-from ldt.env.factory import ObsTransform, make_env, meta_renderer, resolve_renderer
+from ldt.core.errors import ContractError
+from ldt.env.factory import ObsTransform, Renderer, make_env, renderer_of_meta
 
 from drives import labelled_actions  # noqa: E402  (tests/ is on the path)
 
@@ -100,14 +101,17 @@ def test_registered_with_the_stock_spec_and_renderer_names():
     assert (spec.max_episode_steps, spec.reward_threshold) == (stock.max_episode_steps, stock.reward_threshold)
     env = make_env(renderer="fast")
     assert isinstance(env.unwrapped, lr.LowResCarRacing)
-    assert env.observation_space == make_env(fast=False).observation_space
-    assert resolve_renderer(True) == "exact" and resolve_renderer(False) == "stock"
-    assert resolve_renderer("fast") == "fast" and resolve_renderer(True, "stock") == "stock"
-    with pytest.raises(ValueError, match="unknown renderer 'lowres'"):
-        resolve_renderer("lowres")
-    # datasets written before renderers had names: their fast_env flag
-    assert meta_renderer({"fast_env": False}) == "stock" and meta_renderer({}) == "exact"
-    assert meta_renderer({"renderer": "fast", "fast_env": True}) == "fast"
+    assert env.observation_space == make_env("stock").observation_space
+    assert Renderer.parse("fast") is Renderer.FAST and Renderer.FAST.env_id == "ldt/CarRacingLowRes-v3"
+    assert Renderer.EXACT.env_id == "ldt/CarRacing-v3" and Renderer.STOCK.env_id == "CarRacing-v3"
+    with pytest.raises(ContractError, match="unknown renderer 'lowres'"):
+        Renderer.parse("lowres")
+    # datasets written before renderers had names: their fast_env flag (true meant exact, not fast)
+    assert renderer_of_meta({"fast_env": False}) == "stock" and renderer_of_meta({}) == "exact"
+    assert renderer_of_meta({"fast_env": True}) is Renderer.EXACT
+    assert renderer_of_meta({"renderer": "fast", "fast_env": True}) == "fast"
+    with pytest.raises(ContractError, match="meta/ldt.json field 'renderer': unknown renderer 'turbo'"):
+        renderer_of_meta({"renderer": "turbo"})
 
 
 def test_videos_stay_pixel_identical():
@@ -132,7 +136,7 @@ def test_renderer_is_recorded_and_a_resume_refuses_another(tmp_path):
     run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
          "--out", str(out))
     meta = json.loads((out / "meta" / "ldt.json").read_text())
-    assert meta["renderer"] == "fast" and meta["fast_env"] is True
+    assert meta["renderer"] == "fast" and "fast_env" not in meta  # nothing new writes the older flag
     before = _files(out)
     for flags in ([], ["--renderer", "exact"], ["--stock-env"]):  # the default is exact: refused too
         res = run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "2", "--max-steps", "30", "--resume",

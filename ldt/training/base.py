@@ -1,0 +1,52 @@
+"""What every trainer shares, so that none forgets a check the others make (docs/safety.md promises them all):
+
+- `claim_run`: the --out rule of ldt.core.runs (a folder this trainer did not make is refused; --resume continues).
+- `pin_inputs`: what the run reads, by content hash, recorded on its first start and compared on every --resume
+  (another dataset or encoder would otherwise mix silently into a resumed run).
+- `latent_inputs`: those inputs for a run on a latent dataset (dt, bc, reinformer, the d3rlpy peers).
+- `check_resume_length`: a resumed run asked to stop before the step it has already reached is refused
+  (it would otherwise record the smaller count beside weights from the later step).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+from ldt.core.errors import UsageError
+from ldt.core.runs import Run, claim
+
+
+def claim_run(out: Path, kind: str, resume: bool, resumable: Callable[[Path], bool],
+              legacy: Callable[[Path], bool] | None = None, create: bool = True) -> Run:
+    """Claim `out` for the trainer `kind` ("train dt", "train-vae", ...): see ldt.core.runs.claim."""
+    return claim(Path(out), kind, resume, resumable=resumable, legacy=legacy, create=create)
+
+
+def pin_inputs(run: Run, inputs: dict[str, dict]) -> None:
+    """Record `inputs` ({name: {repo_id, revision, hash}}) on a fresh run; on --resume refuse any whose hash
+    differs from the first run's (ids and revisions may differ: the same content pulled by id is the same run)."""
+    if run.resumed:
+        run.check_inputs(**{name: {"hash": value["hash"]} for name, value in inputs.items()})
+    else:
+        run.record_inputs(**inputs)
+
+
+def latent_inputs(episodes) -> dict[str, dict]:
+    """A latent dataset's identity and its encoder's, by content."""
+    from ldt.data.contracts import dataset_hash
+
+    data_hash = dataset_hash(episodes.root)  # (a latent dataset has no videos: the same value as before them)
+    encoder = dict(episodes.meta.get("encoder") or {})
+    return {"dataset": {"repo_id": str(episodes.repo_id), "revision": episodes.revision, "hash": data_hash},
+            "encoder": {"repo_id": str(encoder.get("repo_id")), "hash": str(encoder.get("hash"))}}
+
+
+def check_resume_length(out: Path, done: int, asked: int | None, unit: str = "steps", flag: str = "--steps") -> None:
+    """A resume may lengthen a run, or repeat its length (a no-op that finishes it); it may not shorten it."""
+    if asked is not None and int(asked) < int(done):
+        raise UsageError(f"--resume {out}: the run has already done {done} {unit}, more than {flag} {asked}; "
+                         f"give {flag} {done} or more (or train a new --out)")
+
+
+__all__ = ["claim_run", "pin_inputs", "latent_inputs", "check_resume_length"]
