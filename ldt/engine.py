@@ -19,7 +19,7 @@ from pathlib import Path
 
 from datatrove.pipeline.base import PipelineStep
 
-from ldt.core.argtypes import positive_int
+from ldt.core.argtypes import positive_int, nonneg_int, positive_float
 from ldt.core.errors import LdtError, UsageError
 
 EXECUTORS = ("local", "ray", "slurm")
@@ -62,8 +62,8 @@ def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False,
     if workers:
         g.add_argument("--workers", type=positive_int, default=1, help="tasks running at once")
     g.add_argument("--cpus-per-task", type=positive_int, default=1, help="CPUs reserved per task (ray, slurm)")
-    g.add_argument("--gpus-per-task", type=int, default=0, help="GPUs reserved per task (ray, slurm)")
-    g.add_argument("--mem-per-cpu-gb", type=float, default=2.0, help="memory reserved per CPU (ray, slurm)")
+    g.add_argument("--gpus-per-task", type=nonneg_int, default=0, help="GPUs reserved per task (ray, slurm)")
+    g.add_argument("--mem-per-cpu-gb", type=positive_float, default=2.0, help="memory reserved per CPU (ray, slurm)")
     g.add_argument("--partition", default=None, help="slurm partition (required with --executor slurm)")
     g.add_argument("--time", dest="slurm_time", default=None, help="slurm time limit per task, e.g. 02:00:00")
     g.add_argument("--logging-dir", type=Path, default=None,

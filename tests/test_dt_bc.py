@@ -10,7 +10,7 @@ import torch
 from latent_data import write_latent_dataset
 from safetensors.torch import load_file
 
-from ldt.models.bc import BCMLP, BCConfig, BCTransformer
+from ldt.models.bc import BCMLP, BCConfig, BCMLPConfig, BCTransformer
 from ldt.cli.main import main
 from ldt.data.contracts import ContractError, folder_hash
 from ldt.models.dt import DecisionTransformer, DTConfig, Reinformer, ReinformerConfig
@@ -85,7 +85,7 @@ def test_checkpoint_records_the_contract(dataset, tmp_path):
     lambda: DecisionTransformer(DTConfig(state_dim=16, hidden_size=32, context=6, action_mode="discrete")),
     lambda: BCTransformer(BCConfig(state_dim=16, hidden_size=32, context=6)),
     lambda: BCTransformer(BCConfig(state_dim=16, hidden_size=32, context=6, tokens="state")),
-    lambda: BCMLP(BCConfig(model_type="bc-mlp", state_dim=16, hidden_size=32, context=6, stack=3)),
+    lambda: BCMLP(BCMLPConfig(state_dim=16, hidden_size=32, window=6, context=3)),
     lambda: Reinformer(ReinformerConfig(state_dim=16, hidden_size=32, context=6, eval_contexts=[6, 3])),
 ], ids=["dt", "dt-discrete", "bc", "bc-states", "bc-mlp", "reinformer"])
 def test_from_pretrained_round_trip_gives_identical_outputs(tmp_path, make, dataset):
@@ -135,7 +135,7 @@ def vae_setup(tmp_path_factory):
     encoder = {"repo_id": str(base / "vae"), "hash": folder_hash(base / "vae")}
     lat = write_latent_dataset(base / "lat", [40, 30], dim=vae.latent_dim, encoder=encoder)
     dt = train("dt", str(lat), base / "dt", preset="tiny", overrides={"steps": 5, "context": 4}, progress=False)
-    mlp = train("bc-mlp", str(lat), base / "mlp", preset="tiny", overrides={"steps": 5, "stack": 2}, progress=False)
+    mlp = train("bc-mlp", str(lat), base / "mlp", preset="tiny", overrides={"steps": 5, "context": 2}, progress=False)
     return base, dt, mlp
 
 

@@ -38,3 +38,29 @@ def test_act_trains_two_steps_on_an_ldt_collect_dataset(tmp_path):
     assert proc.returncode == 0, log[-3000:]
     losses = [float(x) for x in re.findall(r"step:\d+ .*?loss:([0-9.]+)", log)]
     assert len(losses) == 2 and all(0.0 < x < 100.0 for x in losses), log[-3000:]
+
+
+def test_train_lerobot_refuses_an_out_it_did_not_make_and_never_deletes_it(tmp_path, capsys):
+    """Issue 39: `--out` a DT checkpoint or the dataset itself, with or without --resume, used to be deleted before
+    lerobot-train started; now every such folder is refused first and left byte-identical."""
+    from bad_inputs import tree_hash
+    from latent_data import pinned_latent
+
+    data = tmp_path / "raw"
+    assert main(["collect", "--policy", "pursuit:skill=1", "--episodes", "1", "--max-steps", "12",
+                 "--out", str(data)]) == 0
+    lat = pinned_latent(tmp_path, [20, 20])
+    dt = tmp_path / "dt"
+    assert main(["train", "dt", "--dataset", str(lat), "--out", str(dt), "--preset", "tiny", "--steps", "2"]) == 0
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("not ldt's")
+    for out in (dt, data, foreign):
+        for resume in ([], ["--resume"]):
+            before = tree_hash(out)
+            capsys.readouterr()
+            assert main(["train-lerobot", "act", "--dataset", str(data), "--out", str(out), "--steps", "2",
+                         "--preset", "tiny", *resume]) == 2
+            err = capsys.readouterr().err
+            assert "refusing to write into it" in err and err.count("\n") == 1, err
+            assert tree_hash(out) == before, (out, resume)

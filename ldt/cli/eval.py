@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ldt.core.argtypes import finite_float, nonneg_int, positive_int
+from ldt.core.argtypes import positive_int, nonneg_int, finite_float
 from ldt.core.atomic import atomic_write_text
 from ldt.cards.checkpoints import record_eval_in_checkpoint
 from ldt.engine import add_engine_arguments, engine_options
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a latent policy's encoder (folder or Hub id) instead of the one its config.json "
                              "records; refused unless its content hash is the recorded one")
     parser.add_argument("--workers", type=positive_int, default=1, help="worker processes")
-    parser.add_argument("--envs-per-worker", type=int, default=DEFAULT_ENVS_PER_WORKER,
+    parser.add_argument("--envs-per-worker", type=positive_int, default=DEFAULT_ENVS_PER_WORKER,
                         help="environments each worker steps in lockstep, batching the encoder and the policy "
                              f"across them; 1 = one episode at a time (default: {DEFAULT_ENVS_PER_WORKER})")
     add_precision_argument(parser)

@@ -25,6 +25,7 @@ import json
 from pathlib import Path
 
 
+from ldt.core.argtypes import nonneg_int, open_unit, positive_int
 from ldt.core.atomic import atomic_write_text
 from ldt.cards.vae import PROBES_FILE, probe_table
 from ldt.models.encoders import load_encoder
@@ -36,13 +37,13 @@ from ldt.evaluation.probe import FIG_TRAVERSAL, read, probe_dataset, write_to_ca
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", required=True, help="latent dataset: Hub id or local folder")
     parser.add_argument("--out", type=Path, default=None, help="folder for probes.json, probes.md and the figure")
-    parser.add_argument("--holdout-fraction", type=float, default=0.2, help="fraction of whole episodes held out")
-    parser.add_argument("--seed", type=int, default=0, help="draws which episodes are held out")
+    parser.add_argument("--holdout-fraction", type=open_unit, default=0.2, help="fraction of whole episodes held out")
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="draws which episodes are held out")
     parser.add_argument("--vae", default=None,
                         help="the dataset's encoder checkpoint: draws the speed-traversal figure (with --out)")
     parser.add_argument("--write-card", action="store_true",
                         help="also write probes.json into the local --vae folder; its card then shows the table")
-    parser.add_argument("--max-episodes", type=int, default=None, help="probe only the first N episodes")
+    parser.add_argument("--max-episodes", type=positive_int, default=None, help="probe only the first N episodes")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import argparse
 
 import torch
 
+from ldt.core.argtypes import nonneg_int, open_unit, positive_int
 from ldt.data.relabel import DEFAULT_COLUMN, ValueConfig, relabel_dataset
 
 
@@ -25,11 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
     parser.add_argument("--out", required=True, metavar="DIR", help="derivative dataset folder to write")
     parser.add_argument("--column", default=DEFAULT_COLUMN, help=f"name of the new column (default {DEFAULT_COLUMN})")
-    parser.add_argument("--expectile", type=float, default=ValueConfig.expectile,
+    parser.add_argument("--expectile", type=open_unit, default=ValueConfig.expectile,
                         help="tau of the value's expectile loss (default %(default)s)")
-    parser.add_argument("--value-steps", type=int, default=ValueConfig.steps, help="value fit steps")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--value-steps", type=positive_int, default=ValueConfig.steps, help="value fit steps")
+    parser.add_argument("--seed", type=nonneg_int, default=0)
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads for the value fit (1 is faster on a busy machine)")
     parser.add_argument("--repo-id", default=None, help="the new dataset's repo id (default local/<out name>)")
 

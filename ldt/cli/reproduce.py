@@ -22,14 +22,14 @@ from ldt.benchmark.reproduce import PRESETS, Stages, data_stages, eval_rows, run
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
     parser.add_argument("--out", type=Path, required=True, help="folder for every dataset, checkpoint and result")
-    parser.add_argument("--workers", type=int, default=2, help="parallel episodes in collect and eval")
+    parser.add_argument("--workers", type=positive_int, default=2, help="parallel episodes in collect and eval")
     parser.add_argument("--behaviour", action="append", default=None, metavar="SPEC",
                         help="replace the preset's behaviour policies (repeatable), e.g. ppo:runs/ppo")
-    parser.add_argument("--episodes", type=int, default=None, help="override the preset's collected episodes")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="override the preset's eval episodes")
+    parser.add_argument("--episodes", type=positive_int, default=None, help="override the preset's collected episodes")
+    parser.add_argument("--eval-episodes", type=positive_int, default=None, help="override the preset's eval episodes")
     parser.add_argument("--data-only", action="store_true",
                         help="stop after the latent dataset (online policies, collect, VAE, encode)")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch threads of the training (PPO, VAE-GAN, offline) and encoding stages; the same "
                              "count remakes the same data (on a shared 2-core machine one "
                              "thread measured up to 5x faster than two for the VAE's convolutions)")

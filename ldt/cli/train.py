@@ -6,10 +6,13 @@ flags, their checks, and the optional target search on validation seeds after tr
 
 from __future__ import annotations
 
+import argparse
+import sys
+
 import torch
 
-from ldt.core.argtypes import finite_float, nonneg_float, nonneg_int, positive_float, positive_int
-from ldt.data.contracts import ContractError
+from ldt.core.argtypes import (positive_int, nonneg_int, finite_float, positive_float, nonneg_float,
+                               comma_list, index_set, open_unit, unit_interval)
 from ldt.env.factory import DEFAULT_VAL_SEED
 from ldt.core.errors import UsageError
 from ldt.models.registry import MODEL_TYPES  # the registry of model types (ldt.models.registry), a live view
@@ -28,14 +31,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--steps", type=positive_int, help="gradient steps")
     parser.add_argument("--epochs", type=positive_float,
                         help="instead of --steps: passes over the dataset's frames (steps = epochs x frames / batch)")
-    parser.add_argument("--context", type=positive_int, metavar="K", help="window length K")
+    parser.add_argument("--context", type=positive_int, metavar="K",
+                        help="history length K: the steps the policy sees (every learner: dt, bc, bc-mlp, reinformer, "
+                             "and the d3rlpy peers, whose Q-learners then see K stacked latents)")
+    parser.add_argument("--window", type=positive_int, help="bc-mlp: steps per training window (default 20)")
     parser.add_argument("--batch-size", type=positive_int)
     parser.add_argument("--lr", type=positive_float)
     parser.add_argument("--warmup-steps", type=nonneg_int, help="linear lr warm-up steps (default: --warmup-fraction)")
     parser.add_argument("--warmup-fraction", type=nonneg_float, help="warm-up as a fraction of the steps (default 0.1)")
     parser.add_argument("--hidden-size", type=positive_int)
     parser.add_argument("--n-layer", type=positive_int)
-    parser.add_argument("--stack", type=positive_int, help="bc-mlp: most recent states the MLP sees")
+    parser.add_argument("--stack", type=positive_int, help=argparse.SUPPRESS)  # the older name of bc-mlp's --context
     parser.add_argument("--action-mode", choices=("continuous", "discrete"))
     parser.add_argument("--target-return", type=finite_float,
                         help="default evaluation target recorded in the checkpoint (default: best episode return)")
@@ -49,8 +55,8 @@ def add_arguments(parser) -> None:
                         help="also feed the car's telemetry (the dataset's observation.state: speed, wheel speeds, "
                              "steering, angular velocity) with each latent; off by default (the paper's latent-only "
                              "input)")
-    parser.add_argument("--expectile", type=float, help="reinformer: tau of the max-return expectile (default 0.99)")
-    parser.add_argument("--history-dropout", type=float,
+    parser.add_argument("--expectile", type=open_unit, help="reinformer: tau of the max-return expectile (default 0.99)")
+    parser.add_argument("--history-dropout", type=unit_interval,
                         help="reinformer: probability a training window keeps only its last L steps (Elastic DT)")
     parser.add_argument("--eval-contexts", metavar="K1,K2,...",
                         help="reinformer: history lengths searched at each evaluation step (Elastic DT)")
@@ -74,43 +80,30 @@ def add_arguments(parser) -> None:
     add_precision_argument(parser, default="fp32")
 
 
-def _parse_floats(text: str | None, flag: str, kind=float) -> list | None:
-    if not text:
-        return None
-    try:
-        return [kind(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ContractError(f"{flag} must be comma-separated numbers, got {text!r}") from None
-
-
-def _parse_policies(text: str | None) -> list[int] | None:
-    if not text:
-        return None
-    try:
-        return sorted({int(x) for x in text.split(",") if x.strip()})
-    except ValueError:
-        raise ContractError(f"--policies must be comma-separated integers, got {text!r}") from None
-
-
 def run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.steps is not None and args.epochs is not None:
         raise UsageError("give --steps or --epochs, not both")
-    overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "batch_size", "lr", "warmup_steps",
-                                               "warmup_fraction", "hidden_size", "n_layer", "stack", "action_mode",
+    if args.stack is not None:
+        if args.context is not None:
+            raise UsageError("--stack is the older name of --context: give --context only")
+        print("note: --stack is now --context (the history length, one name for every learner)", file=sys.stderr)
+        args.context = args.stack
+    overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "window", "batch_size", "lr",
+                                               "warmup_steps", "warmup_fraction", "hidden_size", "n_layer", "action_mode",
                                                "seed", "rtg_column", "expectile", "history_dropout", "snapshots")
                  if getattr(args, k, None) is not None}
     if getattr(args, "use_state", False):
         overrides["use_state"] = True
     if args.eval_contexts:
-        overrides["eval_contexts"] = _parse_floats(args.eval_contexts, "--eval-contexts", int)
+        overrides["eval_contexts"] = comma_list(args.eval_contexts, "--eval-contexts", int)
     candidates = parse_candidates(args.select_target, "--select-target") if args.select_target else None
     if candidates and args.model != "dt":  # bc ignores returns; reinformer predicts its own conditioning
         raise UsageError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
     try:
         out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
-                    policies=_parse_policies(args.policies), target_return=args.target_return,
+                    policies=index_set(args.policies, "--policies"), target_return=args.target_return,
                     resume=args.resume, compile=args.compile, precision=args.precision,
                     top_percent=args.top_percent)
         if candidates:

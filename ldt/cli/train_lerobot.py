@@ -12,20 +12,15 @@ N log-spaced policies (steps/2^(N-1), ..., steps) as OUT/snapshots/step-*/, like
 from __future__ import annotations
 
 import argparse
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
-from ldt.core.argtypes import positive_int
-from ldt.core.errors import DataError, OutputFolderError, UsageError
+from ldt.core.argtypes import positive_int, nonneg_int
+from ldt.core.errors import DataError, UsageError
 from ldt.data.contracts import STATE_KEY, check_ldt_dataset
 
-# Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
-# the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
-# of driving). Its ResNet-18, trained from scratch (ImageNet weights would be a download), is most of the cost:
-# ~8.3 CPU s per batch-64 step on one thread in float32 (bf16 autocast was slower on this CPU).
-from ldt.training.lerobot import CHECKPOINT, PRESETS, take_snapshots, lerobot_train_command
+from ldt.training.lerobot import (CHECKPOINT, PRESETS, claim_lerobot_out, lerobot_train_command, run_lerobot_train,
+                                  take_snapshots)
 
 
 def _check_dataset(dataset: Path) -> None:
@@ -44,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="lerobot-train's output dir")
     parser.add_argument("--steps", type=positive_int, required=True)
     parser.add_argument("--batch-size", type=positive_int, default=64)
-    parser.add_argument("--seed", type=int, default=0, help="lerobot-train's --seed (init, sampling)")
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="lerobot-train's --seed (init, sampling)")
     parser.add_argument("--preset", choices=["tiny", "cpu"], default="cpu", help="the policy's size")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch threads (OMP_NUM_THREADS)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT's last checkpoint")
@@ -55,8 +50,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    import os
-
     dataset, out = args.dataset.resolve(), args.out.resolve()
     if not (dataset / "meta" / "info.json").is_file():
         raise UsageError(f"--dataset {args.dataset}: not a LeRobotDataset folder (no meta/info.json)")
@@ -64,25 +57,13 @@ def run(args) -> int:
     bad = [a for a in args.lerobot_arg if not a.startswith("--")]
     if bad:
         raise UsageError(f"--lerobot-arg {bad[0]!r}: expected --KEY=VALUE")
-    last = out / CHECKPOINT / "train_config.json"
-    if out.exists() and not args.resume:
-        raise OutputFolderError(f"--out {out} exists; pass --resume to continue it, or choose another folder")
-    if args.resume and last.is_file():
+    if claim_lerobot_out(out, args.resume):
+        last = out / CHECKPOINT / "train_config.json"
         cmd = [str(Path(sys.executable).parent / "lerobot-train"), f"--config_path={last}", "--resume=true"]
     else:
-        if out.exists():  # killed before its first checkpoint: nothing to resume, lerobot refuses the folder
-            shutil.rmtree(out)
         cmd = lerobot_train_command(args.policy, dataset, out, args.steps, args.batch_size, args.seed, args.preset,
                                     args.lerobot_arg, args.snapshots or 0)
-    env = dict(os.environ)
-    if args.threads:
-        env.update(OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
-    print("$ " + " ".join(cmd), flush=True)
-    rc = subprocess.call(cmd, env=env)
-    if rc != 0:
-        raise DataError(f"lerobot-train exited {rc}; its log is above (the command is its first line)")
-    if not (out / CHECKPOINT / "model.safetensors").is_file():
-        raise DataError(f"lerobot-train finished but wrote no {out / CHECKPOINT}")
+    run_lerobot_train(cmd, out, args.threads)
     if args.snapshots:
         take_snapshots(out, args.steps, args.snapshots)
     print(f"[train-lerobot] {args.policy}: {out / CHECKPOINT} (ldt eval --policy lerobot:{out})")

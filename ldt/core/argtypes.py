@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from ldt.core.errors import ContractError
+
 
 def _int(text: str) -> int:
     try:
@@ -64,4 +66,42 @@ def nonneg_float(text: str) -> float:
     return value
 
 
-__all__ = ["positive_int", "nonneg_int", "finite_float", "positive_float", "nonneg_float"]
+
+def open_unit(text: str) -> float:
+    """A fraction strictly between 0 and 1 (a holdout share, an expectile)."""
+    value = finite_float(text)
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be strictly between 0 and 1, got {value}")
+    return value
+
+
+def unit_interval(text: str) -> float:
+    """A probability: 0 <= x <= 1."""
+    value = finite_float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {value}")
+    return value
+
+
+def comma_list(text: str | None, flag: str, kind=float) -> list | None:
+    """`1,2.5,3` -> [1.0, 2.5, 3.0] (`kind` each); None or empty -> None. A bad item is one line naming `flag`."""
+    if not text:
+        return None
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ContractError(f"{flag} must be comma-separated numbers, got {text!r}") from None
+
+
+def index_set(text: str | None, flag: str) -> list[int] | None:
+    """`2,0,2` -> [0, 2]: sorted distinct indices (e.g. behaviour-policy indices); None or empty -> None."""
+    if not text:
+        return None
+    try:
+        return sorted({int(x) for x in text.split(",") if x.strip()})
+    except ValueError:
+        raise ContractError(f"{flag} must be comma-separated integers, got {text!r}") from None
+
+
+__all__ = ["positive_int", "nonneg_int", "finite_float", "positive_float", "nonneg_float", "comma_list",
+           "index_set", "open_unit", "unit_interval"]

@@ -103,8 +103,10 @@ def _dt():
 
 def _bc(kind: str):
     def load():
-        from ldt.models.bc import PRESETS, BCConfig, bc_model_class
+        from ldt.models.bc import PRESETS, BCConfig, BCMLPConfig, bc_model_class, mlp_presets
 
+        if kind == "bc-mlp":
+            return bc_model_class(kind), BCMLPConfig, mlp_presets(PRESETS)
         return bc_model_class(kind), BCConfig, PRESETS
 
     return load

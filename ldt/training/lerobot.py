@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 from ldt.core.errors import DataError
+from ldt.core.runs import MARKER, claim, read_marker, write_marker
 from ldt.training.snapshots import copy_snapshot, snapshot_path, snapshot_steps
-
-# Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
-# the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
-# of driving). Its ResNet-18, trained from scratch (ImageNet weights would be a download), is most of the cost:
-# ~8.3 CPU s per batch-64 step on one thread in float32 (bf16 autocast was slower on this CPU).
 
 # Sizes per preset. ACT's defaults (dim 512, 4 encoder layers, chunk 100) are for 50 Hz arms on a GPU; `cpu` halves
 # the transformer (dim 256, 2 encoder layers) and predicts 20-step chunks, executing 10 before re-planning (0.2 s
@@ -64,3 +63,40 @@ def take_snapshots(out: Path, steps: int, n: int) -> None:
     print(f"[train-lerobot] snapshots at steps {snapshot_steps(steps, n)}: {out / 'snapshots'}")
 
 
+KIND = "train-lerobot"
+
+
+def _has_checkpoint(out: Path) -> bool:
+    return (out / CHECKPOINT / "train_config.json").is_file()
+
+
+def claim_lerobot_out(out: Path, resume: bool) -> bool:
+    """ldt's --out rule for a folder lerobot-train writes: one ldt did not make, or made for another kind (a DT
+    checkpoint, a dataset), is refused before anything in it is touched. True: resume from its last checkpoint.
+
+    lerobot-train refuses an existing folder on a fresh run, so an own folder holding no checkpoint (killed before
+    its first save) is removed, and the marker is written once lerobot-train has made the folder again."""
+    run = claim(out, KIND, resume, resumable=_has_checkpoint, legacy=lambda d: (d / "checkpoints").is_dir(),
+                create=False)
+    if not run.resumed and out.is_dir():
+        shutil.rmtree(out)  # ours (claim checked the marker) and without a checkpoint: nothing to lose
+    return run.resumed
+
+
+def run_lerobot_train(cmd: list[str], out: Path, threads: int | None) -> None:
+    """Run lerobot-train, marking `out` as this verb's as soon as lerobot-train has created it."""
+    env = dict(os.environ)
+    if threads:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    print("$ " + " ".join(cmd), flush=True)
+    proc = subprocess.Popen(cmd, env=env)
+    while proc.poll() is None:
+        if out.is_dir() and not (out / MARKER).exists():
+            write_marker(out, KIND)
+        time.sleep(0.2)
+    if out.is_dir() and read_marker(out) is None:
+        write_marker(out, KIND)
+    if proc.returncode != 0:
+        raise DataError(f"lerobot-train exited {proc.returncode}; its log is above (the command is its first line)")
+    if not (out / CHECKPOINT / "model.safetensors").is_file():
+        raise DataError(f"lerobot-train finished but wrote no {out / CHECKPOINT}")

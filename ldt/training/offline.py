@@ -192,7 +192,7 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
         # the return tokens (and the default target) read this column instead of the data's own
         episodes.returns_to_go = load_rtg_column(episodes, rtg_column, where=str(dataset))
     if resume:
-        config = config_cls(**{k: v for k, v in saved.items() if k in config_cls.__dataclass_fields__})
+        config = config_cls.from_dict(saved)  # (an older run's field names upgraded)
         # only the length of the run may change on resume
         if overrides and "steps" in overrides:
             config = replace(config, steps=int(overrides["steps"]), epochs=None)
@@ -258,7 +258,7 @@ def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dic
 def _next_batch(t: _Training) -> dict:
     """The next training batch on the device: windows from the sampler's RNG, then the model's augmentation."""
     config, sampler = t.config, t.sampler
-    batch = t.episodes.sample(sampler.rng, config.batch_size, config.context, as_torch=True)
+    batch = t.episodes.sample(sampler.rng, config.batch_size, config.window_length, as_torch=True)
     # a model's own augmentation draws from (seed, step): reproducible, and resumable with no extra state
     aug = torch.Generator().manual_seed(config.seed * 1_000_003 + sampler.step)
     batch = t.unwrapped.training_batch(batch, aug)
@@ -370,7 +370,7 @@ def write_card(out: Path, config, episodes, history, baseline: float) -> None:
             }.get(config.model_type, config.model_type)
     hyper = ["model_type", "context", "hidden_size", "n_layer", "n_head", "dropout", "steps", "batch_size", "lr",
              "weight_decay", "warmup_steps", "grad_clip", "action_mode", "precision", "use_state"]
-    hyper += {"dt": ["return_scale", "target_return", "rtg_column"], "bc": ["tokens"], "bc-mlp": ["stack"],
+    hyper += {"dt": ["return_scale", "target_return", "rtg_column"], "bc": ["tokens"], "bc-mlp": ["window"],
               "reinformer": ["return_scale", "rtg_column", "expectile", "return_loss_weight", "history_dropout",
                              "eval_contexts"]}.get(config.model_type, [])
     rows = "\n".join(f"| {k} | {getattr(config, k)} |" for k in hyper)

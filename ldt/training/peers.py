@@ -36,7 +36,7 @@ from ldt.core.thirdparty import quiet_d3rlpy
 
 STATE_DIR = "training_state"
 CURVE_PNG = "learning_curve.png"
-# `ldt train` flags a peer understands (others, e.g. --stack, are refused by name)
+# `ldt train` flags a peer understands (others, e.g. --window, are refused by name)
 _FIELDS = set(PeerConfig.__dataclass_fields__) | {"epochs"}
 
 

@@ -7,16 +7,15 @@ import torch.nn as nn
 import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 
-from ldt.models.bc.configuration_bc import BCConfig
+from ldt.models.bc.configuration_bc import BCConfig, BCMLPConfig
 from ldt.models.dt.dropout import PackedDropout
 from ldt.models.dt.modeling_dt import HUB_KWARGS, LatentPolicyModel, TokenSequenceModel
 from ldt.core.errors import ConfigError
 
 
-def _as_config(config) -> BCConfig:
-    if isinstance(config, dict):
-        config = BCConfig(**{k: v for k, v in config.items() if k in BCConfig.__dataclass_fields__})
-    return config
+def _as_config(config, config_cls=BCConfig) -> BCConfig:
+    """The config a model is built from: given, or read from a config.json's dict (older names upgraded)."""
+    return config_cls.from_dict(config) if isinstance(config, dict) else config
 
 
 class BCTransformer(TokenSequenceModel, PyTorchModelHubMixin, **HUB_KWARGS):
@@ -34,17 +33,15 @@ class BCTransformer(TokenSequenceModel, PyTorchModelHubMixin, **HUB_KWARGS):
 
 
 class BCMLP(LatentPolicyModel, PyTorchModelHubMixin, **HUB_KWARGS):
-    """`model_type` "bc-mlp": an MLP from the last `stack` states to the action, at every window step."""
+    """`model_type` "bc-mlp": an MLP from the last `context` states to the action, at every window step."""
 
-    def __init__(self, config: BCConfig):
+    def __init__(self, config: BCMLPConfig):
         super().__init__()
-        config = _as_config(config)
-        if config.stack < 1:
-            raise ConfigError(f"bc-mlp stack must be >= 1, got {config.stack}")
+        config = _as_config(config, BCMLPConfig)
         self.config = config
         c = config
         self._init_common(c.state_dim, c.hidden_size, c.act_dim, c.action_mode)
-        layers, width = [], c.state_dim * c.stack
+        layers, width = [], c.state_dim * c.context
         for _ in range(max(1, c.n_layer)):
             layers += [nn.Linear(width, c.hidden_size), nn.GELU(), PackedDropout(c.dropout)]
             width = c.hidden_size
@@ -54,7 +51,7 @@ class BCMLP(LatentPolicyModel, PyTorchModelHubMixin, **HUB_KWARGS):
     def forward(self, batch: dict) -> torch.Tensor:
         mask = batch["mask"]
         s = self.normalized_states(batch["states"]) * mask.unsqueeze(-1).to(batch["states"].dtype)  # (B, K, D)
-        n = self.config.stack
+        n = self.config.context
         if n > 1:
             # each step sees itself and the n-1 steps before it (zeros before the window / episode)
             s = F.pad(s, (0, 0, n - 1, 0))                                           # (B, K+n-1, D)

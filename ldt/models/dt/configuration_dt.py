@@ -61,6 +61,16 @@ class DTConfig:
     target_search: dict = field(default_factory=dict)  # {candidates, means, episodes} of that choice
     checkpoint_search: dict = field(default_factory=dict)  # `ldt select-checkpoint`: {steps, means, chosen_step}
 
+    @property
+    def window_length(self) -> int:
+        """Steps per training window and per evaluation context: K, the history the model sees."""
+        return self.context
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "DTConfig":
+        """A config from a config.json's dict (keys this class does not know, e.g. a newer ldt's, are left out)."""
+        return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
+
     def __post_init__(self):
         if self.warmup_steps is not None and self.warmup_steps < 0:
             raise ConfigError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
