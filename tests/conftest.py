@@ -68,3 +68,49 @@ def loopback_hub(tmp_path, monkeypatch):
         hub.env = {**os.environ, **env}
         yield hub
 # ---- end issue 7 --------------------------------------------------------------------------------
+
+
+# ---- issue 35 (test lanes): one tiny pipeline per pytest run --------------------------------------
+class TinyChain:
+    """Folders of one tiny run of the whole chain, made once per pytest run and shared: read them, never write
+    into them (a test that edits one works on a copy)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.raw, self.vae, self.latent, self.dt = (root / n for n in ("raw", "vae", "latent", "dt"))
+
+
+@pytest.fixture(scope="session")
+def tiny_chain(tmp_path_factory) -> TinyChain:
+    """collect (two scripted drivers, 2 x 40 steps) -> train-vae (tiny, 4 steps) -> encode -> train dt (tiny)."""
+    from ldt.cli.main import main
+
+    chain = TinyChain(tmp_path_factory.mktemp("tiny_chain"))
+    steps = [
+        ["collect", "--policy", "pursuit:skill=1", "--policy", "pursuit:skill=0.3", "--episodes", "2",
+         "--max-steps", "40", "--seed", "11", "--out", str(chain.raw)],
+        ["train-vae", "--dataset", str(chain.raw), "--out", str(chain.vae), "--preset", "tiny", "--steps", "4"],
+        ["encode", "--dataset", str(chain.raw), "--vae", str(chain.vae), "--out", str(chain.latent)],
+        ["train", "dt", "--dataset", str(chain.latent), "--out", str(chain.dt), "--preset", "tiny", "--steps", "6"],
+    ]
+    for argv in steps:
+        assert main(argv) == 0, argv
+    return chain
+# ---- end issue 35 ---------------------------------------------------------------------------------
+
+
+# ---- issue 35 (test lanes): two processes on two cores ---------------------------------------------
+# `pytest -n 2 --dist loadgroup` (pytest-xdist): each test file runs in one worker, so its module fixtures are built
+# once, except the tests marked `ray`, which share one group: `ray stop --force` in one worker's teardown would kill
+# a cluster another worker is using.
+def pytest_configure(config):
+    config.addinivalue_line("markers", "ray: starts or joins a Ray cluster (all such tests run in one xdist worker)")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            group = "ray" if item.get_closest_marker("ray") else item.path.name
+            item.add_marker(pytest.mark.xdist_group(group))
+# ---- end issue 35 ---------------------------------------------------------------------------------

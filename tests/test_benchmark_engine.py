@@ -75,6 +75,7 @@ def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, cap
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys, monkeypatch):
     import ldt.benchmark.cells
 
@@ -171,6 +172,7 @@ def _run_array(script: str) -> None:
         subprocess.run([tool, pik], env=env, check=True, capture_output=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_path, fake_slurm, capsys):
     out = tmp_path / "bench"
     train = Cell("train/dt/seed0", ["train", "dt", "--dataset", str(tmp_path / "missing"), "--out",
@@ -210,6 +212,8 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
 
 
 # ---- Ray: a real local cluster (a head node with two CPUs), the two-cell wave spread over it ----
+@pytest.mark.slow
+@pytest.mark.ray
 def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     ray = pytest.importorskip("ray", reason="--executor ray needs ldt[ray] (scripts/setup.sh installs it)")
     assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
@@ -229,6 +233,7 @@ def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     assert json.loads((wave / "executor.json").read_text())["tasks"] == 2
 
 
+@pytest.mark.slow
 def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
     """The study is stopped by killing its process group: no exit status, no rusage. The attempt's sampled
     CPU-seconds (OUT/engine/attempts/) still count in the record of the run that finishes the cell."""

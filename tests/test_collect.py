@@ -48,6 +48,7 @@ def mixed(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_features_dtypes_and_shapes(mixed):
     ds = load(mixed)
     assert ds.meta.total_episodes == 4 and ds.meta.total_frames == 160
@@ -171,6 +172,7 @@ def test_card_and_metadata(mixed):
         assert row in card, (row, card)
 
 
+@pytest.mark.slow
 def test_kill_9_mid_episode_then_resume(tmp_path):
     out = tmp_path / "raw"
     cmd = [sys.executable, "-m", "ldt", "collect", "--policy", "pursuit:skill=0.5", "--episodes", "4",

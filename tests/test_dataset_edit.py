@@ -47,6 +47,7 @@ def per_episode(root: Path) -> dict[int, dict]:
     return out
 
 
+@pytest.mark.slow
 def test_merge_remaps_policy_index_into_one_table(runs, tmp_path):
     out = tmp_path / "merged"
     assert main(["merge", str(runs["a"]), str(runs["b"]), "--out", str(out)]) == 0

@@ -37,6 +37,7 @@ def _action_mse(model, episodes, n=512) -> tuple[float, float]:
     return float(((pred[m] - target) ** 2).mean()), float(((mean - target) ** 2).mean())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_type", ["dt", "bc", "bc-mlp"])
 def test_models_learn_the_actions_far_better_than_a_mean_predictor(dataset, tmp_path, model_type):
     out = tmp_path / model_type

@@ -89,6 +89,7 @@ def test_relabel_writes_a_new_column_lerobot_reads_back_and_dt_trains_on_it(tmp_
     assert main(["relabel", "--dataset", str(src), "--out", str(out)]) == 2
 
 
+@pytest.mark.slow
 def test_relabel_verb_fits_an_expectile_value_and_raises_weak_episodes(tmp_path, dataset):
     out = tmp_path / "qdt"
     assert main(["relabel", "--dataset", str(dataset), "--out", str(out), "--value-steps", "200"]) == 0
@@ -146,6 +147,7 @@ def test_value_fit_on_one_state_gives_the_returns_expectile():
 
 
 # ---- Reinformer (+ Elastic-DT history search) ------------------------------------------------------
+@pytest.mark.slow
 def test_reinformer_learns_actions_and_an_upper_expectile_of_the_return(dataset, tmp_path):
     out = train("reinformer", str(dataset), tmp_path / "r", preset="tiny",
                 overrides={"steps": 300, "lr": 1e-3}, progress=False)
@@ -359,6 +361,7 @@ def test_epochs_size_the_run_in_passes_over_the_frames(dataset, tmp_path):
                  "--epochs", "1"]) == 2
 
 
+@pytest.mark.slow
 def test_bf16_training_ends_within_tolerance_of_fp32(dataset, tmp_path):
     """The same tiny run under bf16 autocast and in float32: final losses within 10% of each other (measured: 0.1%)."""
     finals = {}

@@ -38,6 +38,7 @@ def latent(raw, vae, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_latent_dataset_opens_in_lerobot_with_source_columns(raw, vae, latent):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

@@ -60,6 +60,7 @@ def one_task(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_collect_three_tasks_same_dataset_as_one(one_task, tmp_path):
     out = tmp_path / "three"
     assert main([*COLLECT, "--out", str(out), "--tasks", "3"]) == 0
@@ -72,12 +73,14 @@ def test_collect_three_tasks_same_dataset_as_one(one_task, tmp_path):
     assert len(cols) == 45 and not (tmp_path / "three.shards").exists()
 
 
+@pytest.mark.slow
 def test_collect_tasks_same_dataset_as_in_process_pool(one_task, tmp_path):
     out = tmp_path / "pool"
     assert main([*COLLECT, "--out", str(out)]) == 0  # today's path: no datatrove
     assert_same_dataset(one_task, out)
 
 
+@pytest.mark.slow
 def test_collect_killed_task_rerun_keeps_finished_shards(one_task, tmp_path, capsys):
     out = tmp_path / "killed"
     logs = tmp_path / "logs"  # outside the shards folder, so it outlives the merge
@@ -136,6 +139,7 @@ def raw_and_vae(tmp_path_factory):
     return raw, root / "vae"
 
 
+@pytest.mark.slow
 def test_encode_tasks_same_latent_dataset(raw_and_vae, tmp_path):
     raw, vae = raw_and_vae
     outs = {}

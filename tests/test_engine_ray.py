@@ -17,6 +17,7 @@ from test_engine import COLLECT, EVAL, assert_same_dataset
 from ldt.cli.main import main
 
 ray = pytest.importorskip("ray", reason="the Ray tests need ldt[ray] (scripts/setup.sh installs it)")
+pytestmark = pytest.mark.ray  # one xdist group for every Ray test (tests/conftest.py)
 psutil = pytest.importorskip("psutil")
 RAY = str(Path(sys.executable).with_name("ray"))
 
@@ -60,6 +61,7 @@ def _nodes_of(logs: Path) -> set[str]:
     return set(re.findall(r"ray node ([0-9a-f]+)", text))
 
 
+@pytest.mark.slow
 def test_ray_collect_spread_over_both_nodes_same_dataset(cluster, tmp_path):
     one = tmp_path / "one"
     assert main([*COLLECT, "--out", str(one), "--tasks", "1"]) == 0
@@ -87,6 +89,7 @@ def _kill_worker_node_once_busy(raylet_pid: int, killed: list) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_ray_eval_survives_worker_node_killed_mid_run(cluster, tmp_path, capsys):
     ref = tmp_path / "local.json"
     assert main([*EVAL, "--out", str(ref)]) == 0

@@ -54,6 +54,7 @@ def _rollouts(policy, jobs, n_envs, stock=False):
             env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["auto", "fp32"])
 def test_batched_dt_matches_sequential_seed_for_seed(tiny_dt, precision):
     dt, _, _ = tiny_dt
@@ -106,6 +107,7 @@ def test_scripted_pursuit_in_lockstep_matches_sequential():
     assert (seq["envs_per_worker"], bat["envs_per_worker"]) == (1, 3)
 
 
+@pytest.mark.slow
 def test_cli_batched_over_two_workers_matches_in_process_sequential(tiny_dt, tmp_path):
     dt, _, _ = tiny_dt
     out = tmp_path / "eval.json"

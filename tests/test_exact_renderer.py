@@ -13,7 +13,7 @@ import numpy as np
 import pygame
 import pytest
 
-import ldt  # noqa: F401  (registers ldt/CarRacing-v3)
+import ldt.env.factory  # noqa: F401  (registers ldt/CarRacing-v3)
 from ldt.env import exact_renderer as fc
 from ldt.env.factory import make_env
 
@@ -90,6 +90,7 @@ def test_full_episode_is_bit_identical(seed):
         assert visited > 0.2 * tiles, f"the driving segments should visit a good share of the tiles: {visited}"
 
 
+@pytest.mark.slow
 def test_rgb_array_and_domain_randomize_are_identical():
     """`render()` in rgb_array mode (600x400, skid marks drawn) and randomised (float) colours."""
     for kwargs in ({"render_mode": "rgb_array"}, {"domain_randomize": True}):

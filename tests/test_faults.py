@@ -136,6 +136,7 @@ def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(
 # ---------------------------------------------------------------- 2. one writer per folder
 
 
+@pytest.mark.slow
 def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_blocks_nothing(latent, tmp_path,
                                                                                           capsys):
     from ldt.core.locks import holder, lock_path
@@ -299,6 +300,7 @@ def test_a_full_disk_during_a_checkpoint_save_keeps_the_previous_one(latent, sma
     assert json.loads((out / "training_state" / "config.json").read_text())["steps"] == 40
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("verb", ["merge", "encode"])
 def test_a_full_disk_while_writing_a_dataset_leaves_the_inputs_and_nothing_else(raw, vae, small_disk, capsys,
                                                                                verb):
@@ -347,6 +349,7 @@ def test_a_full_disk_while_collect_republishes_keeps_the_published_dataset_and_t
 # ---------------------------------------------------------------- 5. a reader while collect --resume republishes
 
 
+@pytest.mark.slow
 def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_it(tmp_path, capsys, monkeypatch):
     """train-vae is paused mid-read (after its hash and the first episode's frames); a real `collect --resume`
     then reaches its publish and waits; the reader finishes on the old copy, and only then is the new one

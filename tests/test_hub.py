@@ -100,6 +100,7 @@ def _frames_equal(a: LeRobotDataset, b: LeRobotDataset, keys: list[str]) -> None
             assert torch.equal(x[key], y[key]), (key, i)
 
 
+@pytest.mark.slow
 def test_raw_dataset_round_trip_loads_with_lerobot(loopback_hub, tmp_path, capsys):
     src = make_raw_dataset(tmp_path / "raw")
     repo_id = f"{USER}/raw"
@@ -260,6 +261,7 @@ def test_offline_uses_cache_and_names_the_pull(loopback_hub, tmp_path, monkeypat
     assert read_ldt_meta(tmp_path / "o") == read_ldt_meta(src)
 
 
+@pytest.mark.slow
 def test_vae_encode_dt_from_ids_alone(loopback_hub, tmp_path):
     """raw + VAE -> `ldt encode` -> latent -> `ldt train dt` -> DT -> latent policy, every input a Hub id."""
     from ldt.data.contracts import folder_hash
@@ -380,6 +382,7 @@ def test_untagged_dataset_and_unreachable_hub(loopback_hub, tmp_path, monkeypatc
         resolve_checkpoint(f"{USER}/never-fetched")
 
 
+@pytest.mark.slow
 def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loopback_hub, tmp_path, capsys):
     """Issue 11.1: trained on local folders; push refuses a local input, then VAE and DT go up and, in a fresh
     HF_HOME with every local folder deleted, `ldt eval --policy ID` works from the id alone."""
@@ -438,10 +441,14 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     assert card.base_model == f"{USER}/vae" and card.datasets == [f"{USER}/latent", f"{USER}/raw"]
     assert {"ldt", "dt", "offline-rl"} <= set(card.tags)
 
-    # `ldt eval --policy DIR` records its result in the folder's card (model-index)
+    # `ldt eval --policy DIR` leaves the folder alone; with --update-card its result goes into the card (model-index)
     local_eval = tmp_path / "local_eval.json"
+    card_before = (dt / "README.md").read_bytes()
     assert cli.main(["eval", "--policy", str(dt), "--episodes", "1", "--max-steps", "6", "--out",
                      str(local_eval)]) == 0
+    assert (dt / "README.md").read_bytes() == card_before
+    assert cli.main(["eval", "--policy", str(dt), "--episodes", "1", "--max-steps", "6", "--out",
+                     str(local_eval), "--update-card"]) == 0
     ev = json.loads(local_eval.read_text())
     local_card = ModelCard.load(dt / "README.md").data
     result = local_card.eval_results[0]

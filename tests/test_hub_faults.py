@@ -65,6 +65,7 @@ def assert_same_frames(hub_ds: LeRobotDataset, local: Path) -> None:
         assert torch.equal(hub_ds[i]["observation.latent"], ref[i]["observation.latent"]), i
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where,method", [("/commit/", None), ("/tag/", "DELETE"), ("/tag/", "POST")],
                          ids=["mid-upload", "tag-delete", "tag-create"])
 def test_a_push_cut_half_way_leaves_a_complete_revision_and_the_rerun_completes(hub, tmp_path, capsys, where,
@@ -127,6 +128,7 @@ def tree_hash_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+@pytest.mark.slow
 def test_a_pull_killed_mid_download_then_rerun_gives_a_complete_hash_checked_folder(hub, tmp_path, capsys):
     import subprocess
     import sys

@@ -66,6 +66,7 @@ def test_plugin_is_a_lerobot_env_distribution():
     assert not [p for p in ldt_root.rglob("*.py") if imports.search(p.read_text())]
 
 
+@pytest.mark.slow
 def test_train_eval_and_ldt_eval_give_the_same_return(trained, monkeypatch):
     tmp, ckpt, seed = trained["tmp"], trained["ckpt"], trained["seed"]
     assert trained["train_return"] != 0.0
@@ -87,12 +88,14 @@ def test_train_eval_and_ldt_eval_give_the_same_return(trained, monkeypatch):
     assert res["returns"][0] == pytest.approx(trained["train_return"], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_eval_refuses_the_seeds_the_policy_was_trained_on(trained, capsys):
     # train_config.json names the dataset; its episodes' env seeds are draw_seeds(4)
     assert main(["eval", "--policy", f"lerobot:{trained['ckpt']}", "--episodes", "1", "--seed", "4"]) == 2
     assert "in the training data" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_load_policy_drives_a_plain_env_to_the_same_return(trained):
     import ldt
     from ldt.env.factory import make_env
@@ -122,6 +125,7 @@ def test_bad_lerobot_specs_are_one_line_errors(tmp_path, capsys):
     assert "not a LeRobot pretrained policy" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys):
     from ldt.benchmark.presets import METHODS, PRESETS
     from ldt.benchmark.plan import plan
@@ -146,6 +150,7 @@ def test_train_lerobot_verb_and_the_benchmark_act_row(trained, tmp_path, capsys)
     assert "act" not in PRESETS["cpu"].methods and "act" not in PRESETS["tiny"].methods  # opt-in: --methods act
 
 
+@pytest.mark.slow
 def test_lockstep_episodes_keep_their_own_action_queues(trained):
     # side by side, each env's copy of the policy has its own ACT chunk queue (weights shared): the same actions
     from ldt.env.factory import make_env
@@ -162,6 +167,7 @@ def test_lockstep_episodes_keep_their_own_action_queues(trained):
     assert not np.array_equal(side_by_side[0]["actions"], side_by_side[1]["actions"])
 
 
+@pytest.mark.slow
 def test_act_snapshots_are_chosen_on_validation_and_the_choice_refuses_its_seeds(trained, tmp_path, capsys):
     # the study's ACT chain: log-spaced snapshots of lerobot-train, chosen on validation seeds, tested elsewhere
     from ldt.env.factory import DEFAULT_VAL_SEED

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import json
 import os
 import re
@@ -16,6 +17,7 @@ from ldt.env.factory import TELEMETRY_NAMES
 LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
 
 
+@pytest.mark.slow
 def test_act_trains_two_steps_on_an_ldt_collect_dataset(tmp_path):
     data = tmp_path / "raw"
     assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "random", "--episodes", "2",

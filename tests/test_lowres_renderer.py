@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from clirun import ldt as run_ldt
 
-import ldt  # noqa: F401  (registers the envs)
+import ldt.env.factory  # noqa: F401  (registers the envs)
 from ldt.env import lowres_renderer as lr
 from ldt.core.errors import ContractError
 from ldt.env.factory import ObsTransform, Renderer, make_env, renderer_of_meta
@@ -131,6 +131,7 @@ def _files(root) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_renderer_is_recorded_and_a_resume_refuses_another(tmp_path):
     out = tmp_path / "raw"
     run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
@@ -169,6 +170,7 @@ def test_lerobot_plugin_selects_the_renderer():
         CarRacingEnv(renderer="lowres")
 
 
+@pytest.mark.slow
 def test_fidelity_script_reports_psnr_per_regime_and_paired_returns(tmp_path):
     """scripts/renderer_fidelity.py (the numbers of docs/renderer.md), on short drives and two episodes."""
     from pathlib import Path

@@ -23,6 +23,7 @@ def pinned(tmp_path_factory):
     return base, pinned_latent(base, [40, 30, 50, 25])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_type", PEER_TYPES)
 def test_peer_trains_saves_loads_and_is_evaluated_by_ldt_eval(pinned, tmp_path, model_type):
     import d3rlpy
@@ -88,6 +89,7 @@ def test_a_corrupt_or_tampered_checkpoint_is_refused(pinned, tmp_path, capsys):
     assert "content differs from the sha256 config.json records" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_type", ["iql", "td3bc"])
 def test_q_learning_peers_learn_the_behaviour_actions(tmp_path, model_type):
     """On data whose actions are a smooth function of the latent (and rewards are noise), the actor ends far
@@ -155,6 +157,7 @@ def test_filtered_bc_trains_on_the_top_episodes_and_is_evaluated(pinned, tmp_pat
     assert main(["train", "bc", "--dataset", str(lat), "--out", str(tmp_path / "bad"), "--top-percent", "0"]) == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_type", ["iql", "td3bc"])
 def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_stack(tmp_path, model_type):
     """Actions that are a function of the latent 2 steps back: with `--context 3` (a stack of the last 3 latents)

@@ -77,6 +77,7 @@ def latent(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_probe_runs_end_to_end_and_writes_the_card(latent, capsys):
     out = latent / "probe"
     assert main(["probe", "--dataset", str(latent / "lat"), "--out", str(out), "--vae", str(latent / "vae"),

@@ -21,6 +21,7 @@ def tiny(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_tiny_reproduction_writes_table3(tiny):
     preset = PRESETS["tiny"]
     text = (tiny / "results.md").read_text()
@@ -93,16 +94,16 @@ def test_every_preset_is_bounded_by_steps_not_minutes():
 def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, capsys):
     """--threads decides how PPO's sums round (so the data it collects): a fresh PPO stage gets it; a resumed one
     keeps its saved settings (train-policy refuses --torch-threads with --resume)."""
-    import ldt.cli.reproduce as reproduce
+    import ldt.benchmark.reproduce as reproduce
 
     argvs = []
-    monkeypatch.setattr(reproduce, "_run_stage", lambda stages, name, argv: argvs.append(argv))
+    monkeypatch.setattr(reproduce, "run_stage", lambda stages, name, argv: argvs.append(argv))
     preset = PRESETS["cpu"]
-    specs = reproduce._train_policies(None, preset, tmp_path, threads=3)
+    specs = reproduce.train_policies(None, preset, tmp_path, threads=3)
     assert specs == [f"ppo:{tmp_path / 'ppo-0'}"]
     assert argvs[0][argvs[0].index("--torch-threads") + 1] == "3" and "--resume" not in argvs[0]
     (tmp_path / "ppo-0").mkdir()
-    reproduce._train_policies(None, preset, tmp_path, threads=3)
+    reproduce.train_policies(None, preset, tmp_path, threads=3)
     assert "--resume" in argvs[1] and "--torch-threads" not in argvs[1]
     assert main(["train-policy", "ppo", "--out", str(tmp_path / "x"), "--resume", "--torch-threads", "2"]) != 0
     assert "--torch-threads" in capsys.readouterr().err
@@ -121,6 +122,7 @@ def test_data_only_stops_after_the_latent_dataset(tiny, tmp_path):
     assert not (copy / "eval").exists() and not (copy / "results.md").exists()
 
 
+@pytest.mark.slow
 def test_precision_and_envs_per_worker_reach_the_eval_rows(tiny, tmp_path):
     # the pre-bf16, one-env-at-a-time run of the README's before/after timing: the finished tiny run's
     # evaluation redone with `--precision fp32 --envs-per-worker 1`, each row's time recorded
@@ -140,6 +142,7 @@ def test_precision_and_envs_per_worker_reach_the_eval_rows(tiny, tmp_path):
     assert default["seeds"] == dt["seeds"]  # the same test episodes, only the compute differs
 
 
+@pytest.mark.slow
 def test_bench_reproduce_runs_before_and_after_side_by_side(tiny, tmp_path):
     # scripts/bench_reproduce.py on the tiny preset, its shared stages (PPO, collect) copied from the finished
     # tiny run: both variants finish, their times are reported, and the scripted drivers' rows (no torch in

@@ -76,7 +76,7 @@ def test_1_probe_refuses_a_dt_checkpoint_folder_before_any_work(ckpt, latent, ca
 
 
 def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode(tmp_path, capsys, monkeypatch):
-    import ldt.cli.collect as collect
+    import ldt.collect.collection as collect
 
     out = tmp_path / "raw"
     argv = ["collect", "--policy", "random", "--max-steps", "8", "--seed", "5", "--out", out]
@@ -402,6 +402,7 @@ def test_a_killed_encodes_hidden_temporary_folder_is_removed_by_the_next_run(raw
     assert tree_hash(out) == before
 
 
+@pytest.mark.slow
 def test_train_vae_killed_before_its_first_save_restarts_on_rerun_or_resume(raw, tmp_path, capsys):
     out = tmp_path / "vae"
     argv = ["train-vae", "--dataset", raw, "--out", out, "--preset", "tiny", "--steps", "2", "--threads", "1"]
@@ -446,6 +447,7 @@ def _run_until_save_hangs(argv: list, n: int, signal_file: Path) -> None:
     proc.wait()
 
 
+@pytest.mark.slow
 def test_kill_9_during_a_train_dt_save_then_resume_matches_an_uninterrupted_run(latent, tmp_path, capsys):
     argv = ["train", "dt", "--dataset", latent, *DT_TINY, "--steps", "250"]  # saves at 100, 200, 250
     whole = tmp_path / "whole"
@@ -464,6 +466,7 @@ def test_kill_9_during_a_train_dt_save_then_resume_matches_an_uninterrupted_run(
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_kill_9_during_a_train_vae_save_then_resume(raw, tmp_path, capsys):
     out = tmp_path / "vae"
     argv = ["train-vae", "--dataset", raw, "--out", out, "--preset", "tiny", "--steps", "40", "--threads", "1"]

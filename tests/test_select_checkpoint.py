@@ -27,6 +27,7 @@ def test_snapshot_steps_are_log_spaced_and_end_at_the_run():
     assert snapshot_steps(100, 0) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, flags", [("bc", []), ("iql", ["--context", "3"])])
 def test_snapshots_are_scored_on_validation_seeds_and_the_best_is_kept(pinned, tmp_path, capsys, model, flags):
     run = tmp_path / model

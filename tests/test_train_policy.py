@@ -80,6 +80,7 @@ def test_quick_preset_normalises_rewards_only():
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "ppo-lstm"])
 def test_tiny_run_writes_a_model_repo(runs, algo):
     out = runs[algo]
@@ -202,6 +203,7 @@ def test_missing_and_corrupt_checkpoints_name_the_file(runs, tmp_path, capsys):
     assert str(zip_path) in err and err.count("\n") == 0
 
 
+@pytest.mark.slow
 def test_policies_plug_into_collect_and_eval(runs, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

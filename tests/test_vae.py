@@ -44,6 +44,7 @@ def test_episode_frames_match_lerobot_reader(raw):
         assert np.array_equal(ep1[t], ref)
 
 
+@pytest.mark.slow
 def test_training_lowers_reconstruction_loss_and_resumes(trained):
     out, first = trained
     metrics = json.loads((out / "metrics.json").read_text())
@@ -136,6 +137,7 @@ def _train(raw, out, precision="fp32", **overrides):
                      precision=precision)
 
 
+@pytest.mark.slow
 def test_a_diverging_adversarial_phase_keeps_the_best_holdout_checkpoint(raw, tmp_path):
     """A discriminator made to win (adaptive weight x 1e4) wrecks the reconstructions after disc_start;
     the checkpoint left at the top level is the best holdout evaluation, not the wrecked last step."""
@@ -176,6 +178,7 @@ def test_ae_variant_never_trains_the_discriminator(raw, tmp_path):
     assert not torch.equal(fresh.decoder.conv_out.weight, kept.decoder.conv_out.weight)
 
 
+@pytest.mark.slow
 def test_bf16_training_matches_fp32_within_tolerance(raw, tmp_path):
     """The same tiny run (AE and adversarial phases) under bf16 autocast and in float32: every logged loss
     within 3% relative, holdout PSNR within 0.3 dB (measured: <1% and 0.01 dB at 40 steps)."""

@@ -63,6 +63,7 @@ def test_wheel_carries_the_card_templates(wheel_env):
                          ("latent_dataset_card", "model_card", "policy_usage", "raw_dataset_card", "vae_card")]
 
 
+@pytest.mark.slow
 def test_installed_wheel_collects_and_trains_a_vae(wheel_env, tmp_path):
     bin_dir, env, _ = wheel_env
     work = tmp_path / "elsewhere"

@@ -6,12 +6,12 @@ import argparse
 from pathlib import Path
 
 
+from ldt.core.devices import add_device_argument
 from ldt.core.argtypes import positive_int
 from ldt.data.contracts import (ContractError)
 from ldt.engine import add_engine_arguments, engine_options
 from ldt.core.errors import UsageError
 from ldt.core.precision import add_precision_argument
-from ldt.encode.dataset import encode_dataset
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=positive_int, default=256, help="frames per encoder forward pass")
     parser.add_argument("--repo-id", default=None,
                         help="repo id recorded in the new dataset (default: local/<out name>)")
-    parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
+    add_device_argument(parser)
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
     # auto (bf16 on AMX / AVX512-BF16): the cpu-preset encoder at 1.15-1.21x the frames/s of fp32 here at load
@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ldt.encode.dataset import encode_dataset  # torch, lerobot: not for `ldt encode --help`
+
     import torch  # lazy: `ldt encode --help` stays fast
 
     threads = torch.get_num_threads()

@@ -24,7 +24,7 @@ from ldt.core.runs import claim_file
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", required=True, help="random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH, "
                                                        "or a dt/bc checkpoint folder or Hub id")
-    parser.add_argument("--episodes", type=positive_int, default=10)
+    parser.add_argument("--episodes", type=positive_int, default=10, help="evaluation episodes, one env seed each")
     parser.add_argument("--seed", type=nonneg_int, default=DEFAULT_EVAL_SEED, help="draws the evaluation env seeds")
     parser.add_argument("--target-return", type=finite_float, default=None,
                         help="DT conditioning (default: from the best returns of its training data)")
@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_renderer_argument(parser)  # recorded in eval.json
     parser.add_argument("--force", action="store_true",
                         help="overwrite an --out file that `ldt eval` did not write")
+    parser.add_argument("--update-card", action="store_true",
+                        help="record this evaluation in the checkpoint's model card (its model-index and headline); "
+                             "without it the checkpoint folder is left as it is")
 
 
 def run(args) -> int:
@@ -64,8 +67,11 @@ def run(args) -> int:
     if res.get("submitted"):
         return 0
     print(f"{res['policy']}: {res['mean']:.1f} ± {res['std']:.1f} over {res['episodes']} episodes")
-    record_eval_in_checkpoint(cfg.policy, res)  # a local checkpoint folder's card gets the model-index
+    if args.update_card:  # asked for: a debug run (1 episode, 30 steps) must not become the card's headline
+        card = record_eval_in_checkpoint(cfg.policy, res)
+        print(f"wrote {card / 'README.md'}" if card else f"--update-card: {cfg.policy} is not a local checkpoint folder; no card")
     if args.out:
         atomic_write_text(args.out, json.dumps({**res, "ldt_kind": "eval"}, indent=2) + "\n")
         plot_returns(args.out.with_suffix(".png"), res["returns"], f"{res['policy']} ({res['episodes']} episodes)")
+        print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
     return 0

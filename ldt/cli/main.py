@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import sys
 
 from ldt.core.blas import single_threaded_blas
+from ldt.version import __version__
 from ldt.core.errors import LdtError
 from ldt.core.locks import scope
 from ldt.core.diskfull import is_disk_full
@@ -34,6 +36,17 @@ VERBS: dict[str, tuple[str, str]] = {
 }
 
 
+class _ShowDefaults(argparse.HelpFormatter):
+    """Every flag's default beside its help (where it has one and the help does not say it already), so that
+    `ldt VERB --help` is the reference of the flags."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS, []) or "default" in text or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)" if text else "(default: %(default)s)"
+
+
 def _top_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ldt",
@@ -41,6 +54,7 @@ def _top_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="pipeline: collect -> train-vae -> encode -> train dt|bc -> eval  (push/pull at every step)",
     )
+    parser.add_argument("--version", action="version", version=f"ldt {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB")
     for verb, (_, help_) in VERBS.items():
         sub.add_parser(verb, help=help_, add_help=False)
@@ -50,7 +64,7 @@ def _top_parser() -> argparse.ArgumentParser:
 def build_verb_parser(verb: str) -> tuple[argparse.ArgumentParser, object]:
     module_name, help_ = VERBS[verb]
     module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"ldt {verb}", description=help_)
+    parser = argparse.ArgumentParser(prog=f"ldt {verb}", description=help_, formatter_class=_ShowDefaults)
     module.add_arguments(parser)  # type: ignore[attr-defined]
     return parser, module
 
@@ -59,8 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in VERBS:
         parser = _top_parser()
+        if argv and argv[0] == "--version":
+            parser.parse_args(argv[:1])  # prints "ldt X.Y.Z" and exits 0
         if argv and argv[0] not in ("-h", "--help"):
-            parser.error(f"unknown verb {argv[0]!r}; choose from {', '.join(VERBS)}")
+            close = difflib.get_close_matches(argv[0], VERBS, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; choose from {', '.join(VERBS)}"
+            parser.error(f"unknown verb {argv[0]!r}{hint}")
         parser.print_help()
         return 0
     verb = argv[0]

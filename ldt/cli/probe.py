@@ -28,10 +28,8 @@ from pathlib import Path
 from ldt.core.argtypes import nonneg_int, open_unit, positive_int
 from ldt.core.atomic import atomic_write_text
 from ldt.cards.vae import PROBES_FILE, probe_table
-from ldt.models.encoders import load_encoder
 from ldt.core.errors import ContractError, UsageError
 from ldt.core.runs import claim, read_marker
-from ldt.evaluation.probe import FIG_TRAVERSAL, read, probe_dataset, write_to_card
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ldt.evaluation.probe import FIG_TRAVERSAL, probe_dataset, read, write_to_card  # numpy, lerobot
+    from ldt.models.encoders import load_encoder
+
     if not 0.0 < args.holdout_fraction < 1.0:
         raise UsageError(f"--holdout-fraction must be in (0, 1), got {args.holdout_fraction}")
     if args.write_card and not args.vae:

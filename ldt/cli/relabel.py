@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import argparse
 
-import torch
-
 from ldt.core.argtypes import nonneg_int, open_unit, positive_int
-from ldt.data.relabel import DEFAULT_COLUMN, ValueConfig, relabel_dataset
+from ldt.data.relabel_config import DEFAULT_COLUMN, ValueConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,13 +27,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--expectile", type=open_unit, default=ValueConfig.expectile,
                         help="tau of the value's expectile loss (default %(default)s)")
     parser.add_argument("--value-steps", type=positive_int, default=ValueConfig.steps, help="value fit steps")
-    parser.add_argument("--seed", type=nonneg_int, default=0)
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="training seed (weights, batches)")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads for the value fit (1 is faster on a busy machine)")
     parser.add_argument("--repo-id", default=None, help="the new dataset's repo id (default local/<out name>)")
 
 
 def run(args) -> int:
+    import torch  # here: `ldt relabel --help` imports no torch
+
+    from ldt.data.relabel import relabel_dataset
+
     if args.threads:
         torch.set_num_threads(args.threads)
     value = ValueConfig(expectile=args.expectile, steps=args.value_steps, seed=args.seed)

@@ -20,7 +20,7 @@ from ldt.benchmark.reproduce import PRESETS, Stages, data_stages, eval_rows, run
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", choices=list(PRESETS), default="tiny")
+    parser.add_argument("--preset", choices=list(PRESETS), default="tiny", help="the scale of every stage")
     parser.add_argument("--out", type=Path, required=True, help="folder for every dataset, checkpoint and result")
     parser.add_argument("--workers", type=positive_int, default=2, help="parallel episodes in collect and eval")
     parser.add_argument("--behaviour", action="append", default=None, metavar="SPEC",

@@ -9,16 +9,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-import torch
-
 from ldt.core.argtypes import (positive_int, nonneg_int, finite_float, positive_float, nonneg_float,
                                comma_list, index_set, open_unit, unit_interval)
 from ldt.env.factory import DEFAULT_VAL_SEED
 from ldt.core.errors import UsageError
 from ldt.models.registry import MODEL_TYPES  # the registry of model types (ldt.models.registry), a live view
+from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
-from ldt.evaluation.target_search import parse_candidates, select_target
-from ldt.training.offline import STATE_DIR, train
+from ldt.core.filenames import STATE_DIR
 
 
 def add_arguments(parser) -> None:
@@ -35,14 +33,15 @@ def add_arguments(parser) -> None:
                         help="history length K: the steps the policy sees (every learner: dt, bc, bc-mlp, reinformer, "
                              "and the d3rlpy peers, whose Q-learners then see K stacked latents)")
     parser.add_argument("--window", type=positive_int, help="bc-mlp: steps per training window (default 20)")
-    parser.add_argument("--batch-size", type=positive_int)
-    parser.add_argument("--lr", type=positive_float)
+    parser.add_argument("--batch-size", type=positive_int, help="windows per gradient step (default: the preset's)")
+    parser.add_argument("--lr", type=positive_float, help="learning rate after the warm-up (default: the preset's)")
     parser.add_argument("--warmup-steps", type=nonneg_int, help="linear lr warm-up steps (default: --warmup-fraction)")
     parser.add_argument("--warmup-fraction", type=nonneg_float, help="warm-up as a fraction of the steps (default 0.1)")
-    parser.add_argument("--hidden-size", type=positive_int)
-    parser.add_argument("--n-layer", type=positive_int)
+    parser.add_argument("--hidden-size", type=positive_int, help="width of the network (default: the preset's)")
+    parser.add_argument("--n-layer", type=positive_int, help="transformer blocks, or MLP layers (default: the preset's)")
     parser.add_argument("--stack", type=positive_int, help=argparse.SUPPRESS)  # the older name of bc-mlp's --context
-    parser.add_argument("--action-mode", choices=("continuous", "discrete"))
+    parser.add_argument("--action-mode", choices=("continuous", "discrete"),
+                        help="continuous: tanh-bounded actions, MSE; discrete: CarRacing's 5 actions, cross-entropy")
     parser.add_argument("--target-return", type=finite_float,
                         help="default evaluation target recorded in the checkpoint (default: best episode return)")
     parser.add_argument("--policies", metavar="IDX,...", help="train only on these behaviour-policy indices")
@@ -68,7 +67,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--val-seed", type=nonneg_int, default=None,
                         help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
     parser.add_argument("--val-max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
-    parser.add_argument("--seed", type=nonneg_int)
+    parser.add_argument("--seed", type=nonneg_int, help="training seed: weights, batches, dropout (default: the preset's, 0)")
     parser.add_argument("--snapshots", type=nonneg_int, metavar="N",
                         help="keep N log-spaced checkpoints (steps/2^(N-1) ... steps) in DIR/snapshots/ for "
                              "`ldt select-checkpoint`")
@@ -78,9 +77,15 @@ def add_arguments(parser) -> None:
                         help="torch.compile the model (on 2 CPU cores it did not pay: see scripts/bench_dt.py)")
     parser.add_argument("--resume", action="store_true", help=f"continue from DIR/{STATE_DIR}")
     add_precision_argument(parser, default="fp32")
+    add_device_argument(parser)
 
 
 def run(args) -> int:
+    import torch  # here, not at the top: `ldt train --help` stays fast
+
+    from ldt.evaluation.target_search import parse_candidates, select_target
+    from ldt.training.offline import train
+
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.steps is not None and args.epochs is not None:
@@ -105,7 +110,7 @@ def run(args) -> int:
         out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
                     policies=index_set(args.policies, "--policies"), target_return=args.target_return,
                     resume=args.resume, compile=args.compile, precision=args.precision,
-                    top_percent=args.top_percent)
+                    top_percent=args.top_percent, device=args.device)
         if candidates:
             select_target(out, candidates, episodes=args.val_episodes,
                           seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,

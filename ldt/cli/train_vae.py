@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 
+from ldt.core.devices import add_device_argument
 from ldt.core.argtypes import nonneg_int, positive_float, positive_int
 from ldt.core.precision import add_precision_argument
-from ldt.models.vae import PRESETS
-from ldt.training.vae import STATE_DIR, run_training
+from ldt.models.vae.configuration_vaegan import PRESETS
+from ldt.core.filenames import STATE_DIR
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,19 +28,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "loss (default 1: a plain per-pixel mean)")
     parser.add_argument("--frame-stride", type=positive_int, default=1,
                         help="cache every k-th training frame (consecutive frames are near duplicates)")
-    parser.add_argument("--seed", type=nonneg_int, default=0)
+    parser.add_argument("--seed", type=nonneg_int, default=0, help="training seed (weights, batches)")
     parser.add_argument("--split-seed", type=nonneg_int, default=None,
                         help="draws the holdout episodes (default: --seed); fix it to compare seeds on one holdout")
     parser.add_argument("--time-limit-min", type=positive_float, default=None,
                         help="stop training after this many minutes (then evaluate and save as usual)")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch CPU threads (1 avoids OpenMP thrashing on a shared, loaded machine)")
-    parser.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
+    add_device_argument(parser)
     parser.add_argument("--resume", action="store_true", help=f"continue from --out/{STATE_DIR}/")
     add_precision_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ldt.training.vae import run_training  # torch: not for `ldt train-vae --help`
+
     overrides = {"steps": args.steps, "batch_size": args.batch_size, "disc_start": args.disc_start,
                  "latent_channels": args.latent_channels, "seed": args.seed, "variant": args.variant,
                  "split_seed": args.split_seed, "bar_weight": args.bar_weight}

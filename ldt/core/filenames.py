@@ -1,6 +1,9 @@
-"""File names made from free text (a policy spec, a method, a cell id): one rule, kept characters named."""
+"""File names: the ones every run folder shares, and names made from free text (a policy spec, a method, a cell id)."""
 
 from __future__ import annotations
+
+# a trainer's resumable state inside its --out (optimiser, RNG, step, its config.json): what --resume reads
+STATE_DIR = "training_state"
 
 
 def slug(text: str, keep: str = "-_.") -> str:
@@ -11,4 +14,4 @@ def slug(text: str, keep: str = "-_.") -> str:
     return "".join(c if c.isalnum() or c in keep else "_" for c in text).strip("_")
 
 
-__all__ = ["slug"]
+__all__ = ["slug", "STATE_DIR"]

@@ -101,8 +101,9 @@ def _latent_meta(src, src_meta: dict, model, enc, enc_hash: str, precision: str)
         "latent_dim": int(model.latent_dim),
         "latent_shape": list(model.latent_shape),
         "transform": model.transform.to_dict(),
-        "source": {"repo_id": src.repo_id, "revision": src.revision, "content_hash": dataset_hash(src.root)},
-        "encoder": {"repo_id": enc.repo_id, "revision": enc.revision, "hash": enc_hash},
+        # a local input by its absolute path (and `local: true`), so the record holds from any working folder
+        "source": {**src.record(), "content_hash": dataset_hash(src.root)},
+        "encoder": enc.record(enc_hash),
         "encode_precision": precision,  # the latents are float32 either way; bf16 computed them in bf16
         "policies": src_meta.get("policies", []),
     }

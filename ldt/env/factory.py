@@ -42,6 +42,12 @@ class Renderer(StrEnum):
 
 
 DEFAULT_RENDERER = Renderer.EXACT
+
+# ldt's renderers as gymnasium envs, registered on import of this module (make_env's home), with the stock spec
+for _id, _entry in ((EXACT_ENV_ID, "ldt.env.exact_renderer:ExactCarRacing"),
+                    (LOWRES_ENV_ID, "ldt.env.lowres_renderer:LowResCarRacing")):
+    if _id not in gym.registry:
+        gym.register(id=_id, entry_point=_entry, max_episode_steps=1000, reward_threshold=900)
 FPS = 50  # CarRacing's own metadata["render_fps"]
 ACTION_NAMES = ["steer", "gas", "brake"]
 FRAME_SHAPE = (96, 96, 3)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError
 from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
 from ldt.evaluation.loop import EvalConfig, evaluate
@@ -22,7 +23,6 @@ from ldt.core.checked_reads import read_json
 from ldt.core.runs import atomic_write_text
 from ldt.evaluation.selection_record import record_choice
 
-STATE_DIR = "training_state"  # = ldt.training.offline.STATE_DIR: its config.json is what --resume reads
 CONDITIONED = ("dt",)          # model types that take a target return (reinformer predicts its own)
 
 

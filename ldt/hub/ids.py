@@ -102,7 +102,14 @@ def _resolve(id_or_dir: str, repo_type: str, noun: str) -> Resolved:
     if not is_repo_id(id_or_dir):
         raise NotFoundError(f"{noun} {id_or_dir!r}: no such folder, and not a Hub id (namespace/name[@revision])")
     repo_id, revision = parse_id(id_or_dir)
-    return download(repo_id, repo_type, revision)
+    try:
+        return download(repo_id, repo_type, revision)
+    except NotFoundError as err:
+        if offline() and "@" not in id_or_dir:  # `mine/vae` reads as a folder and as an id: say both were tried
+            raise NotFoundError(f"{noun} {id_or_dir!r}: no local folder {path.absolute()}, and the Hub id "
+                                f"{repo_id} is not in the local Hub cache (HF_HUB_OFFLINE=1); check the path, or "
+                                f"fetch the id with network: ldt pull {repo_id}") from None
+        raise
 
 
 def resolve_dataset(id_or_dir: str) -> Resolved:

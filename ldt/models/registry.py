@@ -115,7 +115,13 @@ def _bc(kind: str):
 register_model("dt", loader=_dt)
 register_model("bc", loader=_bc("bc"))
 register_model("bc-mlp", loader=_bc("bc-mlp"))
-register_model("reinformer", loader=lambda: __import__("ldt.models.dt", fromlist=["reinformer_entry"]).reinformer_entry())
+def _reinformer():
+    from ldt.models.dt import reinformer_entry
+
+    return reinformer_entry()
+
+
+register_model("reinformer", loader=_reinformer)
 
 
 def _peer(model_type: str):

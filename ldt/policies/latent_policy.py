@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from ldt.data.contracts import ContractError, folder_hash
+from ldt.hub.ids import is_repo_id
 from ldt.policies.base import BehaviourPolicy, clip_action
 
 
@@ -47,7 +48,25 @@ def load_latent_model(path_or_id: str):
     return model, resolved
 
 
-def _load_encoder(config, explicit: str | None):
+def _recorded_encoder(recorded: dict, checkpoint: Path | None) -> str:
+    """Where the recorded encoder is now. A Hub id is itself; a local folder (recorded by its absolute path) that
+    has moved is looked for beside the checkpoint, as when a project folder was copied whole (the content hash
+    is checked on load either way, so a wrong guess is refused, never used)."""
+    source = recorded.get("repo_id")
+    # local: flagged so, or no revision (the Hub always gives a commit), or no Hub id at all
+    local = recorded.get("local") is True or not recorded.get("revision") or not is_repo_id(source)
+    if not local or Path(source).exists():
+        return source
+    name = Path(source).name
+    for base in ([checkpoint.parent, checkpoint.parent.parent] if checkpoint is not None else []):
+        if (base / name / "config.json").is_file():
+            return str(base / name)
+    raise ContractError(f"the checkpoint's recorded encoder, local folder {source}, is not there (nor {name}/ beside "
+                        f"the checkpoint); pass --encoder PATH_OR_ID (its content hash must be "
+                        f"{str(recorded.get('hash'))[:12]}…)")
+
+
+def _load_encoder(config, explicit: str | None, checkpoint: Path | None = None):
     """The VAE the checkpoint was trained on, verified by content hash; a different explicit one is refused."""
     from ldt.models.encoders import load_encoder
     from ldt.env.factory import ObsTransform
@@ -55,9 +74,9 @@ def _load_encoder(config, explicit: str | None):
     recorded = config.encoder or {}
     if not recorded.get("hash"):
         raise ContractError("checkpoint config.json records no encoder hash; cannot verify its encoder")
-    source = explicit if explicit is not None else recorded.get("repo_id")
-    if not source:
-        raise ContractError("checkpoint config.json records no encoder repo_id; pass encoder=PATH_OR_ID")
+    if explicit is None and not recorded.get("repo_id"):
+        raise ContractError("checkpoint config.json records no encoder repo_id; pass --encoder PATH_OR_ID")
+    source = explicit if explicit is not None else _recorded_encoder(recorded, checkpoint)
 
     def verify(got: str) -> None:  # before any weights load: the wrong encoder is never read
         if got != recorded["hash"]:
@@ -217,7 +236,7 @@ def load_latent_policy(path_or_id: str, encoder: str | None = None, target_retur
     from ldt.data.contracts import TELEMETRY_NAMES
 
     model, resolved = load_latent_model(path_or_id)
-    vae, _ = _load_encoder(model.config, encoder)
+    vae, _ = _load_encoder(model.config, encoder, Path(resolved.root) if resolved.local else None)
     extra = len(TELEMETRY_NAMES) if getattr(model.config, "use_state", False) else 0  # observation.state
     if int(vae.latent_dim) + extra != int(model.config.state_dim):
         raise ContractError(f"encoder latent dim {vae.latent_dim}{f' + {extra} telemetry' if extra else ''} != "

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.registry import MODEL_TYPES  # noqa: F401  (re-exported: the registry of model types, a live view)
 from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
 from ldt.training.snapshots import snapshot_steps, take_snapshot
 
-STATE_DIR = "training_state"   # optimizer, scheduler, RNG, step: what --resume needs
 CURVE_PNG = "learning_curve.png"
 
 
@@ -96,7 +96,7 @@ class _Training:
 def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper", overrides: dict | None = None,
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
           compile: bool = False, progress: bool = True, precision: str = "fp32",
-          top_percent: float | None = None) -> Path:
+          top_percent: float | None = None, device: str | None = None) -> Path:
     """Train and write the checkpoint folder `out`; returns it. Raises ContractError on bad input.
 
     `precision` ("fp32", "bf16", "auto"; see ldt.core.precision) sets the autocast of forward and loss; the
@@ -115,7 +115,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         return own(model_type, dataset, out, preset=preset, overrides=overrides, policies=policies,
                    target_return=target_return, resume=resume, progress=progress, top_percent=top_percent)
     t = _setup(model_type, dataset, out, preset, overrides, policies, target_return, resume, compile, precision,
-               top_percent)
+               top_percent, device)
     config, sampler = t.config, t.sampler
     bar = tqdm(total=config.steps, initial=sampler.step, desc=f"train {model_type}", unit="step",
                disable=not (progress and t.accelerator.is_main_process), dynamic_ncols=True,
@@ -211,7 +211,7 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
 
 def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dict | None,
            policies: list[int] | None, target_return: float | None, resume: bool, compile: bool, precision: str,
-           top_percent: float | None) -> _Training:
+           top_percent: float | None, device: str | None = None) -> _Training:
     """`_load_run`, then create the folder and build accelerator, model, optimizer; a resume restores its state."""
     from accelerate import Accelerator
     from accelerate.utils import ProjectConfiguration, set_seed
@@ -225,7 +225,7 @@ def _setup(model_type: str, dataset: str, out: Path, preset: str, overrides: dic
     run.create()
     if not resume:
         pin_inputs(run, inputs)
-    accelerator = Accelerator(log_with="tensorboard",
+    accelerator = Accelerator(log_with="tensorboard", cpu=device == "cpu",
                               project_config=ProjectConfiguration(project_dir=str(out), logging_dir=str(out / "logs")))
     if not resume:
         from ldt.core.precision import resolve_precision

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError, sha256_file
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.peers.data import load_transitions
@@ -34,7 +35,6 @@ from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin
 from ldt.training.snapshots import snapshot_steps, take_snapshot
 from ldt.core.thirdparty import quiet_d3rlpy
 
-STATE_DIR = "training_state"
 CURVE_PNG = "learning_curve.png"
 # `ldt train` flags a peer understands (others, e.g. --window, are refused by name)
 _FIELDS = set(PeerConfig.__dataclass_fields__) | {"epochs"}

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ldt.core.filenames import STATE_DIR
 from ldt.core.atomic import atomic_files, atomic_write_text, save_pretrained_atomic
 from ldt.cards.vae import FIG_PRIOR, FIG_RECON, write_vae_card
 from ldt.core.checked_reads import read_json
@@ -28,7 +29,6 @@ from ldt.models.vae.losses import VAEGANLoss
 from ldt.models.vae.metrics import psnr, ssim
 
 
-STATE_DIR = "training_state"
 
 
 @torch.no_grad()
