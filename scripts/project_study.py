@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/project_study.py [--bench runs/bench-engine/bench_engine.json]
 
-Cost model: the study (`ldt benchmark --preset paper-data`: its cells and their estimated CPU-seconds from
+Cost model: the study (`ldt benchmark --preset experiments/paper_data/preset.toml`: its cells and their estimated CPU-seconds from
 ldt.benchmark.study.cell_estimates, the data stage as measured, docs/results/paper_data/costs.json) is stages
 run in order (PPO -> collect -> train-vae -> encode -> train -> select -> eval); within
 a stage every cell (or shard) is independent. A node runs `slots` cells at once (2: this 2-core machine, one
@@ -17,29 +17,32 @@ import json
 import math
 from pathlib import Path
 
-COSTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "paper_data" / "costs.json"
+REPO = Path(__file__).resolve().parents[1]
+COSTS = REPO / "docs" / "results" / "paper_data" / "costs.json"
+PRESET = REPO / "experiments" / "paper_data" / "preset.toml"
 BEHAVIOUR_ROWS = 5  # the `cpu` mixture's policies, each evaluated on the test seeds
 ENCODE_SHARDS = 30  # `ldt encode --tasks 30`: ~10 episodes a shard
 
 
-def stages(costs: dict, collect_s: float | None = None) -> list[tuple[str, list[float]]]:
-    """The `ldt benchmark --preset paper-data` study as stages of independent cells, CPU-seconds each.
+def stages(costs: dict, collect_s: float | None = None, preset: Path = PRESET) -> list[tuple[str, list[float]]]:
+    """The study of `preset` (paper-data's by default) as stages of independent cells, CPU-seconds each.
 
     The method cells are ldt.benchmark.study.cell_estimates (measured per-update and per-env-step costs); the data
     stage is the measured one (`data_stages_s`: PPO, collect, VAE, encode; `data_cpu_s`), its collect split into one
     cell per episode (`collect_s` overrides the per-episode cost, e.g. from bench_engine.json), encode into shards.
     """
-    from ldt.benchmark.study import PAPER_DATA, cell_estimates
+    from ldt.benchmark.study import cell_estimates, load_study
 
-    est = cell_estimates(PAPER_DATA, costs, behaviour=[f"behaviour{i}" for i in range(BEHAVIOUR_ROWS)])
+    study = load_study(preset)
+    est = cell_estimates(study, costs, behaviour=[f"behaviour{i}" for i in range(BEHAVIOUR_ROWS)])
     data = costs["data_stages_s"]
     # collect's CPU: the data stage's measured CPU-seconds less the one-thread stages' walls (~their CPU time)
     others = data["train-policy"] + data["train-vae"] + data["encode"]
-    per_episode = collect_s if collect_s is not None else (costs["data_cpu_s"] - others) / PAPER_DATA.episodes
+    per_episode = collect_s if collect_s is not None else (costs["data_cpu_s"] - others) / study.episodes
     by = lambda prefix: [v for c, v in est.items() if c.startswith(prefix)]  # noqa: E731
     evals = by(("eval/", "more/"))  # more/: the second draw of tests
     return [("train-policy (one task)", [data["train-policy"]]),
-            ("collect (one task per episode)", [per_episode] * PAPER_DATA.episodes),
+            ("collect (one task per episode)", [per_episode] * study.episodes),
             ("train-vae (one task)", [data["train-vae"]]),
             (f"encode ({ENCODE_SHARDS} shards)", [data["encode"] / ENCODE_SHARDS] * ENCODE_SHARDS),
             ("train", by("train/")), ("select-checkpoint", by("select/")), ("select-target", by("target/")),
@@ -59,6 +62,7 @@ def main() -> int:
     ap.add_argument("--bench", type=Path, default=None, help="bench_engine.json: collect s/episode + task overhead")
     ap.add_argument("--slots", type=int, default=2, help="cells at once per node")
     ap.add_argument("--costs", type=Path, default=COSTS, help="scripts/study_costs.py's measured costs")
+    ap.add_argument("--preset", type=Path, default=PRESET, help="the study's preset.toml (default: paper-data's)")
     args = ap.parse_args()
     collect_s, overhead_s = None, 2.9  # a wave's own start (docs/engine.md); collect: the study's measured one
     if args.bench:
@@ -68,7 +72,7 @@ def main() -> int:
         episodes = int(b["settings"]["command"].split("--episodes")[1].split()[0])
         collect_s = w["pool-w1"]["median"] / episodes * 1000 / steps  # per 1000-frame episode, start-up included
         overhead_s = max(0.0, w["engine-w1"]["median"] - w["pool-w1"]["median"]) / 2  # per task (2 tasks)
-    plan = stages(json.loads(args.costs.read_text()), collect_s)
+    plan = stages(json.loads(args.costs.read_text()), collect_s, args.preset)
     print(f"collect {plan[1][1][0]:.1f} s per 1000-frame episode; engine overhead {overhead_s:.1f} s per task wave")
     print("| stage | cells | cell-seconds | longest cell (s) |\n|---|---|---|---|")
     for name, cells in plan:

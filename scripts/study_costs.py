@@ -60,7 +60,7 @@ def _cpu_per_env_step(policy: str, renderer: str, short: int, long: int) -> floa
     spent = []
     for steps in (short, long):
         t0 = time.process_time()
-        evaluate(EvalConfig(policy=policy, episodes=2, max_steps=steps, workers=1, fast_env=renderer))
+        evaluate(EvalConfig(policy=policy, episodes=2, max_steps=steps, workers=1, renderer=renderer))
         spent.append(time.process_time() - t0)
     return (spent[1] - spent[0]) / (2 * (long - short))
 

@@ -1,8 +1,8 @@
 """Rewrite a paper-scale study's results.md and figures from its finished cells, with this checkout's report code.
 
-    python scripts/study_results.py runs/paper-data [--preset paper-data] [--costs docs/results/paper_data/costs.json]
+    python scripts/study_results.py runs/paper-data [--preset experiments/paper_data/preset.toml] [--costs ...]
 
-`ldt benchmark --preset paper-data` writes results.md after every chunk; this redoes it without running any cell
+`ldt benchmark --preset FILE.toml` writes results.md after every chunk; this redoes it without running any cell
 (after a change to the report, or to read a study that another machine is still running).
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ldt.benchmark.cells import Ledger
 from ldt.benchmark.data import dataset_facts
-from ldt.benchmark.study import STUDIES
+from ldt.benchmark.study import find_study
 from ldt.benchmark.study_report import write_study_results
 from ldt.benchmark.study_run import _estimates, cpu_seconds
 
@@ -21,15 +21,16 @@ from ldt.benchmark.study_run import _estimates, cpu_seconds
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out", type=Path, help="the study's --out folder")
-    parser.add_argument("--preset", default="paper-data", choices=sorted(STUDIES))
+    parser.add_argument("--preset", default="paper-data",
+                        help="the study's preset.toml, or its name under experiments/ (as `ldt benchmark --preset`)")
     parser.add_argument("--costs", default=str(Path(__file__).resolve().parents[1] / "docs" / "results" /
                                                "paper_data" / "costs.json"),
                         help="measured costs (scripts/study_costs.py) for the estimate beside each actual")
     parser.add_argument("--dataset", type=Path, default=None, help="the latent dataset (default: OUT/data/latent)")
     args = parser.parse_args(argv)
-    study, out = STUDIES[args.preset], args.out.resolve()
+    study, out = find_study(args.preset), args.out.resolve()
     facts = dataset_facts(args.dataset or out / "data" / "latent")
-    path = write_study_results(out, study, facts, cpu_seconds(Ledger(out)), name=args.preset,
+    path = write_study_results(out, study, facts, cpu_seconds(Ledger(out)), name=study.name,
                                estimates=_estimates(study, args, facts["behaviour"]))
     print(f"wrote {path}")
     return 0

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import sys
 from pathlib import Path
 
 CHAIN_KINDS = ("train", "select", "target", "eval", "more")  # more: a finished row's second draw of tests
@@ -70,9 +71,35 @@ def save(out: Path, dest: Path) -> int:
     return 0
 
 
+def _refuse(message: str) -> None:
+    """One line on stderr and exit 2, as ldt's verbs refuse."""
+    print(f"study_state: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _check_saved_state(src: Path) -> None:
+    """A saved state is a folder holding benchmark.json and cells/*.json, each a whole JSON object: anything else
+    (a missing folder, a file, a truncated record) is refused before one file is copied."""
+    if not src.is_dir():
+        _refuse(f"{src}: {'is a file, not a' if src.exists() else 'no such'} saved study state folder "
+                         "(what `study_state.py save` wrote)")
+    records = sorted((src / "cells").glob("*.json")) if (src / "cells").is_dir() else []
+    if not (src / "benchmark.json").is_file() or not records:
+        _refuse(f"{src}: not a saved study state (needs benchmark.json and cells/*.json)")
+    for path in [src / "benchmark.json", *records, *([src / "data_hash.json"] if (src / "data_hash.json").exists()
+                                                     else [])]:
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            _refuse(f"{path}: not valid JSON ({str(err).splitlines()[0]}); the saved state is damaged")
+        if not isinstance(data, dict) or (path.parent.name == "cells" and "cell" not in data):
+            _refuse(f"{path}: not a {'cell record' if path.parent.name == 'cells' else 'JSON object'}")
+
+
 def restore(src: Path, out: Path) -> int:
     if (out / "cells").is_dir() and any((out / "cells").iterdir()):
-        raise SystemExit(f"{out}: already holds cell records; restore into an empty --out")
+        _refuse(f"{out}: already holds cell records; restore into an empty --out")
+    _check_saved_state(src)
     n = 0
     for p in src.rglob("*"):
         if p.is_file():
@@ -80,7 +107,9 @@ def restore(src: Path, out: Path) -> int:
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(p, target)
             n += 1
-    print(f"restored {n} files into {out}; run the same `ldt benchmark --preset paper-data --out {out}`")
+    kept = src / "benchmark.json"  # the study's name as its first command recorded it
+    name = json.loads(kept.read_text())["settings"]["preset"] if kept.is_file() else "STUDY"
+    print(f"restored {n} files into {out}; run the same `ldt benchmark --preset {name} --out {out}` (or its file)")
     return 0
 
 

@@ -100,17 +100,6 @@ def tiny_chain(tmp_path_factory) -> TinyChain:
 
 
 # ---- issue 35 (test lanes): two processes on two cores ---------------------------------------------
-# `pytest -n 2 --dist loadgroup` (pytest-xdist): each test file runs in one worker, so its module fixtures are built
-# once, except the tests marked `ray`, which share one group: `ray stop --force` in one worker's teardown would kill
-# a cluster another worker is using.
-def pytest_configure(config):
-    config.addinivalue_line("markers", "ray: starts or joins a Ray cluster (all such tests run in one xdist worker)")
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        if item.get_closest_marker("xdist_group") is None:
-            group = "ray" if item.get_closest_marker("ray") else item.path.name
-            item.add_marker(pytest.mark.xdist_group(group))
+# `pytest -n 2` (pytest-xdist, `--dist loadfile` in pyproject.toml): each test file runs whole in one worker, so its
+# module fixtures are built once; every Ray test is in tests/test_engine_ray.py, so two clusters never overlap.
 # ---- end issue 35 ---------------------------------------------------------------------------------

@@ -142,6 +142,7 @@ def _table(out) -> list[str]:
     return lines[start:end]
 
 
+@pytest.mark.slow
 def test_benchmark_survives_kill_9_resumes_without_redoing_cells_and_gives_the_identical_table(
         latent, tmp_path, capsys):
     first, second = tmp_path / "first", tmp_path / "second"

@@ -213,26 +213,6 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
 
 # ---- Ray: a real local cluster (a head node with two CPUs), the two-cell wave spread over it ----
 @pytest.mark.slow
-@pytest.mark.ray
-def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
-    ray = pytest.importorskip("ray", reason="--executor ray needs ldt[ray] (scripts/setup.sh installs it)")
-    assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
-    out = tmp_path / "bench"
-    cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    try:
-        failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
-    finally:
-        ray.shutdown()
-    assert failed == []
-    recs = Ledger(out).records()
-    assert sorted(recs) == ["a", "b"] and all(r["cpu_seconds"] > 0 for r in recs.values())
-    (wave,) = set(_wave_dirs(out).values())
-    logs = "".join(p.read_text() for p in (wave / "logs").glob("task_*.log"))
-    assert "ldt benchmark cell a runs on" in logs and "ldt benchmark cell b runs on" in logs
-    assert json.loads((wave / "executor.json").read_text())["tasks"] == 2
-
-
 @pytest.mark.slow
 def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
     """The study is stopped by killing its process group: no exit status, no rusage. The attempt's sampled

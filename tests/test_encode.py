@@ -68,8 +68,11 @@ def test_latent_meta_records_provenance(raw, vae, latent):
     meta = read_ldt_meta(latent)
     assert meta["kind"] == "latent" and meta["latent_dim"] == 256 and meta["latent_shape"] == [4, 8, 8]
     assert meta["transform"] == {"name": "resize_gray", "size": 64, "grayscale": True}
-    assert meta["source"]["repo_id"] == str(raw) and len(meta["source"]["content_hash"]) == 64
-    assert meta["encoder"] == {"repo_id": str(vae), "revision": None, "hash": folder_hash(vae)}
+    # local inputs by absolute path, marked local (issue 36: a record that holds from any working folder)
+    assert meta["source"]["repo_id"] == str(raw.resolve()) and len(meta["source"]["content_hash"]) == 64
+    assert meta["source"]["local"] is True
+    assert meta["encoder"] == {"repo_id": str(vae.resolve()), "revision": None, "hash": folder_hash(vae),
+                               "local": True}
     assert meta["policies"] == POLICIES and meta["seeds"] == [5, 6, 7]
     card = (latent / "README.md").read_text()
     assert card.startswith("---\n") and "$" not in card.split("```")[0]  # every placeholder filled

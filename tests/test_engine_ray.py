@@ -1,8 +1,11 @@
-"""Issue 22: `--executor ray` on a real two-node Ray cluster started here (`ray start` twice, one CPU each)."""
+"""Issue 22: `--executor ray` on a real two-node Ray cluster started here (`ray start` twice, one CPU each), and the
+benchmark's cells on a local Ray instance. Every Ray test lives in this file, so `pytest -n 2` (one file per worker
+at a time, tests/conftest.py) never runs two Ray clusters at once: one test's `ray stop --force` would end both."""
 
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
 import subprocess
@@ -14,10 +17,13 @@ from pathlib import Path
 import pytest
 from test_engine import COLLECT, EVAL, assert_same_dataset
 
+from test_benchmark_engine import _wave_dirs, eval_cell
+
+from ldt.benchmark.cells import Ledger, execute
 from ldt.cli.main import main
+from ldt.engine import EngineOptions
 
 ray = pytest.importorskip("ray", reason="the Ray tests need ldt[ray] (scripts/setup.sh installs it)")
-pytestmark = pytest.mark.ray  # one xdist group for every Ray test (tests/conftest.py)
 psutil = pytest.importorskip("psutil")
 RAY = str(Path(sys.executable).with_name("ray"))
 
@@ -104,3 +110,21 @@ def test_ray_eval_survives_worker_node_killed_mid_run(cluster, tmp_path, capsys)
     assert first == 0
     a, b = json.loads(ref.read_text()), json.loads(out.read_text())
     assert b["seeds"] == a["seeds"] and b["returns"] == a["returns"] and b["lengths"] == a["lengths"]
+
+
+def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
+    assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
+    out = tmp_path / "bench"
+    cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
+    finally:
+        ray.shutdown()
+    assert failed == []
+    recs = Ledger(out).records()
+    assert sorted(recs) == ["a", "b"] and all(r["cpu_seconds"] > 0 for r in recs.values())
+    (wave,) = set(_wave_dirs(out).values())
+    logs = "".join(p.read_text() for p in (wave / "logs").glob("task_*.log"))
+    assert "ldt benchmark cell a runs on" in logs and "ldt benchmark cell b runs on" in logs
+    assert json.loads((wave / "executor.json").read_text())["tasks"] == 2

@@ -125,7 +125,7 @@ def test_human_mode_runs_and_stays_identical():
     code = (
         "import numpy as np, ldt\n"
         "from ldt.env.factory import make_env\n"
-        "s, f = make_env(False, render_mode='human'), make_env(True, render_mode='human')\n"
+        "s, f = make_env('stock', render_mode='human'), make_env('exact', render_mode='human')\n"
         "a, b = s.reset(seed=4)[0], f.reset(seed=4)[0]\n"
         "assert np.array_equal(a, b)\n"
         "for t in range(30):\n"

@@ -346,7 +346,7 @@ def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
     (out / "checkpoints").mkdir()
     model.save(out / "checkpoints" / "model_0_steps.zip")
     env.close()
-    write_card(out, write_config(out, "ppo", "quick", cfg, True, status="done", num_timesteps=0))
+    write_card(out, write_config(out, "ppo", "quick", cfg, "exact", status="done", num_timesteps=0))
 
     result = push(out, f"{USER}/ppo")
     files = loopback_hub.repo(f"{USER}/ppo").commits[result.commit].files

@@ -166,7 +166,7 @@ def test_lerobot_plugin_selects_the_renderer():
     obs, _ = envs.reset(seed=0)
     assert obs["pixels"].shape == (1, 96, 96, 3)
     assert not isinstance(CarRacingEnv().create_envs(1)["ldt_carracing"][0].envs[0].unwrapped, lr.LowResCarRacing)
-    with pytest.raises(ValueError, match="unknown renderer 'lowres'"):
+    with pytest.raises(ValueError, match="--env.renderer 'lowres': choose one of exact, fast, stock"):
         CarRacingEnv(renderer="lowres")
 
 

@@ -40,6 +40,7 @@ def test_tiny_reproduction_writes_table3(tiny):
     assert (tiny / "returns.png").stat().st_size > 1000
 
 
+@pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction
 def test_eval_seeds_are_disjoint_from_the_data(tiny):
     ds = LeRobotDataset("local/raw", root=tiny / "raw")
     data_seeds = set(np.asarray(ds.hf_dataset.with_format("numpy")["seed"]).reshape(-1).tolist())
@@ -51,6 +52,7 @@ def test_eval_seeds_are_disjoint_from_the_data(tiny):
     assert set(cfg["train_seeds"]) == data_seeds
 
 
+@pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction
 def test_eval_refuses_training_seeds(tiny, capsys):
     # reproduce collected with --seed 0: eval seeds drawn from 0 are the dataset's own
     assert draw_seeds(0, 2)[0] in set(json.loads((tiny / "dt" / "config.json").read_text())["train_seeds"])
@@ -59,6 +61,7 @@ def test_eval_refuses_training_seeds(tiny, capsys):
     assert "evaluation seed(s) are in the training data" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction
 def test_eval_cli_writes_json_plot_and_video(tiny, tmp_path):
     out = tmp_path / "bc.json"
     rc = main(["eval", "--policy", str(tiny / "bc"), "--episodes", "2", "--max-steps", "25",
@@ -73,6 +76,7 @@ def test_eval_cli_writes_json_plot_and_video(tiny, tmp_path):
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
 
 
+@pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction
 def test_rerun_skips_finished_stages(tiny, capsys):
     assert main(["reproduce", "--preset", "tiny", "--out", str(tiny)]) == 0
     printed = capsys.readouterr().out
@@ -109,6 +113,7 @@ def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, c
     assert "--torch-threads" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction
 def test_data_only_stops_after_the_latent_dataset(tiny, tmp_path):
     # on the finished tiny run every data stage is done: --data-only returns without training or evaluating
     import shutil

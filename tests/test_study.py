@@ -1,5 +1,5 @@
-"""The paper-scale study (`ldt benchmark --preset paper-data`): its plan, its estimate, its statistics, and the
-same cells end to end on a tiny dataset (`--preset study-tiny`)."""
+"""The paper-scale study (`ldt benchmark --preset paper-data`, experiments/paper_data/preset.toml): its plan, its
+estimate, its statistics, and the same cells end to end on a tiny dataset (`--preset study-tiny`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from latent_data import pinned_latent
 
-from ldt.benchmark.study import PAPER_DATA, STUDY_TINY, cell_estimates, estimate, plan_study
+from ldt.benchmark.study import EXPERIMENTS, cell_estimates, estimate, find_study, plan_study
 from ldt.benchmark.study_report import paired_difference
 from ldt.cli.main import build_verb_parser, main
 from ldt.env.factory import draw_seeds
@@ -20,6 +20,7 @@ from ldt.env.factory import DEFAULT_VAL_SEED
 FACTS = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random", "pursuit"],
          "raw": "/data/raw"}
 TEST_SEED = 777_000_001
+PAPER_DATA, STUDY_TINY = find_study("paper-data"), find_study("study-tiny")
 
 
 def _plan(tmp_path, study=PAPER_DATA):
@@ -103,7 +104,7 @@ def test_a_side_question_asking_for_a_second_draw_is_refused(tmp_path):
 
     from ldt.benchmark.study import StudyMethod
 
-    side = StudyMethod("iql-k1", "iql", seeds=1, side=True, more_tests=True)
+    side = StudyMethod("iql-k1", "iql", batch_size=256, steps=4000, seeds=1, side=True, more_tests=True)
     with pytest.raises(ValueError, match="iql-k1: a side question gets no second draw"):
         _plan(tmp_path, replace(STUDY_TINY, methods=[side]))
 
@@ -144,6 +145,7 @@ def tiny_latent(tmp_path_factory):
     return pinned_latent(tmp_path_factory.mktemp("study"), [40, 30, 50, 25, 35, 45, 30, 40])
 
 
+@pytest.mark.slow
 def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp_path, capsys):
     out = tmp_path / "study"
     argv = ["benchmark", "--preset", "study-tiny", "--dataset", str(tiny_latent), "--out", str(out), "--workers", "2"]
@@ -192,7 +194,9 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     assert not list((tmp_path / "state").rglob("*.safetensors")) and not (tmp_path / "state" / "subsets").exists()
     fresh = tmp_path / "fresh"
     assert state.restore(tmp_path / "state", fresh) == 0
-    assert main([*argv[:-4], "--out", str(fresh), "--workers", "2"]) == 0
+    # named by its file this time: benchmark.json records the study's name, so the file resumes the name's folder
+    by_file = [*argv[:2], str(EXPERIMENTS / "study_tiny" / "preset.toml"), *argv[3:-4]]
+    assert main([*by_file, "--out", str(fresh), "--workers", "2"]) == 0
     ran = sorted(p.stem for p in fresh.glob("logs/*.log"))
     # the 60-episode-style prefix is remade; every finished chain is kept, but dt's at 8 episodes retrains for
     # the tests it still owes (its first tests stay recorded) and gives the same checkpoint and returns
@@ -226,7 +230,7 @@ def test_a_lerobot_row_runs_at_the_full_size_only(tmp_path):
 
     from ldt.benchmark.study import StudyMethod
 
-    bad = replace(PAPER_DATA, methods=[StudyMethod("act", "act", trainer="lerobot", sizes=(60, 303))])
+    bad = replace(PAPER_DATA, methods=[StudyMethod("act", "act", 16, 4000, 3, trainer="lerobot", sizes=(60, 303))])
     with pytest.raises(ValueError, match="full size only, not 60 episodes"):
         _plan(tmp_path, bad)
 
@@ -294,6 +298,7 @@ def test_the_table_shows_each_paired_difference_with_its_half_width():
     assert headline_lines([row], [wider], wider)[-1].split(" | ")[6] == "0.84"
 
 
+@pytest.mark.slow
 def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
     from ldt.benchmark.study_report import scaling_lines, scaling_rows
     from ldt.benchmark.statistics import summarise
@@ -398,6 +403,7 @@ def test_only_a_restored_chain_without_weights_is_reopened(tmp_path):
     assert (tmp_path / "engine" / "reopened" / "act" / "e303" / "seed0" / "run" / "validation.json").is_file()
 
 
+@pytest.mark.slow
 def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_same_training_seed():
     from ldt.benchmark.study_report import history_lines
     from ldt.benchmark.statistics import summarise
@@ -423,9 +429,7 @@ def test_the_history_table_pairs_each_peer_at_k1_with_its_longest_stack_at_the_s
 
 
 def test_the_history_study_trains_each_peer_at_k20_and_k1_with_paper_data_budgets_and_tests(tmp_path):
-    from ldt.benchmark.study import PAPER_HISTORY
-
-    cells, full = _plan(tmp_path, PAPER_HISTORY), _plan(tmp_path / "full")
+    cells, full = _plan(tmp_path, find_study("paper-history")), _plan(tmp_path / "full")
     peers = ("bc-mlp", "td3bc", "iql", "cql")
     trains = sorted(c for c in cells if c.startswith("train/"))
     # TD3+BC at 3 training seeds (each K alike), the others at one

@@ -9,7 +9,9 @@ import json
 import pytest
 from latent_data import pinned_latent
 
-from ldt.benchmark.study import STUDY_TINY
+from ldt.benchmark.study import find_study
+
+STUDY_TINY = find_study("study-tiny")
 
 
 def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_path):

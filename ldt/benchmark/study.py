@@ -1,33 +1,34 @@
-"""`ldt benchmark --preset paper-data`: the paper-scale study as resumable cells.
+"""A study for `ldt benchmark --preset FILE.toml`: its preset read from a file, its plan as resumable cells, its
+CPU-seconds estimate (study_run runs it, study_report writes its results.md).
 
-    ldt benchmark --preset paper-data --out runs/paper-data              # everything, resumable
-    ldt benchmark --preset paper-data --out runs/paper-data --estimate   # CPU-hours from measured costs, runs nothing
-
-The same behaviour mixture as the `cpu` preset (pursuit drivers of skill 0.7 / 0.5 / 0.3, random, a short PPO),
-collected at the paper's 303 episodes; the data-scaling points are its first 60 and 150 episodes (`ldt split`:
-collect assigns policies round-robin and draws seeds as a growing list, so episode i is the same episode in every
-size, and each prefix holds the same mixture). One VAE-GAN, trained on the 303 episodes' frames, encodes every
-size: the curve then varies the policy learner's data only.
+A study is a configuration, not code: each one is a `preset.toml` under the source checkout's `experiments/`
+(`experiments/README.md`: the format; each study's README.md: why its choices). `--preset NAME` finds
+`experiments/NAME/preset.toml` there (`-` as `_`); an installed ldt has no `experiments/`, so name the file.
 
 Protocol, per method x data size x training seed (every cell resumable, its CPU-seconds recorded):
 `train` keeps log-spaced snapshots (`--snapshots`), `select` scores them on validation seeds (`ldt
-select-checkpoint`, the fast renderer) and keeps the best as RUN/selected (the last one if the curve still rises:
-validation.json says so); a return-conditioned DT then picks its target return on the same validation seeds
-(`ldt select-target`); `eval` tests RUN/selected on the test seeds, which every row and every behaviour policy
-shares, so differences to the best behaviour policy are paired by seed. No choice reads a test seed.
+select-checkpoint`) and keeps the best as RUN/selected (the last one if the curve still rises: validation.json
+says so); a return-conditioned row then picks its target return on the same validation seeds (`ldt
+select-target`); `eval` tests RUN/selected on the test seeds, which every row and every behaviour policy shares,
+so differences to the best behaviour policy are paired by seed. No choice reads a test seed. The smaller sizes
+are the data's first episodes (`ldt split`), encoded by the full size's VAE-GAN.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldt.benchmark.cells import Cell, cell_slug
+from ldt.benchmark.presets import PRESETS
+from ldt.core.errors import ConfigError, UsageError
 
-
-SIZES = (60, 150, 303)
-FULL = 303
-K = 20  # the transformers' window: the peers' stack of latents
+# a source checkout's studies; not package data (an installed ldt is given the file)
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
 @dataclass(frozen=True)
@@ -36,10 +37,10 @@ class StudyMethod:
 
     name: str
     model: str
+    batch_size: int
+    steps: int
+    seeds: int                   # training seeds at the full size
     flags: tuple[str, ...] = ()
-    batch_size: int = 64
-    steps: int = 4000
-    seeds: int = 3
     sizes: tuple[int, ...] = ()  # episode counts it runs at; () = the study's full size only
     scaling_seeds: int | None = None  # training seeds at the smaller sizes (default: `seeds`)
     relabelled: bool = False     # trains on the QDT-relabelled column's derivative dataset of its size
@@ -51,22 +52,26 @@ class StudyMethod:
 
 @dataclass
 class StudyPreset:
-    data_preset: str = "cpu"
-    episodes: int = FULL
+    """A study; a field without a default must be given by its file (a budget is never taken from code)."""
+
+    name: str                    # results.md's title and OUT/benchmark.json's "preset": file and name resume alike
+    data_preset: str             # `ldt reproduce --preset` of the data cell
+    episodes: int                # the full size
+    train_preset: str
+    train_flags: tuple[str, ...]  # the DT family's only (dt, bc, bc-mlp): the peers ignore --precision
+    snapshots: int
+    val_episodes: int
+    val_renderer: str
+    select_fractions: tuple[float, ...]
+    test_episodes: int           # per training seed, the same seeds for every row
+    scaling_test_episodes: int   # the same at the smaller sizes
     methods: list[StudyMethod] = field(default_factory=list)
-    snapshots: int = 4
-    val_episodes: int = 4
-    val_renderer: str = "fast"
-    test_episodes: int = 30      # per training seed, the same seeds for every row
-    scaling_test_episodes: int = 15
-    train_flags: tuple[str, ...] = ("--precision", "bf16")  # DT-family autocast (AMX); peers ignore it
-    select_fractions: tuple[float, ...] = (0.8, 1.0, 1.2, 1.4)
     relabel_flags: tuple[str, ...] = ()
-    max_steps: int | None = None  # cut every validation and test episode at T steps (the tiny study only)
+    max_steps: int | None = None  # cut every validation and test episode at T steps
     # more test episodes for the `more_tests` rows and every behaviour row, on a second draw of test seeds
     # (base: the test seed + 1), pooled with the first in the paired differences: they narrow the headline's CIs
     more_test_episodes: int = 0
-    train_preset: str = "cpu"
+    versus: tuple[str, ...] = ()  # rows every row is paired against in results.md (beside any LeRobot row)
 
     def more_tests_at(self, m: StudyMethod, size: int) -> bool:
         """Whether the (method, size) runs are also tested on the second draw (the full size's headline rows)."""
@@ -82,77 +87,96 @@ class StudyPreset:
         return sorted({s for m in self.methods for s in self.sizes_of(m)})
 
 
-# Budgets (CPU-seconds per update measured by scripts/study_costs.py, docs/results/paper_data/): the DT family
-# 3,000 updates x 64 under bf16 autocast (~0.15 s each); the K = 20 peers 4,000 x 256 (IQL ~0.17 s, TD3+BC ~0.12 s:
-# the 5,120-wide first layer), CQL 2,000 (~1.3 s: its sampled actions through 5,120-wide critics); BC-MLP
-# 8,000 x 64 (~0.07 s). 10^5 peer updates (CORL's scale) would be ~5 CPU-h per run here: not affordable.
-DT_STEPS, PEER_STEPS, CQL_STEPS, MLP_STEPS, ACT_STEPS, ACT_BATCH = 3000, 4000, 2000, 8000, 4000, 16
-LONG_DT_STEPS = 24000
-_DT = dict(batch_size=64, steps=DT_STEPS)
-_Q = dict(batch_size=256, steps=PEER_STEPS)
-_HIST = ("--context", str(K))
-PAPER_DATA = StudyPreset(more_test_episodes=50, methods=[
-    StudyMethod("dt", "dt", sizes=SIZES, conditioned=True, more_tests=True, **_DT),
-    # the QDT-relabelled DT, the best DT variant of the 60-episode `cpu` table; at 303 episodes the best on
-    # validation was dt-10% (its selected checkpoints' validation mean over 3 seeds 838, dt-qdt's 619, dt's 623),
-    # so dt-10% carries the curve instead (changed before either had run at 60 or 150 episodes)
-    StudyMethod("dt-qdt", "dt", ("--rtg-column", "return_to_go_qdt"), relabelled=True, conditioned=True, **_DT),
-    StudyMethod("bc", "bc", sizes=SIZES, more_tests=True, **_DT),
-    StudyMethod("bc-10%", "bc", ("--top-percent", "10"), sizes=SIZES, more_tests=True, **_DT),
-    # the DT on filtered BC's data (its top 10% of episodes by return), return-conditioned as the DT is: does the
-    # conditioning add anything to the filtering? The best DT variant at 303 episodes: it carries the curve
-    StudyMethod("dt-10%", "dt", ("--top-percent", "10"), sizes=SIZES, conditioned=True, more_tests=True, **_DT),
-    # the two best peers of the 60-episode `cpu` table (td3bc, iql), chosen before this study, get the curve
-    # (2 training seeds at 60 and 150 episodes, 3 at 303)
-    StudyMethod("td3bc-k20", "td3bc", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
-    StudyMethod("iql-k20", "iql", _HIST, sizes=SIZES, scaling_seeds=2, **_Q),
-    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS),
-    # the DT at 8x the updates (24,000 x 64: ~5 passes over the 303k frames, half the paper's ~10 epochs), one
-    # training seed: do more updates close the gap to filtered BC (each of its top-10% frames seen 3-6 times, each
-    # of the DT's 0.63 times at 3,000 updates)?
-    StudyMethod("dt-24k", "dt", conditioned=True, batch_size=64, steps=LONG_DT_STEPS, seeds=1,
-                more_tests=True),
-    # LeRobot's ACT on the raw 96x96 frames and observation.state (ldt train-lerobot's `cpu` size, its ResNet-18
-    # from scratch): ~0.74 CPU-s per batch-16 update, so 4,000 x 16 (64k samples, a third of the DT's) already
-    # costs ~7x the DT's training CPU; a LeRobot user's own choice against the latent rows, 303 episodes only
-    StudyMethod("act", "act", trainer="lerobot", batch_size=ACT_BATCH, steps=ACT_STEPS, more_tests=True),
-    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS, seeds=1, side=True),
-    # what the history changes: the same peers on the current latent only, one training seed
-    StudyMethod("td3bc-k1", "td3bc", seeds=1, side=True, **_Q),
-    StudyMethod("iql-k1", "iql", seeds=1, side=True, **_Q),
-    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS, seeds=1, side=True),
-    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1, side=True),
-])
-# the same cells on a few short episodes, for CI: every stage of the study runs, in about a minute
-STUDY_TINY = StudyPreset(data_preset="tiny", episodes=8, snapshots=2, val_episodes=1, test_episodes=3,
-                         scaling_test_episodes=2, max_steps=30, train_preset="tiny", train_flags=(),
-                         select_fractions=(0.5, 1.0), more_test_episodes=2, methods=[
-    StudyMethod("dt", "dt", sizes=(4, 8), conditioned=True, batch_size=16, steps=6, seeds=1, more_tests=True),
-    StudyMethod("iql-k3", "iql", ("--context", "3"), batch_size=32, steps=8, seeds=1),
-])
-# What the history changes, answered on one dataset: each peer at K = 20 and K = 1, one training seed, the
-# paper-data budgets and test seeds. paper-data's own K = 1 rows pair with its K = 20 rows, but only on a CPU that
-# remakes its data bit for bit (check_same_cpu); this preset makes its own data, so it runs on any machine: a K = 1
-# row on other data paired with paper-data's K = 20 rows would compare two VAE-GANs, not two inputs.
-# fp32: these rows are peers (d3rlpy ignores --precision; BC-MLP would run emulated bf16 ~3x slower on a CPU
-# without native bf16), and each pair is compared only within itself. TD3+BC and IQL, the curve's peers, first;
-# TD3+BC at 3 training seeds (on seed 0 alone its +81 had a CI of +-116, the one pair that did not resolve), the
-# others at one (a row is reported once every seed of it is tested: more seeds here hide it until they run).
-HISTORY_SEEDS = 3
-PAPER_HISTORY = StudyPreset(train_flags=(), methods=[
-    StudyMethod("td3bc-k20", "td3bc", _HIST, seeds=HISTORY_SEEDS, **_Q),
-    StudyMethod("td3bc-k1", "td3bc", seeds=HISTORY_SEEDS, **_Q),
-    StudyMethod("iql-k20", "iql", _HIST, seeds=1, **_Q),
-    StudyMethod("iql-k1", "iql", seeds=1, **_Q),
-    StudyMethod("bc-mlp-k20", "bc-mlp", ("--stack", str(K)), batch_size=64, steps=MLP_STEPS, seeds=1),
-    StudyMethod("bc-mlp-k1", "bc-mlp", batch_size=64, steps=MLP_STEPS, seeds=1),
-    # CQL at half paper-data's 2,000 updates (~1.3 CPU-s each at K = 20: 2,000 would not fit the session that ran
-    # this); both of its rows alike, so the pair still isolates the input
-    StudyMethod("cql-k20", "cql", _HIST, batch_size=256, steps=CQL_STEPS // 2, seeds=1),
-    StudyMethod("cql-k1", "cql", batch_size=256, steps=CQL_STEPS // 2, seeds=1),
-])
-STUDIES = {"paper-data": PAPER_DATA, "paper-history": PAPER_HISTORY, "study-tiny": STUDY_TINY}
+# ---- a study's file ------------------------------------------------------------------------------
+CHOICES = {"val_renderer": ("exact", "fast"), "trainer": ("ldt", "lerobot")}
+MAY_BE_ZERO = {"more_test_episodes"}  # every other count is at least 1
+_KINDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
+
+def find_study(spec: str) -> StudyPreset:
+    """`--preset`'s study: a `.toml` file, or a study's name in a source checkout (experiments/NAME/preset.toml)."""
+    if spec.endswith(".toml"):
+        return load_study(Path(spec))
+    path = EXPERIMENTS / spec.replace("-", "_") / "preset.toml"
+    if not path.is_file():
+        known = sorted(p.parent.name.replace("_", "-") for p in EXPERIMENTS.glob("*/preset.toml"))
+        where = f"a study of {EXPERIMENTS} ({', '.join(known)})" if known else "a study name (source checkout only)"
+        raise UsageError(f"--preset {spec}: not a table ({', '.join(PRESETS)}), a study file (FILE.toml) or {where}")
+    study = load_study(path)
+    if study.name.replace("-", "_") != path.parent.name:  # benchmark.json records the file's name, not the folder's
+        raise ConfigError(f"{path}: name: {study.name!r}, but its folder names it {spec!r}")
+    return study
+
+
+def load_study(path: Path) -> StudyPreset:
+    """A study from its TOML file: StudyPreset's fields at the top level, one [[methods]] table per StudyMethod.
+    Any problem is one ConfigError naming the file and the key."""
+    try:
+        table = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--preset {path}: no such study file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"--preset {path}: cannot read it ({err})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not TOML ({err})") from None
+    methods = table.pop("methods", None)
+    if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
+        raise ConfigError(f"{path}: methods: expected one or more [[methods]] tables")
+    rows = []
+    for i, m in enumerate(methods):
+        where = f"{path}: methods[{i}]" + (f" ({m['name']})" if isinstance(m.get("name"), str) else "") + "."
+        rows.append(StudyMethod(**_fields(StudyMethod, m, where)))
+    study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows)
+    _check_study(study, path)
+    return study
+
+
+def _fields(cls, table: dict, where: str) -> dict:
+    """`table`'s keys as `cls`'s fields, each checked against its annotation; `where` prefixes every error."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "methods"}
+    for key in table:
+        if key not in fields:
+            raise ConfigError(f"{where}{key}: unknown key (known: {', '.join(fields)})")
+    for name, f in fields.items():
+        if name not in table and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"{where}{name}: missing (a study's file gives every key without a default)")
+    hints = typing.get_type_hints(cls)
+    return {key: _typed(value, hints[key], f"{where}{key}", key) for key, value in table.items()}
+
+
+def _typed(value, hint, where: str, key: str):
+    """`value` as `hint` (str, int, float, bool, `X | None`, `tuple[X, ...]`), or a ConfigError at `where`."""
+    if isinstance(hint, types.UnionType):  # `int | None`: TOML has no null, None is the key left out
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    if typing.get_origin(hint) is tuple:
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        return tuple(_typed(v, item, f"{where}[{i}]", key) for i, v in enumerate(value))
+    number = isinstance(value, int) and not isinstance(value, bool)  # TOML's true is a Python int too
+    if hint is float and (number or isinstance(value, float)):
+        return float(value)
+    if not (number if hint is int else isinstance(value, hint)):
+        raise ConfigError(f"{where}: expected {_KINDS[hint]}, got {value!r}")
+    if hint is int and value < (0 if key in MAY_BE_ZERO else 1):
+        raise ConfigError(f"{where}: {value} is below {0 if key in MAY_BE_ZERO else 1}")
+    if key in CHOICES and value not in CHOICES[key]:
+        raise ConfigError(f"{where}: {value!r} is not one of {', '.join(CHOICES[key])}")
+    return value
+
+
+def _check_study(study: StudyPreset, path: Path) -> None:
+    """What no single key shows: rows named once, sizes within the data, `versus` naming rows of the study."""
+    names = [m.name for m in study.methods]
+    for i, m in enumerate(study.methods):
+        if m.name in names[:i]:
+            raise ConfigError(f"{path}: methods[{i}].name: {m.name!r} names two rows (their cells would collide)")
+        if any(s > study.episodes for s in m.sizes):
+            raise ConfigError(f"{path}: methods[{i}] ({m.name}).sizes: {list(m.sizes)} exceed episodes = "
+                              f"{study.episodes}")
+    for name in study.versus:
+        if name not in names:
+            raise ConfigError(f"{path}: versus: {name!r} is not a row of the study ({', '.join(names)})")
 
 def run_dir(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
     return out / "runs" / f"e{size}" / m.name / f"seed{seed}"
@@ -332,5 +356,6 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     return {"runs": runs, "cpu_s": {k: round(v) for k, v in parts.items()}, "total_cpu_h": sum(parts.values()) / 3600}
 
 
-__all__ = ["StudyMethod", "StudyPreset", "PAPER_DATA", "PAPER_HISTORY", "STUDIES", "plan_study", "data_cells", "run_dir", "estimate",
-           "eval_path", "behaviour_path", "dataset_of", "SIZES", "cell_estimates", "more_path", "more_test_seed"]
+__all__ = ["StudyMethod", "StudyPreset", "EXPERIMENTS", "find_study", "load_study", "plan_study", "data_cells",
+           "run_dir", "estimate", "eval_path", "behaviour_path", "dataset_of", "cell_estimates", "more_path",
+           "more_test_seed"]

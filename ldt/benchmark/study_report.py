@@ -1,5 +1,5 @@
-"""results.md of the paper-scale study: the 303-episode table with paired differences, the data-scaling curve,
-the validation learning curves, and CPU-seconds per cell beside the estimate (ldt.benchmark.study)."""
+"""results.md of a study (ldt.benchmark.study): the full size's table with paired differences, the data-scaling
+curve, the validation learning curves, and CPU-seconds per cell beside the estimate."""
 
 from __future__ import annotations
 
@@ -368,7 +368,7 @@ def cpu_lines(ledger_cpu: dict[str, float], estimates: dict[str, float]) -> list
 
 
 def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: dict[str, float],
-                        estimate: dict | None = None, name: str = "paper-data",
+                        estimate: dict | None = None, name: str | None = None,
                         estimates: dict[str, float] | None = None) -> Path:
     """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
     behaviour = behaviour_rows(out, facts["behaviour"])
@@ -381,7 +381,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
     plot_scaling(figs / "data_scaling.png", curve, best, shared)
     plot_learning_curves(figs / "learning_curves.png", full)
     plot_return_distributions(figs / "returns.png", full, behaviour)
-    lines = [f"# ldt benchmark, preset `{name}` ({study.episodes} episodes)", "",
+    lines = [f"# ldt benchmark, preset `{name or study.name}` ({study.episodes} episodes)", "",
              f"Test: {study.test_episodes} episodes per training seed on seeds shared by every row (paired)"
              + (f", {study.test_episodes + study.more_test_episodes} for the headline rows and the behaviour rows "
                 f"once their second draw of {study.more_test_episodes} has run (a row is paired with the best "
@@ -389,7 +389,8 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
              *headline_lines(full, behaviour, best), "",
-             *versus_lines(full, ("bc-10%", *(m.name for m in study.methods if m.trainer == "lerobot"))), "", f"## Return distributions ({study.episodes} episodes)", "",
+             *versus_lines(full, (*study.versus, *(m.name for m in study.methods if m.trainer == "lerobot"))), "",
+             f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(curve, study.sizes(), best, shared), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",

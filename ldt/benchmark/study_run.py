@@ -1,5 +1,5 @@
-"""Runs the paper-scale study (`ldt benchmark --preset paper-data`): the data, then its cells chunk by chunk on
-the engine (ldt.benchmark.cells), a results.md after each chunk (ldt.benchmark.study_report)."""
+"""Runs a study (`ldt benchmark --preset FILE.toml`, ldt.benchmark.study): the data, then its cells chunk by chunk
+on the engine (ldt.benchmark.cells), a results.md after each chunk (ldt.benchmark.study_report)."""
 
 from __future__ import annotations
 
@@ -8,24 +8,24 @@ import os
 from pathlib import Path
 
 from ldt.benchmark.state import open_benchmark
-from ldt.benchmark.study import STUDIES, StudyPreset, data_cells, estimate, more_test_seed, plan_study
+from ldt.benchmark.study import StudyPreset, data_cells, estimate, find_study, more_test_seed, plan_study
 from ldt.benchmark.study_report import write_study_results
 from ldt.core.errors import UsageError
 
 
-
 def run_study(args) -> int:
-    """`ldt benchmark --preset paper-data`: data, then the cells chunk by chunk on the engine, then results.md."""
+    """`ldt benchmark --preset FILE.toml`: data, then the cells chunk by chunk on the engine, then results.md."""
     from dataclasses import replace
 
     from ldt.benchmark.cells import Ledger, check_failed, engine_options, execute
 
-    study = STUDIES[args.preset]
+    study = find_study(args.preset)  # a bad file or name: one line, before --out is touched
     if getattr(args, "estimate", False):
-        return print_estimate(study, args.costs, args.preset)
+        return print_estimate(study, args.costs)
     engine = engine_options(args, args.workers or os.cpu_count() or 1)
     out = args.out.resolve()
-    save_wall = open_benchmark(out, {"preset": args.preset, "test_seed": args.test_seed,
+    # the study's name, not the --preset text: its file and its name resume the same folder
+    save_wall = open_benchmark(out, {"preset": study.name, "test_seed": args.test_seed,
                                      "dataset": str(args.dataset.resolve()) if args.dataset else None})
     ledger = Ledger(out)
     if args.dataset is None:
@@ -44,7 +44,7 @@ def run_study(args) -> int:
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
-        write_study_results(out, study, facts, cpu_seconds(ledger), name=args.preset, estimates=estimates)
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates)
     print(f"[benchmark] results: {out / 'results.md'}")
     check_failed(out, failed)
     return 0
@@ -175,17 +175,38 @@ def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, floa
     from ldt.benchmark.study import cell_estimates
 
     path = Path(getattr(args, "costs", "") or "")
-    return cell_estimates(study, json.loads(path.read_text()), behaviour) if path.is_file() else None
+    return cell_estimates(study, read_costs(path, study), behaviour) if path.is_file() else None
 
 
-def print_estimate(study: StudyPreset, costs_path: Path, name: str = "paper-data") -> int:
+def read_costs(path: Path, study: StudyPreset) -> dict:
+    """scripts/study_costs.py's JSON, checked field by field: one line naming the file and the field."""
+    from ldt.core.checked_reads import read_json
+    from ldt.core.errors import DataError
+
+    costs = read_json(path, what="cost table JSON")
+    need = {"train_cpu_s_per_update": (), "eval_cpu_s_per_step": ("dt-exact", f"dt-{study.val_renderer}")}
+    for name, keys in need.items():
+        table = costs.get(name)
+        if not isinstance(table, dict):
+            raise DataError(f"{path}: field {name!r} missing or not an object (CPU-seconds by row)")
+        bad = [k for k, v in table.items() if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0]
+        missing = [k for k in keys if k not in table]
+        if bad or missing:
+            raise DataError(f"{path}: field {name!r}: " + (f"{bad[0]!r} is not a CPU-seconds number"
+                                                           if bad else f"no {missing[0]!r} entry"))
+    if not isinstance(costs.get("data_cpu_s", 0.0), (int, float)):
+        raise DataError(f"{path}: field 'data_cpu_s' is not a number")
+    return costs
+
+
+def print_estimate(study: StudyPreset, costs_path: Path, name: str | None = None) -> int:
     if not Path(costs_path).is_file():
         raise UsageError(f"--costs {costs_path}: no such file; measure it with scripts/study_costs.py")
     from ldt.core.precision import cpu_kernels, describe_cpu
 
-    costs = json.loads(Path(costs_path).read_text())
+    costs = read_costs(Path(costs_path), study)
     est = estimate(study, costs)
-    print(f"{name}: {est['runs']} training runs; estimated CPU-hours by stage:")
+    print(f"{name or study.name}: {est['runs']} training runs; estimated CPU-hours by stage:")
     for k, v in est["cpu_s"].items():
         print(f"  {k:10s} {v / 3600:6.2f}")
     print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")

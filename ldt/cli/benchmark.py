@@ -36,7 +36,6 @@ from ldt.benchmark.data import dataset_facts as _dataset_facts
 from ldt.benchmark.presets import (CPU_METHODS, DT_FAMILY, LDT_METHODS, METHODS, PRESETS, Q_FAMILY,  # noqa: F401
                                    QDT_COLUMN, BenchPreset, Method, method_steps)
 from ldt.benchmark.state import MARKER_KIND, open_benchmark  # noqa: F401
-from ldt.benchmark.study import STUDIES
 from ldt.benchmark.study_run import run_study
 from ldt.core.errors import UsageError
 from ldt.benchmark.plan import TEST_SEED, plan
@@ -44,11 +43,11 @@ from ldt.benchmark.plan import TEST_SEED, plan
 
 # ---- the command -----------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", choices=[*PRESETS, *STUDIES], default="tiny",
-                        help="a table (tiny, cpu, cpu-best) or the paper-scale study (paper-data; paper-history: "
-                             "its K = 1 vs K = 20 question on one seed; ldt.benchmark.study)")
+    parser.add_argument("--preset", default="tiny", metavar="TABLE|FILE.toml|STUDY",
+                        help="a table (tiny, cpu, cpu-best), a study's preset file (experiments/*/preset.toml), or, "
+                             "in a source checkout, a study's name (paper-data, paper-history; experiments/README.md)")
     parser.add_argument("--estimate", action="store_true",
-                        help="paper-data / paper-history: print the study's CPU-hours from measured costs (--costs) and stop")
+                        help="a study: print its CPU-hours from measured costs (--costs) and stop")
     parser.add_argument("--costs", type=Path, default=Path("docs/results/paper_data/costs.json"),
                         help="per-update and per-env-step CPU costs (scripts/study_costs.py) for --estimate")
     parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")
@@ -81,10 +80,13 @@ def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
 def run(args) -> int:
     from dataclasses import replace
 
-    from ldt.env.factory import draw_seeds
+    from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
 
-    if args.preset in STUDIES:  # the paper-scale study: its own plan, chunks and report (ldt.benchmark.study)
+    if args.preset not in PRESETS:  # a study (a file or its name): its own plan, chunks and report
         return run_study(args)
+    if args.estimate:  # it must never run cells: the library presets have no cost model to estimate from
+        raise UsageError(f"--estimate: only a study has a CPU estimate (a preset file, e.g. "
+                         f"experiments/paper_data/preset.toml); --preset {args.preset} runs without one")
 
     preset = replace(PRESETS[args.preset], seeds=args.seeds or PRESETS[args.preset].seeds,
                      epochs=args.epochs or PRESETS[args.preset].epochs)
@@ -110,8 +112,6 @@ def run(args) -> int:
     facts = {**_dataset_facts(latent), "latent": str(latent)}
     if any(m.trainer == "lerobot" for m in methods):
         facts["raw"] = str(raw_source(latent))
-    from ldt.env.factory import DEFAULT_VAL_SEED
-
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
     cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)

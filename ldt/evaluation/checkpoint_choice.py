@@ -11,7 +11,9 @@ import numpy as np
 from ldt.data.contracts import ContractError
 from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
 from ldt.evaluation.loop import EvalConfig, evaluate
-from ldt.core.runs import atomic_write_text
+from ldt.core.atomic import atomic_write_text
+from ldt.core.checked_reads import read_json
+from ldt.core.errors import DataError
 from ldt.evaluation.selection_record import policy_spec, record_choice
 from ldt.training.snapshots import list_snapshots
 
@@ -21,11 +23,24 @@ SELECTED = "selected"
 
 
 def _load_curve(path: Path, settings: dict) -> dict:
-    """Scores already saved by an earlier, interrupted search with the same settings (else none)."""
+    """Scores already saved by an earlier, interrupted search with the same settings (else none). A file that is
+    not what this function writes is refused in one line naming it and the field, before anything is rewritten."""
     if not path.is_file():
         return {}
-    saved = json.loads(path.read_text())
-    return {int(k): v for k, v in saved.get("scores", {}).items()} if saved.get("settings") == settings else {}
+    saved = read_json(path, what="validation JSON")
+    if saved.get("settings") != settings:
+        return {}
+    scores = saved.get("scores")
+    if not isinstance(scores, dict):
+        raise DataError(f"{path}: field 'scores' is not an object of step -> score; remove the file to score again")
+    out = {}
+    for k, v in scores.items():
+        mean = v.get("mean") if isinstance(v, dict) else None
+        if not str(k).isdigit() or isinstance(mean, bool) or not isinstance(mean, (int, float)):
+            raise DataError(f"{path}: scores[{k!r}] is not a step with a numeric 'mean'; remove the file to score "
+                            "again")
+        out[int(k)] = v
+    return out
 
 
 def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VAL_SEED, max_steps: int | None = None,

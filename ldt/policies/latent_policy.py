@@ -118,7 +118,8 @@ class LatentPolicy(BehaviourPolicy):
         self.checkpoint_hash = checkpoint_hash
         self.target_return = float(getattr(self.config, "target_return", 0.0) if target_return is None
                                    else target_return)
-        self.context = int(self.config.window_length)  # steps kept per episode: the model's window
+        # steps kept per episode: the model's window (a registered model type without one keeps `context`)
+        self.context = int(getattr(self.config, "window_length", None) or self.config.context)
         self.device = next(model.parameters()).device
         self.precision = resolve_precision(precision, self.device)
         # oneDNN runs a float32 convolution over a batch of exactly one frame with another kernel than over two

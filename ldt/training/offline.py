@@ -21,7 +21,7 @@ from ldt.data.contracts import ContractError
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.registry import MODEL_TYPES  # noqa: F401  (re-exported: the registry of model types, a live view)
 from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
-from ldt.training.snapshots import snapshot_steps, take_snapshot
+from ldt.training.snapshots import clip_snapshots, snapshot_steps, take_snapshot
 
 CURVE_PNG = "learning_curve.png"
 
@@ -121,7 +121,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
                disable=not (progress and t.accelerator.is_main_process), dynamic_ncols=True,
                mininterval=2.0)
     t.model.train()
-    snaps = set(snapshot_steps(config.steps, config.snapshots))
+    snaps = set(snapshot_steps(config.steps, clip_snapshots(config.steps, config.snapshots)))
     if sampler.step in snaps and sampler.step < config.steps:  # a kill between the save and its copy
         take_snapshot(out, sampler.step)
     running, parts_running, t0, n0 = [], {}, time.perf_counter(), sampler.step

@@ -32,7 +32,7 @@ from ldt.models.peers.data import load_transitions
 from ldt.models.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
 from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
-from ldt.training.snapshots import snapshot_steps, take_snapshot
+from ldt.training.snapshots import clip_snapshots, snapshot_steps, take_snapshot
 from ldt.core.thirdparty import quiet_d3rlpy
 
 CURVE_PNG = "learning_curve.png"
@@ -161,7 +161,7 @@ def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, h
     """d3rlpy updates up to `config.steps`: the loss curve, resumable saves and the log-spaced snapshots."""
     from tqdm.auto import tqdm
 
-    snaps = set(snapshot_steps(config.steps, config.snapshots))
+    snaps = set(snapshot_steps(config.steps, clip_snapshots(config.steps, config.snapshots)))
     if step in snaps:  # a kill between the save and its copy
         take_snapshot(out, step)
     bar = tqdm(total=config.steps, initial=step, desc=f"train {config.model_type}", unit="step",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import sys
 from pathlib import Path
 
 from ldt.data.contracts import ContractError
@@ -19,10 +20,28 @@ DIR = "snapshots"
 
 
 def snapshot_steps(steps: int, n: int) -> list[int]:
-    """The update counts of `n` snapshots of a `steps`-long run, ascending, distinct, ending at `steps`."""
+    """The update counts of `n` snapshots of a `steps`-long run, ascending, distinct, ending at `steps`.
+
+    A run has at most `max_snapshots(steps)` distinct ones (halving reaches step 1): a larger `n` gives those,
+    computed in microseconds whatever `n` is (`--snapshots 1000000000` used to hang on 2**k of huge k)."""
     if n <= 0:
         return []
-    return sorted({max(1, math.ceil(steps / 2 ** k)) for k in range(n)})
+    return sorted({max(1, math.ceil(steps / 2 ** k)) for k in range(min(n, max_snapshots(steps)))})
+
+
+def max_snapshots(steps: int) -> int:
+    """How many distinct log-spaced snapshots a `steps`-long run has: steps, steps/2, ..., 1."""
+    return max(1, int(steps)).bit_length() + 1 if steps > 1 else 1
+
+
+def clip_snapshots(steps: int, n: int, flag: str = "--snapshots") -> int:
+    """`n`, or the most a `steps`-long run has, with a one-line note when it had to be lowered."""
+    most = len(snapshot_steps(steps, max_snapshots(steps)))
+    if n > most:
+        print(f"note: {flag} {n}: a {steps}-step run has {most} distinct log-spaced snapshots; keeping {most}",
+              file=sys.stderr)
+        return most
+    return n
 
 
 def snapshot_path(out: Path, step: int) -> Path:
@@ -61,4 +80,4 @@ def list_snapshots(out: Path) -> list[tuple[int, Path]]:
     return found
 
 
-__all__ = ["snapshot_steps", "snapshot_path", "take_snapshot", "copy_snapshot", "list_snapshots", "DIR"]
+__all__ = ["snapshot_steps", "max_snapshots", "clip_snapshots", "snapshot_path", "take_snapshot", "copy_snapshot", "list_snapshots", "DIR"]

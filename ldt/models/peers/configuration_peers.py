@@ -81,6 +81,11 @@ class PeerConfig:
     checkpoint_search: dict = field(default_factory=dict)  # {steps, means, chosen_step, rising, settings}
 
     @property
+    def window_length(self) -> int:
+        """Steps the evaluator keeps per episode: the history K, as for every latent policy."""
+        return self.context
+
+    @property
     def obs_dim(self) -> int:
         """Width of one observation d3rlpy sees: K stacked latents for Q-learning, one latent for its DT."""
         return self.state_dim * (self.context if self.model_type in Q_LEARNING else 1)
