@@ -105,7 +105,9 @@ def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledg
     with pytest.raises(CellError) as err:
         check_failed(out, failed)
     msg = str(err.value)
-    assert "\n" not in msg and msg.startswith(f"cell bad (exit 2; see {log_path(out, 'bad')}) failed")
+    # the cell's own error line is beside its log path (issue 39: "cell ... failed" alone sent you to the log)
+    assert "\n" not in msg and msg.startswith("cell bad (exit 2: ldt eval: error: argument --episodes: must be >= 1")
+    assert f"; see {log_path(out, 'bad')}) failed" in msg
     assert msg.endswith("2 cell(s) that depend on it did not run: e, f")
     printed = capsys.readouterr().out
     assert "[benchmark] bad: FAILED (exit 2)" in printed and "[benchmark] e: not run, bad has no record" in printed
@@ -205,7 +207,7 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
     assert not log_path(out, "eval/dt/seed0").exists()
     assert execute(cells, out, ledger, opts) is None  # the rerun names the failure and resubmits what is left
     printed = capsys.readouterr().out
-    assert "the earlier Slurm run left: cell train/dt/seed0 (exit 2;" in printed
+    assert "the earlier Slurm run left: cell train/dt/seed0 (exit 2" in printed  # its error line may follow
     assert re.findall(r"\[benchmark\] (\w+): done in an earlier run", printed) == ["a", "c"]
     again = _arrays(fake_slurm)[3:]
     assert len(again) == 2 and "#SBATCH --gres=gpu:1" in again[0][1] and "gres" not in again[1][1]

@@ -203,3 +203,36 @@ def test_missing_engine_is_one_line_error(tmp_path, capsys, monkeypatch):
     assert "--executor slurm needs Slurm's sbatch on PATH" in capsys.readouterr().err
     assert main([*EVAL, "--tasks", "4"]) == 2
     assert "--tasks 4 is more than the 3 episodes" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_killed_sharded_collect_leaves_no_worker_holding_its_out(tmp_path):
+    """Issue 39: `kill -9 <leader pid>` of a 3-task collect left a forked worker holding the --out lock for minutes.
+    Its workers now let go of the leader's lock at fork and exit once the leader is gone: the rerun starts at once
+    and gives the same dataset as an uninterrupted run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    argv = [sys.executable, "-m", "ldt", *COLLECT, "--max-steps", "200", "--out", str(out), "--tasks", "3",
+            "--workers", "2"]
+    argv.remove("15")
+    argv.remove("--max-steps")  # COLLECT's own 15 steps: a longer run, so the kill lands mid-collection
+    leader = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    shards = out.with_name(out.name + ".shards")
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(shards.glob("shard-*")):
+        time.sleep(0.2)
+    assert any(shards.glob("shard-*")), "the collection never started a shard"
+    os.kill(leader.pid, signal.SIGKILL)
+    leader.wait()
+    t0 = time.time()
+    rerun = argv[3:]
+    assert main(rerun) == 0  # not refused: no worker kept the lock
+    assert time.time() - t0 < 600
+    reference = tmp_path / "reference"
+    assert main([a if a != str(out) else str(reference) for a in rerun]) == 0
+    assert_same_dataset(reference, out)

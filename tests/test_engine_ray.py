@@ -38,6 +38,27 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+# first in the file: a local Ray instance of its own, before the module's two-node cluster is started
+def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
+    assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
+    out = tmp_path / "bench"
+    cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
+    if ray.is_initialized():  # a driver connected by an earlier test
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
+    finally:
+        ray.shutdown()
+    assert failed == []
+    recs = Ledger(out).records()
+    assert sorted(recs) == ["a", "b"] and all(r["cpu_seconds"] > 0 for r in recs.values())
+    (wave,) = set(_wave_dirs(out).values())
+    logs = "".join(p.read_text() for p in (wave / "logs").glob("task_*.log"))
+    assert "ldt benchmark cell a runs on" in logs and "ldt benchmark cell b runs on" in logs
+    assert json.loads((wave / "executor.json").read_text())["tasks"] == 2
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A head node and a worker node on this machine; `ray stop` on the way out, whatever happened."""
@@ -110,21 +131,3 @@ def test_ray_eval_survives_worker_node_killed_mid_run(cluster, tmp_path, capsys)
     assert first == 0
     a, b = json.loads(ref.read_text()), json.loads(out.read_text())
     assert b["seeds"] == a["seeds"] and b["returns"] == a["returns"] and b["lengths"] == a["lengths"]
-
-
-def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
-    assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
-    out = tmp_path / "bench"
-    cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    try:
-        failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
-    finally:
-        ray.shutdown()
-    assert failed == []
-    recs = Ledger(out).records()
-    assert sorted(recs) == ["a", "b"] and all(r["cpu_seconds"] > 0 for r in recs.values())
-    (wave,) = set(_wave_dirs(out).values())
-    logs = "".join(p.read_text() for p in (wave / "logs").glob("task_*.log"))
-    assert "ldt benchmark cell a runs on" in logs and "ldt benchmark cell b runs on" in logs
-    assert json.loads((wave / "executor.json").read_text())["tasks"] == 2

@@ -494,3 +494,48 @@ def test_which_recorded_inputs_count_as_local(tmp_path):
     assert record == {"repo_id": str(folder), "revision": None, "hash": "3" * 64, "local": True}
     assert Resolved(repo_id=f"{USER}/vae", root=folder, revision="c" * 40, local=False).record() == {
         "repo_id": f"{USER}/vae", "revision": "c" * 40}
+
+
+def test_push_with_inputs_never_clobbers_another_projects_repo(loopback_hub, tmp_path, capsys):
+    """Issue 36: project A pushes NS/latent and NS/vae; project B's `push --with-inputs` used to push its own
+    latent/ and vae/ over them. Now the same content is reused, another artefact is refused naming a free id (A's
+    revision unchanged), and --inputs-prefix / --input-repo name B's repos; every repo pushed is printed."""
+    import shutil
+
+    legacy = Path(__file__).parent / "fixtures" / "legacy"
+    a, b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(legacy / "raw", a / "raw")
+    make_raw_dataset(b / "raw")  # another project's data, encoded by a copy of the same VAE
+    for root in (a, b):
+        shutil.copytree(legacy / "vae", root / "vae")
+        # both VAEs name A's raw dataset as what they were trained on: one content, whichever project holds it
+        config = json.loads((root / "vae" / "config.json").read_text())
+        (root / "vae" / "config.json").write_text(json.dumps({**config, "dataset": {"repo_id": str(a / "raw"),
+                                                                                   "revision": None}}))
+        assert cli.main(["encode", "--dataset", str(root / "raw"), "--vae", str(root / "vae"), "--out",
+                         str(root / "latent")]) == 0
+        assert cli.main(["train", "dt", "--dataset", str(root / "latent"), "--out", str(root / "dt"),
+                         "--preset", "tiny", "--steps", "2", "--hidden-size", "16", "--n-layer", "1"]) == 0
+    capsys.readouterr()
+    assert cli.main(["push", str(a / "dt"), "--repo-id", f"{USER}/dt", "--with-inputs"]) == 0
+    printed = capsys.readouterr().out
+    assert f"pushed dataset {USER}/latent @" in printed and f"pushed model {USER}/vae @" in printed
+    assert f"pushed model {USER}/dt @" in printed
+    latent_head = loopback_hub.repo(f"{USER}/latent", "dataset").branches["main"]
+    vae_commits = _commits(loopback_hub, f"{USER}/vae", "model")
+
+    err = _cli_error(capsys, ["push", str(b / "dt"), "--repo-id", f"{USER}/byo-dt", "--with-inputs"])
+    assert f"would go to {USER}/latent, which holds another dataset" in err and "refusing to overwrite it" in err
+    assert f"--input-repo latent={USER}/latent-" in err  # a free id, checked on the Hub
+    assert loopback_hub.repo(f"{USER}/latent", "dataset").branches["main"] == latent_head
+    assert ("model", f"{USER}/byo-dt") not in loopback_hub.state.repos
+
+    assert cli.main(["push", str(b / "dt"), "--repo-id", f"{USER}/byo-dt", "--with-inputs",
+                     "--inputs-prefix", "byo-"]) == 0
+    printed = capsys.readouterr().out
+    assert f"pushed dataset {USER}/byo-latent @" in printed and f"pushed model {USER}/byo-dt @" in printed
+    assert loopback_hub.repo(f"{USER}/latent", "dataset").branches["main"] == latent_head  # A's data untouched
+    b_config = json.loads(loopback_hub.repo(f"{USER}/byo-dt").commits[
+        loopback_hub.repo(f"{USER}/byo-dt").branches["main"]].files["config.json"])
+    assert b_config["dataset"]["repo_id"] == f"{USER}/byo-latent"
+    assert _commits(loopback_hub, f"{USER}/vae", "model") == vae_commits  # B's identical VAE was never re-pushed

@@ -109,3 +109,21 @@ def test_restoring_a_study_state_refuses_a_missing_or_damaged_source(tmp_path):
 def test_count_flags_refuse_values_a_slice_or_range_would_reinterpret(argv, flag, capsys):
     assert main(argv) == 2
     assert f"argument {flag}:" in capsys.readouterr().err
+
+
+def test_a_checkpoint_config_that_no_longer_fits_its_weights_is_one_line(tmp_path, capsys):
+    from bad_inputs import edit_json
+
+    lat = pinned_latent(tmp_path, [30, 30])
+    ckpt = tmp_path / "iql"
+    assert main(["train", "iql", "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny", "--steps", "2"]) == 0
+    evaluate = ["eval", "--policy", str(ckpt), "--episodes", "1", "--max-steps", "3"]
+    edit_json(ckpt / "config.json", lambda c: {**c, "context": 3})  # its networks were built for one latent
+    capsys.readouterr()
+    assert main(evaluate) == 2
+    err = capsys.readouterr().err
+    assert "do not fit model.safetensors" in err and "context 3" in err and err.count("\n") == 1, err
+    edit_json(ckpt / "config.json", lambda c: {**c, "context": 1, "model_type": "dt"})
+    assert main(evaluate) == 2
+    err = capsys.readouterr().err
+    assert "read as model_type 'dt'" in err and err.count("\n") == 1, err

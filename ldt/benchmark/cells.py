@@ -338,10 +338,23 @@ def check_failed(out: Path, failed: list[str]) -> None:
         raise failure_error(out, failed)
 
 
+def _first_error(log: str | Path) -> str:
+    """`: <the error line>` of a failed cell's log (ldt's one-line error, else a traceback's last line), or ''."""
+    try:
+        lines = [x.strip() for x in Path(log).read_text(errors="replace").splitlines()[-400:] if x.strip()]
+    except OSError:
+        return ""
+    errors = [x for x in lines if x.startswith("ldt ") and ": error: " in x]
+    if not errors and any(x.startswith("Traceback") for x in lines):
+        errors = [lines[-1]]
+    return f": {errors[-1][:240]}" if errors else ""
+
+
 def failure_error(out: Path, failed: list[str]) -> CellError:
     """One line for the failed cells: the ones that failed themselves, with their logs, then their dependents."""
     recs = [_failure(out, cid) or {"cell": cid, "blocked_by": []} for cid in failed]
-    roots = [f"{r['cell']} (exit {r.get('exit')}; see {r['log']})" for r in recs if "blocked_by" not in r]
+    roots = [f"{r['cell']} (exit {r.get('exit')}{_first_error(r['log'])}; see {r['log']})" for r in recs
+             if "blocked_by" not in r]
     blocked = [r["cell"] for r in recs if "blocked_by" in r]
     if not roots:
         deps = sorted({d for r in recs for d in r.get("blocked_by", [])})

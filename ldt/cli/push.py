@@ -9,11 +9,8 @@ the `.ldt_push.json` marker a successful push leaves, which lets later pushes of
 from __future__ import annotations
 
 
-
-# Top-level folders of a checkpoint that stay local: resume state (`ldt train-policy` keeps every
-# intermediate SB3 zip in checkpoints/, `ldt train` its optimiser in training_state/) and
-# huggingface_hub's download metadata (.cache/).
 from ldt.hub.pushing import push
+from ldt.hub.targets import InputRepos
 
 
 def add_arguments(parser) -> None:
@@ -23,12 +20,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--private", action="store_true", help="create the repo private")
     parser.add_argument("--with-inputs", action="store_true",
                         help="first push every local input the folder records (its dataset, encoder, ...) that "
-                             "was never pushed, to NAMESPACE/<its folder name>")
+                             "was never pushed, to NAMESPACE/<its folder name>; a repo that already holds the same "
+                             "content is reused, one that holds another artefact is refused")
+    parser.add_argument("--input-repo", action="append", default=[], metavar="NAME=REPO_ID",
+                        help="push the input NAME (its folder name, or its label: encoder, dataset) to REPO_ID "
+                             "(repeatable)")
+    parser.add_argument("--inputs-prefix", default="", metavar="PREFIX",
+                        help="push inputs to NAMESPACE/<PREFIX><folder name> (e.g. byo- for a second project)")
 
 
 def run(args) -> int:
-    result = push(args.folder, args.repo_id, private=args.private, with_inputs=args.with_inputs)
-    print(f"pushed {args.folder} -> {result.repo_type} {result.repo_id} @ {result.commit[:12]}  ({result.url})")
+    repos = InputRepos.parse(args.repo_id.split("/")[0], args.input_repo, args.inputs_prefix)
+    report: list = []
+    push(args.folder, args.repo_id, private=args.private, with_inputs=args.with_inputs, input_repos=repos,
+         report=report)
+    for result in report:  # every repo this push wrote or reused, its inputs first
+        how = "reused (the same content was there)" if result.url == "reused" else result.url
+        print(f"pushed {result.repo_type} {result.repo_id} @ {result.commit[:12]}  ({how})")
     return 0
 
 

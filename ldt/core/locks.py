@@ -25,6 +25,7 @@ import json
 import os
 import socket
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Iterator
@@ -249,6 +250,30 @@ def publishing(folder: Path) -> Iterator[None]:
         yield
     finally:
         _unlock(path, fd)
+
+# ---- forked workers: a sharded verb's forked children (datatrove's local executor) --------------------------------
+# A forked child inherits the fds of the leader's locks, and a flock lasts while any of them is open: a child that
+# outlived a killed leader (kill -9 of the verb's pid) kept its --out locked for minutes. So every forked child lets
+# go of its copies at once (the leader's own hold is untouched: the flock stays while the leader's fd is open), and
+# exits once the leader is gone, rather than writing on into a folder that a rerun now owns.
+def _after_fork_in_child() -> None:
+    for fd in [*_held.values(), *_reading.values()]:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _held.clear()
+    _reading.clear()
+    _scopes.clear()
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)  # the leader died: no cleanup to run in a half-done worker; the rerun redoes its shard
+
+    threading.Thread(target=watch, name="ldt-leader-watch", daemon=True).start()
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 __all__ = ["hold", "release", "scope", "holder", "lock_path", "LOCK_TAG", "read_lock", "release_read", "publishing",

@@ -113,14 +113,15 @@ def write_push_marker(folder: Path, repo_id: str, revision: str, pushed_hash: st
     atomic_write_text(folder / MARKER, json.dumps(data, indent=2) + "\n")
 
 
-def push_command(folder: Path, namespace: str) -> str:
-    return f"ldt push {folder} --repo-id {namespace}/{folder.name}"
+def push_command(folder: Path, repo_id: str) -> str:
+    return f"ldt push {folder} --repo-id {repo_id}"
 
 
-def repoint(artefact: Path, inp: Input, namespace: str, push_input=None) -> None:
+def repoint(artefact: Path, inp: Input, push_input=None, free_id=None) -> None:
     """Rewrite a local input's record to name its Hub copy by id, revision and hash; refuse if there is none.
 
-    `push_input(folder, repo_id)` (for `--with-inputs`) pushes a never-pushed input first.
+    `push_input(folder, inp)` (for `--with-inputs`) pushes a never-pushed input first, or names the repo that
+    already holds it; `free_id(folder, inp)` is the repo id the refusal suggests (one that clobbers nothing).
     """
     folder = Path(inp.repo_id)
     if not folder.is_dir():
@@ -135,9 +136,10 @@ def repoint(artefact: Path, inp: Input, namespace: str, push_input=None) -> None
         marker = None  # changed since its push: that Hub copy is not this folder
     if marker is None:
         if push_input is None:
+            where = free_id(folder, inp) if free_id is not None else f"NAMESPACE/{folder.name}"
             raise HubError(f"{artefact}: its {inp.label} is the local folder {folder}, not on the Hub; "
-                           f"push it first: {push_command(folder, namespace)} (or pass --with-inputs)")
-        push_input(folder, f"{namespace}/{folder.name}")
+                           f"push it first: {push_command(folder, where)} (or pass --with-inputs)")
+        push_input(folder, inp)
         marker = read_push_marker(folder)
     hash_key = next((k for k in HASH_KEYS if k in inp.record), "hash")
     for key in ("local", *HASH_KEYS):

@@ -14,6 +14,7 @@ from ldt.core.errors import UsageError
 from ldt.cards.checkpoints import model_card_for_push
 from ldt.cards.datasets import lerobot_card_kwargs
 from ldt.hub import provenance
+from ldt.hub.targets import CONTENT_FILE, InputRepos, check_target, content_record, free_repo_id
 from ldt.hub.card_compat import card_validation_by_commit
 from ldt.hub.errors import HubConfig, HubError, hub_error, offline, one_line, require_token, with_retries
 from ldt.hub.ids import REPO_ID, folder_kind
@@ -129,29 +130,45 @@ def push_checkpoint(root: Path, repo_id: str, private: bool = False, config: Hub
     return PushResult(repo_id, "model", head, f"{api.endpoint}/{repo_id}")
 
 
-def _repoint_inputs(root: Path, stage: Path, kind: str, namespace: str, with_inputs: bool, private: bool,
-                    config: HubConfig | None) -> None:
+def _repoint_inputs(root: Path, stage: Path, kind: str, repos: InputRepos, with_inputs: bool, private: bool,
+                    config: HubConfig | None, report: list) -> None:
     """Name every recorded input by its Hub id + revision in the staged metadata (the local folder is untouched)."""
     meta = provenance.read_metadata(stage, kind)
     local = [inp for inp in provenance.inputs_of(meta, kind) if inp.is_local()]
     if not local:
         return
 
-    def push_input(folder: Path, input_repo_id: str) -> None:
-        push(folder, input_repo_id, private=private, config=config, with_inputs=True)
+    def push_input(folder: Path, inp: provenance.Input) -> None:
+        local_hash = provenance.content_hash(folder, inp.kind)
+        target = repos.target(folder, inp.label)
+        try:
+            held = check_target(target, inp.kind, inp.label, folder, local_hash)
+        except HubError as err:
+            raise HubError(f"{root}: {err}") from None
+        if held is None:
+            push(folder, target, private=private, config=config, with_inputs=True, input_repos=repos, report=report)
+            return
+        revision, record = held  # the same content is there already: name that revision, push nothing
+        provenance.write_push_marker(folder, target, revision, record["content_hash"], local_hash)
+        report.append(PushResult(target, "dataset" if inp.kind == "dataset" else "model", revision, "reused"))
+
+    def free_id(folder: Path, inp: provenance.Input) -> str:
+        return free_repo_id(repos.target(folder, inp.label), inp.kind, provenance.content_hash(folder, inp.kind))
 
     for inp in local:
-        provenance.repoint(root, inp, namespace, push_input if with_inputs else None)
+        provenance.repoint(root, inp, push_input if with_inputs else None, free_id)
     path = provenance.metadata_file(stage, kind)
     atomic_write_text(path, json.dumps(meta, indent=2) + "\n")  # a rename: never writes through a hard link
 
 
 def push(folder: str | Path, repo_id: str, private: bool = False, config: HubConfig | None = None,
-         with_inputs: bool = False) -> PushResult:
+         with_inputs: bool = False, input_repos: InputRepos | None = None, report: list | None = None) -> PushResult:
     """Push a dataset or checkpoint folder to `repo_id`, choosing by what the folder holds.
 
-    Inputs recorded as local must have been pushed first (or are, with `with_inputs`): the pushed metadata
-    names each by Hub id and revision, so the artefact works from its id alone on another machine.
+    Inputs recorded as local must have been pushed first (or are, with `with_inputs`, each to the repo
+    `input_repos` names, never over another artefact: ldt.hub.targets): the pushed metadata names each by Hub id
+    and revision, so the artefact works from its id alone on another machine. `report` collects every repo
+    pushed (or reused), inputs first.
     """
     root = Path(folder)
     if not root.is_dir():
@@ -167,12 +184,16 @@ def push(folder: str | Path, repo_id: str, private: bool = False, config: HubCon
     with _staging_dir(root) as tmp:
         stage = Path(tmp) / root.name
         _stage(root, stage)
-        _repoint_inputs(root, stage, kind, repo_id.split("/")[0], with_inputs, private, config)
+        repos = input_repos or InputRepos(repo_id.split("/")[0])
+        report = [] if report is None else report
+        _repoint_inputs(root, stage, kind, repos, with_inputs, private, config, report)
         pushed_hash = provenance.content_hash(stage, kind)
+        (stage / CONTENT_FILE).write_text(content_record(kind, pushed_hash, local_hash))  # what targets reads
         source = provenance.read_metadata(stage, kind).get("source") if kind == "dataset" else None
         result = (push_dataset if kind == "dataset" else push_checkpoint)(stage, repo_id, private, config)
     provenance.write_push_marker(root, result.repo_id, result.commit, pushed_hash, local_hash,
                             source=source if isinstance(source, dict) else None)
+    report.append(result)
     return result
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ldt.core.errors import DataError
 from ldt.data.contracts import ContractError, folder_hash
 from ldt.hub.ids import is_repo_id
 from ldt.policies.base import BehaviourPolicy, clip_action
@@ -37,13 +38,24 @@ def load_latent_model(path_or_id: str):
         raise ContractError(f"{path_or_id}: config.json model_type {model_type!r} is not one of "
                             f"{tuple(MODEL_TYPES)}")
     model_cls, config_cls, _ = model_entry(model_type)
-    check_config_types(config, config_cls, config_path)  # `"context": "abc"`: one line, not a TypeError
+    try:  # `"context": "abc"`: one line, not a TypeError; it names the model type the fields were read as
+        check_config_types(config, config_cls, config_path)
+    except DataError as err:
+        raise DataError(f"{err} (read as model_type {model_type!r}, which config.json names)") from None
     # strict: a checkpoint missing a weight (e.g. the state statistics) must not load silently;
     # the mixin prints "Loading weights from local directory" on every load, which evaluation
     # workers would repeat per episode
     check_safetensors(Path(resolved.root) / "model.safetensors")
-    with contextlib.redirect_stdout(io.StringIO()):
-        model = model_cls.from_pretrained(str(resolved.root), strict=True)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            model = model_cls.from_pretrained(str(resolved.root), strict=True)
+    except (RuntimeError, ValueError, TypeError, KeyError) as err:  # torch: "size mismatch for ...", missing keys
+        if "size mismatch" not in str(err) and "Missing key" not in str(err) and "Unexpected key" not in str(err):
+            raise
+        first = next((line.strip() for line in str(err).splitlines() if "size mismatch" in line or "key" in line),
+                     str(err).splitlines()[0])
+        raise ContractError(f"{config_path}: its settings (model_type {model_type!r}, context "
+                            f"{config.get('context')!r}, ...) do not fit model.safetensors: {first}") from None
     model.eval()
     return model, resolved
 
