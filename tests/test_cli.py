@@ -37,3 +37,13 @@ def test_every_flag_has_help_and_shows_its_default(verb):
 def test_the_entry_point_runs_a_verb_help():
     res = subprocess.run([sys.executable, "-m", "ldt", "eval", "--help"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "--episodes" in res.stdout and "(default: 10)" in res.stdout
+
+
+def test_a_policy_given_no_episode_is_named_before_the_run_and_reported_without_nan(tmp_path, capsys):
+    out = tmp_path / "raw"
+    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "pursuit:skill=0.5", "--policy", "random",
+                 "--episodes", "2", "--max-steps", "5", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "--episodes 2 with 3 policies: random get no episode" in captured.err
+    assert "[2] random: 0 episodes, no episode (no return)" in captured.out and "nan" not in captured.out
+    assert "| 2 | `random` | 0 | 0 | – |" in (out / "README.md").read_text()  # the card: no nan either

@@ -44,7 +44,8 @@ def policy_rows(summary: list[dict], policies: list[dict]) -> list[dict]:
 def policy_markdown(rows: list[dict]) -> str:
     """The markdown rows of `policy_rows` (header in the templates): index, spec, episodes, frames, return."""
     return "\n".join(f"| {r['index']} | `{r['spec']}` | {r['episodes']} | {r['frames']} | "
-                     f"{r['mean']:.1f} ± {r['std']:.1f} |" for r in rows) or "| – | – | 0 | 0 | – |"
+                     + (f"{r['mean']:.1f} ± {r['std']:.1f} |" if r["episodes"] else "– |")
+                     for r in rows) or "| – | – | 0 | 0 | – |"
 
 
 def _dataset_data(frames: int, tags: list[str]):

@@ -13,6 +13,7 @@ the episodes an uninterrupted one would.
 from __future__ import annotations
 
 import argparse
+import sys
 import json
 import shutil
 from pathlib import Path
@@ -60,6 +61,10 @@ def _check_args(args) -> None:
             validate_spec(spec)
         except PolicySpecError as err:
             raise UsageError(str(err)) from None
+    if args.episodes < len(args.policy):  # episode i goes to policy i mod P: the last ones would get none
+        idle = ", ".join(args.policy[args.episodes:])
+        print(f"note: --episodes {args.episodes} with {len(args.policy)} policies: {idle} get no episode "
+              f"(give --episodes {len(args.policy)} or more for one each)", file=sys.stderr)
 
 
 def run(args) -> int:

@@ -90,8 +90,8 @@ def report(out: Path, policies: list[dict] | None = None) -> None:
     summary = episode_summary(out)
     print(f"{out}: {len(summary)} episodes, {sum(e['frames'] for e in summary)} frames")
     for row in policy_rows(summary, policies) if policies is not None else []:
-        print(f"  [{row['index']}] {row['spec']}: {row['episodes']} episodes, "
-              f"return {row['mean']:.1f} ± {row['std']:.1f}")
+        ret = f"return {row['mean']:.1f} ± {row['std']:.1f}" if row["episodes"] else "no episode (no return)"
+        print(f"  [{row['index']}] {row['spec']}: {row['episodes']} episodes, {ret}")
 
 
 def collect_in_shards(opts, out: Path, parts: Path, meta: dict, specs, seeds, args, repo_id: str) -> int:
