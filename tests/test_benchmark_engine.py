@@ -215,7 +215,6 @@ def test_slurm_submits_a_wave_per_array_afterany_and_gpus_for_dt_training(tmp_pa
 
 # ---- Ray: a real local cluster (a head node with two CPUs), the two-cell wave spread over it ----
 @pytest.mark.slow
-@pytest.mark.slow
 def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
     """The study is stopped by killing its process group: no exit status, no rusage. The attempt's sampled
     CPU-seconds (OUT/engine/attempts/) still count in the record of the run that finishes the cell."""
@@ -237,6 +236,12 @@ def test_a_killed_attempts_cpu_counts_when_its_cell_finishes_later(tmp_path):
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    for _ in range(100):  # its cell's own `ldt eval` (a grandchild) may still be dying on a loaded machine
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
     killed = json.loads(attempts.read_text())["current"]
     assert killed > 1.0 and not Ledger(out).done("a")
     run_one(eval_cell(out, "a", 1), out)  # the rerun finishes the cell

@@ -163,33 +163,38 @@ def test_a_second_writer_on_the_same_out_is_refused_and_a_killed_ones_lock_block
 
 
 _FORKING_HOLDER = """
-import os, sys, time
+import os, subprocess, sys, time
 from pathlib import Path
 from ldt.core import locks
 with locks.scope("ldt train dt --out run"):
     locks.hold(Path(sys.argv[1]))
-    if os.fork() == 0:  # a worker: it shares the lock, as a pool worker forked mid-run does
-        time.sleep(float(sys.argv[2]))
-        os._exit(0)
+    if sys.argv[3] == "fork":
+        if os.fork() == 0:  # a worker forked mid-run, as datatrove's local executor forks
+            time.sleep(float(sys.argv[2]))
+            os._exit(0)
+    else:  # a process handed the lock's fd outside Python's fork (no at-fork hook runs): it shares the flock
+        fd = next(iter(locks._held.values()))
+        subprocess.Popen(["sleep", sys.argv[2]], pass_fds=[fd])
     print("held", flush=True)
     time.sleep(120)
 """
 
 
-def _killed_forking_holder(out: Path, worker_s: float) -> subprocess.Popen:
-    """A process holding `out` that forked a worker living `worker_s` more seconds, killed with -9 (not its worker)."""
-    proc = subprocess.Popen([sys.executable, "-c", _FORKING_HOLDER, str(out), str(worker_s)], stdout=subprocess.PIPE,
-                            text=True, start_new_session=True)
+def _killed_forking_holder(out: Path, worker_s: float, how: str = "fork") -> subprocess.Popen:
+    """A process holding `out` that started a worker living `worker_s` more seconds, killed with -9 (not its worker)."""
+    proc = subprocess.Popen([sys.executable, "-c", _FORKING_HOLDER, str(out), str(worker_s), how],
+                            stdout=subprocess.PIPE, text=True, start_new_session=True)
     assert proc.stdout.readline().strip() == "held"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     return proc
 
 
-def test_a_killed_holders_dying_worker_is_waited_for_and_a_stuck_one_is_named(tmp_path, monkeypatch):
-    """kill -9 of a run: the named holder is gone, but a worker it forked holds the lock a moment longer (seen as
-    a flaky `in use by another ldt process (pid N)` where N was dead). The next run waits for it; one that never
-    lets go is refused saying the holder exited and how to find what still holds the folder."""
+def test_a_killed_holders_workers_never_keep_its_folder_and_a_stuck_sharer_is_named(tmp_path, monkeypatch):
+    """kill -9 of a run: a worker it forked used to hold the lock on after it (issue 39: minutes, for a sharded
+    collect). A forked worker now lets go of the lock at fork and exits once its leader is gone, so the next run
+    takes the folder at once. A process that shares the lock some other way (an fd handed to a program) and never
+    lets go is refused, saying the holder exited and how to find what still holds the folder."""
     import os
     import time
 
@@ -197,17 +202,27 @@ def test_a_killed_holders_dying_worker_is_waited_for_and_a_stuck_one_is_named(tm
     from ldt.core.errors import OutputFolderError
 
     out = tmp_path / "run"
-    proc = _killed_forking_holder(out, worker_s=1.0)
+    proc = _killed_forking_holder(out, worker_s=60.0)
     assert locks.holder(out)["pid"] == proc.pid
     t0 = time.monotonic()
     with locks.scope("ldt train dt --resume"):
-        locks.hold(out)  # waits for the worker, then takes the folder
+        locks.hold(out)  # the forked worker holds nothing: no wait
         waited = time.monotonic() - t0
         assert locks.holder(out)["pid"] == os.getpid()
-    assert 0.3 < waited < locks.DEAD_HOLDER_GRACE_S, waited
+    assert waited < locks.DEAD_HOLDER_GRACE_S / 2, waited
+    deadline = time.monotonic() + 20  # the orphaned worker exits on its own (it would have slept 60 s)
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("the killed holder's forked worker outlived it")
 
     monkeypatch.setattr(locks, "DEAD_HOLDER_GRACE_S", 0.5)
-    proc = _killed_forking_holder(out, worker_s=60.0)
+    proc = _killed_forking_holder(out, worker_s=60.0, how="pass_fd")
     try:
         with pytest.raises(OutputFolderError) as err, locks.scope("ldt train dt --resume"):
             locks.hold(out)
