@@ -31,7 +31,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ldt  # noqa: E402, F401  (registers ldt/CarRacing-v3)
-from ldt.env.factory import Renderer, env_id, make_env  # noqa: E402
+from ldt.env.factory import Renderer, make_env  # noqa: E402
 
 NAMES = [r.value for r in Renderer]  # exact, fast, stock
 
@@ -296,8 +296,8 @@ def main() -> None:
     import gymnasium
     import pygame
 
-    print(f"envs: {env_id(False)} (gymnasium {gymnasium.__version__}, pygame-ce {pygame.version.ver}) "
-          f"vs {env_id(True)} (exact) vs {env_id(True, 'fast')} (fast); {pinned}")
+    print(f"envs: {Renderer.STOCK.env_id} (gymnasium {gymnasium.__version__}, pygame-ce {pygame.version.ver}) "
+          f"vs {Renderer.EXACT.env_id} (exact) vs {Renderer.FAST.env_id} (fast); {pinned}")
     episodes = [(seed, record_actions(seed, args.steps)) for seed in args.seeds]
     print(f"episodes: seeds {args.seeds}, {sum(len(a) for _, a in episodes)} steps per repeat")
     for name in NAMES:

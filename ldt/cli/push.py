@@ -35,7 +35,7 @@ def run(args) -> int:
     push(args.folder, args.repo_id, private=args.private, with_inputs=args.with_inputs, input_repos=repos,
          report=report)
     for result in report:  # every repo this push wrote or reused, its inputs first
-        how = "reused (the same content was there)" if result.url == "reused" else result.url
+        how = "reused: the same content was there" if result.reused else result.url
         print(f"pushed {result.repo_type} {result.repo_id} @ {result.commit[:12]}  ({how})")
     return 0
 

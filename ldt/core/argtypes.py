@@ -67,20 +67,21 @@ def nonneg_float(text: str) -> float:
 
 
 
+def _fraction(text: str, ends: bool) -> float:
+    value = finite_float(text)
+    if not (0.0 <= value <= 1.0 if ends else 0.0 < value < 1.0):
+        raise argparse.ArgumentTypeError(f"must be {'' if ends else 'strictly '}between 0 and 1, got {value}")
+    return value
+
+
 def open_unit(text: str) -> float:
     """A fraction strictly between 0 and 1 (a holdout share, an expectile)."""
-    value = finite_float(text)
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be strictly between 0 and 1, got {value}")
-    return value
+    return _fraction(text, ends=False)
 
 
 def unit_interval(text: str) -> float:
     """A probability: 0 <= x <= 1."""
-    value = finite_float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 1, got {value}")
-    return value
+    return _fraction(text, ends=True)
 
 
 def comma_list(text: str | None, flag: str, kind=float) -> list | None:

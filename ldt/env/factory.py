@@ -138,10 +138,6 @@ def car_telemetry(env: gym.Env) -> np.ndarray:
                      car.hull.angularVelocity], dtype=np.float32)
 
 
-def env_id(renderer: Renderer | str) -> str:
-    return Renderer.parse(renderer).env_id
-
-
 # CarRacing's indicator bar (speed, ABS, steering, gyro) is the bottom eighth of every frame: rows
 # [84, 96) of 96, drawn in the bottom 5/40 of the 800-row window; the transform's resize keeps the fraction
 BAR_ROWS = 1 / 8

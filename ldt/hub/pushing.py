@@ -40,6 +40,7 @@ class PushResult:
     repo_type: str  # "dataset" | "model"
     commit: str  # the commit the push made (or the unchanged head when nothing changed)
     url: str
+    reused: bool = False  # an input whose repo already held the same content: nothing was pushed
 
 
 def _stage(src: Path, dst: Path) -> None:
@@ -150,7 +151,8 @@ def _repoint_inputs(root: Path, stage: Path, kind: str, repos: InputRepos, with_
             return
         revision, record = held  # the same content is there already: name that revision, push nothing
         provenance.write_push_marker(folder, target, revision, record["content_hash"], local_hash)
-        report.append(PushResult(target, "dataset" if inp.kind == "dataset" else "model", revision, "reused"))
+        report.append(PushResult(target, "dataset" if inp.kind == "dataset" else "model", revision,
+                                 record.get("url", ""), reused=True))
 
     def free_id(folder: Path, inp: provenance.Input) -> str:
         return free_repo_id(repos.target(folder, inp.label), inp.kind, provenance.content_hash(folder, inp.kind))

@@ -1,6 +1,6 @@
 """What every trainer shares, so that none forgets a check the others make (docs/safety.md promises them all):
 
-- `claim_run`: the --out rule of ldt.core.runs (a folder this trainer did not make is refused; --resume continues).
+- (claiming `--out` is ldt.core.runs.claim itself: a folder this trainer did not make is refused.)
 - `pin_inputs`: what the run reads, by content hash, recorded on its first start and compared on every --resume
   (another dataset or encoder would otherwise mix silently into a resumed run).
 - `latent_inputs`: those inputs for a run on a latent dataset (dt, bc, reinformer, the d3rlpy peers).
@@ -11,16 +11,9 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
 
 from ldt.core.errors import UsageError
-from ldt.core.runs import Run, claim
-
-
-def claim_run(out: Path, kind: str, resume: bool, resumable: Callable[[Path], bool],
-              legacy: Callable[[Path], bool] | None = None, create: bool = True) -> Run:
-    """Claim `out` for the trainer `kind` ("train dt", "train-vae", ...): see ldt.core.runs.claim."""
-    return claim(Path(out), kind, resume, resumable=resumable, legacy=legacy, create=create)
+from ldt.core.runs import Run
 
 
 def pin_inputs(run: Run, inputs: dict[str, dict]) -> None:
@@ -49,4 +42,4 @@ def check_resume_length(out: Path, done: int, asked: int | None, unit: str = "st
                          f"give {flag} {done} or more (or train a new --out)")
 
 
-__all__ = ["claim_run", "pin_inputs", "latent_inputs", "check_resume_length"]
+__all__ = ["pin_inputs", "latent_inputs", "check_resume_length"]

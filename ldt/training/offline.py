@@ -20,7 +20,8 @@ from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.registry import MODEL_TYPES  # noqa: F401  (re-exported: the registry of model types, a live view)
-from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
+from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
+from ldt.core.runs import claim
 from ldt.training.snapshots import clip_snapshots, snapshot_steps, take_snapshot
 
 CURVE_PNG = "learning_curve.png"
@@ -163,7 +164,7 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
     has_state = lambda d: (d / STATE_DIR / "config.json").is_file()  # noqa: E731
     # --out is owned (ldt.core.runs): a folder this verb did not make is refused before anything is read
     # create=False: a bad dataset or flag found while reading leaves no folder behind (run.create() in _setup)
-    run = claim_run(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
+    run = claim(out, f"train {model_type}", resume, resumable=has_state, legacy=has_state, create=False)
     resume = run.resumed  # a run that died before its first save starts afresh
     if resume:
         saved = checked_reads.read_json(state_dir / "config.json")

@@ -31,7 +31,8 @@ from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.peers.data import load_transitions
 from ldt.models.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
-from ldt.training.base import check_resume_length, claim_run, latent_inputs, pin_inputs
+from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
+from ldt.core.runs import claim
 from ldt.training.snapshots import clip_snapshots, snapshot_steps, take_snapshot
 from ldt.core.thirdparty import quiet_d3rlpy
 
@@ -93,7 +94,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
           progress: bool = True, top_percent: float | None = None, **_ignored) -> Path:
     """Train a d3rlpy peer and write the checkpoint folder `out`; returns it."""
     out = Path(out)
-    run = claim_run(out, f"train {model_type}", resume, resumable=_resumable)
+    run = claim(out, f"train {model_type}", resume, resumable=_resumable)
     with run.guard():
         config, episodes = _settle(model_type, dataset, out, run.resumed, preset, overrides, policies,
                                    target_return, top_percent)

@@ -22,7 +22,8 @@ from ldt.models.ppo.config import (ALGOS, CKPT_DIR, CKPT_RE, EPISODES_CSV, MODEL
                             TrainPolicyConfig, read_config, write_config)
 from ldt.models.ppo.envs import make_training_env
 from ldt.evaluation.loop import EvalConfig, evaluate as run_eval
-from ldt.training.base import check_resume_length, claim_run
+from ldt.training.base import check_resume_length
+from ldt.core.runs import claim
 
 EVAL_SEED = 10_000  # base of the final evaluation's seeds (drawn by ldt.cli.eval)
 
@@ -162,7 +163,7 @@ def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, res
 
     # --out is owned (ldt.core.runs): a folder train-policy did not make (a DT checkpoint, a dataset) is refused
     has_state = lambda d: latest_checkpoint(d) is not None or (d / MODEL_FILE).exists()  # noqa: E731
-    resume = claim_run(out, "train-policy", resume, resumable=has_state, legacy=has_state).resumed
+    resume = claim(out, "train-policy", resume, resumable=has_state, legacy=has_state).resumed
     if resume:
         old = read_config(out)
         if old["algo"] != algo:

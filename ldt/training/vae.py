@@ -20,7 +20,8 @@ from ldt.core.config_types import check_config_types
 from ldt.data.contracts import check_ldt_dataset, dataset_hash
 from ldt.core.errors import DataError, LdtError, NonFiniteLossError, UsageError
 from ldt.hub import resolve_dataset
-from ldt.training.base import check_resume_length, claim_run, pin_inputs
+from ldt.training.base import check_resume_length, pin_inputs
+from ldt.core.runs import claim
 from ldt.data.frames import EpisodeFrames, load_transformed, split_episodes
 from ldt.core.precision import autocast, resolve_precision
 from ldt.models.vae import VAEGAN, VAEGANConfig, preset_config
@@ -94,7 +95,7 @@ def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: 
     try:
         has_state = lambda d: (d / STATE_DIR / "state.pt").is_file()  # noqa: E731
         # a run that died before its first save starts afresh, with or without --resume
-        run = claim_run(out, "train-vae", resume, resumable=has_state, legacy=has_state)
+        run = claim(out, "train-vae", resume, resumable=has_state, legacy=has_state)
         steps = overrides.get("steps")
         if run.resumed:
             saved = read_json(out / "config.json")
