@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -46,9 +47,17 @@ def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     if ray.is_initialized():  # a driver connected by an earlier test
         ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+
+    def stuck(*_):  # seen once: Ray's rank workers busy for minutes with no cell left; fail, do not hang the suite
+        raise TimeoutError("two one-episode eval cells on Ray did not finish in 300 s")
+
+    before = signal.signal(signal.SIGALRM, stuck)
+    signal.alarm(300)
     try:
         failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
     finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, before)
         ray.shutdown()
     assert failed == []
     recs = Ledger(out).records()
