@@ -41,7 +41,7 @@ class EngineOptions:
     partition: str | None = None  # slurm
     time: str | None = None       # slurm time limit, e.g. 01:00:00
     logging_dir: Path | None = None
-    ray_address: str = "auto"
+    ray_address: str | None = None  # None: as ray.init() (RAY_ADDRESS, this machine's cluster, else a new one)
 
     @property
     def sharded(self) -> bool:
@@ -54,7 +54,8 @@ def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False,
     `tasks=False` leaves `--tasks` out (benchmark: its cells are the tasks)."""
     g = parser.add_argument_group("execution engine (datatrove)")
     g.add_argument("--executor", choices=EXECUTORS, default="local",
-                   help="local (default), ray (an existing cluster: pip install 'ldt[ray]') or slurm (sbatch)")
+                   help="local (default), ray (a cluster, or a local instance it starts: pip install 'ldt[ray]') "
+                        "or slurm (sbatch)")
     if tasks:
         g.add_argument("--tasks", type=positive_int, default=None,
                        help="shards, each a datatrove task (default: one process pool in this process with "
@@ -68,7 +69,9 @@ def add_engine_arguments(parser: argparse.ArgumentParser, workers: bool = False,
     g.add_argument("--time", dest="slurm_time", default=None, help="slurm time limit per task, e.g. 02:00:00")
     g.add_argument("--logging-dir", type=Path, default=None,
                    help=f"datatrove's logs, stats and completion markers (default: {logging_default})")
-    g.add_argument("--ray-address", default="auto", help="the Ray cluster to join (default: auto)")
+    g.add_argument("--ray-address", default=None,
+                   help="the Ray cluster to join (default: as ray.init(): RAY_ADDRESS, else the cluster `ray start` "
+                        "made on this machine, else a new local instance)")
     return g  # the group, for a verb's own engine options
 
 
@@ -191,7 +194,8 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
             try:
                 ray.init(address=opts.ray_address, log_to_driver=False, logging_level="ERROR")
             except ConnectionError as err:
-                raise UsageError(f"--executor ray: no Ray cluster at {opts.ray_address!r} ({err})") from None
+                raise UsageError(f"--executor ray: no Ray cluster at {opts.ray_address!r} ({err}); start one with "
+                                 "`ray start --head`, or leave --ray-address out for a local instance") from None
         return RayPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
                                    depends=depends, skip_completed=skip_completed, cpus_per_task=opts.cpus_per_task,
                                    gpus_per_task=opts.gpus_per_task, mem_per_cpu_gb=opts.mem_per_cpu_gb)

@@ -63,7 +63,7 @@ def _children_cpu() -> float:
 
 
 def collect(args, out: Path) -> tuple[int, float, float]:
-    cmd = [sys.executable, "-m", "ldt", "collect", "--policy", args.policy, "--episodes", str(args.episodes),
+    cmd = [sys.executable, "-m", "ldt", "collect", "--behaviour", args.policy, "--episodes", str(args.episodes),
            "--workers", str(args.workers), "--seed", str(args.seed), "--out", str(out), *args.collect_args]
     if args.max_steps:
         cmd += ["--max-steps", str(args.max_steps)]

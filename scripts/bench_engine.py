@@ -24,7 +24,7 @@ LDT = [sys.executable, "-m", "ldt"]
 
 
 def variants(episodes: int, steps: int, eval_episodes: int) -> dict[str, list[str]]:
-    collect = ["collect", "--policy", "pursuit:skill=0.7", "--episodes", str(episodes), "--max-steps", str(steps)]
+    collect = ["collect", "--behaviour", "pursuit:skill=0.7", "--episodes", str(episodes), "--max-steps", str(steps)]
     evaluate = ["eval", "--policy", "pursuit:skill=0.7", "--episodes", str(eval_episodes), "--max-steps", str(steps)]
     out = {}
     for verb, argv in (("collect", collect), ("eval", evaluate)):

@@ -1,10 +1,12 @@
-"""How long `ldt --help` and `ldt VERB --help` take, as a user meets them (a fresh process each time).
+"""How long `ldt --help`, `ldt VERB --help` and a refused `--device` take, as a user meets them (a fresh process
+each time).
 
     python scripts/bench_help.py [--repeats 5] [--verbs train,train-vae]
 
 Each run is timed beside a baseline in the same loop, `python -c "import argparse"` (the interpreter's own start),
 interleaved so that machine load hits both alike. Prints, per command, the median wall seconds with its spread
-(min-max) and the ratio to the baseline's median; the target is <= 1 s for every command.
+(min-max) and the ratio to the baseline's median; the target is <= 1 s for every help, and < 5 s for `--device
+cuda` refused on a machine without CUDA (or `cuda:99` where there is one), one line and exit 2, before any work.
 """
 
 from __future__ import annotations
@@ -16,9 +18,18 @@ import sys
 import time
 
 
-def _time(argv: list[str]) -> float:
+# the torch verbs, with what they need to parse; each is refused at `--device`
+DEVICE_VERBS = {"train": ["train", "dt", "--dataset", "d", "--out", "o"], "train-vae": ["train-vae", "--dataset", "d",
+                "--out", "o"], "encode": ["encode", "--dataset", "d", "--vae", "v", "--out", "o"],
+                "eval": ["eval", "--policy", "random"], "select-target": ["select-target", "--policy", "p",
+                "--candidates", "1"], "select-checkpoint": ["select-checkpoint", "--policy", "p"]}
+
+
+def _time(argv: list[str], rc: int = 0) -> float:
     t0 = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    res = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if res.returncode != rc:
+        raise SystemExit(f"{' '.join(argv)}: exit {res.returncode}, expected {rc}")
     return time.perf_counter() - t0
 
 
@@ -29,22 +40,29 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--verbs", default=",".join(VERBS), help="comma-separated verbs (default: all)")
     args = parser.parse_args()
-    commands = {"ldt --help": []} | {f"ldt {v} --help": [v] for v in args.verbs.split(",") if v}
+    import glob
+
+    verbs = [v for v in args.verbs.split(",") if v]
+    absent = "cuda" if not glob.glob("/dev/nvidia[0-9]*") else "cuda:99"
+    commands = ({"ldt --help": (["--help"], 0)} | {f"ldt {v} --help": ([v, "--help"], 0) for v in verbs}
+                | {f"ldt {v} --device {absent}": ([*DEVICE_VERBS[v], "--device", absent], 2)
+                   for v in verbs if v in DEVICE_VERBS})
     base_cmd = [sys.executable, "-c", "import argparse"]
     times: dict[str, list[float]] = {name: [] for name in commands}
     base: list[float] = []
     for _ in range(args.repeats):
-        for name, verb in commands.items():
+        for name, (argv, rc) in commands.items():
             base.append(_time(base_cmd))
-            times[name].append(_time([sys.executable, "-m", "ldt", *verb, "--help"]))
+            times[name].append(_time([sys.executable, "-m", "ldt", *argv], rc))
     b = statistics.median(base)
     print(f"baseline (python start): median {b:.3f} s [{min(base):.3f}, {max(base):.3f}] over {len(base)} runs")
     worst = 0.0
     for name, ts in times.items():
         m = statistics.median(ts)
         worst = max(worst, m)
+        limit = 5.0 if "--device" in name else 1.0
         print(f"{name:32s} median {m:.3f} s [{min(ts):.3f}, {max(ts):.3f}]  {m / b:5.1f}x baseline"
-              f"{'' if m <= 1.0 else '  OVER 1 s'}")
+              f"{'' if m <= limit else f'  OVER {limit:g} s'}")
     print(f"slowest median: {worst:.3f} s")
     return 0
 

@@ -87,7 +87,7 @@ def tiny_chain(tmp_path_factory) -> TinyChain:
 
     chain = TinyChain(tmp_path_factory.mktemp("tiny_chain"))
     steps = [
-        ["collect", "--policy", "pursuit:skill=1", "--policy", "pursuit:skill=0.3", "--episodes", "2",
+        ["collect", "--behaviour", "pursuit:skill=1", "--behaviour", "pursuit:skill=0.3", "--episodes", "2",
          "--max-steps", "40", "--seed", "11", "--out", str(chain.raw)],
         ["train-vae", "--dataset", str(chain.raw), "--out", str(chain.vae), "--preset", "tiny", "--steps", "4"],
         ["encode", "--dataset", str(chain.raw), "--vae", str(chain.vae), "--out", str(chain.latent)],

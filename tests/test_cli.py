@@ -41,9 +41,33 @@ def test_the_entry_point_runs_a_verb_help():
 
 def test_a_policy_given_no_episode_is_named_before_the_run_and_reported_without_nan(tmp_path, capsys):
     out = tmp_path / "raw"
-    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "pursuit:skill=0.5", "--policy", "random",
+    assert main(["collect", "--behaviour", "pursuit:skill=1", "--behaviour", "pursuit:skill=0.5", "--behaviour", "random",
                  "--episodes", "2", "--max-steps", "5", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert "--episodes 2 with 3 policies: random get no episode" in captured.err
     assert "[2] random: 0 episodes, no episode (no return)" in captured.out and "nan" not in captured.out
     assert "| 2 | `random` | 0 | 0 | – |" in (out / "README.md").read_text()  # the card: no nan either
+
+
+# the torch verbs: an unknown or absent device is argparse's one line, exit 2, before any data is read (how long it
+# takes is scripts/bench_help.py's to measure, not a test's: this machine runs two test workers at once)
+TORCH_VERBS = [["train", "dt", "--dataset", "nowhere", "--out", "o"], ["train-vae", "--dataset", "nowhere", "--out", "o"],
+               ["encode", "--dataset", "nowhere", "--vae", "v", "--out", "o"], ["eval", "--policy", "random"],
+               ["select-target", "--policy", "p", "--candidates", "1"], ["select-checkpoint", "--policy", "p"]]
+
+
+@pytest.mark.parametrize("argv", TORCH_VERBS, ids=lambda a: a[0])
+def test_device_checked_before_any_work(argv, tmp_path):
+    import glob
+
+    # this machine's absent CUDA device: the bare name where there is no GPU, an index past the last one where there is
+    absent, said = (("cuda", "cuda: no CUDA device here") if not glob.glob("/dev/nvidia[0-9]*")
+                    else ("cuda:99", "cuda:99: no such CUDA device here"))
+    cases = [(absent, said)] + [("gpu", "unknown device 'gpu': use cpu, cuda, cuda:N or mps")] * (argv[0] == "eval")
+    for device, reason in cases:
+        res = subprocess.run([sys.executable, "-m", "ldt", *argv, "--device", device], capture_output=True,
+                             text=True, timeout=120, cwd=tmp_path)
+        err = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and reason in err[-1], (argv, res.stderr)
+        assert not any("Traceback" in line for line in err), (argv, res.stderr)
+    assert list(tmp_path.iterdir()) == []

@@ -42,7 +42,7 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("collect") / "raw"
-    rc = main(["collect", "--policy", "random", "--policy", "pursuit:skill=1", "--episodes", "4",
+    rc = main(["collect", "--behaviour", "random", "--behaviour", "pursuit:skill=1", "--episodes", "4",
                "--max-steps", "40", "--seed", "3", "--workers", "2", "--out", str(out)])
     assert rc == 0
     return out
@@ -175,7 +175,7 @@ def test_card_and_metadata(mixed):
 @pytest.mark.slow
 def test_kill_9_mid_episode_then_resume(tmp_path):
     out = tmp_path / "raw"
-    cmd = [sys.executable, "-m", "ldt", "collect", "--policy", "pursuit:skill=0.5", "--episodes", "4",
+    cmd = [sys.executable, "-m", "ldt", "collect", "--behaviour", "pursuit:skill=0.5", "--episodes", "4",
            "--max-steps", "150", "--seed", "11", "--publish-every", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
@@ -209,18 +209,18 @@ def _snapshot(root: Path) -> dict[str, float]:
 
 def test_refusals_touch_nothing(mixed, tmp_path, capsys):
     before = _snapshot(mixed)
-    assert main(["collect", "--policy", "pursuit:skill=1", "--episodes", "1", "--out", str(mixed)]) == 2
+    assert main(["collect", "--behaviour", "pursuit:skill=1", "--episodes", "1", "--out", str(mixed)]) == 2
     assert "already exists" in capsys.readouterr().err
-    assert main(["collect", "--policy", "ppo-best", "--episodes", "1", "--out", str(tmp_path / "x")]) == 2
+    assert main(["collect", "--behaviour", "ppo-best", "--episodes", "1", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "unknown policy spec 'ppo-best'" in err and "pursuit:skill=S" in err and len(err.strip().splitlines()) == 1
     for flag in ("--episodes", "--workers", "--max-steps"):
-        argv = ["collect", "--policy", "random", "--episodes", "1", "--out", str(tmp_path / "y"), flag, "0"]
+        argv = ["collect", "--behaviour", "random", "--episodes", "1", "--out", str(tmp_path / "y"), flag, "0"]
         assert main(argv) == 2
         assert f"argument {flag}: must be >= 1, got 0" in capsys.readouterr().err  # refused at parse time
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     # resume with other policies than the dataset was collected with
-    assert main(["collect", "--policy", "random", "--episodes", "5", "--max-steps", "40", "--seed", "3",
+    assert main(["collect", "--behaviour", "random", "--episodes", "5", "--max-steps", "40", "--seed", "3",
                  "--out", str(mixed), "--resume"]) == 2
     assert "differs from the dataset's policies" in capsys.readouterr().err
     assert _snapshot(mixed) == before
@@ -233,6 +233,6 @@ def test_refusals_touch_nothing(mixed, tmp_path, capsys):
     ds.save_episode()
     ds.finalize()
     before = _snapshot(other)
-    assert main(["collect", "--policy", "random", "--episodes", "2", "--out", str(other), "--resume"]) == 2
+    assert main(["collect", "--behaviour", "random", "--episodes", "2", "--out", str(other), "--resume"]) == 2
     assert "was not made by ldt" in capsys.readouterr().err  # refused by ownership (ldt.core.runs), before its features
     assert _snapshot(other) == before

@@ -18,7 +18,7 @@ COLS = ["episode_index", "frame_index", "seed", "policy_index", "next.reward", "
 def collect(out: Path, policies: list[str], episodes: int, seed: int) -> Path:
     argv = ["collect", "--episodes", str(episodes), "--max-steps", "20", "--seed", str(seed), "--out", str(out)]
     for p in policies:
-        argv += ["--policy", p]
+        argv += ["--behaviour", p]
     assert main(argv) == 0
     return out
 
@@ -125,7 +125,6 @@ def test_lerobot_tools_drop_ldt_metadata_and_every_verb_refuses_alike(runs, tmp_
     assert not (root / LDT_META).exists() and not (root / "README.md").exists()  # what lerobot's tools do
     capsys.readouterr()
     verbs = [["encode", "--dataset", str(root), "--vae", str(tmp_path / "no-vae"), "--out", str(tmp_path / "l")],
-             ["train-vae", "--dataset", str(root), "--out", str(tmp_path / "v"), "--steps", "1"],
              ["split", str(root), "--out", str(tmp_path / "s"), "--split", "a=0"],
              ["merge", str(root), str(runs["b"]), "--out", str(tmp_path / "m")]]
     reasons = set()
@@ -137,11 +136,11 @@ def test_lerobot_tools_drop_ldt_metadata_and_every_verb_refuses_alike(runs, tmp_
     # one check (contracts.check_ldt_dataset) behind every verb: the same reason, after where it looked
     assert all(str(root) in r for r in reasons)
     assert {r.split(": ", 1)[1] for r in reasons} == {
-        f"no {LDT_META} (ldt's policy table and provenance): not written by ldt, or edited by a lerobot tool "
-        "that drops it (use `ldt merge` / `ldt split`)"}
+        f"no {LDT_META} (ldt's policy table and provenance): not written by ldt (`ldt import` takes any "
+        "LeRobotDataset), or edited by a lerobot tool that drops it (use `ldt merge` / `ldt split`)"}
     # collect --resume refuses it earlier: a folder ldt did not make is never written into (ldt.core.runs)
     assert main(["collect", "--episodes", "2", "--max-steps", "20", "--out", str(root), "--resume"]) == 2
     assert "not made by ldt" in capsys.readouterr().err
-    for name in ("l", "v", "s", "m"):
+    for name in ("l", "s", "m"):  # train-vae reads frames only: it takes this folder (tests/test_import.py)
         assert not (tmp_path / name).exists()
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 2

@@ -20,7 +20,7 @@ from raw_data import write_raw_dataset
 from ldt.cli.main import main
 from ldt.env.factory import draw_seeds
 
-COLLECT = ["collect", "--policy", "random", "--policy", "pursuit:skill=0.7", "--episodes", "3", "--max-steps", "15",
+COLLECT = ["collect", "--behaviour", "random", "--behaviour", "pursuit:skill=0.7", "--episodes", "3", "--max-steps", "15",
            "--seed", "11", "--repo-id", "local/engine"]
 EVAL = ["eval", "--policy", "pursuit:skill=0.6", "--episodes", "3", "--max-steps", "25", "--seed", "5"]
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -39,25 +38,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-# first in the file: a local Ray instance of its own, before the module's two-node cluster is started
+# first in the file: the local Ray instance `--executor ray` starts with no cluster running, before the module's
+# two-node cluster is started
+@pytest.mark.timeout(300)  # seen once: Ray's rank workers busy for minutes with no cell left; fail, do not hang
 def test_a_two_cell_wave_runs_on_ray(tmp_path, monkeypatch):
     assert os.environ.get("RAY_AUTH_TOKEN")  # one for the whole session (tests/conftest.py): Ray reads it once
     out = tmp_path / "bench"
     cells = [eval_cell(out, "a", 1), eval_cell(out, "b", 2)]
     if ray.is_initialized():  # a driver connected by an earlier test
         ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)  # no cluster: `--executor ray` starts a local instance
 
-    def stuck(*_):  # seen once: Ray's rank workers busy for minutes with no cell left; fail, do not hang the suite
-        raise TimeoutError("two one-episode eval cells on Ray did not finish in 300 s")
-
-    before = signal.signal(signal.SIGALRM, stuck)
-    signal.alarm(300)
     try:
         failed = execute(cells, out, Ledger(out), EngineOptions(executor="ray", workers=2, mem_per_cpu_gb=0.5))
+        assert ray.is_initialized() and ray.cluster_resources().get("CPU") == os.cpu_count()  # as ray.init() starts
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, before)
         ray.shutdown()
     assert failed == []
     recs = Ledger(out).records()
@@ -107,13 +102,17 @@ def test_ray_collect_spread_over_both_nodes_same_dataset(cluster, tmp_path):
     assert_same_dataset(one, out)
 
 
-def _kill_worker_node_once_busy(raylet_pid: int, killed: list) -> None:
-    """Kill the worker node's raylet and everything under it once a shard runs there."""
+def _kill_worker_node_once_busy(raylet_pid: int, logs: Path, killed: list) -> None:
+    """Kill the worker node's raylet and everything under it once a shard runs there: once a task's log names a
+    process of that node (`ldt.engine` logs it when the shard starts). A RankWorker process alone is too early: killed
+    while datatrove still places its actor (before `run_for_rank`), the executor waits forever (its submit thread
+    dies with the error and never completes the task's future)."""
     deadline = time.time() + 90
     raylet = psutil.Process(raylet_pid)
     while time.time() < deadline:
-        procs = raylet.children(recursive=True)
-        if any("RankWorker" in " ".join(p.cmdline()) for p in procs if p.is_running()):
+        ours = {p.pid for p in raylet.children(recursive=True)}
+        text = "".join(p.read_text(errors="replace") for p in (logs / "logs").glob("task_*.log"))
+        if any(int(pid) in ours for pid in re.findall(r"runs on host \S+ pid (\d+)", text)):
             time.sleep(1.0)  # mid-episode
             for p in [raylet, *raylet.children(recursive=True)]:
                 try:
@@ -131,7 +130,7 @@ def test_ray_eval_survives_worker_node_killed_mid_run(cluster, tmp_path, capsys)
     assert main([*EVAL, "--out", str(ref)]) == 0
     out, logs = tmp_path / "ray.json", tmp_path / "ray-logs"
     killed: list = []
-    killer = threading.Thread(target=_kill_worker_node_once_busy, args=(cluster["worker_raylet"], killed))
+    killer = threading.Thread(target=_kill_worker_node_once_busy, args=(cluster["worker_raylet"], logs, killed))
     killer.start()
     first = main([*EVAL, "--out", str(out), *_ray_args(cluster, logs)])
     killer.join()

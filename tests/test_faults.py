@@ -122,7 +122,7 @@ def test_a_mistyped_train_policy_config_is_refused_where_the_checkpoint_is_read(
     from ldt.core.errors import DataError
     from ldt.models.ppo.config import PRESETS, read_config, write_config
 
-    write_config(tmp_path, "ppo", "quick", PRESETS["quick"], "exact")
+    write_config(tmp_path, "ppo", "cpu", PRESETS["cpu"], "exact")
     read_config(tmp_path)
     edit_json(tmp_path / "config.json", lambda c: {**c, "frame_stack": "two"})
     with pytest.raises(DataError, match=r"config.json: frame_stack must be int, got 'two'$"):
@@ -345,7 +345,7 @@ def test_a_full_disk_while_collect_republishes_keeps_the_published_dataset_and_t
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     raw = small_disk.root / "raw"
-    collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
+    collect = ["collect", "--behaviour", "random", "--max-steps", "12", "--out", raw]
     assert cli(capsys, *collect, "--episodes", "1")[0] == 0
     published = tree_hash(raw)
     small_disk.fill(leave=150_000)  # room for the next episode's part, not for the merged copy
@@ -373,7 +373,7 @@ def test_a_reader_loads_the_old_dataset_whole_while_collect_resume_republishes_i
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     raw = tmp_path / "raw"
-    collect = ["collect", "--policy", "random", "--max-steps", "12", "--out", raw]
+    collect = ["collect", "--behaviour", "random", "--max-steps", "12", "--out", raw]
     assert cli(capsys, *collect, "--episodes", "1")[0] == 0
     from ldt.data.contracts import dataset_hash
 

@@ -337,7 +337,7 @@ def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
     from ldt.models.ppo.card import write_card
     from ldt.models.ppo.config import write_config
 
-    cfg = replace(PRESETS["quick"], n_envs=1, n_steps=16, batch_size=16, norm_reward=False)
+    cfg = replace(PRESETS["cpu"], n_envs=1, n_steps=16, batch_size=16, norm_reward=False)
     out = tmp_path / "ppo"
     out.mkdir()
     env = make_training_env(cfg)
@@ -346,7 +346,7 @@ def test_ppo_checkpoint_round_trip(loopback_hub, tmp_path):
     (out / "checkpoints").mkdir()
     model.save(out / "checkpoints" / "model_0_steps.zip")
     env.close()
-    write_card(out, write_config(out, "ppo", "quick", cfg, "exact", status="done", num_timesteps=0))
+    write_card(out, write_config(out, "ppo", "cpu", cfg, "exact", status="done", num_timesteps=0))
 
     result = push(out, f"{USER}/ppo")
     files = loopback_hub.repo(f"{USER}/ppo").commits[result.commit].files

@@ -44,7 +44,7 @@ def trained(tmp_path_factory):
     """ACT trained 4 steps by lerobot-train on an `ldt collect` dataset, evaluated in CarRacing by the run itself."""
     tmp = tmp_path_factory.mktemp("lerobot_plugin")
     data = tmp / "raw"
-    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "random", "--episodes", "2",
+    assert main(["collect", "--behaviour", "pursuit:skill=1", "--behaviour", "random", "--episodes", "2",
                  "--max-steps", "16", "--seed", "4", "--out", str(data)]) == 0
     seed = draw_seeds(EVAL_SEED, 1)[0]
     log = _run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/raw", f"--dataset.root={data}", *TINY_ACT,

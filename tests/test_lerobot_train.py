@@ -20,7 +20,7 @@ LEROBOT_TRAIN = Path(sys.executable).parent / "lerobot-train"
 @pytest.mark.slow
 def test_act_trains_two_steps_on_an_ldt_collect_dataset(tmp_path):
     data = tmp_path / "raw"
-    assert main(["collect", "--policy", "pursuit:skill=1", "--policy", "random", "--episodes", "2",
+    assert main(["collect", "--behaviour", "pursuit:skill=1", "--behaviour", "random", "--episodes", "2",
                  "--max-steps", "16", "--seed", "4", "--out", str(data)]) == 0
     feats = json.loads((data / "meta" / "info.json").read_text())["features"]
     assert feats[STATE_KEY]["shape"] == [7] and feats[STATE_KEY]["names"] == TELEMETRY_NAMES
@@ -49,7 +49,7 @@ def test_train_lerobot_refuses_an_out_it_did_not_make_and_never_deletes_it(tmp_p
     from latent_data import pinned_latent
 
     data = tmp_path / "raw"
-    assert main(["collect", "--policy", "pursuit:skill=1", "--episodes", "1", "--max-steps", "12",
+    assert main(["collect", "--behaviour", "pursuit:skill=1", "--episodes", "1", "--max-steps", "12",
                  "--out", str(data)]) == 0
     lat = pinned_latent(tmp_path, [20, 20])
     dt = tmp_path / "dt"

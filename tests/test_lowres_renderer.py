@@ -134,19 +134,19 @@ def _files(root) -> dict[str, bytes]:
 @pytest.mark.slow
 def test_renderer_is_recorded_and_a_resume_refuses_another(tmp_path):
     out = tmp_path / "raw"
-    run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
+    run_ldt("collect", "--behaviour", "pursuit:skill=0.9", "--episodes", "1", "--max-steps", "30", "--renderer", "fast",
          "--out", str(out))
     meta = json.loads((out / "meta" / "ldt.json").read_text())
     assert meta["renderer"] == "fast" and "fast_env" not in meta  # nothing new writes the older flag
     before = _files(out)
     for flags in ([], ["--renderer", "exact"], ["--stock-env"]):  # the default is exact: refused too
-        res = run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "2", "--max-steps", "30", "--resume",
+        res = run_ldt("collect", "--behaviour", "pursuit:skill=0.9", "--episodes", "2", "--max-steps", "30", "--resume",
                    *flags, "--out", str(out), check=False)
         assert res.returncode == 2, res.stderr[-2000:]
         assert "differs from the dataset's renderer fast; resume with --renderer fast" in res.stderr
         assert len(res.stderr.strip().splitlines()) == 1
         assert _files(out) == before  # nothing touched
-    res = run_ldt("collect", "--policy", "pursuit:skill=0.9", "--episodes", "1", "--renderer", "fast", "--stock-env",
+    res = run_ldt("collect", "--behaviour", "pursuit:skill=0.9", "--episodes", "1", "--renderer", "fast", "--stock-env",
                "--out", str(tmp_path / "other"), check=False)
     assert res.returncode == 2 and "--stock-env contradicts --renderer fast" in res.stderr
 

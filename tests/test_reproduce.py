@@ -97,7 +97,7 @@ def test_every_preset_is_bounded_by_steps_not_minutes():
 
 def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, capsys):
     """--threads decides how PPO's sums round (so the data it collects): a fresh PPO stage gets it; a resumed one
-    keeps its saved settings (train-policy refuses --torch-threads with --resume)."""
+    keeps its saved settings (train-policy refuses --threads with --resume)."""
     import ldt.benchmark.reproduce as reproduce
 
     argvs = []
@@ -105,12 +105,12 @@ def test_threads_reach_the_ppo_stage_but_not_its_resume(tmp_path, monkeypatch, c
     preset = PRESETS["cpu"]
     specs = reproduce.train_policies(None, preset, tmp_path, threads=3)
     assert specs == [f"ppo:{tmp_path / 'ppo-0'}"]
-    assert argvs[0][argvs[0].index("--torch-threads") + 1] == "3" and "--resume" not in argvs[0]
+    assert argvs[0][argvs[0].index("--threads") + 1] == "3" and "--resume" not in argvs[0]
     (tmp_path / "ppo-0").mkdir()
     reproduce.train_policies(None, preset, tmp_path, threads=3)
-    assert "--resume" in argvs[1] and "--torch-threads" not in argvs[1]
-    assert main(["train-policy", "ppo", "--out", str(tmp_path / "x"), "--resume", "--torch-threads", "2"]) != 0
-    assert "--torch-threads" in capsys.readouterr().err
+    assert "--resume" in argvs[1] and "--threads" not in argvs[1]
+    assert main(["train-policy", "ppo", "--out", str(tmp_path / "x"), "--resume", "--threads", "2"]) != 0
+    assert "only --timesteps and --time-limit-min may be given (got --threads)" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # the module's `tiny` fixture runs a whole reproduction

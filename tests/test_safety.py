@@ -79,7 +79,7 @@ def test_2_collect_resume_with_fewer_episodes_is_refused_and_keeps_every_episode
     import ldt.collect.collection as collect
 
     out = tmp_path / "raw"
-    argv = ["collect", "--policy", "random", "--max-steps", "8", "--seed", "5", "--out", out]
+    argv = ["collect", "--behaviour", "random", "--max-steps", "8", "--seed", "5", "--out", out]
     real, calls = collect.collect_one, []
 
     def crash_on_third(task):  # episode 0 is published at once, episode 1 waits in OUT.parts, then a crash
@@ -274,8 +274,8 @@ def test_7_a_checkpoint_with_a_nan_target_return_is_refused_naming_its_config(ck
     (["train-vae", "--seed", "-1"], "--seed"),
     (["encode", "--vae", "x", "--batch-size", "0"], "--batch-size"),
     (["encode", "--vae", "x", "--threads", "-1"], "--threads"),
-    (["collect", "--policy", "random", "--episodes", "0"], "--episodes"),
-    (["collect", "--policy", "random", "--episodes", "1", "--seed", "-1"], "--seed"),
+    (["collect", "--behaviour", "random", "--episodes", "0"], "--episodes"),
+    (["collect", "--behaviour", "random", "--episodes", "1", "--seed", "-1"], "--seed"),
     (["eval", "--policy", "random", "--episodes", "0"], "--episodes"),
     (["eval", "--policy", "random", "--seed", "-3"], "--seed"),
     (["train-policy", "ppo", "--timesteps", "0"], "--timesteps"),

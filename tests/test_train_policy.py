@@ -72,8 +72,8 @@ def test_paper_preset_is_table_1(algo):
 
 
 def test_quick_preset_normalises_rewards_only():
-    env = make_training_env(PRESETS["quick"])
-    model = build_model("ppo", "quick", env)
+    env = make_training_env(PRESETS["cpu"])
+    model = build_model("ppo", "cpu", env)
     vec = model.get_vec_normalize_env()
     assert vec is not None and vec.norm_reward and not vec.norm_obs
     assert model.n_envs == 4 and model.n_steps == 128 and model.learning_rate == 3e-4
@@ -210,7 +210,7 @@ def test_policies_plug_into_collect_and_eval(runs, tmp_path):
     from ldt.data.contracts import read_ldt_meta
 
     data = tmp_path / "raw"
-    assert main(["collect", "--policy", f"ppo:{runs['ppo']}", "--policy", f"ppo-lstm:{runs['ppo-lstm']}",
+    assert main(["collect", "--behaviour", f"ppo:{runs['ppo']}", "--behaviour", f"ppo-lstm:{runs['ppo-lstm']}",
                  "--episodes", "2", "--max-steps", "30", "--out", str(data)]) == 0
     meta = read_ldt_meta(data)
     assert [p["spec"].split(":")[0] for p in meta["policies"]] == ["ppo", "ppo-lstm"]

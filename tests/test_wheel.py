@@ -73,7 +73,7 @@ def test_installed_wheel_collects_and_trains_a_vae(wheel_env, tmp_path):
     assert ldt_file.startswith(str(bin_dir.parent)), ldt_file  # the wheel's ldt, not the checkout's
     assert str(REPO_ROOT) not in path.replace(str(REPO_ROOT / ".venv"), ""), path
 
-    collect = _run([bin_dir / "ldt", "collect", "--policy", "pursuit:skill=1", "--episodes", "2", "--max-steps", "30",
+    collect = _run([bin_dir / "ldt", "collect", "--behaviour", "pursuit:skill=1", "--episodes", "2", "--max-steps", "30",
                     "--seed", "5", "--out", "raw"], work, env)
     card = (work / "raw" / "README.md").read_text()
     assert card.startswith("---\n") and "task_categories:" in card

@@ -37,18 +37,18 @@ CPU_PPO_TIMESTEPS = 24_000
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.3", "random"], episodes=8, max_steps=60,
                    eval_episodes=2, eval_max_steps=60, stage_preset="tiny", train_policies=["ppo"],
-                   policy_args=["--preset", "quick", "--timesteps", "128", "--n-envs", "1", "--n-steps", "64",
+                   policy_args=["--preset", "cpu", "--timesteps", "128", "--n-envs", "1", "--n-steps", "64",
                                 "--batch-size", "32", "--eval-episodes", "0", "--episode-steps", "100"]),
     # PPO is bounded by timesteps, not minutes, so the same command gives the same data (24k decisions took
     # ~4.5 min at the ~90 decisions/s of a quiet 2-core machine; the old 8-minute limit gave 78 ± 104 and 7 ± 58)
     "cpu": Preset(behaviour=["pursuit:skill=0.7", "pursuit:skill=0.5", "pursuit:skill=0.3", "random"],
                   episodes=60, max_steps=None, eval_episodes=20, stage_preset="cpu", train_policies=["ppo"],
-                  policy_args=["--preset", "quick", "--timesteps", str(CPU_PPO_TIMESTEPS), "--eval-episodes", "0"]),
+                  policy_args=["--preset", "cpu", "--timesteps", str(CPU_PPO_TIMESTEPS), "--eval-episodes", "0"]),
     # the second mixture: the same, plus the best scripted driver (pursuit:skill=1, ~860), 72 episodes
     "cpu-best": Preset(behaviour=["pursuit:skill=1", "pursuit:skill=0.7", "pursuit:skill=0.5", "pursuit:skill=0.3",
                                   "random"],
                        episodes=72, max_steps=None, eval_episodes=20, stage_preset="cpu", train_policies=["ppo"],
-                       policy_args=["--preset", "quick", "--timesteps", str(CPU_PPO_TIMESTEPS),
+                       policy_args=["--preset", "cpu", "--timesteps", str(CPU_PPO_TIMESTEPS),
                                     "--eval-episodes", "0"]),
     "paper": Preset(behaviour=[], episodes=303, max_steps=None, eval_episodes=50,
                     train_policies=["ppo-lstm", "ppo-lstm", "ppo", "ppo"], stage_preset="paper",
@@ -104,7 +104,7 @@ def train_policies(stages: "Stages", preset: Preset, out: Path, threads: int = 1
             argv = ["train-policy", algo, "--out", str(ckpt), "--resume", *budget]
         else:
             argv = ["train-policy", algo, "--out", str(ckpt), *preset.policy_args, "--seed", str(k),
-                    "--torch-threads", str(threads)]
+                    "--threads", str(threads)]
         run_stage(stages, f"train-policy-{k}", argv)
         specs.append(f"{algo}:{ckpt}")
     return specs
@@ -114,7 +114,7 @@ def data_stages(stages: "Stages", preset: Preset, args, out: Path, behaviour: li
     """collect -> train-vae -> encode; returns the latent dataset's folder."""
     raw, vae, latent = out / "raw", out / "vae", out / "latent"
     episodes = args.episodes or preset.episodes
-    argv = ["collect", *sum((["--policy", s] for s in behaviour), []), "--episodes", str(episodes),
+    argv = ["collect", *sum((["--behaviour", s] for s in behaviour), []), "--episodes", str(episodes),
             "--out", str(raw), "--workers", str(args.workers), "--seed", "0",
             "--repo-id", f"local/ldt-{args.preset}-raw"]
     if preset.max_steps:

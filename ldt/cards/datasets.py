@@ -92,6 +92,25 @@ def write_latent_card(root: Path, repo_id: str, meta: dict, episodes: int, frame
     (root / "README.md").write_text(with_yaml(data, body))
 
 
+def write_imported_card(root: Path, repo_id: str, meta: dict) -> None:
+    """README.md of a dataset `ldt import` made: where it came from and which columns ldt filled in."""
+    imported, summary = meta["imported"], episode_summary(root)
+    source = imported["source"]
+    frames = sum(e["frames"] for e in summary)
+    body = render(
+        "imported_dataset_card.md",
+        repo_id=repo_id, episodes=len(summary), frames=frames, fps=meta["fps"], ldt_version=meta["ldt_version"],
+        source_repo_id=source["repo_id"], source_revision=source.get("revision") or "local folder",
+        source_hash=source.get("content_hash"), image_key=imported["image_key"],
+        filled_rows="\n".join(f"| `{k}` | {v} |" for k, v in imported["filled"].items()) or "| – | none |",
+        policy_rows=policy_markdown(policy_rows(summary, meta["policies"])),
+    )
+    data = _dataset_data(frames, ["offline-rl", "imported"])
+    if hub_id(source):
+        data.source_datasets = [hub_id(source)]
+    (root / "README.md").write_text(with_yaml(data, body))
+
+
 def write_relabelled_card(root: Path, source_card: Path, repo_id: str, meta: dict, mean_return: float,
                           mean_relabelled: float) -> None:
     """README.md of `ldt relabel`'s derivative: the source card (dataset_tools drops it) plus a section on the

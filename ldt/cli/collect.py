@@ -27,12 +27,14 @@ from ldt.env.factory import add_renderer_argument, draw_seeds
 from ldt.core.errors import UsageError
 from ldt.policies import PolicySpecError, make_policy, validate_spec
 from ldt.core.runs import claim
+from ldt.cli.renamed import add_renamed_append
 from ldt.collect.collection import collect_episodes, collect_in_shards, collected_by_ldt, plan_meta, report, resumed_plan
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--policy", action="append", default=[], metavar="SPEC",
-                        help="behaviour policy (repeatable): random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH")
+    # --behaviour: the policies that make the data (as in `reproduce`); `--policy` is the one `eval` evaluates
+    add_renamed_append(parser, "--behaviour", "--policy", default=[], metavar="SPEC",
+                       help="behaviour policy (repeatable): random, pursuit:skill=S, ppo:PATH, ppo-lstm:PATH")
     parser.add_argument("--episodes", type=positive_int, required=True, help="total episodes, shared among the policies")
     parser.add_argument("--out", type=Path, required=True, help="dataset folder to write")
     parser.add_argument("--workers", type=positive_int, default=1, help="episodes in parallel processes")
@@ -56,15 +58,15 @@ def _check_args(args) -> None:
         raise UsageError(f"--max-steps must be positive, got {args.max_steps}")
     if args.publish_every <= 0:
         raise UsageError(f"--publish-every must be positive, got {args.publish_every}")
-    for spec in args.policy:
+    for spec in args.behaviour:
         try:
             validate_spec(spec)
         except PolicySpecError as err:
             raise UsageError(str(err)) from None
-    if args.episodes < len(args.policy):  # episode i goes to policy i mod P: the last ones would get none
-        idle = ", ".join(args.policy[args.episodes:])
-        print(f"note: --episodes {args.episodes} with {len(args.policy)} policies: {idle} get no episode "
-              f"(give --episodes {len(args.policy)} or more for one each)", file=sys.stderr)
+    if args.episodes < len(args.behaviour):  # episode i goes to policy i mod P: the last ones would get none
+        idle = ", ".join(args.behaviour[args.episodes:])
+        print(f"note: --episodes {args.episodes} with {len(args.behaviour)} policies: {idle} get no episode "
+              f"(give --episodes {len(args.behaviour)} or more for one each)", file=sys.stderr)
 
 
 def run(args) -> int:
@@ -81,7 +83,7 @@ def run(args) -> int:
           legacy=collected_by_ldt)
     prior, specs = resumed_plan(args, out, parts)
     if not specs:
-        raise UsageError("give at least one --policy SPEC")
+        raise UsageError("give at least one --behaviour SPEC")
 
     try:  # load every policy once here, so a bad checkpoint fails before any episode runs
         described = [make_policy(s).describe() for s in specs]

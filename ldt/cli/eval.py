@@ -17,6 +17,7 @@ from ldt.engine import add_engine_arguments, engine_options
 from ldt.env.factory import add_renderer_argument, renderer_from_args
 from ldt.core.errors import OutputFolderError, UsageError
 from ldt.evaluation.loop import DEFAULT_ENVS_PER_WORKER, DEFAULT_EVAL_SEED, EvalConfig, evaluate, plot_returns
+from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
 from ldt.core.runs import claim_file
 
@@ -36,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="environments each worker steps in lockstep, batching the encoder and the policy "
                              f"across them; 1 = one episode at a time (default: {DEFAULT_ENVS_PER_WORKER})")
     add_precision_argument(parser)
+    add_device_argument(parser)  # a checkpoint policy's models (scripted drivers have none)
     add_engine_arguments(parser)
     parser.add_argument("--max-steps", type=positive_int, default=None, help="cut episodes at T steps")
     parser.add_argument("--out", type=Path, default=None, help="results JSON (a return histogram PNG beside it)")
@@ -52,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     cfg = EvalConfig(policy=args.policy, episodes=args.episodes, seed=args.seed,
                      target_return=args.target_return, workers=args.workers,
-                     envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder,
+                     envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder, device=args.device,
                      renderer=renderer_from_args(args), max_steps=args.max_steps, video_dir=args.video,
                      video_episodes=args.video_episodes, engine=engine_options(args), out=args.out)
     if args.max_steps is not None and args.max_steps <= 0:

@@ -18,6 +18,7 @@ from ldt.core.diskfull import is_disk_full
 VERBS: dict[str, tuple[str, str]] = {
     "collect": ("ldt.cli.collect", "roll out behaviour policies into a raw LeRobotDataset v3.0"),
     "train-policy": ("ldt.cli.train_policy", "train an online behaviour policy (PPO, PPO-LSTM) with SB3"),
+    "import": ("ldt.cli.import_dataset", "make any LeRobotDataset v3.0 an ldt raw dataset (return-to-go computed)"),
     "train-vae": ("ldt.cli.train_vae", "train the VAE-GAN on a raw dataset's frames"),
     "encode": ("ldt.cli.encode", "encode a raw dataset into a latent derivative dataset"),
     "probe": ("ldt.cli.probe", "linear probes from a latent dataset to speed, steering and pose: R² on holdout"),

@@ -30,7 +30,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     select_checkpoint(args.policy, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
-                      workers=args.workers, renderer=renderer_from_args(args))
+                      workers=args.workers, renderer=renderer_from_args(args), device=args.device)
     return 0
 
 

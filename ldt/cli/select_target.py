@@ -21,7 +21,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     select_target(args.policy, parse_candidates(args.candidates), episodes=args.episodes, seed=args.seed,
-                  max_steps=args.max_steps, workers=args.workers, renderer=renderer_from_args(args))
+                  max_steps=args.max_steps, workers=args.workers, renderer=renderer_from_args(args), device=args.device)
     return 0
 
 

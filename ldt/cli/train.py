@@ -14,6 +14,7 @@ from ldt.core.argtypes import (positive_int, nonneg_int, finite_float, positive_
 from ldt.env.factory import DEFAULT_VAL_SEED
 from ldt.core.errors import UsageError
 from ldt.models.registry import MODEL_TYPES  # the registry of model types (ldt.models.registry), a live view
+from ldt.cli.renamed import add_renamed
 from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
 from ldt.core.filenames import STATE_DIR
@@ -44,7 +45,8 @@ def add_arguments(parser) -> None:
                         help="continuous: tanh-bounded actions, MSE; discrete: CarRacing's 5 actions, cross-entropy")
     parser.add_argument("--target-return", type=finite_float,
                         help="default evaluation target recorded in the checkpoint (default: best episode return)")
-    parser.add_argument("--policies", metavar="IDX,...", help="train only on these behaviour-policy indices")
+    add_renamed(parser, "--behaviour-index", "--policies", metavar="IDX,...",
+                help="train only on the episodes of these behaviour policies (their policy_index)")
     parser.add_argument("--top-percent", type=positive_float, metavar="X",
                         help="train only on the best X%% of episodes by return (filtered BC: CORL's 10%%-BC is 10)")
     parser.add_argument("--rtg-column", metavar="NAME",
@@ -108,13 +110,13 @@ def run(args) -> int:
         raise UsageError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
     try:
         out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
-                    policies=index_set(args.policies, "--policies"), target_return=args.target_return,
+                    policies=index_set(args.behaviour_index, "--behaviour-index"), target_return=args.target_return,
                     resume=args.resume, compile=args.compile, precision=args.precision,
                     top_percent=args.top_percent, device=args.device)
         if candidates:
             select_target(out, candidates, episodes=args.val_episodes,
                           seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,
-                          max_steps=args.val_max_steps)
+                          max_steps=args.val_max_steps, device=args.device)
     except FileNotFoundError as err:  # LdtErrors reach the CLI as they are; other errors are bugs
         raise UsageError(str(err)) from None
     return 0

@@ -12,15 +12,17 @@ from pathlib import Path
 from ldt.core.argtypes import nonneg_int, positive_float, positive_int
 from ldt.env.factory import add_renderer_argument, renderer_from_args
 from ldt.core.errors import UsageError
-from ldt.models.ppo.config import ALGOS, MODEL_FILE, PRESETS
+from ldt.cli.renamed import add_renamed, preset_name
+from ldt.models.ppo.config import ALGOS, MODEL_FILE, PRESET_ALIASES, PRESETS, preset_config
 from ldt.training.ppo import train
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("algo", choices=ALGOS, help="ppo (SB3 PPO, CnnPolicy) or ppo-lstm (RecurrentPPO, CnnLstmPolicy)")
     parser.add_argument("--out", required=True, help="output folder (a Hub model repo: model.zip, config.json, README.md)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="quick",
-                        help="paper = Table 1 exactly (4e6 steps, for a GPU); quick = short CPU run")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu", type=preset_name(PRESET_ALIASES),
+                        help="paper = Table 1 exactly (4e6 steps, for a GPU); cpu = a short run on 2 CPU cores "
+                             "(called quick before)")
     parser.add_argument("--timesteps", type=positive_int, help="total timesteps (policy decisions over all envs)")
     parser.add_argument("--n-envs", type=positive_int, help="parallel envs (changes the rollout size)")
     parser.add_argument("--n-steps", type=positive_int, help="rollout steps per env per update")
@@ -29,7 +31,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--eval-episodes", type=nonneg_int, help="evaluation episodes at the end (0 = none)")
     parser.add_argument("--eval-max-steps", type=positive_int, help="cut evaluation episodes at this many steps")
     parser.add_argument("--seed", type=nonneg_int, help="training seed")
-    parser.add_argument("--torch-threads", type=positive_int, help="torch CPU threads (quick preset: 1)")
+    add_renamed(parser, "--threads", "--torch-threads", type=positive_int, help="torch CPU threads (cpu preset: 1)")
     parser.add_argument("--episode-steps", type=positive_int, help="cut training episodes at this many env frames")
     parser.add_argument("--time-limit-min", type=positive_float, help="stop training after this many minutes (then save, eval)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -38,19 +40,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="SB3's own training log")
 
 
+FLAG_OF = {"torch_threads": "--threads"}  # config fields named otherwise on the command line
+
+
 def run(args) -> int:
     overrides = {k: getattr(args, k) for k in ("timesteps", "n_envs", "n_steps", "batch_size", "save_every",
                                                "eval_episodes", "eval_max_steps", "seed", "time_limit_min",
-                                               "episode_steps", "torch_threads")
+                                               "episode_steps")
                  if getattr(args, k) is not None}
+    if args.threads is not None:
+        overrides["torch_threads"] = args.threads
     if args.resume and set(overrides) - {"timesteps", "time_limit_min"}:
         extra = sorted(set(overrides) - {"timesteps", "time_limit_min"})
         raise UsageError(f"--resume keeps the run's settings; only --timesteps and --time-limit-min may be given "
-                       f"(got {', '.join('--' + k.replace('_', '-') for k in extra)})")
+                       f"(got {', '.join(FLAG_OF.get(k, '--' + k.replace('_', '-')) for k in extra)})")
     if args.resume:
         cfg = None  # the run's own config.json; train() applies the two allowed overrides
     else:
-        cfg = replace(PRESETS[args.preset], **overrides)
+        cfg = replace(preset_config(args.preset), **overrides)
     if cfg is not None and cfg.n_envs * cfg.n_steps % cfg.batch_size and not args.resume:
         print(f"note: rollout size {cfg.n_envs * cfg.n_steps} is not a multiple of batch size {cfg.batch_size}")
     # train raises ldt.core.errors for bad input (cli.main prints them); anything else is a bug with its traceback

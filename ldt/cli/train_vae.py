@@ -1,4 +1,4 @@
-"""`ldt train-vae`: train the VAE-GAN on a raw dataset's frames; holdout PSNR / SSIM, figures, checkpoint."""
+"""`ldt train-vae`: train the VAE-GAN on a dataset's frames (any LeRobotDataset with a video key); holdout PSNR / SSIM, figures, checkpoint."""
 
 from __future__ import annotations
 
@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bar-weight", type=positive_float, default=None,
                         help="weight of the indicator bar's rows (speed, ABS, steering, gyro) in the reconstruction "
                              "loss (default 1: a plain per-pixel mean)")
+    parser.add_argument("--image-key", default=None,
+                        help="the video feature to train on, e.g. observation.images.front (default: the dataset's "
+                             "frames: observation.image, or the camera `ldt import` chose); any LeRobotDataset will do")
     parser.add_argument("--frame-stride", type=positive_int, default=1,
                         help="cache every k-th training frame (consecutive frames are near duplicates)")
     parser.add_argument("--seed", type=nonneg_int, default=0, help="training seed (weights, batches)")
@@ -48,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
                  "split_seed": args.split_seed, "bar_weight": args.bar_weight}
     metrics = run_training(args.dataset, Path(args.out), args.preset, overrides, resume=args.resume,
                            device=args.device, frame_stride=args.frame_stride, threads=args.threads,
-                           time_limit_min=args.time_limit_min, precision=args.precision)
+                           time_limit_min=args.time_limit_min, precision=args.precision,
+                           image_key=args.image_key)
     h = metrics["holdout"]
     print(f"holdout PSNR {h['psnr']:.2f} dB  SSIM {h['ssim']:.4f}  ({h['frames']} frames, "
           f"{len(metrics['holdout_episodes'])} episodes)  -> {args.out}")

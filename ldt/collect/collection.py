@@ -54,11 +54,11 @@ def resumed_plan(args, out: Path, parts: Path) -> tuple[dict | None, list[str]]:
                 prior = json.loads((parts / "plan.json").read_text())
         except ContractError as err:
             raise UsageError(str(err)) from None
-    specs = list(args.policy)
+    specs = list(args.behaviour)
     if prior is not None:
         prior_specs = [p["spec"] for p in prior["policies"]]
         if specs and specs != prior_specs:
-            raise UsageError(f"--policy {specs} differs from the dataset's policies {prior_specs}; "
+            raise UsageError(f"--behaviour {specs} differs from the dataset's policies {prior_specs}; "
                            "resume with the same policies (or none, to reuse them)")
         specs = prior_specs
         if prior.get("collection", {}).get("seed", args.seed) != args.seed:

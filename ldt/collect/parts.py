@@ -58,6 +58,8 @@ def merge_parts(out: Path, parts: Path, meta: dict, repo_id: str, pattern: str =
     """Merge OUT and the finished parts into a new dataset and swap it in; returns the episodes merged."""
     from lerobot.datasets.aggregate import aggregate_datasets  # lazy: lerobot is slow to import
 
+    from ldt.core.thirdparty import quiet_lerobot_bars
+
     part_dirs = sorted(p for p in parts.glob(pattern) if p.is_dir())  # shards too (ldt.collect.shards)
     if not part_dirs:
         return 0
@@ -67,8 +69,9 @@ def merge_parts(out: Path, parts: Path, meta: dict, repo_id: str, pattern: str =
         shutil.rmtree(staging)
     # a full disk mid-merge: one line, the half-merged copy removed; OUT and the parts stay for --resume
     with guard(out, staging, kept=f"the published {out.name} and the pending episodes are kept"):
-        aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
-                           roots=sources, aggr_root=staging)
+        with quiet_lerobot_bars():  # collect's own bar counts the episodes
+            aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in sources], aggr_repo_id=repo_id,
+                               roots=sources, aggr_root=staging)
         write_ldt_meta(staging, meta)
         write_marker(staging, "collect")  # the published folder stays owned by collect (ldt.core.runs)
         write_raw_card(staging, repo_id, meta, episode_summary(staging))

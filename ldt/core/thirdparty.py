@@ -41,4 +41,27 @@ def quiet_d3rlpy():
     return sys.modules["d3rlpy"]
 
 
-__all__ = ["quiet_gym", "quiet_d3rlpy"]
+@contextlib.contextmanager
+def quiet_lerobot_bars(verbose: bool = False):
+    """Within: lerobot's dataset tools draw no progress bars ("Processing data files", "Copying ... videos",
+    "Validate all meta data", "Copy data and videos"); ldt's verb says what it did when it is done. `verbose`
+    keeps them. Only those two modules' `tqdm` names are swapped, so ldt's own bars are left alone."""
+    if verbose:
+        yield
+        return
+    import functools
+
+    import tqdm as tqdm_module
+    from lerobot.datasets import aggregate, dataset_tools
+
+    quiet = functools.partial(tqdm_module.tqdm, disable=True)
+    saved = (dataset_tools.tqdm, aggregate.tqdm)
+    dataset_tools.tqdm = quiet
+    aggregate.tqdm = type("QuietTqdm", (), {"tqdm": staticmethod(quiet)})  # aggregate calls `tqdm.tqdm(...)`
+    try:
+        yield
+    finally:
+        dataset_tools.tqdm, aggregate.tqdm = saved
+
+
+__all__ = ["quiet_gym", "quiet_d3rlpy", "quiet_lerobot_bars"]

@@ -76,17 +76,54 @@ def check_features(actual: dict, expected: dict, where: str, optional: dict | No
                                 f"expected {tuple(spec['shape'])}")
 
 
-def check_raw_features(features: dict, where: str) -> None:
+# meta/ldt.json of a dataset `ldt import` made from someone else's LeRobotDataset: what it came from and which
+# columns ldt filled in. Its frames keep the source's camera key and size, and its `observation.state`, if any,
+# is the source's own (not the car's telemetry), so the contract checks below take those as they are.
+IMPORTED = "imported"
+
+
+def image_key_of(meta: dict | None) -> str:
+    """The video feature holding a raw dataset's frames: `observation.image`, or the camera an import chose."""
+    return (meta or {}).get("image_key") or RAW_IMAGE_KEY
+
+
+def frames_key(root: str | Path) -> str:
+    """`image_key_of` for a dataset folder; a LeRobotDataset without meta/ldt.json: `observation.image`."""
+    path = Path(root) / LDT_META
+    return image_key_of(read_ldt_meta(root)) if path.is_file() else RAW_IMAGE_KEY
+
+
+def check_frames_feature(features: dict, key: str, where: str) -> None:
+    """`key` is a video feature of (H, W, 3) RGB frames: all `train-vae` needs of a dataset."""
+    if key not in features:
+        cams = sorted(k for k, f in features.items() if f.get("dtype") in ("video", "image"))
+        raise ContractError(f"{where}: missing feature {key!r} (its cameras: {', '.join(cams) or 'none'}; "
+                            "choose one with --image-key)")
+    spec = features[key]
+    if spec.get("dtype") != "video":
+        raise ContractError(f"{where}: feature {key!r} is stored as {spec.get('dtype')}, not video (lerobot's "
+                            "`lerobot-edit-dataset --operation.type convert_to_video` converts it)")
+    if len(spec.get("shape", ())) != 3 or int(spec["shape"][-1]) != 3:
+        raise ContractError(f"{where}: feature {key!r} has shape {tuple(spec.get('shape', ()))}, "
+                            "expected (height, width, 3) RGB")
+
+
+def check_raw_features(features: dict, where: str, meta: dict | None = None) -> None:
+    if meta and meta.get(IMPORTED):
+        check_frames_feature(features, image_key_of(meta), where)
+        check_features(features, COMMON_FEATURES, where)
+        return
     check_features(features, RAW_FEATURES, where, optional=STATE_FEATURES)
 
 
-def check_latent_features(features: dict, where: str) -> None:
+def check_latent_features(features: dict, where: str, meta: dict | None = None) -> None:
     if LATENT_KEY not in features:
         raise ContractError(f"{where}: missing feature {LATENT_KEY!r}: not a latent dataset "
                             f"(has: {', '.join(sorted(features))})")
     if len(features[LATENT_KEY]["shape"]) != 1:
         raise ContractError(f"{where}: {LATENT_KEY!r} must be flat (D,), got {tuple(features[LATENT_KEY]['shape'])}")
-    check_features(features, latent_features(features[LATENT_KEY]["shape"][0]), where, optional=STATE_FEATURES)
+    optional = {} if meta and meta.get(IMPORTED) else STATE_FEATURES
+    check_features(features, latent_features(features[LATENT_KEY]["shape"][0]), where, optional=optional)
 
 
 def read_ldt_meta(root: str | Path) -> dict:
@@ -118,18 +155,16 @@ def check_ldt_dataset(root: str | Path, kind: str, where: str | None = None) -> 
         raise ContractError(f"{info_path}: not a LeRobotDataset's info.json ({err})") from None
     if not isinstance(features, dict):
         raise ContractError(f"{info_path}: no `features` object; not a LeRobotDataset's info.json")
-    if kind == "raw":
-        check_raw_features(features, where)
-    elif kind == "latent":
-        check_latent_features(features, where)
-    else:
+    if kind not in ("raw", "latent"):
         raise ValueError(f"unknown dataset kind {kind!r}")
-    if not (root / LDT_META).is_file():
-        raise ContractError(f"{where}: no {LDT_META} (ldt's policy table and provenance): not written by ldt, "
-                            "or edited by a lerobot tool that drops it (use `ldt merge` / `ldt split`)")
-    meta = read_ldt_meta(root)
-    if not isinstance(meta, dict):
+    meta = read_ldt_meta(root) if (root / LDT_META).is_file() else None
+    if meta is not None and not isinstance(meta, dict):
         raise ContractError(f"{root / LDT_META}: expected a JSON object, got {type(meta).__name__}")
+    (check_raw_features if kind == "raw" else check_latent_features)(features, where, meta)
+    if meta is None:
+        raise ContractError(f"{where}: no {LDT_META} (ldt's policy table and provenance): not written by ldt "
+                            "(`ldt import` takes any LeRobotDataset), or edited by a lerobot tool that drops it "
+                            "(use `ldt merge` / `ldt split`)")
     if meta.get("kind") != kind:
         raise ContractError(f"{where}: {LDT_META} has kind {meta.get('kind')!r}, expected {kind!r}")
     policies = meta.get("policies")

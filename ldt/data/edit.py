@@ -30,6 +30,7 @@ from ldt.core.atomic import atomic_dir
 from ldt.cards.datasets import episode_summary, write_latent_card, write_raw_card
 from ldt.core.checked_reads import read_json
 from ldt.core.runs import refuse_existing, write_marker
+from ldt.core.thirdparty import quiet_lerobot_bars
 from ldt.hub import resolve_dataset
 
 
@@ -223,14 +224,14 @@ def merge_datasets(sources: list[str], out: str | Path, repo_id: str | None = No
     episodes = [_episodes(root) for root in roots]
     all_seeds = np.concatenate([e["seed"] for e in episodes])
     reused = _reused_seeds(sources, episodes, all_seeds, allow_reused_seeds)
-
     repo_id = repo_id or f"local/{out.name}"
     refuse_existing(out)
     _quiet()
     # written beside --out and swapped in whole at the end (ldt.core.runs): a kill never leaves half a dataset
     with atomic_dir(out, create=False) as staging:
-        aggregate_datasets(repo_ids=[f"local/{root.name}" for root in roots], aggr_repo_id=repo_id,
-                           roots=roots, aggr_root=staging)
+        with quiet_lerobot_bars():
+            aggregate_datasets(repo_ids=[f"local/{root.name}" for root in roots], aggr_repo_id=repo_id,
+                               roots=roots, aggr_root=staging)
         # aggregate_datasets appends the sources' episodes in order: source k's episode e is offset_k + e
         new_policy = np.concatenate([np.asarray(m, np.int64)[e["policy_index"]] for m, e in zip(maps, episodes)])
         merged = _episodes(staging)
@@ -349,7 +350,8 @@ def split_dataset(source: str, out: str | Path, splits: dict[str, float | list[i
     _quiet()
     # written beside --out and swapped in whole at the end (ldt.core.runs): a kill never leaves half a dataset
     with atomic_dir(out, create=False) as staging:
-        dataset_tools.split_dataset(_open(resolved), splits=plan, output_dir=staging)
+        with quiet_lerobot_bars():
+            dataset_tools.split_dataset(_open(resolved), splits=plan, output_dir=staging)
         of = {"repo_id": resolved.repo_id if not resolved.local else str(root), "revision": resolved.revision,
               "local": resolved.local, "content_hash": dataset_hash(root)}
         for name, eps in plan.items():

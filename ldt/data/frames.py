@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from ldt.data.contracts import RAW_IMAGE_KEY, ContractError
+from ldt.data.contracts import ContractError, check_frames_feature, frames_key
 from ldt.env.factory import ObsTransform
 from ldt.core.checked_reads import read_json
 from ldt.core.errors import DataError
@@ -65,15 +65,12 @@ class EpisodeFrames:
     from the first keyframe, so the cost is one sequential pass over the video.
     """
 
-    def __init__(self, root: str | Path, key: str = RAW_IMAGE_KEY, backend: str | None = None,
+    def __init__(self, root: str | Path, key: str | None = None, backend: str | None = None,
                  meta=None):
         self.root = Path(root)
         self.meta = meta if meta is not None else _meta(self.root)
-        self.key = key
-        if key not in self.meta.features:
-            raise ContractError(f"{self.root}: missing feature {key!r} (has: {', '.join(sorted(self.meta.features))})")
-        if key not in self.meta.video_keys:
-            raise ContractError(f"{self.root}: feature {key!r} is not stored as video")
+        self.key = key or frames_key(self.root)  # observation.image, or the camera `ldt import` chose
+        check_frames_feature(self.meta.features, self.key, str(self.root))
         from lerobot.utils.import_utils import get_safe_default_video_backend
 
         self.backend = backend or get_safe_default_video_backend()

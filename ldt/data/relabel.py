@@ -119,6 +119,8 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     learnt elsewhere, e.g. IQL's); then `value` is not used.
     """
     from lerobot.datasets.dataset_tools import add_features, recompute_stats
+
+    from ldt.core.thirdparty import quiet_lerobot_bars
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     out = Path(out)
@@ -145,7 +147,8 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
         if not np.array_equal(order, np.arange(len(order))):
             raise ContractError(f"{dataset}: `index` is not 0..N-1 in order; cannot align a new column")
         spec = {"dtype": "float32", "shape": [1], "names": None}
-        new = add_features(source, {column: (relabelled.reshape(-1, 1), spec)}, output_dir=tmp, repo_id=repo_id)
+        with quiet_lerobot_bars():
+            new = add_features(source, {column: (relabelled.reshape(-1, 1), spec)}, output_dir=tmp, repo_id=repo_id)
         recompute_stats(new)  # add_features writes no stats for the new column
         back = read_columns(tmp, [column])[column]
         if not np.array_equal(back.astype(np.float32), relabelled):

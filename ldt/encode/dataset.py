@@ -11,7 +11,7 @@ import pandas as pd
 from ldt.core.atomic import atomic_dir
 from ldt.cards.datasets import write_latent_card
 from ldt.env.factory import renderer_of_meta
-from ldt.data.contracts import (LATENT_KEY, RAW_IMAGE_KEY, ContractError, base_meta, check_ldt_dataset, dataset_hash,
+from ldt.data.contracts import (IMPORTED, LATENT_KEY, ContractError, base_meta, check_ldt_dataset, dataset_hash,
                            latent_features, write_ldt_meta)
 from ldt.encode.shards import EncodeShard, encode_sharded
 from ldt.models.encoders import load_encoder
@@ -20,6 +20,7 @@ from ldt.hub import resolve_dataset
 from ldt.encode.latents import device_of, encode_latents
 from ldt.core.precision import resolve_precision
 from ldt.core.runs import claim, write_marker
+from ldt.core.thirdparty import quiet_lerobot_bars
 
 
 
@@ -32,9 +33,9 @@ def _parquet_row_order(root: Path) -> np.ndarray:
     return idx
 
 
-def _drop_image_episode_columns(root: Path) -> None:
-    """dataset_tools copies meta/episodes whole; drop the removed video's location and stats columns."""
-    stale = (f"videos/{RAW_IMAGE_KEY}/", f"stats/{RAW_IMAGE_KEY}/")
+def _drop_image_episode_columns(root: Path, keys: list[str]) -> None:
+    """dataset_tools copies meta/episodes whole; drop the removed videos' location and stats columns."""
+    stale = tuple(f"{kind}/{key}/" for key in keys for kind in ("videos", "stats"))
     for p in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
         df = pd.read_parquet(p)
         keep = [c for c in df.columns if not c.startswith(stale)]
@@ -77,10 +78,13 @@ def encode_dataset(dataset: str, vae: str, out: str | Path, batch_size: int = 25
         spec = latent_features(model.latent_dim)[LATENT_KEY]
         # dataset_tools rewrites each parquet file once with the column added and the video dropped:
         # far cheaper than re-adding every frame through save_episode (NOTES: ~1.2 s per 1000 frames).
-        new = modify_features(source_ds, add_features={LATENT_KEY: (latents[order], dict(spec))},
-                              remove_features=[RAW_IMAGE_KEY], output_dir=tmp, repo_id=repo_id)
+        # every camera goes (an imported dataset may have several): a latent dataset holds no video
+        cameras = [k for k, f in source_ds.meta.features.items() if f["dtype"] in ("video", "image")]
+        with quiet_lerobot_bars():
+            new = modify_features(source_ds, add_features={LATENT_KEY: (latents[order], dict(spec))},
+                                  remove_features=cameras, output_dir=tmp, repo_id=repo_id)
         recompute_stats(new)  # modify_features writes no stats for an added feature
-        _drop_image_episode_columns(tmp)
+        _drop_image_episode_columns(tmp, cameras)
         meta = _latent_meta(src, src_meta, model, enc, enc_hash, precision)
         write_ldt_meta(tmp, meta)
         write_latent_card(tmp, repo_id, meta, new.meta.total_episodes, new.meta.total_frames)
@@ -109,6 +113,8 @@ def _latent_meta(src, src_meta: dict, model, enc, enc_hash: str, precision: str)
     }
     if "seeds" in src_meta:
         meta["seeds"] = src_meta["seeds"]
+    if src_meta.get(IMPORTED):  # someone else's data: its fps and provenance, and its own observation.state
+        meta.update(fps=src_meta["fps"], imported=src_meta[IMPORTED])
     meta["renderer"] = str(renderer_of_meta(src_meta))  # an older source's flag is carried as its renderer
     return meta
 

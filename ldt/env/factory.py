@@ -74,6 +74,9 @@ def add_validation_arguments(parser, per: str) -> None:
     parser.add_argument("--max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
     parser.add_argument("--workers", type=positive_int, default=1, help="evaluation processes")
     add_renderer_argument(parser)  # recorded beside the choice
+    from ldt.core.devices import add_device_argument
+
+    add_device_argument(parser)
 
 
 def renderer_from_args(args) -> Renderer:

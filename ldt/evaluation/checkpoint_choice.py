@@ -44,7 +44,7 @@ def _load_curve(path: Path, settings: dict) -> dict:
 
 
 def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VAL_SEED, max_steps: int | None = None,
-                      workers: int = 1, renderer: str = "exact") -> dict:
+                      workers: int = 1, renderer: str = "exact", device: str | None = None) -> dict:
     """Score every snapshot of `run` on validation seeds; write RUN/validation.json and RUN/selected/."""
     run = Path(run)
     snaps = list_snapshots(run)
@@ -57,7 +57,7 @@ def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VA
         if step in scores:
             continue
         res = evaluate(EvalConfig(policy=policy_spec(folder), episodes=episodes, seed=seed, max_steps=max_steps,
-                                  workers=workers, validation=True, renderer=renderer))
+                                  workers=workers, validation=True, renderer=renderer, device=device))
         scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
         atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
                                                                                    sorted(scores.items())}},

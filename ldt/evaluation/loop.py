@@ -39,6 +39,7 @@ class EvalConfig:
     workers: int = 1
     envs_per_worker: int = DEFAULT_ENVS_PER_WORKER  # envs stepped in lockstep per worker; 1 = one at a time
     precision: str = "auto"       # encoder + model inference: auto | fp32 | bf16 (ldt.core.precision)
+    device: str | None = None     # the torch device of a checkpoint policy's models (None: cpu)
     encoder: str | None = None    # a latent policy's encoder, instead of the one its config records (hash-checked)
     renderer: Renderer = DEFAULT_RENDERER  # what draws the frames (ldt.env.factory.Renderer)
     max_steps: int | None = None
@@ -50,8 +51,11 @@ class EvalConfig:
     out: Path | None = None  # eval.json: its shards are kept beside it across a kill
 
 
-def policy_kwargs(target_return: float | None, encoder: str | None = None, precision: str = "auto") -> dict:
+def policy_kwargs(target_return: float | None, encoder: str | None = None, precision: str = "auto",
+                  device: str | None = None) -> dict:
     kwargs = {} if target_return is None else {"target_return": target_return}
+    if device is not None:
+        kwargs["device"] = device
     if encoder is not None:
         kwargs["encoder"] = encoder
     if precision != "auto":
@@ -119,7 +123,7 @@ def plot_returns(path: Path, returns: list[float], title: str) -> None:
 def load_eval_policy(cfg: EvalConfig):
     """The policy of `cfg`, loaded in this process; a bad spec, checkpoint or --encoder is a one-line error."""
     try:  # load once here: a bad spec or checkpoint fails before any worker starts
-        policy = make_policy(cfg.policy, **policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision))
+        policy = make_policy(cfg.policy, **policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision, cfg.device))
     except LdtError:
         raise
     except (PolicySpecError, FileNotFoundError) as err:
@@ -199,7 +203,7 @@ def _run_jobs(cfg: EvalConfig, policy, jobs: list, workers: int, per_worker: int
     n_envs = max(len(c) for c in chunks)
     # an executor raises BrokenProcessPool if a worker dies, where mp.Pool would wait forever
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                               initargs=(cfg.policy, policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision),
+                               initargs=(cfg.policy, policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision, cfg.device),
                                          cfg.renderer, cfg.max_steps, n_envs))
     try:
         for chunk in pool.map(_eval_chunk, chunks):
@@ -238,7 +242,7 @@ def _summary(cfg: EvalConfig, policy, jobs: list, results: list[dict], workers: 
 
 def _eval_sharded(cfg: EvalConfig, jobs: list, per_worker: int) -> list[dict] | None:
     shards, temporary = shards_folder(cfg.out)
-    kwargs = policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision)
+    kwargs = policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision, cfg.device)
     shard = EvalShard(cfg.policy, kwargs, cfg.renderer, cfg.max_steps, per_worker, jobs, str(shards))
     plan = {"policy": cfg.policy, "kwargs": kwargs, "jobs": jobs, "renderer": str(cfg.renderer),
             "max_steps": cfg.max_steps, "per_task_envs": per_worker}

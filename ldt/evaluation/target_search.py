@@ -38,7 +38,8 @@ def _checkpoint_config(out: Path) -> dict:
 
 
 def select_target(out: str | Path, candidates: list[float], episodes: int = 5, seed: int = DEFAULT_VAL_SEED,
-                  max_steps: int | None = None, workers: int = 1, renderer: str = "exact") -> dict:
+                  max_steps: int | None = None, workers: int = 1, renderer: str = "exact",
+                  device: str | None = None) -> dict:
     """Choose the checkpoint's evaluation target return among `candidates` on validation env seeds.
 
     Each candidate drives `episodes` episodes on the seeds drawn from `seed`; the best mean wins (ties: the
@@ -55,7 +56,8 @@ def select_target(out: str | Path, candidates: list[float], episodes: int = 5, s
     means = []
     for target in candidates:
         res = evaluate(EvalConfig(policy=str(out), episodes=episodes, seed=seed, target_return=float(target),
-                                  max_steps=max_steps, workers=workers, validation=True, renderer=renderer))
+                                  max_steps=max_steps, workers=workers, validation=True, renderer=renderer,
+                                  device=device))
         means.append(round(float(res["mean"]), 3))
     best = int(np.argmax(means))  # argmax keeps the first of equal means
     search = {"candidates": [float(c) for c in candidates], "means": means, "episodes": episodes,

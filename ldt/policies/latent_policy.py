@@ -78,7 +78,7 @@ def _recorded_encoder(recorded: dict, checkpoint: Path | None) -> str:
                         f"{str(recorded.get('hash'))[:12]}…)")
 
 
-def _load_encoder(config, explicit: str | None, checkpoint: Path | None = None):
+def _load_encoder(config, explicit: str | None, checkpoint: Path | None = None, device: str = "cpu"):
     """The VAE the checkpoint was trained on, verified by content hash; a different explicit one is refused."""
     from ldt.models.encoders import load_encoder
     from ldt.env.factory import ObsTransform
@@ -97,7 +97,7 @@ def _load_encoder(config, explicit: str | None, checkpoint: Path | None = None):
                                 f"encoder {recorded.get('repo_id')!r} with hash {recorded['hash'][:12]}…; "
                                 "refusing to mix them")
 
-    vae, resolved, _ = load_encoder(source, device="cpu", verify=verify)
+    vae, resolved, _ = load_encoder(source, device=device, verify=verify)
     if config.transform and ObsTransform.from_dict(config.transform) != vae.transform:
         raise ContractError(f"encoder transform {vae.transform.to_dict()} differs from the checkpoint's "
                             f"{config.transform}")
@@ -243,13 +243,18 @@ class LatentPolicy(BehaviourPolicy):
 
 
 def load_latent_policy(path_or_id: str, encoder: str | None = None, target_return: float | None = None,
-                       precision: str = "auto") -> LatentPolicy:
+                       precision: str = "auto", device: str | None = None) -> LatentPolicy:
     """A latent-policy checkpoint (any `ldt.models.registry` type) as a BehaviourPolicy, with the encoder its config
-    records (or `encoder`, which must have the recorded content hash); `precision` as `--precision`."""
+    records (or `encoder`, which must have the recorded content hash); `precision` as `--precision`; both models
+    on `device` (default: cuda where available, else cpu)."""
     from ldt.data.contracts import TELEMETRY_NAMES
 
     model, resolved = load_latent_model(path_or_id)
-    vae, _ = _load_encoder(model.config, encoder, Path(resolved.root) if resolved.local else None)
+    from ldt.core.devices import default_device
+
+    device = default_device(device)  # cuda where torch sees one: eval's workers are spawned, each loads its own
+    model = model.to(device)
+    vae, _ = _load_encoder(model.config, encoder, Path(resolved.root) if resolved.local else None, device)
     extra = len(TELEMETRY_NAMES) if getattr(model.config, "use_state", False) else 0  # observation.state
     if int(vae.latent_dim) + extra != int(model.config.state_dim):
         raise ContractError(f"encoder latent dim {vae.latent_dim}{f' + {extra} telemetry' if extra else ''} != "

@@ -142,8 +142,8 @@ class LeRobotPolicy(BehaviourPolicy):
 
 
 def load_lerobot_policy(path_or_id: str, precision: str = "auto", target_return: float | None = None,
-                        encoder: str | None = None, **_) -> LeRobotPolicy:
-    """A LeRobot pretrained policy folder (or a `lerobot-train` output dir, or a Hub id) on the CPU."""
+                        encoder: str | None = None, device: str | None = None, **_) -> LeRobotPolicy:
+    """A LeRobot pretrained policy folder (or a `lerobot-train` output dir, or a Hub id) on `device` (default cpu)."""
 
     if target_return is not None:
         raise UsageError(f"--target-return applies to Decision Transformers; lerobot:{path_or_id} is not one")
@@ -166,7 +166,7 @@ def load_lerobot_policy(path_or_id: str, precision: str = "auto", target_return:
     except Exception as err:  # draccus/json errors of a corrupt or foreign config.json
         raise LeRobotCheckpointError(f"{folder / 'config.json'}: not a LeRobot policy config "
                                      f"({type(err).__name__}: {err})") from None
-    config.device, config.pretrained_path = "cpu", folder
+    config.device, config.pretrained_path = device or "cpu", folder
     _check_features(config, folder)
     with contextlib.redirect_stdout(io.StringIO()):  # "Loading weights from local directory", per worker
         model = get_policy_class(config.type).from_pretrained(str(folder), config=config)

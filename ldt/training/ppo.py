@@ -18,7 +18,7 @@ quiet_gym()  # before stable-baselines3 imports old gym and it prints its banner
 from ldt.env.factory import DEFAULT_RENDERER, Renderer, renderer_of_meta
 from ldt.core.errors import ContractError, OutputFolderError, UsageError
 from ldt.models.ppo.card import plot_learning_curve, write_card
-from ldt.models.ppo.config import (ALGOS, CKPT_DIR, CKPT_RE, EPISODES_CSV, MODEL_FILE, PRESETS, VECNORM_FILE,
+from ldt.models.ppo.config import (ALGOS, CKPT_DIR, CKPT_RE, EPISODES_CSV, MODEL_FILE, VECNORM_FILE, preset_config,
                             TrainPolicyConfig, read_config, write_config)
 from ldt.models.ppo.envs import make_training_env
 from ldt.evaluation.loop import EvalConfig, evaluate as run_eval
@@ -52,7 +52,7 @@ def algo_class(algo: str):
 def build_model(algo: str, preset: str | TrainPolicyConfig, env, tensorboard_log: str | None = None,
                 verbose: int = 0):
     """The SB3 model for `algo` with a preset's (or a config's) hyperparameters; no training."""
-    cfg = PRESETS[preset] if isinstance(preset, str) else preset
+    cfg = preset_config(preset) if isinstance(preset, str) else preset
     policy_kwargs = dict(log_std_init=cfg.log_std_init, ortho_init=cfg.ortho_init,
                          activation_fn=activation(cfg.activation_fn))
     if algo == "ppo-lstm":
@@ -177,7 +177,7 @@ def _setup(algo: str, out: Path, preset: str, cfg: TrainPolicyConfig | None, res
         check_resume_length(out, found[0], timesteps, "timesteps", "--timesteps")
         # the run keeps the renderer it was trained with (was: a non-exact one resumed as stock)
         return _Run(out, algo, old["preset"], cfg, renderer_of_meta(old, str(out / "config.json")), found)
-    cfg = replace(cfg or PRESETS[preset], **({"timesteps": timesteps} if timesteps else {}),
+    cfg = replace(cfg or preset_config(preset), **({"timesteps": timesteps} if timesteps else {}),
                   **({"time_limit_min": time_limit_min} if time_limit_min else {}))
     if (out / MODEL_FILE).exists() or latest_checkpoint(out) is not None:
         raise OutputFolderError(f"{out}: already holds a run; use --resume to continue it or pick a new --out")
@@ -229,7 +229,7 @@ def _finish(run: _Run, model, env, episode_log) -> dict:
     return config
 
 
-def train(algo: str, out: str | Path, preset: str = "quick", cfg: TrainPolicyConfig | None = None,
+def train(algo: str, out: str | Path, preset: str = "cpu", cfg: TrainPolicyConfig | None = None,
           resume: bool = False, renderer: Renderer | str = DEFAULT_RENDERER, subproc: bool = False, verbose: int = 0,
           timesteps: int | None = None, time_limit_min: float | None = None) -> dict:
     """Train (or resume) a policy into `out`; returns the final config.json contents.

@@ -17,12 +17,12 @@ from ldt.core.atomic import atomic_files, atomic_write_text, save_pretrained_ato
 from ldt.cards.vae import FIG_PRIOR, FIG_RECON, write_vae_card
 from ldt.core.checked_reads import read_json
 from ldt.core.config_types import check_config_types
-from ldt.data.contracts import check_ldt_dataset, dataset_hash
+from ldt.data.contracts import RAW_IMAGE_KEY, check_frames_feature, dataset_hash, frames_key
 from ldt.core.errors import DataError, LdtError, NonFiniteLossError, UsageError
 from ldt.hub import resolve_dataset
 from ldt.training.base import check_resume_length, pin_inputs
 from ldt.core.runs import claim
-from ldt.data.frames import EpisodeFrames, load_transformed, split_episodes
+from ldt.data.frames import EpisodeFrames, dataset_features, load_transformed, split_episodes
 from ldt.core.precision import autocast, resolve_precision
 from ldt.models.vae import VAEGAN, VAEGANConfig, preset_config
 from ldt.core.locks import release_read
@@ -85,9 +85,10 @@ class _Training:
 
 def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: bool = False,
                  device: str | None = None, frame_stride: int = 1, threads: int | None = None,
-                 time_limit_min: float | None = None, precision: str = "auto") -> dict:
+                 time_limit_min: float | None = None, precision: str = "auto", image_key: str | None = None) -> dict:
     """`ldt train-vae`: claim `out`, settle the config (a resumed run's own; only its length may grow), pin the
-    dataset by content, train. `overrides` with None values keep the preset's."""
+    dataset by content, train. `overrides` with None values keep the preset's. `image_key`: the camera to
+    train on (default: the dataset's frames, `observation.image` or the one `ldt import` chose)."""
     before = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
@@ -108,6 +109,8 @@ def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: 
             resolved = resolve_dataset(dataset)
         except FileNotFoundError as err:
             raise UsageError(str(err)) from None
+        key = _image_key(resolved, image_key, config if run.resumed else None)
+        config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision, "image_key": key}
         pin_inputs(run, {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
                                      "hash": dataset_hash(resolved.root)}})
         return train_vae(resolved, out, config, resume=run.resumed, device=device, frame_stride=frame_stride,
@@ -118,6 +121,17 @@ def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: 
         raise
     finally:
         torch.set_num_threads(before)  # in-process callers (tests, reproduce) keep their setting
+
+
+def _image_key(resolved, asked: str | None, resumed: VAEGANConfig | None) -> str:
+    """The video feature to train on; train-vae reads frames only, so any LeRobotDataset with one will do."""
+    where = f"dataset {resolved.repo_id}"
+    trained = (resumed.dataset or {}).get("image_key", RAW_IMAGE_KEY) if resumed is not None else None
+    if trained and asked and asked != trained:
+        raise UsageError(f"--resume: the run trains on {trained!r}, not --image-key {asked!r}")
+    key = asked or trained or frames_key(resolved.root)
+    check_frames_feature(dataset_features(resolved.root), key, where)
+    return key
 
 
 def train_vae(resolved, out: Path, config: VAEGANConfig, resume: bool = False, device: str | None = None,
@@ -160,10 +174,9 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
-    check_ldt_dataset(resolved.root, "raw", where=f"dataset {resolved.repo_id}")
-    source = EpisodeFrames(resolved.root)
+    source = EpisodeFrames(resolved.root, key=(config.dataset or {}).get("image_key"))
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-    config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision}
+    config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision, "image_key": source.key}
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
 

@@ -59,7 +59,7 @@ class TrainPolicyConfig:
 
 PRESETS: dict[str, TrainPolicyConfig] = {
     "paper": TrainPolicyConfig(),
-    # `quick`: what learned fastest within ~25 min on 2 shared CPU cores. Compared with `paper`:
+    # `cpu` (called `quick` before; the name every verb gives its 2-core scale): what learned fastest within ~25 min on 2 shared CPU cores. Compared with `paper`:
     # - action_repeat 2 (RL Zoo's CarRacing FrameSkip, the source of Table 1's numbers): half the
     #   policy/optimiser cost per env frame, and credit assignment over half as many decisions;
     # - 4 envs x 128 steps = 512-sample rollouts (paper: 4096), so the policy updates ~8x as often
@@ -69,10 +69,16 @@ PRESETS: dict[str, TrainPolicyConfig] = {
     #   its running statistics travel with the checkpoint (vecnormalize.pkl) and on --resume;
     # - one torch thread: on 2 cores shared with the env loop (and other jobs) a second OpenMP thread
     #   made each minibatch 4x slower (0.82 s vs 3.25 s measured under load).
-    "quick": TrainPolicyConfig(n_envs=4, n_steps=128, batch_size=128, n_epochs=4, learning_rate=3e-4,
+    "cpu": TrainPolicyConfig(n_envs=4, n_steps=128, batch_size=128, n_epochs=4, learning_rate=3e-4,
                                action_repeat=2, norm_reward=True, timesteps=40_000, save_every=10_000,
                                eval_episodes=10, torch_threads=1),
 }
+
+PRESET_ALIASES = {"quick": "cpu"}  # older preset names: a run or script that names one gets the same config
+
+
+def preset_config(name: str) -> TrainPolicyConfig:
+    return PRESETS[PRESET_ALIASES.get(name, name)]
 
 
 def write_config(out: Path, algo: str, preset: str, cfg: TrainPolicyConfig, renderer: Renderer, **extra) -> dict:
