@@ -57,6 +57,7 @@ def source(tmp_path_factory):
     return root, _lerobot_dataset(root)
 
 
+@pytest.mark.slow
 def test_import_then_the_whole_chain(source, tmp_path, capsys):
     src, rewards = source
     raw = tmp_path / "raw"
