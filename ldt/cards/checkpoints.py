@@ -25,6 +25,8 @@ def card_kind(config: dict) -> str:
     """The kind of checkpoint a config.json describes, from its own fields."""
     if config.get("algo") in ("ppo", "ppo-lstm"):
         return "online-policy"
+    if config.get("model_type") == "world-model":  # reads latents too, but acts on nothing: a plain checkpoint
+        return "checkpoint"
     if config.get("model_type") and "encoder" in config:
         return "latent-policy"
     if config.get("model_type") == "vaegan":

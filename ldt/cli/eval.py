@@ -46,12 +46,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_renderer_argument(parser)  # recorded in eval.json
     parser.add_argument("--force", action="store_true",
                         help="overwrite an --out file that `ldt eval` did not write")
+    parser.add_argument("--world-model", default=None, metavar="ID_OR_DIR",
+                        help="drive a latent policy in this world model's dream (`ldt train-world-model`) instead of "
+                             "CarRacing: no renderer, no encoder; dreams start from its held-out episodes")
     parser.add_argument("--update-card", action="store_true",
                         help="record this evaluation in the checkpoint's model card (its model-index and headline); "
                              "without it the checkpoint folder is left as it is")
 
 
+def _dream(args) -> int:
+    import json
+
+    from ldt.evaluation.dream import dream_evaluate
+
+    res = dream_evaluate(args.policy, args.world_model, episodes=args.episodes, seed=args.seed,
+                         max_steps=args.max_steps or 1000, target_return=args.target_return)
+    ends = {k: res["ended_by"].count(k) for k in sorted(set(res["ended_by"]))}
+    print(f"{res['policy']} in the dream of {args.world_model}: {res['mean']:.1f} ± {res['std']:.1f} over "
+          f"{res['episodes']} dreams (ended by {ends})" + (f" -> {args.out}" if args.out else ""))
+    if args.out:
+        args.out.write_text(json.dumps({"ldt_kind": "eval", "dream": True, **res}, indent=2) + "\n")
+    return 0
+
+
 def run(args) -> int:
+    if args.world_model:
+        if args.out:
+            claim_file(args.out, "eval", args.force)
+        return _dream(args)
     cfg = EvalConfig(policy=args.policy, episodes=args.episodes, seed=args.seed,
                      target_return=args.target_return, workers=args.workers,
                      envs_per_worker=args.envs_per_worker, precision=args.precision, encoder=args.encoder, device=args.device,

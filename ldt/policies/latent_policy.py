@@ -178,8 +178,9 @@ class LatentPolicy(BehaviourPolicy):
             z = self.encoder.encode_frames(np.concatenate([frames, frames]) if lone else frames)
         return np.asarray(z[:len(frames)], dtype=np.float32)                                  # (B, D)
 
-    def act_batch(self, slots, frames: np.ndarray, envs=None) -> np.ndarray:
-        """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames.
+    def act_batch(self, slots, frames: np.ndarray | None, envs=None, latents: np.ndarray | None = None) -> np.ndarray:
+        """Actions (B, 3) float32 for the episodes in `slots` (B slot indices), given their current frames, or
+        their latents (B, D) where no frame exists (a dream: ldt.evaluation.dream).
 
         A checkpoint trained with `use_state` also reads each episode's env (`envs`, B of them): the car's
         telemetry (`ldt.env.factory.car_telemetry`) is appended to its latent, as the training windows did.
@@ -187,7 +188,7 @@ class LatentPolicy(BehaviourPolicy):
         from ldt.core.precision import autocast
 
         slots = np.asarray(slots, dtype=np.int64)
-        states = self.encode(frames)                                                          # (B, D)
+        states = self.encode(frames) if latents is None else np.asarray(latents, np.float32)  # (B, D)
         if getattr(self.config, "use_state", False):
             from ldt.env.factory import car_telemetry
 

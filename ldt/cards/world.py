@@ -1,0 +1,62 @@
+"""The world model's card (`ldt train-world-model`): what it predicts, its data and encoder, the report card."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ldt.cards.checkpoints import save_model_card
+from ldt.cards.common import with_yaml
+
+
+def _fmt(value) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
+def _error_table(errors: dict) -> str:
+    hs = sorted(int(h) for h in errors.get("model", {}))
+    if not hs:
+        return "(no held-out episode is long enough for an open-loop rollout)"
+    rows = ["| horizon | world model | copy last latent | linear model |", "|---|---|---|---|"]
+    rows += [f"| {h} | {errors['model'][h]:.4f} | {errors['copy_last'][h]:.4f} | {errors['linear'][h]:.4f} |"
+             for h in hs]
+    return "\n".join(rows)
+
+
+def write_world_card(out: Path, config, metrics: dict) -> None:
+    from huggingface_hub import ModelCardData
+
+    ds = (config.dataset or {}).get("repo_id", "unknown")
+    enc = (config.encoder or {}).get("repo_id", "unknown")
+    body = f"""# World model in the latent space of `{enc}`
+
+An ensemble of {config.ensemble} MLPs ({config.n_layer} × {config.hidden_size}, SiLU) that reads the last
+{config.history} steps of (latent, action, previous reward) and predicts the next latent as a diagonal Gaussian
+(its change, in units of the data's step size), the reward and whether the episode terminates (off the track or a
+finished lap; not the step limit). Trained by `ldt train-world-model` on `{ds}` for {metrics.get('steps')} steps
+({metrics.get('cpu_seconds')} CPU-s), each member on its own draw of windows, with a one-step and a
+{config.horizon}-step open-loop loss. The members' disagreement is the uncertainty a dream stops at
+({_fmt(config.stop_uncertainty)}: its 95th percentile on held-out frames).
+
+## Report card ({len(metrics.get('holdout_episodes', []))} held-out episodes, {metrics.get('holdout_frames')} frames)
+
+Open-loop latent error (mean squared, in units of each dimension's spread), real actions, {metrics.get('open_loop_starts')} starts:
+
+{_error_table(metrics.get('open_loop_error', {}))}
+
+| | value |
+|---|---|
+| reward correlation (one step) | {_fmt(metrics.get('reward_correlation'))} |
+| tile-event AUROC (reward > 0) | {_fmt(metrics.get('tile_event_auroc'))} |
+| termination AUROC | {_fmt(metrics.get('termination_auroc'))} |
+| uncertainty vs one-step error, Spearman | {_fmt(metrics.get('uncertainty_error_spearman'))} |
+
+![open-loop error](open_loop_error.png)
+
+Drive a latent policy in it with `ldt eval --policy DT --world-model THIS`.
+"""
+    data = ModelCardData(library_name="ldt", tags=["world-model", "model-based-rl", "carracing"], datasets=[ds])
+    save_model_card(out, with_yaml(data, body), dataclasses.asdict(config), kind="checkpoint")
+
+
+__all__ = ["write_world_card"]

@@ -1,0 +1,135 @@
+"""Issue 38: the world model learns a known latent dynamics (linear + noise) to near its noise floor, with the
+reward and termination; its dream follows the gymnasium API; a latent policy is evaluated in it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ldt.cli.main import main
+from ldt.data.contracts import TASK, base_meta, latent_features, return_to_go, write_ldt_meta
+
+D, SIGMA = 4, 0.05
+A = np.array([[0.95, 0.1, 0, 0], [-0.1, 0.95, 0, 0], [0, 0, 0.9, 0.2], [0, 0, -0.2, 0.9]], np.float32)
+B = np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 0.25], [0.1, 0.1, 0]], np.float32)
+
+
+def linear_world(root: Path, episodes: int = 40, length: int = 60, seed: int = 0, encoder: dict | None = None) -> Path:
+    """z' = A z + B a + N(0, SIGMA²); reward = z[0] + z[1]; the episode terminates once |z[0]| > 1.6 (about half do; else it is
+    truncated at `length`), written as an ldt latent dataset through lerobot."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    rng = np.random.default_rng(seed)
+    ds = LeRobotDataset.create("local/linear-world", fps=50, features=latent_features(D), root=root, use_videos=False)
+    for e in range(episodes):
+        z = rng.normal(scale=0.5, size=D).astype(np.float32)
+        zs, acts, rews, term = [], [], [], False
+        for _ in range(length):
+            a = np.array([rng.uniform(-1, 1), rng.uniform(0, 1), rng.uniform(0, 1) * 0.3], np.float32)
+            zs.append(z)
+            acts.append(a)
+            rews.append(float(z[0] + z[1]))
+            z = (A @ z + B @ a + rng.normal(scale=SIGMA, size=D)).astype(np.float32)
+            if abs(z[0]) > 1.6:
+                term = True
+                break
+        n, rtg = len(zs), return_to_go(np.array(rews))
+        for t in range(n):
+            ds.add_frame({"observation.latent": zs[t], "action": acts[t],
+                          "next.reward": np.array([rews[t]], np.float32),
+                          "next.done": np.array([t == n - 1]), "next.truncated": np.array([t == n - 1 and not term]),
+                          "return_to_go": rtg[t:t + 1], "seed": np.array([100 + e], np.int64),
+                          "policy_index": np.array([0], np.int64), "task": TASK})
+        ds.save_episode()
+    ds.finalize()
+    write_ldt_meta(root, {**base_meta("latent"), "latent_dim": D,
+                          "transform": {"name": "resize_gray", "size": 64, "grayscale": True},
+                          "source": {"repo_id": "local/raw-test", "revision": None, "content_hash": "0" * 64},
+                          "encoder": encoder or {"repo_id": "local/vae-test", "hash": "f" * 64},
+                          "policies": [{"index": 0, "spec": "random"}]})
+    return root
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    base = tmp_path_factory.mktemp("world")
+    data = linear_world(base / "lat")
+    out = base / "wm"
+    assert main(["train-world-model", "--dataset", str(data), "--out", str(out), "--preset", "tiny", "--steps", "800",
+                 "--hidden-size", "64", "--batch-size", "64", "--horizon", "3", "--threads", "1"]) == 0
+    return data, out
+
+
+def test_learns_a_linear_dynamics_to_near_its_noise_floor(world):
+    from ldt.data.contracts import read_columns
+
+    data, out = world
+    m = json.loads((out / "metrics.json").read_text())
+    err = {k: {int(h): v for h, v in e.items()} for k, e in m["open_loop_error"].items()}
+    # the one-step noise floor, in the units of the report: SIGMA² over each dimension's variance
+    floor = float(np.mean(SIGMA ** 2 / read_columns(data, ["observation.latent"])["observation.latent"].var(0)))
+    assert err["model"][1] < 2.0 * floor, (err, floor)
+    assert err["model"][1] < 0.5 * err["copy_last"][1] and err["model"][15] < err["copy_last"][15], err
+    assert m["reward_correlation"] > 0.95 and m["termination_auroc"] > 0.9, m
+    assert m["cpu_seconds"] > 0 and m["stop_uncertainty"] > 0
+    card = (out / "README.md").read_text()
+    assert "termination AUROC" in card and (out / "open_loop_error.png").is_file()
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["model_type"] == "world-model" and cfg["ensemble"] == 5 and cfg["stop_uncertainty"] > 0
+
+
+def test_the_dream_is_a_gymnasium_env(world):
+    from gymnasium.utils.env_checker import check_env
+
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+    from ldt.evaluation.dream import DreamEnv, load_world_model
+
+    data_dir, out = world
+    wm, _ = load_world_model(str(out))
+    data = Transitions.from_episodes(LatentEpisodes.load(str(data_dir)))
+    env = DreamEnv(wm, data, wm.config.holdout_episodes, prefix=5, max_steps=40)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (D,) and info["episode"] in wm.config.holdout_episodes
+    first = data.rows_of([info["episode"]])[0]
+    np.testing.assert_allclose(obs, data.z[first + 5].numpy())  # the dream takes over after the real prefix
+    steps, done = 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        steps, done = steps + 1, terminated or truncated
+    assert 1 <= steps <= 35 and np.isfinite(reward) and info["uncertainty"] >= 0
+
+
+def test_a_latent_policy_is_evaluated_in_the_dream(world, tmp_path, capsys):
+    data_dir, out = world
+    dt = tmp_path / "dt"
+    assert main(["train", "dt", "--dataset", str(data_dir), "--out", str(dt), "--preset", "tiny", "--steps", "4"]) == 0
+    res = tmp_path / "dream.json"
+    assert main(["eval", "--policy", str(dt), "--world-model", str(out), "--episodes", "6", "--max-steps", "60",
+                 "--out", str(res)]) == 0
+    said = capsys.readouterr().out
+    assert "in the dream of" in said and "over 6 dreams" in said
+    got = json.loads(res.read_text())
+    assert got["dream"] and len(got["returns"]) == 6 and all(np.isfinite(got["returns"]))
+    assert all(21 <= n <= 60 for n in got["lengths"]) and set(got["ended_by"]) <= {"termination", "uncertainty",
+                                                                                     "max_steps"}
+
+
+def test_resume_continues_and_other_data_is_refused(tmp_path, capsys):
+    data = linear_world(tmp_path / "lat", episodes=6, length=30)
+    out = tmp_path / "wm"
+    argv = ["train-world-model", "--dataset", str(data), "--out", str(out), "--preset", "tiny", "--threads", "1"]
+    assert main([*argv, "--steps", "30"]) == 0
+    first = json.loads((out / "metrics.json").read_text())
+    assert main([*argv, "--steps", "60", "--resume"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 60 and first["steps"] == 30
+    other = linear_world(tmp_path / "other", episodes=6, length=30, seed=1)
+    capsys.readouterr()
+    assert main(["train-world-model", "--dataset", str(other), "--out", str(out), "--preset", "tiny", "--steps", "90",
+                 "--resume"]) == 2
+    assert "dataset" in capsys.readouterr().err
+    assert main([*argv, "--steps", "90"]) == 2  # without --resume: the folder is a run already
