@@ -22,7 +22,8 @@ import time
 DEVICE_VERBS = {"train": ["train", "dt", "--dataset", "d", "--out", "o"], "train-vae": ["train-vae", "--dataset", "d",
                 "--out", "o"], "encode": ["encode", "--dataset", "d", "--vae", "v", "--out", "o"],
                 "eval": ["eval", "--policy", "random"], "select-target": ["select-target", "--policy", "p",
-                "--candidates", "1"], "select-checkpoint": ["select-checkpoint", "--policy", "p"]}
+                "--candidates", "1"], "select-checkpoint": ["select-checkpoint", "--policy", "p"],
+                "train-world-model": ["train-world-model", "--dataset", "d", "--out", "o"]}
 
 
 def _time(argv: list[str], rc: int = 0) -> float:

@@ -53,7 +53,8 @@ def test_a_policy_given_no_episode_is_named_before_the_run_and_reported_without_
 # takes is scripts/bench_help.py's to measure, not a test's: this machine runs two test workers at once)
 TORCH_VERBS = [["train", "dt", "--dataset", "nowhere", "--out", "o"], ["train-vae", "--dataset", "nowhere", "--out", "o"],
                ["encode", "--dataset", "nowhere", "--vae", "v", "--out", "o"], ["eval", "--policy", "random"],
-               ["select-target", "--policy", "p", "--candidates", "1"], ["select-checkpoint", "--policy", "p"]]
+               ["select-target", "--policy", "p", "--candidates", "1"], ["select-checkpoint", "--policy", "p"],
+               ["train-world-model", "--dataset", "nowhere", "--out", "o"]]
 
 
 @pytest.mark.parametrize("argv", TORCH_VERBS, ids=lambda a: a[0])

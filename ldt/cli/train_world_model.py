@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ldt.core.argtypes import positive_float, positive_int
+from ldt.core.devices import add_device_argument
 from ldt.core.filenames import STATE_DIR
 
 
@@ -24,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=positive_float, help="AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="training seed (weights, windows, holdout episodes)")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    add_device_argument(parser)
     parser.add_argument("--resume", action="store_true", help=f"continue from --out/{STATE_DIR}/")
 
 
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = {"steps": args.steps, "ensemble": args.ensemble, "history": args.history, "horizon": args.horizon,
                  "hidden_size": args.hidden_size, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed}
-    m = train_world_model(args.dataset, args.out, args.preset, overrides, resume=args.resume)
+    m = train_world_model(args.dataset, args.out, args.preset, overrides, resume=args.resume, device=args.device)
     errs = m["open_loop_error"]
     one = f"one-step latent error {errs['model'][1]:.4f} (copy last {errs['copy_last'][1]:.4f})" if errs else \
         "no held-out episode long enough for open-loop errors"

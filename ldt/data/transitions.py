@@ -43,6 +43,11 @@ class Transitions:
                    torch.from_numpy(r), torch.from_numpy(prev), torch.from_numpy(term), start, end,
                    episodes.episode_index)
 
+    def to(self, device) -> "Transitions":
+        """The same transitions with their tensors on `device` (the index arrays stay numpy)."""
+        move = {k: getattr(self, k).to(device) for k in ("z", "a", "r", "prev_r", "term")}
+        return Transitions(**move, start=self.start, end=self.end, episode=self.episode)
+
     def rows_of(self, episodes) -> np.ndarray:
         return np.flatnonzero(np.isin(self.episode, np.asarray(list(episodes), dtype=np.int64)))
 
@@ -51,7 +56,7 @@ class Transitions:
         idx = t[..., None] - (h - 1) + np.arange(h)
         mask = idx >= self.start[t][..., None]
         idx = np.where(mask, idx, t[..., None])
-        m = torch.from_numpy(mask).float()
+        m = torch.from_numpy(mask).float().to(self.z.device)
         return (self.z[idx] * m.unsqueeze(-1), self.a[idx] * m.unsqueeze(-1), self.prev_r[idx] * m, m)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ldt.core.errors import DataError, LdtError, UsageError
+from ldt.core.errors import DataError, UsageError
 from ldt.core.filenames import STATE_DIR
 from ldt.core.runs import claim
 from ldt.data.frames import split_episodes
@@ -39,9 +39,9 @@ def open_loop_loss(model: WorldModel, data: Transitions, t: np.ndarray) -> tuple
     total, logs = 0.0, {"nll": 0.0, "reward": 0.0, "term": 0.0}
     for k in range(c.horizon):
         now = t + k
-        valid = torch.from_numpy(now < data.end[t]).float()                    # the step is in the episode
+        valid = torch.from_numpy(now < data.end[t]).float().to(z.device)       # the step is in the episode
         now = np.minimum(now, data.end[t] - 1)
-        has_next = torch.from_numpy(now + 1 < data.end[t]).float() * valid
+        has_next = torch.from_numpy(now + 1 < data.end[t]).float().to(z.device) * valid
         out = model.members(z, a, r, m)
         target = data.z[np.minimum(now + 1, data.end[t] - 1)]
         res = (target - out["z"]) / model.dz_std
@@ -90,7 +90,7 @@ def _save_state(out: Path, run: _Run) -> None:
     atomic_write(_state_path(out), lambda tmp: torch.save(state, tmp))  # a kill never leaves half a state
 
 
-def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, resumed: bool) -> _Run:
+def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, resumed: bool, device: str) -> _Run:
     if resumed:
         state = torch.load(_state_path(out), map_location="cpu", weights_only=False)
         config = WorldModelConfig.from_dict({**state["config"], "steps": config.steps})
@@ -110,6 +110,7 @@ def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, res
     model = WorldModel(config)
     if not resumed:
         model.set_stats(*stats)
+    model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     run = _Run(model, opt, np.random.default_rng(config.seed), rows, train_eps, hold_eps)
     if resumed:
@@ -155,7 +156,7 @@ def _train_loop(run: _Run, data: Transitions, out: Path, progress: bool) -> None
 
 
 def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overrides: dict | None = None,
-                      resume: bool = False, progress: bool = True) -> dict:
+                      resume: bool = False, progress: bool = True, device: str | None = None) -> dict:
     """Fit the world model to latent dataset `dataset`, write the checkpoint and its report card to `out`."""
     from ldt.data.windows import LatentEpisodes
     from ldt.cards.world import write_world_card
@@ -172,13 +173,13 @@ def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overri
     config.latent_dim = episodes.latent_dim
     config.dataset = {"repo_id": str(episodes.repo_id), "revision": episodes.revision}
     config.encoder = dict(episodes.meta.get("encoder") or {})
+    from ldt.core.devices import default_device
+
+    device = default_device(device)
     data = Transitions.from_episodes(episodes)
-    run = _setup(episodes, data, out, config, run_dir.resumed)
-    try:
-        _train_loop(run, data, out, progress)
-    except (KeyboardInterrupt, LdtError):
-        raise
-    run.model.eval()
+    run = _setup(episodes, data, out, config, run_dir.resumed, device)
+    _train_loop(run, data.to(device), out, progress)
+    run.model.cpu().eval()  # the report card and the saved weights: on the CPU
     run.model.config.holdout_episodes = list(run.hold_eps)
     metrics = write_report(run.model, data, run.train_eps, run.hold_eps, out,
                            extra={"steps": run.step, "cpu_seconds": round(run.cpu_seconds, 1),
