@@ -60,7 +60,8 @@ def test_wheel_carries_the_card_templates(wheel_env):
     names = zipfile.ZipFile(wheel_env[2]).namelist()
     templates = sorted(n for n in names if n.startswith("ldt/cards/templates/"))
     assert templates == [f"ldt/cards/templates/{t}.md" for t in
-                         ("latent_dataset_card", "model_card", "policy_usage", "raw_dataset_card", "vae_card")]
+                         ("imported_dataset_card", "latent_dataset_card", "model_card", "policy_usage", "raw_dataset_card",
+                          "vae_card")]
 
 
 @pytest.mark.slow

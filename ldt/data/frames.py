@@ -79,8 +79,10 @@ class EpisodeFrames:
 
     def _read_timestamps(self) -> dict[int, np.ndarray]:
         """Per-episode frame timestamps from the data parquet, in frame order (only two columns read)."""
-        parts = [pd.read_parquet(p, columns=["episode_index", "frame_index", "timestamp"])
-                 for p in sorted((self.root / "data").glob("*/*.parquet"))]
+        files = sorted((self.root / "data").glob("*/*.parquet"))
+        if not files:  # a dataset of no episodes: named here, not as pandas' "No objects to concatenate"
+            raise ContractError(f"{self.root}: no parquet files under data/ (no episodes to read frames from)")
+        parts = [pd.read_parquet(p, columns=["episode_index", "frame_index", "timestamp"]) for p in files]
         df = pd.concat(parts).sort_values(["episode_index", "frame_index"])
         return {int(e): g["timestamp"].to_numpy(np.float64) for e, g in df.groupby("episode_index")}
 
