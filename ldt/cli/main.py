@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import importlib
+import os
 import sys
 
 from ldt.core.blas import single_threaded_blas
@@ -12,6 +13,7 @@ from ldt.version import __version__
 from ldt.core.errors import LdtError
 from ldt.core.locks import scope
 from ldt.core.diskfull import is_disk_full
+from ldt.core.thirdparty import VERBOSE_ENV, quiet_video_logs
 
 # verb -> (module implementing `add_arguments(parser)` and `run(args)`, one-line help): one module per verb,
 # all with the same two functions. Modules are imported only for the verb being run, so `ldt --help` stays fast.
@@ -69,6 +71,9 @@ def build_verb_parser(verb: str) -> tuple[argparse.ArgumentParser, object]:
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"ldt {verb}", description=help_, formatter_class=_ShowDefaults)
     module.add_arguments(parser)  # type: ignore[attr-defined]
+    if not any("--verbose" in action.option_strings for action in parser._actions):
+        parser.add_argument("-v", "--verbose", action="count", default=0,
+                            help="keep third-party output: lerobot's bars, FFmpeg's and SVT-AV1's log lines")
     return parser, module
 
 
@@ -91,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exit_:  # argparse printed its one-line error (or --help): in-process callers get the code
         return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
     args.verb = verb
+    if args.verbose:
+        os.environ[VERBOSE_ENV] = "1"  # the verb's worker processes inherit it
+    quiet_video_logs()
     single_threaded_blas()  # before any stage: see ldt/core/blas.py (a threaded SVD beside torch stalled reproduce)
     try:
         with scope(f"ldt {' '.join(argv)}"):  # the --out locks this verb takes are released when it returns

@@ -37,7 +37,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     add_renderer_argument(parser)  # recorded in config.json (env_id, renderer)
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="SB3's own training log")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="SB3's own training log; keeps third-party output too (lerobot, FFmpeg, SVT-AV1)")
 
 
 FLAG_OF = {"torch_threads": "--threads"}  # config fields named otherwise on the command line
@@ -65,7 +65,8 @@ def run(args) -> int:
                    subproc=args.subproc, verbose=args.verbose, timesteps=args.timesteps,
                    time_limit_min=args.time_limit_min)
     ev = config.get("eval")
-    msg = f"{args.algo}: {config['num_timesteps']} timesteps -> {Path(args.out) / MODEL_FILE}"
+    msg = (f"{args.algo}: {config['num_timesteps']} timesteps -> {Path(args.out) / MODEL_FILE} "
+           f"(TensorBoard logs {Path(args.out) / 'tensorboard'})")
     if config.get("steps_per_s"):
         msg += f" ({config['steps_per_s']:.1f} timesteps/s)"
     if ev:

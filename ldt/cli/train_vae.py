@@ -55,5 +55,5 @@ def run(args: argparse.Namespace) -> int:
                            image_key=args.image_key)
     h = metrics["holdout"]
     print(f"holdout PSNR {h['psnr']:.2f} dB  SSIM {h['ssim']:.4f}  ({h['frames']} frames, "
-          f"{len(metrics['holdout_episodes'])} episodes)  -> {args.out}")
+          f"{len(metrics['holdout_episodes'])} episodes)  -> {args.out} (TensorBoard logs {Path(args.out) / 'logs'})")
     return 0

@@ -104,14 +104,14 @@ def collect_in_shards(opts, out: Path, parts: Path, meta: dict, specs, seeds, ar
 
 
 def collect_episodes(todo, specs, args, out: Path, parts: Path, meta: dict, repo_id: str, n_before: int) -> None:
-    from tqdm import tqdm  # lazy: only the in-process path draws a bar
+    from ldt.core.progress import progress_bar  # lazy: only the in-process path draws a bar
 
     renderer = renderer_from_args(args)
     returns: dict[int, list[float]] = defaultdict(list)
     frames = 0
     t0 = time.perf_counter()
     since_publish, published = 0, n_before
-    bar = tqdm(total=args.episodes, initial=n_before, desc="collect", unit="ep", dynamic_ncols=True)
+    bar = progress_bar(total=args.episodes, initial=n_before, desc="collect", unit="ep", dynamic_ncols=True)
 
     def on_result(res: EpisodeResult) -> None:
         nonlocal frames, since_publish, published

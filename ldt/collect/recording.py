@@ -75,17 +75,15 @@ def run_episode(env, policy, seed: int) -> dict[str, np.ndarray]:
 
 def quiet_writers() -> None:
     """Silence per-episode encoder statistics and per-row progress bars: the collect bar says it all."""
-    import ctypes
-
     import av
     import datasets
 
+    from ldt.core.thirdparty import is_verbose, quiet_video_logs
+
     av.logging.set_level(None)
-    # lerobot restores FFmpeg's own log callback around encoding, which prints libx264's statistics
-    # at INFO; FFmpeg's global level (not exposed by PyAV) is what that callback obeys.
-    for lib in Path(av.__file__).parent.parent.glob("av.libs/libavutil*.so*"):
-        ctypes.CDLL(str(lib)).av_log_set_level(16)  # AV_LOG_ERROR
-    datasets.disable_progress_bars()
+    quiet_video_logs()  # FFmpeg's global level: the callback lerobot restores around encoding obeys it
+    if not is_verbose():
+        datasets.disable_progress_bars()
 
 
 @contextlib.contextmanager

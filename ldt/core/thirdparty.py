@@ -11,7 +11,32 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import io
+import os
 import sys
+
+VERBOSE_ENV = "LDT_VERBOSE"  # set by `ldt VERB -v`; the verb's worker processes inherit it
+
+
+def is_verbose() -> bool:
+    return os.environ.get(VERBOSE_ENV, "") not in ("", "0")
+
+
+def quiet_video_logs() -> None:
+    """FFmpeg's and SVT-AV1's own lines off (errors stay), unless `-v`.
+
+    lerobot hands logging back to FFmpeg's default callback around every video it opens or writes, and that
+    callback prints at FFmpeg's global level (INFO): "Auto-inserting h264_mp4toannexb bitstream filter" and
+    "moving the moov atom" on every merge. SVT-AV1 prints its "Svt[info]" banner per encoder; it reads
+    SVT_LOG (1 = errors) when an encoder starts, and worker processes inherit it.
+    """
+    if is_verbose():
+        return
+    os.environ.setdefault("SVT_LOG", "1")
+    if importlib.util.find_spec("av") is None:
+        return
+    import av.logging
+
+    av.logging.set_libav_level(av.logging.ERROR)
 
 
 def quiet_gym() -> None:
@@ -45,8 +70,9 @@ def quiet_d3rlpy():
 def quiet_lerobot_bars(verbose: bool = False):
     """Within: lerobot's dataset tools draw no progress bars ("Processing data files", "Copying ... videos",
     "Validate all meta data", "Copy data and videos"); ldt's verb says what it did when it is done. `verbose`
-    keeps them. Only those two modules' `tqdm` names are swapped, so ldt's own bars are left alone."""
-    if verbose:
+    keeps them (as does `ldt VERB -v`). Only those two modules' `tqdm` names are swapped, so ldt's own bars are
+    left alone."""
+    if verbose or is_verbose():
         yield
         return
     import functools
@@ -64,4 +90,4 @@ def quiet_lerobot_bars(verbose: bool = False):
         dataset_tools.tqdm, aggregate.tqdm = saved
 
 
-__all__ = ["quiet_gym", "quiet_d3rlpy", "quiet_lerobot_bars"]
+__all__ = ["VERBOSE_ENV", "quiet_gym", "quiet_d3rlpy", "quiet_lerobot_bars", "quiet_video_logs", "is_verbose"]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
+from ldt.core.progress import progress_bar
 
 from ldt.data.contracts import ContractError, check_frames_feature, frames_key
 from ldt.env.factory import ObsTransform
@@ -117,7 +117,7 @@ class EpisodeFrames:
     def iter_episodes(self, episodes: Iterable[int] | None = None, progress: bool = False,
                       desc: str = "decoding episodes") -> Iterator[tuple[int, np.ndarray]]:
         eps = list(range(self.num_episodes) if episodes is None else episodes)
-        for ep in tqdm(eps, desc=desc, unit="ep", disable=not progress):
+        for ep in progress_bar(eps, desc=desc, unit="ep", disable=not progress):
             yield ep, self.episode(ep)
 
 

@@ -154,7 +154,7 @@ def _jobs(cfg: EvalConfig, policy) -> list[tuple[int, str | None]]:
 
 def evaluate(cfg: EvalConfig) -> dict:
     """Run the episodes (in worker processes when cfg.workers > 1) and return the results dict."""
-    from tqdm import tqdm  # lazy: a library caller that never evaluates does not import it
+    from ldt.core.progress import progress_bar  # lazy: a library caller that never evaluates does not import tqdm
 
     _check_counts(cfg)
     policy = load_eval_policy(cfg)
@@ -162,7 +162,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     per_worker = min(cfg.envs_per_worker, lockstep_capacity(policy) or cfg.envs_per_worker)
     workers = min(cfg.workers, len(jobs))
     results: list[dict] = []
-    bar = tqdm(total=len(jobs), desc=f"eval {cfg.policy}", unit="ep", dynamic_ncols=True)
+    bar = progress_bar(total=len(jobs), desc=f"eval {cfg.policy}", unit="ep", dynamic_ncols=True)
 
     def done(chunk: list[dict]) -> None:
         results.extend(chunk)

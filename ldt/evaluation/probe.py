@@ -53,14 +53,14 @@ def on_road_mask(lateral_offset: np.ndarray, frame_index: np.ndarray) -> np.ndar
 def replay_quantities(seeds: np.ndarray, actions: np.ndarray, rewards: np.ndarray, starts: np.ndarray,
                       ends: np.ndarray, renderer: Renderer = Renderer.EXACT, progress: bool = True) -> dict[str, np.ndarray]:
     """Every frame's QUANTITIES by replaying each episode's actions from its seed; float32 (N,) each."""
-    from tqdm import tqdm
+    from ldt.core.progress import progress_bar
 
     n = int(ends[-1]) if len(ends) else 0
     out = {q: np.empty(n, np.float32) for q in QUANTITIES}
     cols = [TELEMETRY_NAMES.index(q) for q in TELEMETRY_QUANTITIES]
     env = make_env(renderer, max_episode_steps=int(np.max(ends - starts)) + 1)
     try:
-        for lo, hi in tqdm(list(zip(starts, ends)), desc="replaying episodes", unit="ep", disable=not progress):
+        for lo, hi in progress_bar(list(zip(starts, ends)), desc="replaying episodes", unit="ep", disable=not progress):
             env.reset(seed=int(seeds[lo]))
             for row in range(int(lo), int(hi)):
                 tel = car_telemetry(env)

@@ -103,7 +103,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     `precision` ("fp32", "bf16", "auto"; see ldt.core.precision) sets the autocast of forward and loss; the
     weights, the optimiser state and the checkpoint stay float32. A resumed run keeps its recorded one.
     """
-    from tqdm.auto import tqdm
+    from ldt.core.progress import progress_bar
 
     out = Path(out)
     from ldt.models.registry import model_trainer
@@ -118,7 +118,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
     t = _setup(model_type, dataset, out, preset, overrides, policies, target_return, resume, compile, precision,
                top_percent, device)
     config, sampler = t.config, t.sampler
-    bar = tqdm(total=config.steps, initial=sampler.step, desc=f"train {model_type}", unit="step",
+    bar = progress_bar(total=config.steps, initial=sampler.step, desc=f"train {model_type}", unit="step",
                disable=not (progress and t.accelerator.is_main_process), dynamic_ncols=True,
                mininterval=2.0)
     t.model.train()
@@ -308,7 +308,7 @@ def _finish(t: _Training, progress: bool) -> None:
     if t.accelerator.is_main_process and progress:
         final = t.sampler.history[-1][1] if t.sampler.history else float("nan")
         print(f"ldt train {t.config.model_type}: {t.sampler.step} steps, final loss {final:.4f} "
-              f"(mean-action predictor {t.baseline:.4f}), checkpoint {t.out}")
+              f"(mean-action predictor {t.baseline:.4f}), checkpoint {t.out}, TensorBoard logs {t.out / 'logs'}")
 
 
 def _save(accelerator, model, config, out: Path, state_dir: Path, sampler, episodes, baseline: float) -> None:

@@ -160,12 +160,12 @@ def _start(out: Path, config: PeerConfig, data, resumed: bool):
 
 def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, history: list, progress: bool) -> int:
     """d3rlpy updates up to `config.steps`: the loss curve, resumable saves and the log-spaced snapshots."""
-    from tqdm.auto import tqdm
+    from ldt.core.progress import progress_bar
 
     snaps = set(snapshot_steps(config.steps, clip_snapshots(config.steps, config.snapshots)))
     if step in snaps:  # a kill between the save and its copy
         take_snapshot(out, step)
-    bar = tqdm(total=config.steps, initial=step, desc=f"train {config.model_type}", unit="step",
+    bar = progress_bar(total=config.steps, initial=step, desc=f"train {config.model_type}", unit="step",
                disable=not progress, dynamic_ncols=True, mininterval=2.0)
     running: dict[str, list[float]] = {}
     t0, n0 = time.perf_counter(), step

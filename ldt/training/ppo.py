@@ -86,11 +86,11 @@ def _episode_log_class():
             self.out, self.cfg, self.total = out, cfg, total
 
         def _on_training_start(self) -> None:
-            from tqdm.auto import tqdm
+            from ldt.core.progress import progress_bar
 
             self.file = open(self.out / EPISODES_CSV, "a", newline="")
             self.writer = csv.writer(self.file)
-            self.bar = tqdm(total=self.total, initial=self.num_timesteps, unit="step", desc="train-policy",
+            self.bar = progress_bar(total=self.total, initial=self.num_timesteps, unit="step", desc="train-policy",
                             mininterval=5)
             self.t0, self.n0 = time.time(), self.num_timesteps
 

@@ -172,7 +172,7 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
     The order of the steps is the RNG consumption order; a resumed run relies on it.
     """
     from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
+    from ldt.core.progress import progress_bar
 
     source = EpisodeFrames(resolved.root, key=(config.dataset or {}).get("image_key"))
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
@@ -210,7 +210,7 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
     writer = SummaryWriter(str(out / "logs"))
     model.train()
     best = Best.restore(state, out, config, device) if resume else Best(config.select_metric)
-    bar = tqdm(total=config.steps, initial=step, desc="train-vae", unit="step", disable=not progress)
+    bar = progress_bar(total=config.steps, initial=step, desc="train-vae", unit="step", disable=not progress)
     return _Training(config, out, device, precision, model, opt_g, opt_d, rng, train_eps, hold_eps, train,
                      hold_all, hold, loss_fn, writer, best, bar, step, history)
 

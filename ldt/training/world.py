@@ -124,11 +124,11 @@ def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, res
 
 def _train_loop(run: _Run, data: Transitions, out: Path, progress: bool) -> None:
     from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
+    from ldt.core.progress import progress_bar
 
     c = run.model.config
     writer = SummaryWriter(str(out / "logs"))
-    bar = tqdm(total=c.steps, initial=run.step, desc="train-world-model", unit="step", disable=not progress)
+    bar = progress_bar(total=c.steps, initial=run.step, desc="train-world-model", unit="step", disable=not progress)
     cpu0 = time.process_time()
     while run.step < c.steps:
         t = run.train_rows[run.rng.integers(0, len(run.train_rows), size=(c.ensemble, c.batch_size))]
