@@ -110,7 +110,7 @@ def test_a_side_question_asking_for_a_second_draw_is_refused(tmp_path):
 
 
 def test_the_estimate_is_updates_times_cost_plus_episodes_times_steps(tmp_path):
-    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.1, "bc-bf16": 0.2, "dt": 0.1, "bc": 0.2, "bc-mlp-k20": 0.0, "iql-k20": 0.01,
                                         "td3bc-k20": 0.0, "cql-k20": 0.0},
              "eval_cpu_s_per_step": {"dt-exact": 0.002, "dt-fast": 0.001}, "data_cpu_s": 100.0}
     est = estimate(STUDY_TINY, costs)
@@ -210,7 +210,7 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
 def test_results_put_each_finished_stage_beside_its_estimate():
     from ldt.benchmark.study_report import cpu_lines
 
-    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.5, "iql-k20": 0.1},
+    costs = {"train_cpu_s_per_update": {"dt-bf16": 0.5, "dt": 0.5, "iql-k20": 0.1},
              "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005}}
     est = cell_estimates(STUDY_TINY, costs, behaviour=["random"])
     assert est["train/dt/e4/seed0"] == 6 * 0.5 and est["eval/dt/e4/seed0"] == 2 * 30 * 0.01

@@ -32,6 +32,19 @@ def check_test_seeds(test: list[int], data_seeds: list[int], val: list[int], fir
                              "choose another --test-seed")
 
 
+def study_data(spec: str) -> tuple[Path, str]:
+    """The latent dataset a benchmark runs on, `--dataset DIR` or `--dataset ID[@REV]` (pulled into the Hub cache,
+    as `ldt push --with-inputs` left it: its raw dataset and VAE-GAN are fetched from their records when a cell
+    needs them), and what a resume must repeat: the folder's absolute path, or the id at the commit it resolved to.
+    A study on pulled data makes no data of its own, so it resumes on any CPU; OUT/data_hash.json still pins the
+    content."""
+    from ldt.hub import resolve_dataset
+
+    resolved = resolve_dataset(spec)
+    root = Path(resolved.root)
+    return root, (str(root.resolve()) if resolved.local else f"{resolved.repo_id}@{resolved.revision}")
+
+
 def raw_source(latent: Path) -> Path:
     """The raw dataset a latent one was encoded from (its meta/ldt.json `source`): LeRobot's rows train on it."""
     from ldt.data.contracts import read_ldt_meta
@@ -45,4 +58,4 @@ def raw_source(latent: Path) -> Path:
                                 else f"{src['repo_id']}@{rev}").root)
 
 
-__all__ = ["dataset_facts", "check_test_seeds", "raw_source"]
+__all__ = ["dataset_facts", "check_test_seeds", "raw_source", "study_data"]

@@ -48,6 +48,7 @@ class StudyMethod:
     trainer: str = "ldt"         # "lerobot": `ldt train-lerobot MODEL` on the raw frames the latents came from
     side: bool = False           # a one-seed side question: runs after the table and the data-scaling points
     more_tests: bool = False     # also tested on the study's `more_test_episodes` (a headline row: a tighter CI)
+    curve_tests: bool = False    # every snapshot also tested on the first `curve_test_episodes` test seeds
 
 
 @dataclass
@@ -72,6 +73,9 @@ class StudyPreset:
     # (base: the test seed + 1), pooled with the first in the paired differences: they narrow the headline's CIs
     more_test_episodes: int = 0
     versus: tuple[str, ...] = ()  # rows every row is paired against in results.md (beside any LeRobot row)
+    test_seed: int | None = None  # the test draw's seed base (default: `ldt benchmark --test-seed`)
+    curve_test_episodes: int = 0  # a `curve_tests` row's every snapshot on this many of the test seeds (reported only)
+    preregistration: str = ""     # a file beside the preset (ldt.benchmark.preregistration): the confirmatory contrasts
 
     def more_tests_at(self, m: StudyMethod, size: int) -> bool:
         """Whether the (method, size) runs are also tested on the second draw (the full size's headline rows)."""
@@ -89,7 +93,7 @@ class StudyPreset:
 
 # ---- a study's file ------------------------------------------------------------------------------
 CHOICES = {"val_renderer": ("exact", "fast"), "trainer": ("ldt", "lerobot")}
-MAY_BE_ZERO = {"more_test_episodes"}  # every other count is at least 1
+MAY_BE_ZERO = {"more_test_episodes", "curve_test_episodes"}  # every other count is at least 1
 _KINDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
 
@@ -127,6 +131,8 @@ def load_study(path: Path) -> StudyPreset:
         where = f"{path}: methods[{i}]" + (f" ({m['name']})" if isinstance(m.get("name"), str) else "") + "."
         rows.append(StudyMethod(**_fields(StudyMethod, m, where)))
     study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows)
+    if study.preregistration:  # named beside the preset file; kept absolute so the study finds it from anywhere
+        study.preregistration = str((Path(path).parent / study.preregistration).resolve())
     _check_study(study, path)
     return study
 
@@ -177,6 +183,13 @@ def _check_study(study: StudyPreset, path: Path) -> None:
     for name in study.versus:
         if name not in names:
             raise ConfigError(f"{path}: versus: {name!r} is not a row of the study ({', '.join(names)})")
+    if study.curve_test_episodes > study.test_episodes:
+        raise ConfigError(f"{path}: curve_test_episodes: {study.curve_test_episodes} exceeds test_episodes = "
+                          f"{study.test_episodes} (a snapshot's tests are the first of the row's test seeds)")
+    if study.preregistration:
+        from ldt.benchmark.preregistration import check_study, load_preregistration
+
+        check_study(load_preregistration(Path(study.preregistration)), study)
 
 def run_dir(out: Path, m: StudyMethod, size: int, seed: int) -> Path:
     return out / "runs" / f"e{size}" / m.name / f"seed{seed}"
@@ -273,7 +286,25 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     if study.more_tests_at(m, size):
         cells.append(_eval_cell(f"more/{tag}", policy, study.more_test_episodes, more_test_seed(test_seed),
                                 more_path(dest, out), study, deps=(ready,)))
-    return cells
+    return cells + _curve_cells(out, study, m, size, seed, test_seed, train.id)
+
+
+def curve_path(out: Path, m: StudyMethod, size: int, seed: int, step: int) -> Path:
+    return out / "eval-curve" / f"e{size}" / m.name / f"seed{seed}" / f"step{step}.json"
+
+
+def _curve_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed: int, test_seed: int,
+                 train_id: str) -> list:
+    """A `curve_tests` row's every snapshot on the first `curve_test_episodes` test seeds: a learning curve in
+    updates read on the test draw (reported beside the validation one, never used to choose)."""
+    if not (m.curve_tests and study.curve_test_episodes and size == study.episodes):
+        return []
+    from ldt.training.snapshots import snapshot_path, snapshot_steps
+
+    run, tag = run_dir(out, m, size, seed), f"{m.name}/e{size}/seed{seed}"
+    return [_eval_cell(f"curve/{tag}/step{step}", str(snapshot_path(run, step)), study.curve_test_episodes,
+                       test_seed, curve_path(out, m, size, seed, step), study, deps=(train_id,), weight=0.3)
+            for step in snapshot_steps(m.steps, study.snapshots)]
 
 
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
@@ -297,10 +328,12 @@ def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_se
 EPISODE_STEPS = 1000  # CarRacing's time limit: the estimate's episode length (an upper bound: some end earlier)
 
 
-def cost_key(m: StudyMethod) -> str:
-    """The row of scripts/study_costs.py's measurements a method's updates cost like."""
+def cost_key(m: StudyMethod, train_flags: tuple[str, ...] = ("--precision", "bf16")) -> str:
+    """The row of scripts/study_costs.py's measurements a method's updates cost like (the DT family's at the
+    study's precision: its `train_flags`)."""
     if m.model in ("dt", "bc"):
-        return f"{m.model}-bf16"
+        bf16 = "bf16" in train_flags or "bf16" in m.flags
+        return f"{m.model}-bf16" if bf16 else m.model
     if m.trainer == "lerobot":
         return f"{m.model}-b{m.batch_size}"
     stacked = "--context" in m.flags or "--stack" in m.flags
@@ -320,7 +353,7 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
     val = study.val_episodes * _length(study) * per_step[f"dt-{study.val_renderer}"]
     out = {}
     for m in study.methods:
-        key = cost_key(m)
+        key = cost_key(m, study.train_flags)
         update = per_update.get(key, per_update.get(key.replace("-k1", "-k20"), 0.0))
         for size in study.sizes_of(m):
             episodes = study.test_episodes if size == study.episodes else study.scaling_test_episodes
@@ -333,6 +366,9 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
                 out[f"eval/{tag}"] = episodes * _length(study) * per_step["dt-exact"]
                 if study.more_tests_at(m, size):
                     out[f"more/{tag}"] = study.more_test_episodes * _length(study) * per_step["dt-exact"]
+                if m.curve_tests and size == study.episodes:
+                    for step in range(min(study.snapshots, m.steps)):
+                        out[f"curve/{tag}/{step}"] = study.curve_test_episodes * _length(study) * per_step["dt-exact"]
     for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
         out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]
         if study.more_test_episodes:
@@ -349,7 +385,7 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     cells = cell_estimates(study, costs, [f"behaviour-{i}" for i in range(behaviour)])
     parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/") and "/behaviour/" not in c)
              for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"),
-                          ("more tests", "more"))}
+                          ("more tests", "more"), ("snapshot tests", "curve"))}
     parts["behaviour"] = sum(v for c, v in cells.items() if "/behaviour/" in c)
     parts["data"] = float(costs.get("data_cpu_s", 0.0))
     runs = sum(1 for c in cells if c.startswith("train/"))
@@ -358,4 +394,4 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
 
 __all__ = ["StudyMethod", "StudyPreset", "EXPERIMENTS", "find_study", "load_study", "plan_study", "data_cells",
            "run_dir", "estimate", "eval_path", "behaviour_path", "dataset_of", "cell_estimates", "more_path",
-           "more_test_seed"]
+           "more_test_seed", "curve_path"]

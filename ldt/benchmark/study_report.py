@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ldt.benchmark.study import StudyPreset, behaviour_path, eval_path, more_path, run_dir
+from ldt.benchmark.figures import axes as _axes
+from ldt.benchmark.figures import save as _save
+from ldt.benchmark.prereg_report import curve_test_lines, registered_lines
 from ldt.benchmark.statistics import summarise
 
 CI_LEVEL = 0.95
@@ -119,28 +122,6 @@ def headline_lines(rows: list[dict], behaviour: list[dict], best: dict | None) -
                      f"{', '.join(f'{x:.0f}' for x in s.seed_means)} | {dtxt} | {ratio} | {chosen} (of {r['steps']}) | "
                      f"{r['cpu_s'] / 3600:.2f} |")
     return lines
-
-
-def _axes():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt.subplots(figsize=(6.5, 4))
-
-
-def _save(fig, ax, path: Path, xlabel: str, ylabel: str) -> None:
-    import matplotlib.pyplot as plt
-
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    if ax.get_legend_handles_labels()[0]:
-        # beside the axes, not on them: a legend inside covers the lowest line's first points
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
 
 
 def on_seeds(row: dict, seeds: list[int]) -> dict:
@@ -369,7 +350,7 @@ def cpu_lines(ledger_cpu: dict[str, float], estimates: dict[str, float]) -> list
 
 def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: dict[str, float],
                         estimate: dict | None = None, name: str | None = None,
-                        estimates: dict[str, float] | None = None) -> Path:
+                        estimates: dict[str, float] | None = None, registered=None) -> Path:
     """OUT/results.md and its figures from every finished cell (a partial study gives a partial table)."""
     behaviour = behaviour_rows(out, facts["behaviour"])
     best = best_behaviour(behaviour)
@@ -388,13 +369,15 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
                 "behaviour policy on the seeds both ran)" if study.more_test_episodes else "")
              + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
+             *registered_lines(study, full, best, registered),
              *headline_lines(full, behaviour, best), "",
              *versus_lines(full, (*study.versus, *(m.name for m in study.methods if m.trainer == "lerobot"))), "",
              f"## Return distributions ({study.episodes} episodes)", "",
              *distribution_lines(full, behaviour, best), "", "![returns](figures/returns.png)", "", "## Data scaling", "",
              *scaling_lines(curve, study.sizes(), best, shared), "", "![data scaling](figures/data_scaling.png)", "",
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",
-             *selection_lines(full, study.val_episodes), ""]
+             *selection_lines(full, study.val_episodes), "",
+             *curve_test_lines(out, study, figs / "test_curves.png")]
     if history := history_lines(full):
         lines += ["## What the history changes (K = 1 vs K latents)", "", *history, ""]
     spent = sum(ledger_cpu.values()) / 3600

@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 
+from ldt.benchmark.data import study_data
 from ldt.benchmark.state import open_benchmark
 from ldt.benchmark.study import StudyPreset, data_cells, estimate, find_study, more_test_seed, plan_study
 from ldt.benchmark.study_report import write_study_results
@@ -24,10 +25,12 @@ def run_study(args) -> int:
         return print_estimate(study, args.costs)
     engine = engine_options(args, args.workers or os.cpu_count() or 1)
     out = args.out.resolve()
+    given, data = study_data(args.dataset) if args.dataset else (None, None)
+    test_seed = study_test_seed(study, args.test_seed)
     # the study's name, not the --preset text: its file and its name resume the same folder
-    save_wall = open_benchmark(out, {"preset": study.name, "test_seed": args.test_seed,
-                                     "dataset": str(args.dataset.resolve()) if args.dataset else None})
+    save_wall = open_benchmark(out, {"preset": study.name, "test_seed": test_seed, "dataset": data})
     ledger = Ledger(out)
+    registered = _registered(out, study, ledger)
     if args.dataset is None:
         if not ledger.done("data"):
             check_same_cpu(out)  # before an hour of data stage, not after it
@@ -35,19 +38,44 @@ def run_study(args) -> int:
                               save_wall)) is None:
             return 0  # submitted to Slurm: rerun the same command once the data is made
         check_failed(out, failed)
-    latent = out / "data" / "latent" if args.dataset is None else args.dataset.resolve()
+    latent = out / "data" / "latent" if given is None else given
     check_same_data(out, latent)
-    facts, cells = _planned(out, study, latent, args.test_seed)
+    # the cells train from the id at its commit, so their checkpoints record where the data lives on the Hub
+    facts, cells = _planned(out, study, latent, test_seed, Path(data) if data else latent)
     for tag in reopen_unweighted(out, cells, ledger):
         print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
               "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
-        write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates)
+        write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates,
+                            registered=registered)
     print(f"[benchmark] results: {out / 'results.md'}")
     check_failed(out, failed)
     return 0
+
+
+def study_test_seed(study: StudyPreset, flag: int) -> int:
+    """The test draw: the study's own `test_seed` where its file names one (a registered draw), else --test-seed."""
+    from ldt.benchmark.plan import TEST_SEED
+
+    if study.test_seed is None:
+        return flag
+    if flag not in (TEST_SEED, study.test_seed):
+        raise UsageError(f"--test-seed {flag}: the study {study.name} names its own test draw (test_seed = "
+                         f"{study.test_seed}); leave the flag out")
+    return study.test_seed
+
+
+def _registered(out: Path, study: StudyPreset, ledger):
+    """(the preregistration, its standing) for a study that names one, else None; pinned on the first run."""
+    if not study.preregistration:
+        return None
+    from ldt.benchmark.preregistration import load_preregistration, pin
+
+    reg = load_preregistration(Path(study.preregistration))
+    ran = [c for c in ledger.records() if c.split("/")[0] not in ("data", "subset", "relabel")]
+    return reg, pin(out, reg, len(ran))
 
 
 def check_same_data(out: Path, latent: Path) -> None:
@@ -129,7 +157,7 @@ def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
     return reopened
 
 
-def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
+def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int, cell_data: Path | None = None):
     from ldt.benchmark.data import check_test_seeds, dataset_facts, raw_source
     from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
 
@@ -141,7 +169,7 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int):
     if study.more_test_episodes:  # the second draw: new tracks, none a first test, training or validation one
         check_test_seeds(draw_seeds(more_test_seed(test_seed), study.more_test_episodes), facts["seeds"], val,
                          first=test, name="second-draw test")
-    return facts, plan_study(out, study, facts, latent, test_seed)
+    return facts, plan_study(out, study, facts, cell_data or latent, test_seed)
 
 
 def _chunks(study: StudyPreset, cells: list) -> list[list]:
@@ -151,9 +179,10 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
     smaller sizes of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
     more = [c for c in cells if c.id.startswith("more/")]
+    curve = [c for c in cells if c.id.startswith("curve/")]  # every snapshot on the test draw: reported, last
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
 
-    skip = {c.id for c in (*prep, *more)}
+    skip = {c.id for c in (*prep, *more, *curve)}
 
     def chunk(chains: list) -> list:
         tags = [f"/{m.name}/e{size}/" for m, size in chains]
@@ -167,7 +196,7 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
     # curves for the rows listed first
     scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
     return [prep, *by_two(full), *([more] if more else []), *(chunk(ps) for ps in scaling if ps),
-            *by_two([p for p in pairs if p[0].side])]
+            *by_two([p for p in pairs if p[0].side]), *([curve] if curve else [])]
 
 
 def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:

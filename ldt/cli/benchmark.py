@@ -31,7 +31,7 @@ from ldt.benchmark.data import raw_source
 from ldt.benchmark.cells import Cell, Ledger, cell_slug, execute  # noqa: F401  (the cells run on datatrove)
 from ldt.benchmark.cells import add_arguments as add_engine_arguments
 from ldt.benchmark.cells import check_failed, engine_options
-from ldt.benchmark.data import check_test_seeds
+from ldt.benchmark.data import check_test_seeds, study_data
 from ldt.benchmark.data import dataset_facts as _dataset_facts
 from ldt.benchmark.presets import (CPU_METHODS, DT_FAMILY, LDT_METHODS, METHODS, PRESETS, Q_FAMILY,  # noqa: F401
                                    QDT_COLUMN, BenchPreset, Method, method_steps)
@@ -51,8 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--costs", type=Path, default=Path("docs/results/paper_data/costs.json"),
                         help="per-update and per-env-step CPU costs (scripts/study_costs.py) for --estimate")
     parser.add_argument("--out", type=Path, required=True, help="folder for the data, every run and results.md")
-    parser.add_argument("--dataset", type=Path, default=None, metavar="LATENT_DIR",
-                        help="use this latent dataset instead of making the preset's data (no `data` cell)")
+    parser.add_argument("--dataset", "--data", dest="dataset", default=None, metavar="LATENT_DIR|ID[@REV]",
+                        help="run on this latent dataset, a folder or a Hub id (as `ldt push --with-inputs` left it), "
+                             "instead of making the preset's data (no `data` cell)")
     parser.add_argument("--methods", default=None, metavar="M1,M2,...",
                         help=f"rows to run (default: the preset's): {', '.join(METHODS).replace('%', '%%')}")
     parser.add_argument("--seeds", type=positive_int, default=None, help="training seeds per method (default 3)")
@@ -67,11 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_engine_arguments(parser)  # --executor local|ray|slurm: the cells as datatrove tasks (ldt.benchmark.cells)
 
 
-def _settings(args, preset: BenchPreset, names: list[str]) -> dict:
+def _settings(args, preset: BenchPreset, names: list[str], data: str | None) -> dict:
     """What a resume must repeat: benchmark.json keeps it, and another command on the same --out is refused."""
     settings = {"preset": args.preset, "methods": names, "seeds": preset.seeds, "epochs": preset.epochs,
                 "test_seed": args.test_seed,
-                "dataset": str(args.dataset.resolve()) if args.dataset else None}
+                "dataset": data}
     if args.validation_renderer != "exact":  # (absent when exact: benchmarks started before the flag resume)
         settings["validation_renderer"] = args.validation_renderer
     return settings
@@ -97,7 +98,8 @@ def run(args) -> int:
     methods = [METHODS[m] for m in names]
     engine = engine_options(args, args.workers or os.cpu_count() or 1)  # --workers: cells at once
     out = args.out.resolve()
-    save_wall = open_benchmark(out, _settings(args, preset, names))
+    latent, pinned = study_data(args.dataset) if args.dataset else (None, None)
+    save_wall = open_benchmark(out, _settings(args, preset, names, pinned))
     ledger, t0 = Ledger(out), time.perf_counter()
 
     if args.dataset is None:
@@ -107,14 +109,13 @@ def run(args) -> int:
             return 0  # submitted to Slurm: the same command, rerun once it is done, plans the table
         check_failed(out, failed)  # one line: the data cell failed, and its log
         latent = out / "data" / "latent"
-    else:
-        latent = args.dataset.resolve()
     facts = {**_dataset_facts(latent), "latent": str(latent)}
     if any(m.trainer == "lerobot" for m in methods):
         facts["raw"] = str(raw_source(latent))
     test = draw_seeds(args.test_seed, max(preset.eval_episodes, preset.curve_episodes))
     check_test_seeds(test, facts["seeds"], draw_seeds(DEFAULT_VAL_SEED, max(50, preset.val_episodes)))
-    cells = plan(out, preset, methods, facts, latent, args.test_seed, val_renderer=args.validation_renderer)
+    cells = plan(out, preset, methods, facts, Path(pinned) if pinned else latent, args.test_seed,
+                 val_renderer=args.validation_renderer)  # from an id: the cells train from the id at its commit
     if (failed := execute(cells, out, ledger, engine, save_wall)) is None:
         return 0  # submitted to Slurm: the same command, rerun once the cells are done, writes the table
     wall = save_wall()

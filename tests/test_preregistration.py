@@ -1,0 +1,123 @@
+"""Issue 37: differences that count training seeds and test tracks (a two-level bootstrap, Holm over the family),
+a study's pre-registration (what is confirmatory, on which draw), and the paper-claim study it fixes."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ldt.benchmark.contrasts import contrast, holm_family, replicates
+from ldt.benchmark.preregistration import load_preregistration, pin
+from ldt.benchmark.prereg_report import registered_lines
+from ldt.benchmark.study import EXPERIMENTS, find_study, plan_study
+from ldt.benchmark.study_run import _chunks, study_test_seed
+from ldt.core.errors import ConfigError, UsageError
+from ldt.env.factory import DEFAULT_VAL_SEED, draw_seeds
+
+CLAIM = find_study("paper-claim")
+
+
+def test_the_two_level_bootstrap_matches_the_hand_computed_distribution():
+    # a[i][j] = 4i + 2j (2 training seeds x 2 tracks), b = 1 everywhere: a replicate's mean is 2 S + T - 1 with
+    # S = i1 + i2 (the seeds drawn) and T = j1 + j2 (the tracks drawn), each Binomial(2, 1/2) and independent:
+    # E = 2, Var = 4 * 0.5 + 0.5 = 2.5, P(Δ <= 0) = P(S = 0, T <= 1) = 1/4 * 3/4 = 3/16
+    a, b = [[0.0, 2.0], [4.0, 6.0]], [[1.0, 1.0]]
+    draws = replicates(a, b, reps=40_000, seed=1)
+    assert abs(draws.mean() - 2.0) < 0.03 and abs(draws.var() - 2.5) < 0.06
+    assert abs(np.mean(draws <= 0) - 3 / 16) < 0.01
+    c, _ = contrast("a − b", a, b, reps=40_000, seed=1)
+    assert c.estimate == 2.0 and abs(c.p - 2 * 3 / 16) < 0.02 and c.seeds == (2, 1) and c.test_seeds == 2
+    # resampling the tracks alone (the old paired CI) would see Var(T) = 0.5 only: the seeds' spread is counted
+    one_level = np.var([np.mean(np.asarray(a)[:, j]) for j in np.random.default_rng(0).integers(0, 2, (40_000, 2))])
+    assert one_level < 0.6 < draws.var()
+
+
+def test_holm_adjusts_the_family_and_its_intervals_widen_with_the_step():
+    rng = np.random.default_rng(0)
+    base = rng.normal(500, 80, size=(1, 60))
+    strong = base + 200 + rng.normal(0, 5, size=(3, 60))     # far above: p at its floor
+    null = np.repeat(base, 3, axis=0)                        # the same returns: every replicate's Δ is 0
+    family = holm_family({"strong": (strong, base), "null": (null, base)}, reps=2000)
+    s, n = family
+    assert s.confirmed and s.p == 1 / 2000 and s.p_holm == pytest.approx(2 / 2000)  # m = 2 at the first step
+    assert not n.confirmed and n.p == 1.0 and n.p_holm == 1.0 and n.ci == pytest.approx((0.0, 0.0), abs=1e-9)
+    # the first step tests at α/2: its interval is the 97.5% one, wider than the unadjusted 95%
+    assert s.ci_holm[0] < s.ci[0] and s.ci_holm[1] > s.ci[1]
+    with pytest.raises(ValueError, match="not on the same test seeds"):
+        replicates(strong, base[:, :10])
+
+
+def _rows():
+    rng = np.random.default_rng(3)
+    tracks = draw_seeds(CLAIM.test_seed, 100)
+
+    def row(name, mean, seeds=5):
+        return {"name": name, "returns": (mean + rng.normal(0, 60, (seeds, 100))).tolist(),
+                "seeds_list": [tracks] * seeds}
+    rows = [row("dt", 600), row("bc", 450), row("dt-10%", 700)]   # bc-10% has not run yet
+    best = {"name": "pursuit:skill=0.7", "returns": (550 + rng.normal(0, 60, 100)).tolist(), "seeds": tracks}
+    return rows, best
+
+
+def test_results_lead_with_the_registered_contrasts_and_call_the_rest_exploratory(tmp_path):
+    reg = load_preregistration(EXPERIMENTS / "paper_claim" / "preregistration.md")
+    assert [c[0] for c in reg.contrasts] == ["DT − BC", "DT − best behaviour", "DT-10% − BC-10%"]
+    rows, best = _rows()
+    standing = pin(tmp_path, reg, cells_done=0)
+    assert standing["confirmatory"] and json.loads((tmp_path / "preregistration.json").read_text())["sha256"] == reg.sha256
+    text = "\n".join(registered_lines(CLAIM, rows, best, (reg, standing)))
+    assert "**confirmatory**" in text and "Every other comparison below is exploratory" in text
+    dt_bc = next(line for line in text.splitlines() if line.startswith("| DT − BC (dt − bc)"))
+    assert "| 5 vs 5 | 100 |" in dt_bc and "confirmed: > 0" in dt_bc
+    assert "| DT − best behaviour (dt − pursuit:skill=0.7) | 5 vs 1 | 100 |" in text
+    assert "| DT-10% − BC-10% | – | – | pending |" in text  # a row not yet run: no number, no verdict
+
+    # the file edited after the first cell ran: the same numbers, every verdict exploratory
+    edited = replace(reg, sha256="0" * 64)
+    standing = pin(tmp_path, edited, cells_done=0)
+    assert not standing["confirmatory"] and "changed after the first cell ran" in standing["why"]
+    text = "\n".join(registered_lines(CLAIM, rows, best, (edited, standing)))
+    assert "**exploratory**" in text and "confirmed" not in text
+    # registered only after cells had run: exploratory too
+    late = pin(tmp_path / "late", reg, cells_done=7) if (tmp_path / "late").mkdir() is None else None
+    assert not late["confirmatory"] and "after 7 cells had run" in late["why"]
+
+
+def test_a_preset_that_disagrees_with_its_preregistration_is_one_line(tmp_path):
+    src = (EXPERIMENTS / "paper_claim" / "preset.toml").read_text()
+    (tmp_path / "preregistration.md").write_text((EXPERIMENTS / "paper_claim" / "preregistration.md").read_text())
+    (tmp_path / "preset.toml").write_text(src.replace("test_episodes = 100", "test_episodes = 50"))
+    with pytest.raises(ConfigError, match="registers test_episodes = 100, but the study's preset has 50"):
+        find_study(str(tmp_path / "preset.toml"))
+    (tmp_path / "preset.toml").write_text(src)
+    text = (tmp_path / "preregistration.md").read_text()
+    (tmp_path / "preregistration.md").write_text(text.replace('a = "dt-10%"', 'a = "dt-5%"'))
+    with pytest.raises(ConfigError, match="'dt-5%' is not a row of the study"):
+        find_study(str(tmp_path / "preset.toml"))
+
+
+def test_the_claim_study_tests_on_its_registered_fresh_draw_and_every_snapshot_last(tmp_path):
+    assert study_test_seed(CLAIM, 777_000_001) == 2026122201  # the flag's default gives way to the study's draw
+    with pytest.raises(UsageError, match="names its own test draw"):
+        study_test_seed(CLAIM, 5)
+    tracks = set(draw_seeds(CLAIM.test_seed, 100))
+    earlier = {s for base in (777_000_001, 777_000_002, DEFAULT_VAL_SEED) for s in draw_seeds(base, 2000)}
+    assert len(tracks) == 100 and not tracks & earlier
+    facts = {"frames": 303_000, "seeds": list(range(303)), "best_return": 800.0, "behaviour": ["random"]}
+    cells = plan_study(tmp_path, CLAIM, facts, tmp_path / "latent", CLAIM.test_seed)
+    ids = {c.id: c for c in cells}
+    ev = ids["eval/dt/e303/seed4"].argv
+    assert ev[ev.index("--episodes") + 1] == "100" and ev[ev.index("--seed") + 1] == "2026122201"
+    sel = ids["select/bc/e303/seed0"].argv
+    assert sel[sel.index("--episodes") + 1] == "10"
+    train = ids["train/bc/e303/seed0"].argv
+    assert train[train.index("--steps") + 1] == "24000" and "--precision" not in train
+    curve = sorted(c for c in ids if c.startswith("curve/dt/e303/seed0/"))
+    assert curve == [f"curve/dt/e303/seed0/step{s}" for s in sorted(["1500", "3000", "6000", "12000", "24000"])]
+    snap = ids["curve/dt/e303/seed0/step1500"].argv
+    assert snap[snap.index("--policy") + 1].endswith("runs/e303/dt/seed0/snapshots/step-0001500")
+    assert snap[snap.index("--episodes") + 1] == "20" and not any(c.startswith("curve/dt-10%") for c in ids)
+    assert {c.id.split("/")[0] for c in _chunks(CLAIM, cells)[-1]} == {"curve"}  # tested after everything else
