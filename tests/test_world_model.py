@@ -64,6 +64,9 @@ def world(tmp_path_factory):
 
 
 def test_learns_a_linear_dynamics_to_near_its_noise_floor(world):
+    _, out = world  # its latents name an encoder that is not here: the card says so instead of drawing frames
+    assert json.loads((out / "metrics.json").read_text())["decoded"]["skipped"].startswith(
+        "encoder local/vae-test not loaded here: checkpoint 'local/vae-test': no local folder")
     from ldt.data.contracts import read_columns
 
     data, out = world
@@ -117,6 +120,45 @@ def test_a_latent_policy_is_evaluated_in_the_dream(world, tmp_path, capsys):
     assert got["dream"] and len(got["returns"]) == 6 and all(np.isfinite(got["returns"]))
     assert all(21 <= n <= 60 for n in got["lengths"]) and set(got["ended_by"]) <= {"termination", "uncertainty",
                                                                                      "max_steps"}
+
+
+def test_snapshots_are_chosen_in_the_dream_and_the_choice_plays_no_env_seed(world, tmp_path, capsys):
+    from ldt.env.factory import DEFAULT_VAL_SEED
+    from ldt.evaluation.dream import dream_evaluate
+
+    data_dir, out = world
+    run = tmp_path / "bc"
+    assert main(["train", "bc", "--dataset", str(data_dir), "--out", str(run), "--preset", "tiny", "--steps", "8",
+                 "--snapshots", "3"]) == 0
+    assert main(["select-checkpoint", "--policy", str(run), "--world-model", str(out), "--episodes", "4",
+                 "--max-steps", "40"]) == 0
+    assert "dream means in" in capsys.readouterr().out
+    curve = json.loads((run / "validation.json").read_text())
+    assert curve["steps"] == [2, 4, 8] and curve["settings"]["world_model"] == str(out)
+    for step, mean in zip(curve["steps"], curve["means"]):  # each score is that snapshot's own dream
+        again = dream_evaluate(str(run / "snapshots" / f"step-{step:07d}"), str(out), episodes=4, max_steps=40,
+                               seed=DEFAULT_VAL_SEED)
+        assert again["mean"] == pytest.approx(mean)
+    assert curve["chosen_step"] == curve["steps"][int(np.argmax(curve["means"]))]
+    selected = json.loads((run / "selected" / "config.json").read_text())
+    assert selected["checkpoint_search"]["settings"]["world_model"] == str(out) and selected["val_seeds"] == []
+
+
+def test_the_card_decodes_imagined_latents_with_the_datasets_vae_and_gives_psnr_per_horizon(tiny_chain, tmp_path):
+    out = tmp_path / "wm"
+    assert main(["train-world-model", "--dataset", str(tiny_chain.latent), "--out", str(out), "--preset", "tiny",
+                 "--steps", "30", "--threads", "1"]) == 0
+    decoded = json.loads((out / "metrics.json").read_text())["decoded"]
+    assert "skipped" not in decoded, decoded
+    psnr = {int(h): v for h, v in decoded["psnr"].items()}
+    assert set(psnr) <= {1, 5, 15, 50} and 1 in psnr and all(5.0 < v <= 100.0 for v in psnr.values()), psnr
+    assert (out / "imagined_frames.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    card = (out / "README.md").read_text()
+    assert "| PSNR (dB) |" in card and f"{psnr[1]:.1f}" in card and "imagined_frames.png" in card
+    from ldt.evaluation.world_frames import _psnr
+
+    frames = np.random.default_rng(0).integers(0, 256, (2, 8, 8, 3), dtype=np.uint8)
+    assert _psnr(frames, frames) == 100.0 and _psnr(frames, 255 - frames) < 10.0
 
 
 def test_resume_continues_and_other_data_is_refused(tmp_path, capsys):

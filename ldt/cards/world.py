@@ -23,6 +23,19 @@ def _error_table(errors: dict) -> str:
     return "\n".join(rows)
 
 
+def _decoded(decoded: dict | None) -> str:
+    if not decoded:
+        return ""
+    if "skipped" in decoded:
+        return f"Decoded frames: not drawn ({decoded['skipped']}).\n"
+    hs = sorted(decoded["psnr"], key=int)
+    return ("In pixels (" + str(decoded["starts"]) + " rollouts): PSNR of the imagined latents decoded by the VAE-GAN "
+            "against the real latents decoded by it (the world model's error alone, not the VAE-GAN's):\n\n"
+            "| horizon | " + " | ".join(str(h) for h in hs) + " |\n|---|" + "---|" * len(hs) + "\n"
+            "| PSNR (dB) | " + " | ".join(f"{decoded['psnr'][h]:.1f}" for h in hs) + " |\n\n"
+            f"![real vs imagined frames]({decoded['figure']})\n")
+
+
 def write_world_card(out: Path, config, metrics: dict) -> None:
     from huggingface_hub import ModelCardData
 
@@ -53,6 +66,7 @@ Open-loop latent error (mean squared, in units of each dimension's spread), real
 
 ![open-loop error](open_loop_error.png)
 
+{_decoded(metrics.get('decoded'))}
 Drive a latent policy in it with `ldt eval --policy DT --world-model THIS`.
 """
     data = ModelCardData(library_name="ldt", tags=["world-model", "model-based-rl", "carracing"], datasets=[ds])

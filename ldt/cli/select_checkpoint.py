@@ -26,11 +26,15 @@ from ldt.evaluation.checkpoint_choice import select_checkpoint
 def add_arguments(parser) -> None:
     parser.add_argument("--policy", required=True, type=Path, metavar="RUN", help="a run folder with snapshots/")
     add_validation_arguments(parser, "snapshot")  # the renderer is recorded in validation.json's settings
+    parser.add_argument("--world-model", default=None, metavar="ID_OR_DIR",
+                        help="score the snapshots in this world model's dream (`ldt train-world-model`), started "
+                             "from its held-out episodes, instead of in CarRacing: no renderer, no encoder")
 
 
 def run(args) -> int:
     select_checkpoint(args.policy, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps,
-                      workers=args.workers, renderer=renderer_from_args(args), device=args.device)
+                      workers=args.workers, renderer=renderer_from_args(args), device=args.device,
+                      world_model=args.world_model)
     return 0
 
 

@@ -1,4 +1,8 @@
-"""Choosing a run's snapshot on validation seeds: every snapshot scored, the best copied to RUN/selected/."""
+"""Choosing a run's snapshot on validation seeds: every snapshot scored, the best copied to RUN/selected/.
+
+With a world model (`world_model=`) the snapshots are scored in its dream instead (ldt.evaluation.dream): the
+same number of episodes, started from the world model's held-out episodes, with no renderer and no encoder, so
+many more episodes cost what a few real ones do. No env seed is played, so the selection records none."""
 
 from __future__ import annotations
 
@@ -44,20 +48,23 @@ def _load_curve(path: Path, settings: dict) -> dict:
 
 
 def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VAL_SEED, max_steps: int | None = None,
-                      workers: int = 1, renderer: str = "exact", device: str | None = None) -> dict:
-    """Score every snapshot of `run` on validation seeds; write RUN/validation.json and RUN/selected/."""
+                      workers: int = 1, renderer: str = "exact", device: str | None = None,
+                      world_model: str | None = None) -> dict:
+    """Score every snapshot of `run` on validation seeds (or in `world_model`'s dream); write RUN/validation.json
+    and RUN/selected/."""
     run = Path(run)
     snaps = list_snapshots(run)
     if not snaps:
         raise ContractError(f"{run}: no snapshots/ to choose from; train with `--snapshots N` (ldt train)")
     settings = {"episodes": episodes, "seed": seed, "max_steps": max_steps, "renderer": renderer}
+    if world_model:  # (absent otherwise: a real search saved before this option resumes)
+        settings = {"episodes": episodes, "seed": seed, "max_steps": max_steps, "world_model": str(world_model)}
     curve_path = run / CURVE
     scores = _load_curve(curve_path, settings)
     for step, folder in snaps:
         if step in scores:
             continue
-        res = evaluate(EvalConfig(policy=policy_spec(folder), episodes=episodes, seed=seed, max_steps=max_steps,
-                                  workers=workers, validation=True, renderer=renderer, device=device))
+        res = _score(policy_spec(folder), episodes, seed, max_steps, workers, renderer, device, world_model)
         scores[step] = {"mean": float(res["mean"]), "std": float(res["std"]), "returns": list(res["returns"])}
         atomic_write_text(curve_path, json.dumps({"settings": settings, "scores": {str(k): v for k, v in
                                                                                    sorted(scores.items())}},
@@ -67,13 +74,25 @@ def select_checkpoint(run: str | Path, episodes: int = 5, seed: int = DEFAULT_VA
     best = int(np.argmax(means))  # the first of equal means: the cheaper checkpoint
     chosen = steps[best]
     result = {"settings": settings, "scores": {str(s): scores[s] for s in steps}, "steps": steps, "means": means,
-              "chosen_step": chosen, "rising": best == len(steps) - 1, "val_seeds": draw_seeds(seed, episodes)}
+              "chosen_step": chosen, "rising": best == len(steps) - 1,
+              "val_seeds": [] if world_model else draw_seeds(seed, episodes)}
     _write_selected(run, dict(snaps)[chosen], result)
     atomic_write_text(curve_path, json.dumps(result, indent=2) + "\n")
     note = " (the last snapshot: the curve is still rising)" if result["rising"] else ""
-    print(f"ldt select-checkpoint: step {chosen}{note}; validation means "
+    where = f"dream means in {world_model}" if world_model else "validation means"
+    print(f"ldt select-checkpoint: step {chosen}{note}; {where} "
           f"{', '.join(f'{s}: {m:.1f}' for s, m in zip(steps, means))} -> {run / SELECTED}")
     return result
+
+
+def _score(spec: str, episodes: int, seed: int, max_steps: int | None, workers: int, renderer: str,
+           device: str | None, world_model: str | None) -> dict:
+    if world_model:
+        from ldt.evaluation.dream import dream_evaluate
+
+        return dream_evaluate(spec, world_model, episodes=episodes, seed=seed, max_steps=max_steps or 1000)
+    return evaluate(EvalConfig(policy=spec, episodes=episodes, seed=seed, max_steps=max_steps, workers=workers,
+                               validation=True, renderer=renderer, device=device))
 
 
 def _write_selected(run: Path, folder: Path, result: dict) -> None:

@@ -43,6 +43,19 @@ def _linear_fit(data: Transitions, rows: np.ndarray, z_mean, z_std) -> np.ndarra
     return w
 
 
+def rollout(model, data: Transitions, starts: np.ndarray, steps: int):
+    """Open loop from real histories at `starts` with the real actions: yields (k, prediction) for k = 1..steps,
+    each prediction the ensemble's k-step-ahead latent, reward and termination (its own outputs fed back)."""
+    z, a, r, m = data.history(starts, model.config.history)
+    for k in range(1, steps + 1):
+        out = model.step(z, a, r, m)
+        yield k, out
+        z = torch.cat([z[:, 1:], out["z"].unsqueeze(1)], dim=1)
+        a = torch.cat([a[:, 1:], data.a[starts + k].unsqueeze(1)], dim=1)
+        r = torch.cat([r[:, 1:], out["reward"].unsqueeze(1)], dim=1)
+        m = torch.cat([m[:, 1:], torch.ones_like(m[:, :1])], dim=1)
+
+
 def open_loop(model, data: Transitions, starts: np.ndarray, train_rows: np.ndarray,
               horizons=HORIZONS) -> dict[str, dict[int, float]]:
     """Mean squared error (in units of the latent's spread) of latents predicted h steps ahead with the real
@@ -50,11 +63,9 @@ def open_loop(model, data: Transitions, starts: np.ndarray, train_rows: np.ndarr
     z_mean, z_std = model.z_mean.numpy(), model.z_std.numpy()
     w = _linear_fit(data, train_rows, z_mean, z_std)
     zn = (data.z.numpy() - z_mean) / z_std
-    z, a, r, m = data.history(starts, model.config.history)
     lin = zn[starts].copy()
     errs = {"model": {}, "copy_last": {}, "linear": {}}
-    for k in range(1, max(horizons) + 1):
-        out = model.step(z, a, r, m)
+    for k, out in rollout(model, data, starts, max(horizons)):
         act = data.a.numpy()[starts + k - 1]
         lin = lin + np.concatenate([lin, act, np.ones((len(lin), 1))], axis=1) @ w
         if k in horizons:
@@ -63,10 +74,6 @@ def open_loop(model, data: Transitions, starts: np.ndarray, train_rows: np.ndarr
             errs["model"][k] = float(((pred - truth) ** 2).mean())
             errs["copy_last"][k] = float(((zn[starts] - truth) ** 2).mean())
             errs["linear"][k] = float(((lin - truth) ** 2).mean())
-        z = torch.cat([z[:, 1:], out["z"].unsqueeze(1)], dim=1)
-        a = torch.cat([a[:, 1:], data.a[starts + k].unsqueeze(1)], dim=1)
-        r = torch.cat([r[:, 1:], out["reward"].unsqueeze(1)], dim=1)
-        m = torch.cat([m[:, 1:], torch.ones_like(m[:, :1])], dim=1)
     return errs
 
 
@@ -122,10 +129,14 @@ def write_report(model, data: Transitions, train_eps, hold_eps, out: Path, extra
     metrics = report(model, data, train_eps, hold_eps)
     model.config.stop_uncertainty = metrics["stop_uncertainty"]
     metrics = {**metrics, **extra}
+    if metrics["open_loop_error"]:
+        from ldt.evaluation.world_frames import decoded_frames
+
+        metrics["decoded"] = decoded_frames(model, data, hold_eps, out)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     if metrics["open_loop_error"]:
         _figure(metrics, out)
     return metrics
 
 
-__all__ = ["HORIZONS", "one_step", "open_loop", "report", "write_report"]
+__all__ = ["HORIZONS", "one_step", "open_loop", "report", "rollout", "write_report"]
