@@ -27,6 +27,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "relabel": ("ldt.cli.relabel", "QDT-style: a latent dataset with a value-relabelled return-to-go column"),
     "train-world-model": ("ldt.cli.train_world_model", "learn latent dynamics (next latent, reward, termination) "
                                                        "from a latent dataset: the dream's world model"),
+    "imagine": ("ldt.cli.imagine", "drive latent policies in a world model's dream from real prefixes: a dataset of "
+                                   "the imagined continuations that beat the real ones"),
     "train": ("ldt.cli.train", "train a Decision Transformer or BC policy on a latent dataset"),
     "train-lerobot": ("ldt.cli.train_lerobot", "train a LeRobot policy (ACT) with lerobot-train on a raw dataset"),
     "select-target": ("ldt.cli.select_target", "choose a dt checkpoint's target return on validation seeds"),

@@ -18,6 +18,7 @@ from ldt.cli.renamed import add_renamed
 from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
 from ldt.core.filenames import STATE_DIR
+from ldt.cli.imagined_flags import add_imagined_arguments, imagined_option
 
 
 def add_arguments(parser) -> None:
@@ -25,8 +26,7 @@ def add_arguments(parser) -> None:
                         "reinformer (DT conditioned on its own max-return prediction)")
     parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
     parser.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
-    parser.add_argument("--preset", choices=("tiny", "cpu", "paper"), default="paper",
-                        help="number presets (paper = the DT paper's defaults)")
+    parser.add_argument("--preset", choices=("tiny", "cpu", "paper"), default="paper", help="number presets")
     parser.add_argument("--steps", type=positive_int, help="gradient steps")
     parser.add_argument("--epochs", type=positive_float,
                         help="instead of --steps: passes over the dataset's frames (steps = epochs x frames / batch)")
@@ -49,6 +49,7 @@ def add_arguments(parser) -> None:
                 help="train only on the episodes of these behaviour policies (their policy_index)")
     parser.add_argument("--top-percent", type=positive_float, metavar="X",
                         help="train only on the best X%% of episodes by return (filtered BC: CORL's 10%%-BC is 10)")
+    add_imagined_arguments(parser)  # --imagined, --imagined-fraction
     parser.add_argument("--rtg-column", metavar="NAME",
                         help="dataset column the return tokens read (default return_to_go; e.g. one that "
                              "`ldt relabel` wrote)")
@@ -103,6 +104,8 @@ def run(args) -> int:
                  if getattr(args, k, None) is not None}
     if getattr(args, "use_state", False):
         overrides["use_state"] = True
+    if args.imagined:
+        overrides["imagined"] = imagined_option(args.model, args.imagined, args.imagined_fraction)
     if args.eval_contexts:
         overrides["eval_contexts"] = comma_list(args.eval_contexts, "--eval-contexts", int)
     candidates = parse_candidates(args.select_target, "--select-target") if args.select_target else None

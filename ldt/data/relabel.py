@@ -11,6 +11,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from ldt.data.imagined import require_real
 from ldt.data.relabel_config import DEFAULT_COLUMN, RETURN_SCALE, ValueConfig
 from ldt.core.atomic import atomic_dir
 from ldt.cards.datasets import write_relabelled_card
@@ -127,6 +128,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
     refuse_existing(out)  # before any work (ldt.core.runs)
     t0 = time.time()
     episodes = LatentEpisodes.load(dataset)
+    require_real(episodes.meta, str(dataset), "relabelling (its value model)")
     root = Path(episodes.root)
     info = json.loads((root / "meta" / "info.json").read_text())
     if column in info["features"]:

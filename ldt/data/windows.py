@@ -67,6 +67,9 @@ class LatentEpisodes:
     info: dict = field(default_factory=dict)
     all_seeds: list[int] = field(default_factory=list)  # env seeds of the whole dataset, before any filter
     telemetry_dim: int = 0  # trailing columns of `states` that are observation.state (use_state), else 0
+    imagined_rows: np.ndarray | None = None  # (N,) bool: frames a world model dreamt (`with_imagined`)
+    imagined_fraction: float = 0.0           # the share of each batch's windows that end on such a frame
+    imagined_source: dict | None = None      # the imagined dataset's identity, which the trainer records
 
     def __post_init__(self):
         self.states = np.require(self.states, np.float32, ["C"])
@@ -231,8 +234,40 @@ class LatentEpisodes:
         return batch
 
     def sample_ends(self, rng: np.random.Generator, batch_size: int) -> np.ndarray:
-        """End rows drawn uniformly over all frames: episodes proportional to their length."""
-        return rng.integers(0, self.num_frames, size=batch_size, dtype=np.int64)
+        """End rows drawn uniformly over all frames: episodes proportional to their length. With imagined data,
+        round(fraction × batch) ends on dreamt frames and the rest on real ones (each uniformly)."""
+        if self.imagined_rows is None or not self.imagined_fraction:
+            return rng.integers(0, self.num_frames, size=batch_size, dtype=np.int64)
+        k = int(round(batch_size * self.imagined_fraction))
+        dreamt, real = np.flatnonzero(self.imagined_rows), np.flatnonzero(~self.imagined_rows)
+        return np.concatenate([real[rng.integers(0, len(real), batch_size - k)],
+                               dreamt[rng.integers(0, len(dreamt), k)]])
+
+    def with_imagined(self, other: "LatentEpisodes", fraction: float) -> "LatentEpisodes":
+        """These real episodes and `other`'s imagined ones (ldt.data.imagined) in one table, renumbered after
+        them; a window ending on a dreamt frame reads its episode's real prefix as context."""
+        from dataclasses import replace
+
+        from ldt.data.imagined import IMAGINED_KEY
+
+        if not 0.0 < fraction <= 0.5:
+            raise ConfigError(f"imagined fraction must be in (0, 0.5] (at most half a batch), got {fraction}")
+        if (other.meta.get("encoder") or {}).get("hash") != (self.meta.get("encoder") or {}).get("hash"):
+            raise ContractError(f"{other.repo_id}: imagined in the latents of another encoder than {self.repo_id}'s")
+        if other.states.shape[1] != self.states.shape[1]:
+            raise ContractError(f"{other.repo_id}: {other.states.shape[1]}-wide latents, {self.repo_id} has "
+                                f"{self.states.shape[1]}")
+        dreamt = read_columns(other.root, [IMAGINED_KEY])[IMAGINED_KEY].reshape(-1).astype(bool)
+        if not dreamt.any():
+            raise ContractError(f"{other.repo_id}: no imagined frame to train on")
+        cols = {k: np.concatenate([getattr(self, k), getattr(other, k)]) for k in
+                ("states", "actions", "returns_to_go", "timesteps", "seeds")}
+        cols["episode_index"] = np.concatenate([self.episode_index, other.episode_index + self.episode_index.max() + 1])
+        cols["policy_index"] = np.concatenate([self.policy_index, other.policy_index + len(self.meta["policies"])])
+        return replace(self, **cols, imagined_rows=np.concatenate([np.zeros(self.num_frames, bool), dreamt]),
+                       imagined_fraction=float(fraction),
+                       imagined_source={"repo_id": str(other.repo_id), "revision": other.revision,
+                                        "fraction": float(fraction)})
 
     def sample(self, rng: np.random.Generator, batch_size: int, context: int, as_torch: bool = False) -> dict:
         if context < 1 or batch_size < 1:  # a config bug, not user input: the CLI refuses 0 at parse time

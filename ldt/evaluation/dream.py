@@ -10,6 +10,9 @@ disagree beyond the model's `stop_uncertainty` (set on holdout), or at `max_step
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,21 +26,25 @@ PREFIX = 20  # real steps before a dream takes over
 
 
 class DreamBatch:
-    def __init__(self, model, data: Transitions, episodes: list[int], prefix: int = PREFIX, max_steps: int = 1000,
-                 stop_uncertainty: float | None = None):
+    """B dreams stepped at once; `prefix` (one for all, or one per dream) real steps of each episode come first
+    (`ldt imagine` starts its dreams part-way into real episodes); `stop_uncertainty` inf never stops on it."""
+
+    def __init__(self, model, data: Transitions, episodes: list[int], prefix: int | np.ndarray = PREFIX,
+                 max_steps: int = 1000, stop_uncertainty: float | None = None):
         self.model, self.data, self.h = model, data, int(model.config.history)
-        self.max_steps, self.prefix = int(max_steps), int(prefix)
         self.stop = model.config.stop_uncertainty if stop_uncertainty is None else stop_uncertainty
-        firsts = [int(data.rows_of([e])[0]) for e in episodes]
-        short = [e for e, s in zip(episodes, firsts) if data.end[s] - s <= prefix]
+        firsts = np.array([int(data.rows_of([e])[0]) for e in episodes], dtype=np.int64)
+        self.max_steps = np.broadcast_to(np.asarray(max_steps, dtype=np.int64), firsts.shape)  # prefix included
+        prefix = np.broadcast_to(np.asarray(prefix, dtype=np.int64), firsts.shape)
+        short = [e for e, s, p in zip(episodes, firsts, prefix) if data.end[s] - s <= p]
         if short:
-            raise ContractError(f"episodes {short} are not longer than the dream's {prefix}-step real prefix")
-        now = np.array(firsts) + prefix                                                  # (B,) the first dreamt row
-        z, a, r, m = data.history(now, self.h)
+            raise ContractError(f"episodes {short} are not longer than the dream's real prefix ({prefix.max()} steps)")
+        self.now = firsts + prefix                                                      # (B,) the first dreamt row
+        z, a, r, m = data.history(self.now, self.h)
         self.z, self.a, self.r, self.m = z, a, r, m                                       # (B, H, ...)
         self.a[:, -1] = 0.0  # the action at "now" is the policy's to choose
-        self.returns = np.array([float(data.r[s:s + prefix].sum()) for s in firsts])    # the real prefix's
-        self.steps = np.full(len(firsts), prefix)
+        self.returns = np.array([float(data.r[s:s + p].sum()) for s, p in zip(firsts, prefix)])  # the real prefix's
+        self.steps = prefix.copy()
         self.done = np.zeros(len(firsts), bool)
         self.ended_by = np.array([""] * len(firsts), dtype=object)
 
@@ -101,28 +108,36 @@ def load_world_model(id_or_dir: str):
 
     resolved = resolve_checkpoint(id_or_dir)
     config = Path(resolved.root) / "config.json"
-    import json
-
     if not config.is_file() or json.loads(config.read_text()).get("model_type") != "world-model":
         raise ContractError(f"{id_or_dir}: not a world model (config.json model_type 'world-model'); "
                             "train one with `ldt train-world-model`")
-    return WorldModel.from_pretrained(str(resolved.root)).eval(), Path(resolved.root)
+    with contextlib.redirect_stdout(io.StringIO()):  # PyTorchModelHubMixin: "Loading weights from local directory"
+        model = WorldModel.from_pretrained(str(resolved.root)).eval()
+    return model, Path(resolved.root)
 
 
-def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed: int = 0,
-                   max_steps: int = 1000, target_return: float | None = None) -> dict:
-    """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes."""
-    from ldt.data.windows import LatentEpisodes
+def dreaming_policy(policy_spec: str, wm, target_return: float | None = None):
+    """A latent policy (dt, bc, peers) ready to act on the world model's latents; refused if it reads another
+    encoder's latents or needs the car's telemetry, which a dream has not."""
     from ldt.policies.latent_policy import LatentPolicy, load_latent_model
 
-    wm, root = load_world_model(world_model)
-    model, resolved = load_latent_model(policy_spec)
+    model, _ = load_latent_model(policy_spec)
     want, got = (model.config.encoder or {}).get("hash"), (wm.config.encoder or {}).get("hash")
     if want != got:
         raise ContractError(f"the policy reads latents of encoder {str(want)[:12]}…, the world model dreams in "
                             f"those of {str(got)[:12]}…; refusing to mix them")
     if getattr(model.config, "use_state", False):
         raise UsageError(f"{policy_spec}: trained with --use-state; a dream has no car telemetry")
+    return LatentPolicy(model, None, spec=str(policy_spec), checkpoint_hash="", target_return=target_return)
+
+
+def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed: int = 0,
+                   max_steps: int = 1000, target_return: float | None = None) -> dict:
+    """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes."""
+    from ldt.data.windows import LatentEpisodes
+
+    wm, root = load_world_model(world_model)
+    policy = dreaming_policy(policy_spec, wm, target_return)
     hold = wm.config.holdout_episodes or []
     if not hold:
         raise ContractError(f"{world_model}: records no held-out episodes to start dreams from")
@@ -133,7 +148,6 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
         raise ContractError(f"{world_model}: no held-out episode is longer than the {PREFIX}-step real prefix")
     chosen = [int(e) for e in rng.choice(long_enough, size=episodes, replace=True)]
     dreams = DreamBatch(wm, data, chosen, max_steps=max_steps)
-    policy = LatentPolicy(model, None, spec=str(policy_spec), checkpoint_hash="", target_return=target_return)
     policy.start_batch(len(chosen))
     policy.returns_to_go -= dreams.returns  # the prefix's return is earned already
     slots = np.arange(len(chosen))
@@ -147,4 +161,4 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
             "ended_by": list(dreams.ended_by), "mean": float(returns.mean()), "std": float(returns.std())}
 
 
-__all__ = ["PREFIX", "DreamBatch", "DreamEnv", "dream_evaluate", "load_world_model"]
+__all__ = ["PREFIX", "DreamBatch", "DreamEnv", "dream_evaluate", "dreaming_policy", "load_world_model"]

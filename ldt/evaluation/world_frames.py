@@ -13,7 +13,7 @@ import torch
 
 from ldt.core.errors import LdtError
 from ldt.data.transitions import Transitions
-from ldt.evaluation.world_report import HORIZONS, rollout
+from ldt.evaluation.rollout import HORIZONS, rollout
 
 STARTS = 32   # rollouts decoded (the card stays cheap)
 FIGURE = "imagined_frames.png"

@@ -10,11 +10,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from ldt.data.transitions import Transitions
+from ldt.evaluation.rollout import HORIZONS, rollout
 
-HORIZONS = (1, 5, 15, 50)
 
 
 def _auroc(labels: np.ndarray, scores: np.ndarray) -> float | None:
@@ -41,19 +40,6 @@ def _linear_fit(data: Transitions, rows: np.ndarray, z_mean, z_std) -> np.ndarra
     x = np.concatenate([zn[rows], data.a.numpy()[rows], np.ones((len(rows), 1))], axis=1)
     w, *_ = np.linalg.lstsq(x, zn[rows + 1] - zn[rows], rcond=None)
     return w
-
-
-def rollout(model, data: Transitions, starts: np.ndarray, steps: int):
-    """Open loop from real histories at `starts` with the real actions: yields (k, prediction) for k = 1..steps,
-    each prediction the ensemble's k-step-ahead latent, reward and termination (its own outputs fed back)."""
-    z, a, r, m = data.history(starts, model.config.history)
-    for k in range(1, steps + 1):
-        out = model.step(z, a, r, m)
-        yield k, out
-        z = torch.cat([z[:, 1:], out["z"].unsqueeze(1)], dim=1)
-        a = torch.cat([a[:, 1:], data.a[starts + k].unsqueeze(1)], dim=1)
-        r = torch.cat([r[:, 1:], out["reward"].unsqueeze(1)], dim=1)
-        m = torch.cat([m[:, 1:], torch.ones_like(m[:, :1])], dim=1)
 
 
 def open_loop(model, data: Transitions, starts: np.ndarray, train_rows: np.ndarray,
@@ -139,4 +125,4 @@ def write_report(model, data: Transitions, train_eps, hold_eps, out: Path, extra
     return metrics
 
 
-__all__ = ["HORIZONS", "one_step", "open_loop", "report", "rollout", "write_report"]
+__all__ = ["one_step", "open_loop", "report", "write_report"]

@@ -20,7 +20,7 @@ from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError
 from ldt.core.errors import ConfigError, NonFiniteLossError
 from ldt.models.registry import MODEL_TYPES  # noqa: F401  (re-exported: the registry of model types, a live view)
-from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
+from ldt.training.base import check_resume_length, latent_inputs, pin_inputs, training_episodes
 from ldt.core.runs import claim
 from ldt.training.snapshots import clip_snapshots, snapshot_steps, take_snapshot
 
@@ -156,8 +156,6 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
 def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str, overrides: dict | None,
               policies: list[int] | None, target_return: float | None, resume: bool, top_percent: float | None):
     """Claim `out`, load the episodes and settle the config; (run, episodes, inputs, config). Writes nothing."""
-    from ldt.data.windows import LatentEpisodes
-
     from ldt.core import checked_reads, config_types
 
     state_dir = out / STATE_DIR
@@ -175,7 +173,8 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
         top_percent = (saved.get("dataset") or {}).get("top_percent")
 
     use_state = bool(saved.get("use_state", False) if resume else (overrides or {}).get("use_state", False))
-    episodes = LatentEpisodes.load(dataset, policies=policies, top_percent=top_percent, use_state=use_state)
+    imagined = (saved.get("dataset") or {}).get("imagined") if resume else (overrides or {}).pop("imagined", None)
+    episodes = training_episodes(dataset, policies, top_percent, use_state, imagined)
     inputs = latent_inputs(episodes)
     from ldt.core.locks import release_read
 
@@ -205,6 +204,9 @@ def _load_run(model_type: str, config_cls, dataset: str, out: Path, preset: str,
         config = replace(config, policies=policies)
         if top_percent is not None:  # recorded with the data it names: which episodes were trained on
             config = replace(config, dataset={**config.dataset, "top_percent": float(top_percent)})
+        if imagined:
+            config = replace(config, dataset={**config.dataset, "imagined": {
+                k: v for k, v in episodes.imagined_source.items() if k != "root"}})
     if not config.encoder:
         raise ContractError(f"{dataset}: meta/ldt.json records no encoder; cannot pin the checkpoint to one")
     return run, episodes, inputs, config

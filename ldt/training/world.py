@@ -20,6 +20,7 @@ from ldt.core.errors import DataError, UsageError
 from ldt.core.filenames import STATE_DIR
 from ldt.core.runs import claim
 from ldt.data.frames import split_episodes
+from ldt.data.imagined import require_real
 from ldt.data.transitions import Transitions
 from ldt.models.world import WorldModel, WorldModelConfig, preset_config
 from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
@@ -169,6 +170,7 @@ def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overri
     except TypeError as err:
         raise UsageError(str(err)) from None
     episodes = LatentEpisodes.load(dataset)
+    require_real(episodes.meta, str(dataset), "a world model")  # dreams of dreams would learn their own errors
     pin_inputs(run_dir, latent_inputs(episodes))
     config.latent_dim = episodes.latent_dim
     config.dataset = {"repo_id": str(episodes.repo_id), "revision": episodes.revision}

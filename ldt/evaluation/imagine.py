@@ -1,0 +1,121 @@
+"""Imagination as data (`ldt imagine`): policies driven in a world model's dream from points part-way into real
+episodes, the continuations that promise more than what really happened kept as a dataset (ldt.data.imagined).
+
+Each dream starts at a random step t of a real episode the world model trained on (after its history's worth of
+steps), with the real history before it; the policy then acts on latents for up to `horizon` steps. It stops on
+predicted termination, where the ensemble's members disagree beyond the model's threshold (unless
+`uncertainty_stop=False`), or at the horizon. The filter (MBRCSL-style stitching, with MOPO's pessimism) keeps a
+continuation when its predicted return minus `pessimism` × (its summed uncertainty × the data's reward spread)
+beats the real return over the steps both ran from t (a dream that outlives the real episode gains nothing by it): only what the dream says is better, discounted by how unsure
+it is, becomes data. `filter=False` keeps every continuation (the ablation).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ldt.core.errors import ContractError, UsageError
+from ldt.data.imagined import Segment, write_imagined_dataset
+from ldt.evaluation.dream import DreamBatch, dreaming_policy, load_world_model
+
+LOW, HIGH = np.array([-1.0, 0.0, 0.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)  # CarRacing's box
+
+
+def _starts(data, episodes: list[int], n: int, history: int, rng) -> tuple[list[int], np.ndarray]:
+    """n (episode, offset) draws: offsets leave the history before and at least two real steps after."""
+    lengths = {e: int(data.end[data.rows_of([e])[0]] - data.rows_of([e])[0]) for e in episodes}
+    usable = [e for e in episodes if lengths[e] > history + 2]
+    if not usable:
+        raise ContractError(f"no episode is longer than the world model's {history}-step history + 2")
+    eps = [int(e) for e in rng.choice(usable, size=n, replace=True)]
+    return eps, np.array([int(rng.integers(history, lengths[e] - 1)) for e in eps], np.int64)
+
+
+def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng) -> tuple[list, np.ndarray]:
+    """Roll `policy` out from every start; per dream its (latent, action, reward, uncertainty) steps and how it ended."""
+    dreams = DreamBatch(wm, data, eps, prefix=offsets, max_steps=offsets + horizon,
+                        stop_uncertainty=None if uncertainty_stop else float("inf"))
+    policy.start_batch(len(eps))
+    policy.returns_to_go -= dreams.returns  # a DT's target counts what the real prefix earned
+    slots, steps = np.arange(len(eps)), [[] for _ in eps]
+    terminated = np.zeros(len(eps), bool)
+    while not dreams.done.all():
+        live, latents = ~dreams.done, dreams.latents()
+        actions = policy.act_batch(slots, None, latents=latents)
+        if noise:
+            actions = np.clip(actions + rng.normal(0.0, noise, actions.shape), LOW, HIGH).astype(np.float32)
+        res = dreams.step(actions)
+        policy.observe_batch(slots, res["reward"])
+        for b in np.flatnonzero(live):
+            steps[b].append((latents[b], actions[b], float(res["reward"][b]), float(res["uncertainty"][b])))
+        terminated |= res["terminated"]
+    return steps, terminated
+
+
+def _segment(data, episode: int, offset: int, steps: list, terminated: bool, policy_index: int, seed: int) -> Segment:
+    first = int(data.rows_of([episode])[0])
+    rows = np.arange(first, first + offset)
+    z, a, r, u = (np.array(x) for x in zip(*steps))
+    return Segment(latents=np.concatenate([data.z[rows].numpy(), z]), actions=np.concatenate([data.a[rows].numpy(), a]),
+                   rewards=np.concatenate([data.r[rows].numpy(), r]), uncertainty=np.concatenate([np.zeros(offset), u]),
+                   real=offset, terminated=bool(terminated), seed=seed, policy_index=policy_index)
+
+
+def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64, horizon: int = 100,
+            seed: int = 0, keep_all: bool = False, uncertainty_stop: bool = True, pessimism: float = 1.0,
+            target_return: float | None = None, noise: float = 0.0) -> dict:
+    """Imagined segments from `segments` dreams (shared round-robin among `policies`) written to `out`."""
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+
+    from ldt.core.atomic import atomic_dir
+    from ldt.core.runs import refuse_existing, write_marker
+
+    if not policies:
+        raise UsageError("imagine needs at least one --policy to drive the dreams")
+    out = Path(out)
+    refuse_existing(out)  # before any work (ldt.core.runs)
+    t0 = time.process_time()
+    wm, wm_root = load_world_model(world_model)
+    episodes = LatentEpisodes.load(wm.config.dataset["repo_id"])
+    data = Transitions.from_episodes(episodes)
+    train_eps = sorted(set(np.unique(episodes.episode_index).tolist()) - set(wm.config.holdout_episodes or []))
+    rng = np.random.default_rng(seed)
+    r_scale = float(data.r.std()) or 1.0
+    kept, tried, gains = [], 0, []
+    seeds = dict(zip(episodes.episode_index.tolist(), episodes.seeds.tolist()))
+    for index, spec in enumerate(policies):
+        n = segments // len(policies) + (index < segments % len(policies))
+        if n == 0:
+            continue
+        eps, offsets = _starts(data, train_eps, n, int(wm.config.history), rng)
+        policy = dreaming_policy(spec, wm, target_return)
+        steps, terminated = _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng)
+        for e, off, st, term in zip(eps, offsets, steps, terminated):
+            tried += 1
+            first = int(data.rows_of([e])[0])
+            span = min(len(st), int(data.end[first]) - first - int(off))  # the steps both really and dreamt ran
+            real = float(data.r[first + off:first + off + span].sum())
+            dreamt = sum(s[2] for s in st[:span]) - pessimism * r_scale * sum(s[3] for s in st[:span])
+            gains.append(dreamt - real)
+            if keep_all or dreamt > real:
+                kept.append(_segment(data, e, int(off), st, term, index, int(seeds[e])))
+    record = {"world_model": {"repo_id": str(world_model), "path": str(wm_root)}, "policies": list(policies),
+              "filter": not keep_all, "pessimism": pessimism, "uncertainty_stop": uncertainty_stop,
+              "horizon": horizon, "noise": noise, "target_return": target_return, "seed": seed,
+              "tried": tried, "kept": len(kept)}
+    meta = {"imagined": record, "encoder": dict(episodes.meta.get("encoder") or {}),
+            "source": {"repo_id": episodes.repo_id, "revision": episodes.revision},
+            "policies": [{"index": i, "spec": p} for i, p in enumerate(policies)],
+            "fps": int(episodes.meta.get("fps") or episodes.info.get("fps") or 50)}
+    with atomic_dir(out, create=False) as tmp:  # a kill never leaves half a dataset
+        info = write_imagined_dataset(tmp, kept, episodes.latent_dim, meta["fps"], meta)
+        write_marker(tmp, "imagine")
+    return {**info, "tried": tried, "kept": len(kept), "mean_gain": float(np.mean(gains)) if gains else None,
+            "cpu_seconds": round(time.process_time() - t0, 1)}
+
+
+__all__ = ["imagine"]
