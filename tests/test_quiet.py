@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 
+import pytest
 from clirun import ldt
 
 from ldt.cli.main import main
@@ -32,6 +33,7 @@ def test_a_bar_off_a_terminal_writes_whole_lines_and_on_one_redraws(monkeypatch)
     assert "\r" in term.getvalue()  # tqdm's own bar, redrawn in place
 
 
+@pytest.mark.slow
 def test_collect_is_quiet_off_a_terminal_and_v_brings_lerobot_back(tmp_path, tiny_chain):
     raw = tmp_path / "raw"
     run = ldt("collect", "--behaviour", "random", "--episodes", "2", "--max-steps", "20", "--workers", "2",

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 REPS = 4000
+CHUNK = 1000
 SEED = 0
 ALPHA = 0.05
 
@@ -60,14 +61,14 @@ def replicates(a, b, reps: int = REPS, seed: int = SEED) -> np.ndarray:
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"the two rows are not on the same test seeds ({a.shape[1]} vs {b.shape[1]} columns)")
     rng = np.random.default_rng(seed)
-    n_test = a.shape[1]
-    out = np.empty(reps)
-    for i in range(reps):  # a loop: (reps × seeds × tests) at once would be GBs for 100 tracks × 4000 draws
-        cols = rng.integers(0, n_test, n_test)
-        ra = rng.integers(0, a.shape[0], a.shape[0])
-        rb = rng.integers(0, b.shape[0], b.shape[0])
-        out[i] = a[np.ix_(ra, cols)].mean() - b[np.ix_(rb, cols)].mean()
-    return out
+    n_test, out = a.shape[1], []
+    for done in range(0, reps, CHUNK):  # (chunk, seeds, tracks) gathers: ~4 MB each for 5 seeds x 100 tracks
+        k = min(CHUNK, reps - done)
+        cols = rng.integers(0, n_test, (k, 1, n_test))
+        ra = rng.integers(0, a.shape[0], (k, a.shape[0], 1))
+        rb = rng.integers(0, b.shape[0], (k, b.shape[0], 1))
+        out.append(a[ra, cols].mean(axis=(1, 2)) - b[rb, cols].mean(axis=(1, 2)))
+    return np.concatenate(out)
 
 
 def _interval(draws: np.ndarray, level: float) -> tuple[float, float]:
