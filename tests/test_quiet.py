@@ -27,6 +27,16 @@ def test_a_bar_off_a_terminal_writes_whole_lines_and_on_one_redraws(monkeypatch)
     lines = text.splitlines()
     assert all(line.startswith("train dt:") for line in lines), lines
     assert "5/5" in lines[-1] and len(lines) >= 2  # the start, every update (0 s apart here) and the end
+    # a bar whose postfix changes every step (as collect's and train's do) still writes at most one line a period
+    monkeypatch.setenv("LDT_PROGRESS_SECONDS", "3600")
+    log = io.StringIO()
+    bar = progress_bar(total=100, desc="collect", file=log)
+    for i in range(100):
+        bar.set_postfix({"return": i})
+        bar.update(1)
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) <= 3 and "100/100" in lines[-1] and "return=99" in lines[-1], lines
     term = _Terminal()
     for _ in progress_bar(range(5), desc="train dt", file=term):
         pass

@@ -49,15 +49,33 @@ def on_terminal(stream=None) -> bool:
 def progress_bar(iterable: Iterable | None = None, **kwargs: Any):
     """`tqdm(iterable, **kwargs)` on a terminal; elsewhere the same bar as a plain line every
     LDT_PROGRESS_SECONDS seconds (and at its end). Takes tqdm's own arguments."""
-    from tqdm import tqdm
-
     stream = kwargs.pop("file", None) or sys.stderr
     if on_terminal(stream):
+        from tqdm import tqdm
+
         return tqdm(iterable, file=stream, **kwargs)
     seconds = float(os.environ.get(ENV_SECONDS, "60"))
     kwargs.pop("dynamic_ncols", None)
     kwargs.update(file=_Lines(stream), mininterval=seconds, maxinterval=max(seconds, 1.0), ncols=100, ascii=True)
-    return tqdm(iterable, **kwargs)
+    return _log_bar_class()(iterable, **kwargs)
+
+
+def _log_bar_class():
+    """tqdm whose postfix and description wait for the next periodic line: tqdm redraws at once on each
+    `set_postfix` (refresh=True by default), which in a log is a line per update again."""
+    from tqdm import tqdm
+
+    class LogBar(tqdm):
+        def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
+            super().set_postfix(ordered_dict, refresh=False, **kwargs)
+
+        def set_postfix_str(self, s="", refresh=True):
+            super().set_postfix_str(s, refresh=False)
+
+        def set_description(self, desc=None, refresh=True):
+            super().set_description(desc, refresh=False)
+
+    return LogBar
 
 
 __all__ = ["ENV_SECONDS", "on_terminal", "progress_bar"]
