@@ -43,6 +43,9 @@ def test_kept_dreams_are_tagged_and_promise_more_than_what_really_happened(dream
     record = meta["imagined"]
     assert record["tried"] == 24 and 0 < record["kept"] <= 24 and f"kept {record['kept']} of 24 dreams" in said
     assert record["filter"] and record["world_model"]["repo_id"] == str(wm) and meta["encoder"]["hash"] == "f" * 64
+    card = (out / "README.md").read_text()
+    assert "imagined data (not real episodes)" in card and "were dreamt by a world model" in card
+    assert f"| dreams tried / kept | 24 / {record['kept']} |" in card and "- imagined" in card
     ds = LeRobotDataset("local/imagined", root=out)  # lerobot's own reader
     assert ds.meta.total_episodes == record["kept"] and "imagined" in ds.features and "uncertainty" in ds.features
     real_cols = read_columns(data, ["seed", "next.reward", "frame_index"])

@@ -111,6 +111,37 @@ def write_imported_card(root: Path, repo_id: str, meta: dict) -> None:
     (root / "README.md").write_text(with_yaml(data, body))
 
 
+def write_imagined_card(root: Path, repo_id: str, meta: dict, info: dict) -> None:
+    """README.md of an `ldt imagine` dataset: it says first that the frames are a world model's, not the env's."""
+    rec, source = meta["imagined"], meta["source"]
+    policies = "\n".join(f"| {p['index']} | `{p['spec']}` |" for p in meta["policies"])
+    body = f"""# {repo_id}: imagined data (not real episodes)
+
+**{info['imagined_frames']} of its {info['frames']} frames were dreamt by a world model**, not played in
+CarRacing: each of its {info['episodes']} episodes is a real prefix of an episode of
+`{source['repo_id']}` (revision {source.get('revision') or 'local folder'}), then the continuation a policy drove
+in the dream of `{rec['world_model']['repo_id']}`. The `imagined` column says which frames are which and
+`uncertainty` gives the world model's ensemble disagreement at each (0 on real frames); `return_to_go` runs over
+real and predicted rewards alike. Written by `ldt imagine` (ldt {meta['ldt_version']}); train on it only beside
+real data (`ldt train --dataset REAL --imagined THIS`).
+
+| | |
+|---|---|
+| dreams tried / kept | {rec['tried']} / {rec['kept']} |
+| filter | {'pessimistic return above the real continuation, pessimism ' + str(rec['pessimism']) if rec['filter'] else 'none (every dream kept)'} |
+| uncertainty stop | {'on' if rec['uncertainty_stop'] else 'off'} |
+| horizon, action noise | {rec['horizon']} steps, {rec['noise']} |
+
+| policy_index | dreaming policy |
+|---|---|
+{policies}
+"""
+    data = _dataset_data(info["frames"], ["latent", "imagined", "synthetic", "world-model"])
+    if hub_id(source):
+        data.source_datasets = [hub_id(source)]
+    (root / "README.md").write_text(with_yaml(data, body))
+
+
 def write_relabelled_card(root: Path, source_card: Path, repo_id: str, meta: dict, mean_return: float,
                           mean_relabelled: float) -> None:
     """README.md of `ldt relabel`'s derivative: the source card (dataset_tools drops it) plus a section on the

@@ -71,7 +71,9 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
     from ldt.data.transitions import Transitions
     from ldt.data.windows import LatentEpisodes
 
+    from ldt.cards.datasets import write_imagined_card
     from ldt.core.atomic import atomic_dir
+    from ldt.data.contracts import read_ldt_meta
     from ldt.core.runs import refuse_existing, write_marker
 
     if not policies:
@@ -113,6 +115,7 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
             "fps": int(episodes.meta.get("fps") or episodes.info.get("fps") or 50)}
     with atomic_dir(out, create=False) as tmp:  # a kill never leaves half a dataset
         info = write_imagined_dataset(tmp, kept, episodes.latent_dim, meta["fps"], meta)
+        write_imagined_card(tmp, f"local/{out.name}", read_ldt_meta(tmp), info)
         write_marker(tmp, "imagine")
     return {**info, "tried": tried, "kept": len(kept), "mean_gain": float(np.mean(gains)) if gains else None,
             "cpu_seconds": round(time.process_time() - t0, 1)}
