@@ -159,3 +159,24 @@ def test_dream_vs_real_regret_is_the_test_return_lost_by_each_choice():
     # dream (1,3,2,2,1,0) ranks 2.5,6,4.5,4.5,2.5,1; test (10,30,20,5,6,7) ranks 4,6,5,1,2,3: the Pearson of the
     # ranks is 7.5 / sqrt(16.5 x 17.5)
     assert abs(res["spearman_dream_test"] - 7.5 / (16.5 * 17.5) ** 0.5) < 1e-9
+
+
+def test_study_recheck_counts_training_seed_spread_and_flags_uncounted_cpu(tmp_path):
+    """The committed paper-data state read again: the same Δ as its results.md, a wider CI once the training seeds
+    are resampled too, and the two train cells whose CPU record misses an attempt."""
+    from pathlib import Path
+
+    state = Path(__file__).resolve().parents[1] / "docs" / "results" / "paper_data" / "state"
+    out = tmp_path / "recheck.json"
+    assert load_script("study_recheck").main([str(state), "--contrast", "dt:bc", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    rows = {r["name"]: r for r in rep["rows"]}
+    assert rep["best"] == "behaviour:pursuit_skill=0.7"
+    act = rows["act"]  # the paired bootstrap gave [-8.0, +61.4]: ACT's seed means (754 / 496 / 664 on the first 30 tracks) widen it
+    assert act["estimate"] == pytest.approx(27.8, abs=0.05) and act["test_seeds"] == 80 and act["seeds"] == [3, 1]
+    assert act["ci"][0] < -60 and act["ci"][1] > 100
+    assert rows["dt:bc"]["estimate"] == pytest.approx(22.2, abs=0.05) and rows["dt:bc"]["ci"][0] < 0
+    assert rows["dt-10%"]["ci"][0] > 0  # the filtered DT stays above the best driver with both spreads
+    assert np.mean(rows["dt"]["optimism"]) == pytest.approx(150.1, abs=0.05)
+    flagged = sorted(r["cell"] for r in rep["cpu"] if r["undercounted"])
+    assert flagged == ["train/act/e303/seed0", "train/dt-24k/e303/seed0"]
