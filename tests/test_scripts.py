@@ -172,7 +172,7 @@ def test_study_recheck_counts_training_seed_spread_and_flags_uncounted_cpu(tmp_p
     rep = json.loads(out.read_text())
     rows = {r["name"]: r for r in rep["rows"]}
     assert rep["best"] == "behaviour:pursuit_skill=0.7"
-    act = rows["act"]  # the paired bootstrap gave [-8.0, +61.4]: ACT's seed means (754 / 496 / 664 on the first 30 tracks) widen it
+    act = rows["act"]  # paired: [-8.0, +61.4]; ACT's seed spread (754 / 496 / 664 on 30 tracks) widens it
     assert act["estimate"] == pytest.approx(27.8, abs=0.05) and act["test_seeds"] == 80 and act["seeds"] == [3, 1]
     assert act["ci"][0] < -60 and act["ci"][1] > 100
     assert rows["dt:bc"]["estimate"] == pytest.approx(22.2, abs=0.05) and rows["dt:bc"]["ci"][0] < 0
