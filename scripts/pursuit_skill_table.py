@@ -33,7 +33,7 @@ def main() -> None:
     jobs = [(s, args.first_seed + k) for s in levels for k in range(args.seeds)]
     with mp.get_context("spawn").Pool(args.workers) as pool:
         results = pool.map(episode_return, jobs)
-    print(f"| skill | episodes | return mean ± std | min | max |\n|---|---|---|---|---|")
+    print("| skill | episodes | return mean ± std | min | max |\n|---|---|---|---|---|")
     for s in levels:
         r = np.array([ret for sk, _, ret in results if sk == s])
         print(f"| {s:g} | {len(r)} | {r.mean():.1f} ± {r.std():.1f} | {r.min():.1f} | {r.max():.1f} |")

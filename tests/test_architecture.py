@@ -19,7 +19,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = REPO_ROOT / "ldt"
 MAX_FUNCTION = 60
 MAX_FILE = 450
-MAX_VERB = 130
+MAX_VERB = 110  # the issue asks ~100: a verb is its flags and one call
 
 PENDING: dict[str, int] = {}
 

@@ -14,21 +14,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-import json
-import shutil
 from pathlib import Path
 
-
 from ldt.core.argtypes import nonneg_int, positive_int
-from ldt.cards.datasets import episode_summary
-from ldt.collect.parts import is_dataset, merge_parts, recover_swap
+from ldt.collect.parts import is_dataset, recover_swap
 from ldt.engine import add_engine_arguments, engine_options
 from ldt.env.factory import add_renderer_argument, draw_seeds
 from ldt.core.errors import UsageError
 from ldt.policies import PolicySpecError, make_policy, validate_spec
 from ldt.core.runs import claim
 from ldt.cli.renamed import add_renamed_append
-from ldt.collect.collection import collect_episodes, collect_in_shards, collected_by_ldt, plan_meta, report, resumed_plan
+from ldt.collect.collection import (collect_in_process, collect_in_shards, collected_by_ldt, plan_meta,
+                                   resumed_plan)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,32 +92,4 @@ def run(args) -> int:
     seeds = draw_seeds(args.seed, args.episodes)
     if opts.sharded:
         return collect_in_shards(opts, out, parts, meta, specs, seeds, args, repo_id)
-    parts.mkdir(parents=True, exist_ok=True)
-    (parts / "plan.json").write_text(json.dumps(meta, indent=2))
-    for stale in parts.glob(".tmp-ep-*"):  # an episode a crash cut short: redone below
-        shutil.rmtree(stale, ignore_errors=True)
-    published = {e["seed"] for e in episode_summary(out)} if is_dataset(out) else set()
-    done_parts = set()
-    for p in parts.glob("ep-*"):
-        i = int(p.name.split("-")[1])
-        if i >= len(seeds) or seeds[i] in published:  # merged before a crash, or beyond a shrunk plan
-            shutil.rmtree(p)
-        else:
-            done_parts.add(i)
-    if published - set(seeds):
-        raise UsageError(f"{out} holds episodes whose seeds are not in this plan (--seed {args.seed}); "
-                       "was it collected with another --seed?")
-    todo = [(i, seeds[i], i % len(specs)) for i in range(args.episodes)
-            if seeds[i] not in published and i not in done_parts]
-    if not todo and not done_parts:
-        print(f"{out}: already holds all {args.episodes} episodes")
-        shutil.rmtree(parts, ignore_errors=True)
-        return 0
-
-    collect_episodes(todo, specs, args, out, parts, meta, repo_id, n_before=len(published) + len(done_parts))
-    merge_parts(out, parts, meta, repo_id)
-    shutil.rmtree(parts, ignore_errors=True)
-    report(out, meta["policies"])
-    return 0
-
-
+    return collect_in_process(args, out, parts, meta, specs, seeds, repo_id)

@@ -1,17 +1,13 @@
 """`ldt train MODEL`: train a latent policy (dt, bc, bc-mlp, reinformer, or a d3rlpy peer) on a latent dataset.
 
 The training itself is ldt.training.offline's (`train(...)`, the library call); this module is the command: its
-flags, their checks, and the optional target search on validation seeds after training (ldt.evaluation.target_search).
+flags and their checks; `--select-target` then searches the DT's target on validation seeds (ldt.cli.target_flags).
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
-
 from ldt.core.argtypes import (positive_int, nonneg_int, finite_float, positive_float, nonneg_float,
                                comma_list, index_set, open_unit, unit_interval)
-from ldt.env.factory import DEFAULT_VAL_SEED
 from ldt.core.errors import UsageError
 from ldt.models.registry import MODEL_TYPES  # the registry of model types (ldt.models.registry), a live view
 from ldt.cli.renamed import add_renamed
@@ -19,6 +15,7 @@ from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
 from ldt.core.filenames import STATE_DIR
 from ldt.cli.imagined_flags import add_imagined_arguments, imagined_option
+from ldt.cli.target_flags import add_target_arguments, select_after_training, target_candidates
 
 
 def add_arguments(parser) -> None:
@@ -30,9 +27,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--steps", type=positive_int, help="gradient steps")
     parser.add_argument("--epochs", type=positive_float,
                         help="instead of --steps: passes over the dataset's frames (steps = epochs x frames / batch)")
-    parser.add_argument("--context", type=positive_int, metavar="K",
-                        help="history length K: the steps the policy sees (every learner: dt, bc, bc-mlp, reinformer, "
-                             "and the d3rlpy peers, whose Q-learners then see K stacked latents)")
+    add_renamed(parser, "--context", "--stack", type=positive_int, metavar="K",  # --stack: bc-mlp's older name
+                help="history length K: the steps the policy sees (every learner: dt, bc, bc-mlp, reinformer, "
+                     "and the d3rlpy peers, whose Q-learners then see K stacked latents)")
     parser.add_argument("--window", type=positive_int, help="bc-mlp: steps per training window (default 20)")
     parser.add_argument("--batch-size", type=positive_int, help="windows per gradient step (default: the preset's)")
     parser.add_argument("--lr", type=positive_float, help="learning rate after the warm-up (default: the preset's)")
@@ -40,7 +37,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--warmup-fraction", type=nonneg_float, help="warm-up as a fraction of the steps (default 0.1)")
     parser.add_argument("--hidden-size", type=positive_int, help="width of the network (default: the preset's)")
     parser.add_argument("--n-layer", type=positive_int, help="transformer blocks, or MLP layers (default: the preset's)")
-    parser.add_argument("--stack", type=positive_int, help=argparse.SUPPRESS)  # the older name of bc-mlp's --context
     parser.add_argument("--action-mode", choices=("continuous", "discrete"),
                         help="continuous: tanh-bounded actions, MSE; discrete: CarRacing's 5 actions, cross-entropy")
     parser.add_argument("--target-return", type=finite_float,
@@ -62,14 +58,7 @@ def add_arguments(parser) -> None:
                         help="reinformer: probability a training window keeps only its last L steps (Elastic DT)")
     parser.add_argument("--eval-contexts", metavar="K1,K2,...",
                         help="reinformer: history lengths searched at each evaluation step (Elastic DT)")
-    parser.add_argument("--select-target", metavar="R1,R2,...",
-                        help="after training, choose the evaluation target return among these on validation seeds "
-                             "(recorded in config.json; `ldt eval` then refuses those seeds)")
-    parser.add_argument("--val-episodes", type=positive_int, default=5,
-                        help="validation episodes per --select-target candidate")
-    parser.add_argument("--val-seed", type=nonneg_int, default=None,
-                        help=f"draws the validation env seeds (default {DEFAULT_VAL_SEED}, not eval's default)")
-    parser.add_argument("--val-max-steps", type=positive_int, default=None, help="cut validation episodes at T steps")
+    add_target_arguments(parser)  # --select-target, --val-episodes, --val-seed, --val-max-steps
     parser.add_argument("--seed", type=nonneg_int, help="training seed: weights, batches, dropout (default: the preset's, 0)")
     parser.add_argument("--snapshots", type=nonneg_int, metavar="N",
                         help="keep N log-spaced checkpoints (steps/2^(N-1) ... steps) in DIR/snapshots/ for "
@@ -86,18 +75,12 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import torch  # here, not at the top: `ldt train --help` stays fast
 
-    from ldt.evaluation.target_search import parse_candidates, select_target
     from ldt.training.offline import train
 
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.steps is not None and args.epochs is not None:
         raise UsageError("give --steps or --epochs, not both")
-    if args.stack is not None:
-        if args.context is not None:
-            raise UsageError("--stack is the older name of --context: give --context only")
-        print("note: --stack is now --context (the history length, one name for every learner)", file=sys.stderr)
-        args.context = args.stack
     overrides = {k: getattr(args, k) for k in ("steps", "epochs", "context", "window", "batch_size", "lr",
                                                "warmup_steps", "warmup_fraction", "hidden_size", "n_layer", "action_mode",
                                                "seed", "rtg_column", "expectile", "history_dropout", "snapshots")
@@ -108,18 +91,14 @@ def run(args) -> int:
         overrides["imagined"] = imagined_option(args.model, args.imagined, args.imagined_fraction)
     if args.eval_contexts:
         overrides["eval_contexts"] = comma_list(args.eval_contexts, "--eval-contexts", int)
-    candidates = parse_candidates(args.select_target, "--select-target") if args.select_target else None
-    if candidates and args.model != "dt":  # bc ignores returns; reinformer predicts its own conditioning
-        raise UsageError(f"--select-target applies to dt only ({args.model} is not conditioned on a target)")
+    candidates = target_candidates(args)
     try:
         out = train(args.model, args.dataset, args.out, preset=args.preset, overrides=overrides,
                     policies=index_set(args.behaviour_index, "--behaviour-index"), target_return=args.target_return,
                     resume=args.resume, compile=args.compile, precision=args.precision,
                     top_percent=args.top_percent, device=args.device)
         if candidates:
-            select_target(out, candidates, episodes=args.val_episodes,
-                          seed=DEFAULT_VAL_SEED if args.val_seed is None else args.val_seed,
-                          max_steps=args.val_max_steps, device=args.device)
+            select_after_training(args, out, candidates)
     except FileNotFoundError as err:  # LdtErrors reach the CLI as they are; other errors are bugs
         raise UsageError(str(err)) from None
     return 0

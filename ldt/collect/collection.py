@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import shutil
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -143,3 +144,34 @@ def collect_episodes(todo, specs, args, out: Path, parts: Path, meta: dict, repo
             for fut in as_completed([pool.submit(collect_one, t) for t in todo]):
                 on_result(fut.result())
     bar.close()
+
+
+def collect_in_process(args, out: Path, parts: Path, meta: dict, specs, seeds, repo_id: str) -> int:
+    """The episodes `out` and its parts lack, rolled out here (or in a process pool), merged, then the report."""
+    parts.mkdir(parents=True, exist_ok=True)
+    (parts / "plan.json").write_text(json.dumps(meta, indent=2))
+    for stale in parts.glob(".tmp-ep-*"):  # an episode a crash cut short: redone below
+        shutil.rmtree(stale, ignore_errors=True)
+    published = {e["seed"] for e in episode_summary(out)} if is_dataset(out) else set()
+    done_parts = set()
+    for p in parts.glob("ep-*"):
+        i = int(p.name.split("-")[1])
+        if i >= len(seeds) or seeds[i] in published:  # merged before a crash, or beyond a shrunk plan
+            shutil.rmtree(p)
+        else:
+            done_parts.add(i)
+    if published - set(seeds):
+        raise UsageError(f"{out} holds episodes whose seeds are not in this plan (--seed {args.seed}); "
+                       "was it collected with another --seed?")
+    todo = [(i, seeds[i], i % len(specs)) for i in range(args.episodes)
+            if seeds[i] not in published and i not in done_parts]
+    if not todo and not done_parts:
+        print(f"{out}: already holds all {args.episodes} episodes")
+        shutil.rmtree(parts, ignore_errors=True)
+        return 0
+
+    collect_episodes(todo, specs, args, out, parts, meta, repo_id, n_before=len(published) + len(done_parts))
+    merge_parts(out, parts, meta, repo_id)
+    shutil.rmtree(parts, ignore_errors=True)
+    report(out, meta["policies"])
+    return 0

@@ -12,9 +12,12 @@ import argparse
 import contextlib
 import functools
 import warnings
-from typing import ContextManager
+from typing import TYPE_CHECKING, ContextManager
 
 from ldt.core.errors import UsageError
+
+if TYPE_CHECKING:  # annotations only: the module must import without torch loaded (the CLI's --help)
+    import torch
 
 PRECISIONS = ("auto", "fp32", "bf16")
 _CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")

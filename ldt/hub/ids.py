@@ -104,7 +104,7 @@ def _resolve(id_or_dir: str, repo_type: str, noun: str) -> Resolved:
     repo_id, revision = parse_id(id_or_dir)
     try:
         return download(repo_id, repo_type, revision)
-    except NotFoundError as err:
+    except NotFoundError:
         if offline() and "@" not in id_or_dir:  # `mine/vae` reads as a folder and as an id: say both were tried
             raise NotFoundError(f"{noun} {id_or_dir!r}: no local folder {path.absolute()}, and the Hub id "
                                 f"{repo_id} is not in the local Hub cache (HF_HUB_OFFLINE=1); check the path, or "
