@@ -175,3 +175,42 @@ def test_resume_continues_and_other_data_is_refused(tmp_path, capsys):
                  "--resume"]) == 2
     assert "dataset" in capsys.readouterr().err
     assert main([*argv, "--steps", "90"]) == 2  # without --resume: the folder is a run already
+
+
+def test_a_registered_world_model_type_trains_and_dreams_through_the_verbs(world, tmp_path, capsys):
+    """A new dynamics model is one module plus `register_world_model`: here a variant that also reads 2 more steps
+    of history by default; train-world-model --model trains it, and eval --world-model loads that class back."""
+    from dataclasses import dataclass
+
+    from ldt.evaluation.dream import load_world_model
+    from ldt.models.registry import register_world_model, unregister_world_model, world_model_types
+    from ldt.models.world import PRESETS, WorldModel, WorldModelConfig
+
+    @dataclass
+    class LongConfig(WorldModelConfig):
+        model_type: str = "world-model-long"
+        history: int = 6
+
+    class LongWorldModel(WorldModel):
+        config_class = LongConfig
+
+    data_dir, _ = world
+    register_world_model("world-model-long", lambda: (LongWorldModel, LongConfig, {"tiny": dict(PRESETS["tiny"])}))
+    try:
+        assert "world-model-long" in world_model_types()
+        out = tmp_path / "wm-long"
+        assert main(["train-world-model", "--model", "world-model-long", "--dataset", str(data_dir), "--out", str(out),
+                     "--preset", "tiny", "--steps", "30", "--threads", "1"]) == 0
+        cfg = json.loads((out / "config.json").read_text())
+        assert cfg["model_type"] == "world-model-long" and cfg["history"] == 6 and cfg["steps"] == 30
+        wm, _ = load_world_model(str(out))
+        assert type(wm) is LongWorldModel and wm.config.history == 6
+        assert main(["train-world-model", "--model", "world-model-nope", "--dataset", str(data_dir), "--out",
+                     str(tmp_path / "never")]) == 2  # argparse: an unregistered type, before any work
+        assert not (tmp_path / "never").exists() and "invalid choice: 'world-model-nope'" in capsys.readouterr().err
+    finally:
+        unregister_world_model("world-model-long")
+    from ldt.core.errors import ContractError
+
+    with pytest.raises(ContractError, match="model_type 'world-model-long', not one of world-model"):
+        load_world_model(str(out))  # unregistered again: named, not a KeyError

@@ -11,11 +11,14 @@ from ldt.core.filenames import STATE_DIR
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ldt.models.registry import world_model_types
     from ldt.models.world.configuration_world import PRESETS
 
     parser.add_argument("--dataset", required=True, help="latent dataset: Hub id or local folder")
+    parser.add_argument("--model", choices=world_model_types(), default="world-model",
+                        help="world model type (ldt.models.registry: register_world_model)")
     parser.add_argument("--out", required=True, type=Path, help="checkpoint folder to write (must not exist)")
-    parser.add_argument("--preset", choices=list(PRESETS), default="cpu", help="size preset")
+    parser.add_argument("--preset", default="cpu", help=f"size preset (world-model: {', '.join(PRESETS)})")
     parser.add_argument("--steps", type=positive_int, help="training steps (overrides the preset)")
     parser.add_argument("--ensemble", type=positive_int, help="ensemble members (overrides the preset)")
     parser.add_argument("--history", type=positive_int, help="steps of history the model reads")
@@ -38,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = {"steps": args.steps, "ensemble": args.ensemble, "history": args.history, "horizon": args.horizon,
                  "hidden_size": args.hidden_size, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed}
-    m = train_world_model(args.dataset, args.out, args.preset, overrides, resume=args.resume, device=args.device)
+    m = train_world_model(args.dataset, args.out, args.preset, overrides, resume=args.resume, device=args.device,
+                          model_type=args.model)
     errs = m["open_loop_error"]
     one = f"one-step latent error {errs['model'][1]:.4f} (copy last {errs['copy_last'][1]:.4f})" if errs else \
         "no held-out episode long enough for open-loop errors"

@@ -102,17 +102,20 @@ class DreamEnv(gym.Env):
 
 
 def load_world_model(id_or_dir: str):
-    """(WorldModel in eval mode, its checkpoint folder) from a folder or Hub id."""
+    """(world model in eval mode, its checkpoint folder) from a folder or Hub id; its class is the registered one
+    of its config's model_type (ldt.models.registry's world models)."""
     from ldt.hub import resolve_checkpoint
-    from ldt.models.world import WorldModel
+    from ldt.models.registry import world_model_entry, world_model_types
 
     resolved = resolve_checkpoint(id_or_dir)
     config = Path(resolved.root) / "config.json"
-    if not config.is_file() or json.loads(config.read_text()).get("model_type") != "world-model":
-        raise ContractError(f"{id_or_dir}: not a world model (config.json model_type 'world-model'); "
-                            "train one with `ldt train-world-model`")
+    model_type = json.loads(config.read_text()).get("model_type") if config.is_file() else None
+    if model_type not in world_model_types():
+        raise ContractError(f"{id_or_dir}: not a world model (config.json model_type {model_type!r}, not one of "
+                            f"{', '.join(world_model_types())}); train one with `ldt train-world-model`")
+    model_cls = world_model_entry(model_type)[0]
     with contextlib.redirect_stdout(io.StringIO()):  # PyTorchModelHubMixin: "Loading weights from local directory"
-        model = WorldModel.from_pretrained(str(resolved.root)).eval()
+        model = model_cls.from_pretrained(str(resolved.root)).eval()
     return model, Path(resolved.root)
 
 

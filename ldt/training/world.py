@@ -16,13 +16,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ldt.core.errors import DataError, UsageError
+from ldt.core.errors import ConfigError, DataError, UsageError
 from ldt.core.filenames import STATE_DIR
 from ldt.core.runs import claim
 from ldt.data.frames import split_episodes
 from ldt.data.imagined import require_real
 from ldt.data.transitions import Transitions
-from ldt.models.world import WorldModel, WorldModelConfig, preset_config
+from ldt.models.registry import world_model_entry
+from ldt.models.world import WorldModel, WorldModelConfig
 from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
 
 
@@ -92,9 +93,10 @@ def _save_state(out: Path, run: _Run) -> None:
 
 
 def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, resumed: bool, device: str) -> _Run:
+    model_cls, config_cls, _ = world_model_entry(config.model_type)
     if resumed:
         state = torch.load(_state_path(out), map_location="cpu", weights_only=False)
-        config = WorldModelConfig.from_dict({**state["config"], "steps": config.steps})
+        config = config_cls.from_dict({**state["config"], "steps": config.steps})
         check_resume_length(out, state["step"], config.steps)
         train_eps, hold_eps = state["train_episodes"], state["holdout_episodes"]
     else:
@@ -108,7 +110,7 @@ def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, res
     if not resumed:
         *stats, scale = _stats(data, rows)
         config.reward_scale = scale
-    model = WorldModel(config)
+    model = model_cls(config)
     if not resumed:
         model.set_stats(*stats)
     model.to(device)
@@ -156,19 +158,29 @@ def _train_loop(run: _Run, data: Transitions, out: Path, progress: bool) -> None
     writer.close()
 
 
+def _preset_config(model_type: str, preset: str, overrides: dict) -> WorldModelConfig:
+    """The registered type's config at `preset`, with `overrides` (None values left to the preset)."""
+    _, config_cls, presets = world_model_entry(model_type)
+    if preset not in presets:
+        raise ConfigError(f"unknown {model_type} preset {preset!r}; choose from {', '.join(presets)}")
+    try:
+        return config_cls(**{**presets[preset], **{k: v for k, v in overrides.items() if v is not None}})
+    except TypeError as err:
+        raise UsageError(str(err)) from None
+
+
 def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overrides: dict | None = None,
-                      resume: bool = False, progress: bool = True, device: str | None = None) -> dict:
-    """Fit the world model to latent dataset `dataset`, write the checkpoint and its report card to `out`."""
+                      resume: bool = False, progress: bool = True, device: str | None = None,
+                      model_type: str = "world-model") -> dict:
+    """Fit a world model (a type of ldt.models.registry's world models) to latent dataset `dataset`, write the
+    checkpoint and its report card to `out`."""
     from ldt.data.windows import LatentEpisodes
     from ldt.cards.world import write_world_card
     from ldt.evaluation.world_report import write_report
 
     out = Path(out)
+    config = _preset_config(model_type, preset, overrides or {})  # a bad type or preset: before --out is claimed
     run_dir = claim(out, "train-world-model", resume, resumable=lambda d: _state_path(d).is_file())
-    try:
-        config = preset_config(preset, **{k: v for k, v in (overrides or {}).items() if v is not None})
-    except TypeError as err:
-        raise UsageError(str(err)) from None
     episodes = LatentEpisodes.load(dataset)
     require_real(episodes.meta, str(dataset), "a world model")  # dreams of dreams would learn their own errors
     pin_inputs(run_dir, latent_inputs(episodes))

@@ -34,9 +34,11 @@ class EnsembleLinear(nn.Module):
 
 
 class WorldModel(nn.Module, PyTorchModelHubMixin, **HUB_KWARGS):
+    config_class = WorldModelConfig  # a registered variant (ldt.models.registry) brings its own
+
     def __init__(self, config: WorldModelConfig):
         super().__init__()
-        config = WorldModelConfig.from_dict(config) if isinstance(config, dict) else config
+        config = self.config_class.from_dict(config) if isinstance(config, dict) else config
         self.config = c = config
         d, e = int(c.latent_dim), int(c.ensemble)
         width = c.history * (d + c.act_dim + 1)
