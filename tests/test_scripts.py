@@ -180,3 +180,21 @@ def test_study_recheck_counts_training_seed_spread_and_flags_uncounted_cpu(tmp_p
     assert np.mean(rows["dt"]["optimism"]) == pytest.approx(150.1, abs=0.05)
     flagged = sorted(r["cell"] for r in rep["cpu"] if r["undercounted"])
     assert flagged == ["train/act/e303/seed0", "train/dt-24k/e303/seed0"]
+
+
+def test_bench_dream_plays_the_same_policy_in_the_env_and_in_the_dream(tiny_chain, tmp_path, capsys):
+    """The tiny chain's DT, 2 real episodes (exact renderer, cut at 30 steps) against 2 dreams of a world model of
+    its latents; the ratio is what CPU each side cost (its value is the benchmark's to report, not this test's)."""
+    from ldt.cli.main import main
+
+    wm = tmp_path / "wm"
+    assert main(["train-world-model", "--dataset", str(tiny_chain.latent), "--out", str(wm), "--preset", "tiny",
+                 "--steps", "10", "--threads", "1"]) == 0
+    out = tmp_path / "bench.json"
+    assert load_script("bench_dream").main(["--policy", str(tiny_chain.dt), "--world-model", str(wm), "--episodes",
+                                            "2", "--rounds", "1", "--max-steps", "30", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())["rounds"][0]
+    assert r["real_mean_length"] == 30 and 1 <= r["dream_mean_length"] <= 30  # the env's cut; a dream may stop first
+    assert r["real_cpu_per_episode"] > 0 and r["dream_cpu_per_episode"] > 0
+    assert r["episode_ratio"] == pytest.approx(r["real_cpu_per_episode"] / r["dream_cpu_per_episode"])
+    assert "real / dream CPU:" in capsys.readouterr().out
