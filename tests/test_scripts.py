@@ -190,6 +190,8 @@ def test_bench_dream_plays_the_same_policy_in_the_env_and_in_the_dream(tiny_chai
     wm = tmp_path / "wm"
     assert main(["train-world-model", "--dataset", str(tiny_chain.latent), "--out", str(wm), "--preset", "tiny",
                  "--steps", "10", "--threads", "1"]) == 0
+    # the tiny chain's episodes are cut at 40 steps (truncated): no termination to score, and the card says why
+    assert "| termination AUROC | – (0 held-out episodes terminate) |" in (wm / "README.md").read_text()
     out = tmp_path / "bench.json"
     assert load_script("bench_dream").main(["--policy", str(tiny_chain.dt), "--world-model", str(wm), "--episodes",
                                             "2", "--rounds", "1", "--max-steps", "30", "--json", str(out)]) == 0

@@ -76,7 +76,7 @@ def test_learns_a_linear_dynamics_to_near_its_noise_floor(world):
     floor = float(np.mean(SIGMA ** 2 / read_columns(data, ["observation.latent"])["observation.latent"].var(0)))
     assert err["model"][1] < 2.0 * floor, (err, floor)
     assert err["model"][1] < 0.5 * err["copy_last"][1] and err["model"][15] < err["copy_last"][15], err
-    assert m["reward_correlation"] > 0.95 and m["termination_auroc"] > 0.9, m
+    assert m["reward_correlation"] > 0.95 and m["termination_auroc"] > 0.9 and m["holdout_terminations"] > 0, m
     assert m["cpu_seconds"] > 0 and m["stop_uncertainty"] > 0
     card = (out / "README.md").read_text()
     assert "termination AUROC" in card and (out / "open_loop_error.png").is_file()

@@ -41,6 +41,9 @@ def write_world_card(out: Path, config, metrics: dict) -> None:
 
     ds = (config.dataset or {}).get("repo_id", "unknown")
     enc = (config.encoder or {}).get("repo_id", "unknown")
+    term = _fmt(metrics.get("termination_auroc"))
+    if metrics.get("termination_auroc") is None:  # no positive label: CarRacing's episodes mostly truncate
+        term += f" ({metrics.get('holdout_terminations', 0)} held-out episodes terminate)"
     body = f"""# World model in the latent space of `{enc}`
 
 An ensemble of {config.ensemble} MLPs ({config.n_layer} × {config.hidden_size}, SiLU) that reads the last
@@ -61,7 +64,7 @@ Open-loop latent error (mean squared, in units of each dimension's spread), real
 |---|---|
 | reward correlation (one step) | {_fmt(metrics.get('reward_correlation'))} |
 | tile-event AUROC (reward > 0) | {_fmt(metrics.get('tile_event_auroc'))} |
-| termination AUROC | {_fmt(metrics.get('termination_auroc'))} |
+| termination AUROC | {term} |
 | uncertainty vs one-step error, Spearman | {_fmt(metrics.get('uncertainty_error_spearman'))} |
 
 ![open-loop error](open_loop_error.png)

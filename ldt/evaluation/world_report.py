@@ -82,6 +82,7 @@ def report(model, data: Transitions, train_eps, hold_eps) -> dict:
         "reward_correlation": float(pearsonr(step["reward"], r_true)[0]) if np.std(r_true) > 0 else None,
         "tile_event_auroc": _auroc(r_true > 0, step["reward"]),
         "termination_auroc": _auroc(data.term.numpy()[hold], step["term"]),
+        "holdout_terminations": int(data.term.numpy()[hold].sum()),  # none: no AUROC (CarRacing mostly truncates)
         "uncertainty_error_spearman": float(spearmanr(step["uncertainty"][ok], step["error"][ok])[0])
         if ok.sum() > 2 else None,
         "stop_uncertainty": float(np.quantile(step["uncertainty"], 0.95)) if len(hold) else None,
