@@ -40,9 +40,14 @@ def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng
                         stop_uncertainty=None if uncertainty_stop else float("inf"))
     policy.start_batch(len(eps))
     policy.returns_to_go -= dreams.returns  # a DT's target counts what the real prefix earned
+    from ldt.core.progress import progress_bar
+
     slots, steps = np.arange(len(eps)), [[] for _ in eps]
     terminated = np.zeros(len(eps), bool)
+    bar = progress_bar(total=int(horizon), desc=f"imagine {policy.spec}", unit="step", dynamic_ncols=True)
     while not dreams.done.all():
+        bar.update(1)
+        bar.set_postfix_str(f"{int((~dreams.done).sum())} of {len(eps)} dreams on")
         live, latents = ~dreams.done, dreams.latents()
         actions = policy.act_batch(slots, None, latents=latents)
         if noise:
@@ -52,6 +57,7 @@ def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng
         for b in np.flatnonzero(live):
             steps[b].append((latents[b], actions[b], float(res["reward"][b]), float(res["uncertainty"][b])))
         terminated |= res["terminated"]
+    bar.close()
     return steps, terminated
 
 
