@@ -3,10 +3,10 @@
 # ranking of snapshots, dream cost, and BC-10% with / without imagined data, 1 training seed, 30 fresh test seeds.
 # Each step is skipped when its output exists (resumable); CPU-seconds per step go to cpu.log.
 set -u
-cd /work/runs/pilot
-export HF_HUB_OFFLINE=1 PYTHONPATH=/work/main
-L=/work/runs/paper-claim/data/latent
-LDT=/work/main/.venv/bin/ldt
+cd "${PILOT_DIR:-runs/pilot}"  # run from the repository root after the study's data stage
+export HF_HUB_OFFLINE=1
+L=${LATENT:-$OLDPWD/runs/paper-claim/data/latent}
+LDT=${LDT:-ldt}
 TEST=2026122299   # a fresh draw: not the paper-claim study's registered 2026122201
 step() {  # name, output, command...
   local name=$1 out=$2; shift 2
@@ -23,7 +23,7 @@ chainA() {
   [ -e bc10-real.json ] || cp bc10/validation.json bc10-real.json
   [ -d bc10-dream ] || { mkdir bc10-dream && cp -r bc10/snapshots bc10/config.json bc10-dream/ 2>/dev/null; cp bc10/*.json bc10-dream/ 2>/dev/null; rm -f bc10-dream/validation.json; }
   step bc10-dream bc10-dream/validation.json $LDT select-checkpoint --policy bc10-dream --world-model wm --episodes 50
-  step bench-dream bench_dream.json /work/main/.venv/bin/python /work/main/scripts/bench_dream.py --policy bc10/selected --world-model wm --episodes 8 --rounds 3 --json bench_dream.json
+  step bench-dream bench_dream.json python ${REPO:-$OLDPWD}/scripts/bench_dream.py --policy bc10/selected --world-model wm --episodes 8 --rounds 3 --json bench_dream.json
 }
 chainB() {
   step dt dt/config.json $LDT train dt --dataset $L --out dt --preset cpu --steps 3000 --batch-size 64 --seed 0 --snapshots 5 --threads 1
