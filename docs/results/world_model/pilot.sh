@@ -3,7 +3,7 @@
 # ranking of snapshots, dream cost, and BC-10% with / without imagined data, 1 training seed, 30 fresh test seeds.
 # Each step is skipped when its output exists (resumable); CPU-seconds per step go to cpu.log.
 set -u
-cd "${PILOT_DIR:-runs/pilot}"  # run from the repository root after the study's data stage
+mkdir -p "${PILOT_DIR:-runs/pilot}"; cd "${PILOT_DIR:-runs/pilot}"  # run from the repository root after the study's data stage
 export HF_HUB_OFFLINE=1
 L=${LATENT:-$OLDPWD/runs/paper-claim/data/latent}
 LDT=${LDT:-ldt}
