@@ -33,6 +33,7 @@ False, timestep 0): the same shape a policy sees in its first steps of an evalua
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -239,9 +240,14 @@ class LatentEpisodes:
         if self.imagined_rows is None or not self.imagined_fraction:
             return rng.integers(0, self.num_frames, size=batch_size, dtype=np.int64)
         k = int(round(batch_size * self.imagined_fraction))
-        dreamt, real = np.flatnonzero(self.imagined_rows), np.flatnonzero(~self.imagined_rows)
+        real, dreamt = self._split_rows
         return np.concatenate([real[rng.integers(0, len(real), batch_size - k)],
                                dreamt[rng.integers(0, len(dreamt), k)]])
+
+    @functools.cached_property
+    def _split_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """(real rows, dreamt rows), found once: sample_ends runs on every training step."""
+        return np.flatnonzero(~self.imagined_rows), np.flatnonzero(self.imagined_rows)
 
     def with_imagined(self, other: "LatentEpisodes", fraction: float) -> "LatentEpisodes":
         """These real episodes and `other`'s imagined ones (ldt.data.imagined) in one table, renumbered after
