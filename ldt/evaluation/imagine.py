@@ -19,9 +19,9 @@ import numpy as np
 
 from ldt.core.errors import ContractError, UsageError
 from ldt.data.imagined import Segment, write_imagined_dataset
+from ldt.env.factory import clip_action
 from ldt.evaluation.dream import DreamBatch, dreaming_policy, load_world_model
 
-LOW, HIGH = np.array([-1.0, 0.0, 0.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)  # CarRacing's box
 
 
 def _starts(data, episodes: list[int], n: int, history: int, rng) -> tuple[list[int], np.ndarray]:
@@ -51,7 +51,7 @@ def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng
         live, latents = ~dreams.done, dreams.latents()
         actions = policy.act_batch(slots, None, latents=latents)
         if noise:
-            actions = np.clip(actions + rng.normal(0.0, noise, actions.shape), LOW, HIGH).astype(np.float32)
+            actions = clip_action(actions + rng.normal(0.0, noise, actions.shape)).reshape(actions.shape)
         res = dreams.step(actions)
         policy.observe_batch(slots, res["reward"])
         for b in np.flatnonzero(live):
