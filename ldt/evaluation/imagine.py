@@ -23,7 +23,6 @@ from ldt.env.factory import clip_action
 from ldt.evaluation.dream import DreamBatch, dreaming_policy, load_world_model
 
 
-
 def _starts(data, episodes: list[int], n: int, history: int, rng) -> tuple[list[int], np.ndarray]:
     """n (episode, offset) draws: offsets leave the history before and at least two real steps after."""
     lengths = {e: int(data.end[data.rows_of([e])[0]] - data.rows_of([e])[0]) for e in episodes}
