@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hidden-size", type=positive_int, help="width of each member's MLP")
     parser.add_argument("--batch-size", type=positive_int, help="windows per member per step")
     parser.add_argument("--lr", type=positive_float, help="AdamW learning rate")
+    parser.add_argument("--lr-final", type=positive_float,
+                        help="learning rate at the last step as a fraction of --lr, cosine (1: constant)")
     parser.add_argument("--seed", type=int, default=0, help="training seed (weights, windows, holdout episodes)")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     add_device_argument(parser)
@@ -40,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     overrides = {"steps": args.steps, "ensemble": args.ensemble, "history": args.history, "horizon": args.horizon,
-                 "hidden_size": args.hidden_size, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed}
+                 "hidden_size": args.hidden_size, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final, "seed": args.seed}
     m = train_world_model(args.dataset, args.out, args.preset, overrides, resume=args.resume, device=args.device,
                           model_type=args.model)
     errs = m["open_loop_error"]

@@ -8,6 +8,8 @@ episodes are held out; the report card (ldt.evaluation.world_report) is computed
 
 from __future__ import annotations
 
+import math
+
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,6 +127,12 @@ def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, res
     return run
 
 
+def _lr_at(c: WorldModelConfig, step: int) -> float:
+    """Cosine from lr to lr * lr_final over the run; a function of the step alone, so a resume needs no state."""
+    cos = 0.5 * (1.0 + math.cos(math.pi * min(step, c.steps) / c.steps))
+    return c.lr * (c.lr_final + (1.0 - c.lr_final) * cos)
+
+
 def _train_loop(run: _Run, data: Transitions, out: Path, progress: bool) -> None:
     from torch.utils.tensorboard import SummaryWriter
     from ldt.core.progress import progress_bar
@@ -136,6 +144,8 @@ def _train_loop(run: _Run, data: Transitions, out: Path, progress: bool) -> None
     while run.step < c.steps:
         t = run.train_rows[run.rng.integers(0, len(run.train_rows), size=(c.ensemble, c.batch_size))]
         loss, logs = open_loop_loss(run.model, data, t)
+        for group in run.opt.param_groups:
+            group["lr"] = _lr_at(c, run.step)
         run.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(run.model.parameters(), 10.0)

@@ -20,6 +20,7 @@ class WorldModelConfig:
     steps: int = 3000
     batch_size: int = 128         # windows per member per step
     lr: float = 1e-3
+    lr_final: float = 1.0         # the learning rate at the last step, as a fraction of lr (cosine); 1 = constant
     weight_decay: float = 1e-5
     reward_weight: float = 1.0
     termination_weight: float = 1.0
@@ -36,6 +37,8 @@ class WorldModelConfig:
     holdout_episodes: list | None = None   # episode_index of the held-out episodes: where dreams start
 
     def __post_init__(self):
+        if not 0.0 < float(self.lr_final) <= 1.0:
+            raise ConfigError(f"world model lr_final must be in (0, 1], got {self.lr_final}")
         for name in ("history", "hidden_size", "n_layer", "ensemble", "horizon", "steps", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"world model {name} must be >= 1, got {getattr(self, name)}")
