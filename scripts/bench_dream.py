@@ -35,8 +35,10 @@ def _measure(fn) -> tuple[float, dict]:
 
 def one_round(policy: str, world_model: str, episodes: int, max_steps: int, seed: int) -> dict:
     from ldt.env.factory import Renderer
-    from ldt.evaluation.dream import dream_evaluate
+    from ldt.evaluation.dream import _dream_data, dream_evaluate
     from ldt.evaluation.loop import EvalConfig, evaluate
+
+    _dream_data.cache_clear()  # each round reads the dataset, as one `ldt eval --world-model` call does
 
     real_cpu, real = _measure(lambda: evaluate(EvalConfig(policy=policy, episodes=episodes, seed=seed,
                                                           renderer=Renderer.EXACT, max_steps=max_steps)))

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 import pytest
 
 from ldt.cli.main import main
@@ -105,6 +106,48 @@ def test_the_dream_is_a_gymnasium_env(world):
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         steps, done = steps + 1, terminated or truncated
     assert 1 <= steps <= 35 and np.isfinite(reward) and info["uncertainty"] >= 0
+
+
+def test_a_dreaming_policy_starts_from_the_real_prefix_and_ended_dreams_cost_nothing(world, tmp_path):
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+    from ldt.evaluation.dream import DreamBatch, dreaming_policy, load_world_model
+
+    data_dir, out = world
+    dt = tmp_path / "dt"
+    assert main(["train", "dt", "--dataset", str(data_dir), "--out", str(dt), "--preset", "tiny", "--steps", "4"]) == 0
+    wm, _ = load_world_model(str(out))
+    data = Transitions.from_episodes(LatentEpisodes.load(str(data_dir)))
+    eps = [int(e) for e in wm.config.holdout_episodes[:3]]
+    prefix = np.array([3, 12, 30])  # shorter than the DT's 8-step context, and longer
+    dreams = DreamBatch(wm, data, eps, prefix=prefix, max_steps=prefix + np.array([1, 5, 9]))
+    policy = dreaming_policy(str(dt), wm, target_return=50.0)
+    dreams.prime(policy)
+    k = policy.context
+    for b, (e, p) in enumerate(zip(eps, prefix)):
+        first = int(data.rows_of([e])[0])
+        seen = min(k, p)
+        assert policy.mask[b].sum() == seen and policy.steps[b] == p  # the next step is the real step p
+        np.testing.assert_array_equal(policy.timesteps[b, -seen:], np.arange(p - seen, p))
+        np.testing.assert_allclose(policy.states[b, -seen:], data.z[first + p - seen:first + p].numpy())
+        np.testing.assert_allclose(policy.actions[b, -seen:], data.a[first + p - seen:first + p].numpy())
+        earned = np.cumsum(np.concatenate([[0.0], data.r[first:first + p].numpy()]))  # before each step
+        np.testing.assert_allclose(policy.rtg[b, -seen:, 0], 50.0 - earned[p - seen:p], rtol=1e-5, atol=1e-4)
+        assert policy.returns_to_go[b] == pytest.approx(50.0 - earned[p], abs=1e-4)
+    alone = DreamBatch(wm, data, eps[2:], prefix=prefix[2:], max_steps=prefix[2:] + 9)
+    while not dreams.done.all():
+        live, ended = np.flatnonzero(~dreams.done), np.flatnonzero(dreams.done)
+        before, frozen = policy.steps.copy(), dreams.z[ended].clone()
+        actions = dreams.act(policy)
+        assert (policy.steps[live] == before[live] + 1).all()
+        assert (policy.steps[ended] == before[ended]).all()  # an ended dream is not acted for
+        res = dreams.step(actions)
+        assert torch.equal(dreams.z[ended], frozen) and (res["reward"][ended] == 0).all()  # nor stepped
+        if 2 in live:  # the third dream, stepped beside the others, is the same dream stepped alone
+            alone.step(actions[2:])
+            np.testing.assert_allclose(dreams.z[2].numpy(), alone.z[0].numpy(), rtol=1e-5, atol=1e-6)
+        policy.observe_batch(live, res["reward"][live])
+    assert dreams.steps[0] == prefix[0] + 1 and (dreams.steps <= prefix + np.array([1, 5, 9])).all()
 
 
 def test_a_latent_policy_is_evaluated_in_the_dream(world, tmp_path, capsys):

@@ -11,6 +11,7 @@ disagree beyond the model's `stop_uncertainty` (set on holdout), or at `max_step
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 from pathlib import Path
@@ -39,7 +40,7 @@ class DreamBatch:
         short = [e for e, s, p in zip(episodes, firsts, prefix) if data.end[s] - s <= p]
         if short:
             raise ContractError(f"episodes {short} are not longer than the dream's real prefix ({prefix.max()} steps)")
-        self.now = firsts + prefix                                                      # (B,) the first dreamt row
+        self.firsts, self.now = firsts, firsts + prefix                                  # (B,) the first dreamt row
         z, a, r, m = data.history(self.now, self.h)
         self.z, self.a, self.r, self.m = z, a, r, m                                       # (B, H, ...)
         self.a[:, -1] = 0.0  # the action at "now" is the policy's to choose
@@ -52,27 +53,59 @@ class DreamBatch:
         return self.z[:, -1].numpy().copy()                                               # (B, D)
 
     def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
-        """Advance the live dreams by `actions` (B, 3); ended ones stay as they are. Rewards of this step."""
-        live = ~self.done
-        self.a[:, -1] = torch.as_tensor(np.asarray(actions, np.float32))
-        out = self.model.step(self.z, self.a, self.r, self.m)
-        reward = np.where(live, out["reward"].numpy(), 0.0)
+        """Advance the live dreams by `actions` (B, 3; rows of ended dreams are ignored); ended ones stay as they
+        are and cost nothing (the model runs on the live rows only). Rewards of this step (0 for ended dreams)."""
+        live = np.flatnonzero(~self.done)
+        n = len(self.done)
+        reward, term, unsure = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
+        uncertainty = np.zeros(n)
+        if len(live) == 0:
+            return {"reward": reward, "terminated": term, "truncated": term.copy(), "uncertainty": uncertainty}
+        rows = torch.from_numpy(live)
+        a = self.a[rows].clone()
+        a[:, -1] = torch.as_tensor(np.asarray(actions, np.float32)[live])
+        out = self.model.step(self.z[rows], a, self.r[rows], self.m[rows])
+        reward[live], uncertainty[live] = out["reward"].numpy(), out["uncertainty"].numpy()
+        term[live] = out["term"].numpy() > 0.5
+        if self.stop is not None:
+            unsure[live] = out["uncertainty"].numpy() > self.stop
         self.returns += reward
-        self.steps += live
-        term = out["term"].numpy() > 0.5
-        unsure = (out["uncertainty"].numpy() > self.stop) if self.stop is not None else np.zeros_like(term)
-        limit = self.steps >= self.max_steps
+        self.steps[live] += 1
+        limit = np.zeros(n, bool)
+        limit[live] = self.steps[live] >= self.max_steps[live]
         for name, hit in (("termination", term), ("uncertainty", unsure), ("max_steps", limit)):
-            self.ended_by[live & hit & (self.ended_by == "")] = name
-        keep = torch.from_numpy(live)[:, None, None]
-        z_next = torch.cat([self.z[:, 1:], out["z"].unsqueeze(1)], dim=1)
-        self.z = torch.where(keep, z_next, self.z)
-        self.a = torch.where(keep, torch.cat([self.a[:, 1:], torch.zeros_like(self.a[:, :1])], dim=1), self.a)
-        self.r = torch.where(keep[..., 0], torch.cat([self.r[:, 1:], out["reward"].unsqueeze(1)], dim=1), self.r)
-        self.m = torch.where(keep[..., 0], torch.cat([self.m[:, 1:], torch.ones_like(self.m[:, :1])], dim=1), self.m)
-        self.done |= live & (term | unsure | limit)
-        return {"reward": reward, "terminated": live & term, "truncated": live & ~term & (unsure | limit),
-                "uncertainty": out["uncertainty"].numpy()}
+            self.ended_by[hit & (self.ended_by == "")] = name
+        # slide each live window one step: the new latent, the action just taken, the reward it earned
+        self.z[rows] = torch.cat([self.z[rows, 1:], out["z"].unsqueeze(1)], dim=1)
+        self.a[rows] = torch.cat([a[:, 1:], torch.zeros_like(a[:, :1])], dim=1)
+        self.r[rows] = torch.cat([self.r[rows, 1:], out["reward"].unsqueeze(1)], dim=1)
+        self.m[rows] = torch.cat([self.m[rows, 1:], torch.ones_like(self.m[rows, :1])], dim=1)
+        ended = term | unsure | limit
+        self.done |= ended
+        return {"reward": reward, "terminated": term, "truncated": ~term & ended, "uncertainty": uncertainty}
+
+    def prime(self, policy) -> None:
+        """Give a latent policy (ldt.policies.latent_policy) each dream's real prefix as its context: the last
+        `policy.context` real steps with their timesteps and what was earned before each, so its first dreamt
+        action sees what it would have seen at that step of the real episode (not an empty episode start)."""
+        k = int(policy.context)
+        idx = self.now[:, None] - k + np.arange(k)                                     # (B, K), newest last
+        mask = idx >= self.firsts[:, None]
+        idx = np.where(mask, idx, self.now[:, None] - 1)
+        cum = np.concatenate([[0.0], np.cumsum(self.data.r.numpy(), dtype=np.float64)])  # earned before row j
+        earned = (cum[idx] - cum[self.firsts][:, None]) * mask
+        z, a = self.data.z[idx].numpy() * mask[..., None], self.data.a[idx].numpy() * mask[..., None]
+        policy.start_batch(len(self.now))
+        policy.prime_batch(np.arange(len(self.now)), z, a, earned, idx - self.firsts[:, None], mask,
+                           now=self.now - self.firsts, earned_now=self.returns)
+
+    def act(self, policy) -> np.ndarray:
+        """The policy's actions (B, 3) for the live dreams (zeros for ended ones, which step ignores)."""
+        live = np.flatnonzero(~self.done)
+        actions = np.zeros((len(self.done), 3), np.float32)
+        if len(live):
+            actions[live] = policy.act_batch(live, None, latents=self.z[torch.from_numpy(live), -1].numpy())
+        return actions
 
 
 class DreamEnv(gym.Env):
@@ -134,30 +167,35 @@ def dreaming_policy(policy_spec: str, wm, target_return: float | None = None):
     return LatentPolicy(model, None, spec=str(policy_spec), checkpoint_hash="", target_return=target_return)
 
 
+@functools.lru_cache(maxsize=2)
+def _dream_data(repo_id: str) -> Transitions:
+    """A world model's dataset as transitions, read once per process: `select-checkpoint --world-model` scores
+    every snapshot on the same dreams, and reading 303 episodes costs ~3 CPU-s each time."""
+    from ldt.data.windows import LatentEpisodes
+
+    return Transitions.from_episodes(LatentEpisodes.load(repo_id))
+
+
 def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed: int = 0,
                    max_steps: int = 1000, target_return: float | None = None) -> dict:
     """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes."""
-    from ldt.data.windows import LatentEpisodes
-
     wm, root = load_world_model(world_model)
     policy = dreaming_policy(policy_spec, wm, target_return)
     hold = wm.config.holdout_episodes or []
     if not hold:
         raise ContractError(f"{world_model}: records no held-out episodes to start dreams from")
-    data = Transitions.from_episodes(LatentEpisodes.load(wm.config.dataset["repo_id"]))
+    data = _dream_data(str(wm.config.dataset["repo_id"]))
     rng = np.random.default_rng(seed)
     long_enough = [e for e in hold if data.end[data.rows_of([e])[0]] - data.rows_of([e])[0] > PREFIX]
     if not long_enough:
         raise ContractError(f"{world_model}: no held-out episode is longer than the {PREFIX}-step real prefix")
     chosen = [int(e) for e in rng.choice(long_enough, size=episodes, replace=True)]
     dreams = DreamBatch(wm, data, chosen, max_steps=max_steps)
-    policy.start_batch(len(chosen))
-    policy.returns_to_go -= dreams.returns  # the prefix's return is earned already
-    slots = np.arange(len(chosen))
+    dreams.prime(policy)
     while not dreams.done.all():
-        actions = policy.act_batch(slots, None, latents=dreams.latents())
-        res = dreams.step(actions)
-        policy.observe_batch(slots, res["reward"])
+        live = np.flatnonzero(~dreams.done)
+        res = dreams.step(dreams.act(policy))
+        policy.observe_batch(live, res["reward"][live])
     returns = dreams.returns
     return {"policy": str(policy_spec), "world_model": str(world_model), "episodes": len(chosen),
             "dream_episodes": chosen, "returns": [float(x) for x in returns], "lengths": dreams.steps.tolist(),

@@ -37,23 +37,23 @@ def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng
     """Roll `policy` out from every start; per dream its (latent, action, reward, uncertainty) steps and how it ended."""
     dreams = DreamBatch(wm, data, eps, prefix=offsets, max_steps=offsets + horizon,
                         stop_uncertainty=None if uncertainty_stop else float("inf"))
-    policy.start_batch(len(eps))
-    policy.returns_to_go -= dreams.returns  # a DT's target counts what the real prefix earned
+    dreams.prime(policy)  # the real history before each start is the policy's context, with its true timesteps
     from ldt.core.progress import progress_bar
 
-    slots, steps = np.arange(len(eps)), [[] for _ in eps]
+    steps = [[] for _ in eps]
     terminated = np.zeros(len(eps), bool)
     bar = progress_bar(total=int(horizon), desc=f"imagine {policy.spec}", unit="step", dynamic_ncols=True)
     while not dreams.done.all():
         bar.update(1)
         bar.set_postfix_str(f"{int((~dreams.done).sum())} of {len(eps)} dreams on")
-        live, latents = ~dreams.done, dreams.latents()
-        actions = policy.act_batch(slots, None, latents=latents)
+        live, latents = np.flatnonzero(~dreams.done), dreams.latents()
+        actions = dreams.act(policy)
         if noise:
-            actions = clip_action(actions + rng.normal(0.0, noise, actions.shape)).reshape(actions.shape)
+            actions[live] = clip_action(actions[live] + rng.normal(0.0, noise, (len(live), 3))).reshape(-1, 3)
+            policy.actions[live, -1] = actions[live]  # its context holds the action taken, not the one proposed
         res = dreams.step(actions)
-        policy.observe_batch(slots, res["reward"])
-        for b in np.flatnonzero(live):
+        policy.observe_batch(live, res["reward"][live])
+        for b in live:
             steps[b].append((latents[b], actions[b], float(res["reward"][b]), float(res["uncertainty"][b])))
         terminated |= res["terminated"]
     bar.close()

@@ -168,6 +168,23 @@ class LatentPolicy(BehaviourPolicy):
         self.steps[i] = 0
         self.returns_to_go[i] = self.target_return
 
+    def prime_batch(self, slots, states: np.ndarray, actions: np.ndarray, earned: np.ndarray,
+                    timesteps: np.ndarray, mask: np.ndarray, now: np.ndarray, earned_now: np.ndarray) -> None:
+        """Fill slots' contexts with steps already played elsewhere (a dream's real prefix): states (B, K, D),
+        actions (B, K, 3), what each episode had earned before each step (B, K), timesteps (B, K) and mask (B, K),
+        the newest last; `now` (B,) is the timestep of each slot's next step and `earned_now` (B,) the return
+        before it (a DT's running target is the target minus that). The next act_batch then sees the
+        same window a real episode would have at that step, not an episode's empty start."""
+        slots = np.asarray(slots, dtype=np.int64)
+        k = self.context
+        self.states[slots] = states[:, -k:]
+        self.actions[slots] = actions[:, -k:]
+        self.rtg[slots, :, 0] = (self.target_return - earned[:, -k:]) * mask[:, -k:]
+        self.timesteps[slots] = timesteps[:, -k:] * mask[:, -k:]
+        self.mask[slots] = mask[:, -k:]
+        self.steps[slots] = now
+        self.returns_to_go[slots] = self.target_return - np.asarray(earned_now, np.float64)
+
     def encode(self, frames: np.ndarray) -> np.ndarray:
         """Raw frames (B, 96, 96, 3) uint8 -> latents (B, D) float32, under the policy's precision."""
         from ldt.core.precision import autocast
