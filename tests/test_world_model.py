@@ -85,6 +85,22 @@ def test_learns_a_linear_dynamics_to_near_its_noise_floor(world):
     assert cfg["model_type"] == "world-model" and cfg["ensemble"] == 5 and cfg["stop_uncertainty"] > 0
 
 
+def test_a_replayed_return_tracks_the_real_one_where_the_model_knows_the_dynamics(world):
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+    from ldt.evaluation.dream import load_world_model
+    from ldt.evaluation.world_report import replayed_returns
+
+    data_dir, out = world
+    wm, _ = load_world_model(str(out))
+    data = Transitions.from_episodes(LatentEpisodes.load(str(data_dir)))
+    got = replayed_returns(wm, data, np.unique(data.episode).tolist(), horizons=(3, 15, 500))
+    assert set(got) == {3, 15} and got[3]["episodes"] >= got[15]["episodes"] >= 5, got  # none lasts 500 steps
+    # reward = z0 + z1 under known linear dynamics: over 3 steps the noise has barely accumulated
+    assert got[3]["correlation"] > 0.9 and abs(got[3]["predicted"] - got[3]["real"]) < 0.2 * np.abs(got[3]["real"]) + 0.3
+    assert got[15]["correlation"] > 0.8 and got[15]["predicted"] == pytest.approx(got[15]["real"], rel=0.15), got
+
+
 def test_the_dream_is_a_gymnasium_env(world):
     from gymnasium.utils.env_checker import check_env
 

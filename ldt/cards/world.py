@@ -36,6 +36,18 @@ def _decoded(decoded: dict | None) -> str:
             f"![real vs imagined frames]({decoded['figure']})\n")
 
 
+def _replayed(replayed: dict) -> str:
+    if not replayed:
+        return ""
+    rows = ["The return a dream predicts, against the real one: the model replays each held-out episode's real "
+            "actions from its real prefix, open loop. A correlation near 0 means a dream's returns rank nothing.",
+            "", "| steps | episodes | predicted return | real return | correlation across episodes |",
+            "|---|---|---|---|---|"]
+    rows += [f"| {h} | {v['episodes']} | {v['predicted']:.1f} | {v['real']:.1f} | {_fmt(v['correlation'])} |"
+             for h, v in sorted(replayed.items(), key=lambda kv: int(kv[0]))]
+    return "\n".join(rows) + "\n"
+
+
 def write_world_card(out: Path, config, metrics: dict) -> None:
     from huggingface_hub import ModelCardData
 
@@ -69,6 +81,7 @@ Open-loop latent error (mean squared, in units of each dimension's spread), real
 
 ![open-loop error](open_loop_error.png)
 
+{_replayed(metrics.get('replayed_returns', {}))}
 {_decoded(metrics.get('decoded'))}
 Drive a latent policy in it with `ldt eval --policy DT --world-model THIS`.
 """

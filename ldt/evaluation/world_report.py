@@ -16,6 +16,9 @@ from ldt.evaluation.rollout import HORIZONS, rollout
 
 
 
+RETURN_HORIZONS = (50, 200)  # steps of a replayed return: a short dream, and a typical one at the 303-episode scale
+
+
 def _auroc(labels: np.ndarray, scores: np.ndarray) -> float | None:
     from sklearn.metrics import roc_auc_score
 
@@ -63,6 +66,34 @@ def open_loop(model, data: Transitions, starts: np.ndarray, train_rows: np.ndarr
     return errs
 
 
+def replayed_returns(model, data: Transitions, hold_eps, horizons=RETURN_HORIZONS) -> dict:
+    """Does a dream's return mean anything? From the first PREFIX real steps of each held-out episode the model
+    replays that episode's real actions open loop (no uncertainty stop); per horizon h: the predicted and the real
+    return over those h steps, averaged over the episodes that last that long, and their correlation across them."""
+    from ldt.evaluation.dream import PREFIX, DreamBatch
+
+    lengths = {int(e): int(len(data.rows_of([e]))) for e in hold_eps}
+    eps = [e for e, n in lengths.items() if n > PREFIX + min(horizons)]
+    if not eps:
+        return {}
+    longest = min(max(horizons), max(lengths[e] for e in eps) - PREFIX)
+    dreams = DreamBatch(model, data, eps, max_steps=PREFIX + longest, stop_uncertainty=float("inf"))
+    pred, real = np.zeros((len(eps), longest)), np.zeros((len(eps), longest))
+    for k in range(longest):
+        rows = np.minimum(dreams.now + k, data.end[dreams.firsts] - 1)
+        res = dreams.step(data.a[rows].numpy())
+        pred[:, k], real[:, k] = res["reward"], data.r[rows].numpy()
+    out = {}
+    for h in horizons:
+        ok = np.array([lengths[e] >= PREFIX + h for e in eps]) & (h <= longest)
+        if ok.sum() < 2:
+            continue
+        p, r = pred[ok, :h].sum(1), real[ok, :h].sum(1)
+        out[int(h)] = {"episodes": int(ok.sum()), "predicted": float(p.mean()), "real": float(r.mean()),
+                       "correlation": float(np.corrcoef(p, r)[0, 1]) if p.std() > 0 and r.std() > 0 else None}
+    return out
+
+
 def report(model, data: Transitions, train_eps, hold_eps) -> dict:
     from scipy.stats import pearsonr, spearmanr
 
@@ -86,6 +117,7 @@ def report(model, data: Transitions, train_eps, hold_eps) -> dict:
         "uncertainty_error_spearman": float(spearmanr(step["uncertainty"][ok], step["error"][ok])[0])
         if ok.sum() > 2 else None,
         "stop_uncertainty": float(np.quantile(step["uncertainty"], 0.95)) if len(hold) else None,
+        "replayed_returns": replayed_returns(model, data, hold_eps),
     }
 
 
