@@ -104,6 +104,14 @@ def test_imagined_data_is_refused_where_real_data_is_needed_and_mixed_in_at_the_
     mixed = LatentEpisodes.load(str(data)).with_imagined(LatentEpisodes.load(str(imagined)), 0.25)
     ends = mixed.sample_ends(np.random.default_rng(0), 64)
     assert mixed.imagined_rows[ends].sum() == 16  # exactly a quarter of the windows end on dreamt frames
+    batch = mixed.windows(ends, 8)
+    idx, mask = mixed.window_indices(ends, 8)
+    on_dream = mixed.imagined_rows[ends]
+    # a window ending on a dreamt frame learns its dreamt actions only; its real prefix is context
+    assert (batch["loss_mask"][on_dream] == (mask & mixed.imagined_rows[idx])[on_dream]).all()
+    assert (batch["loss_mask"][~on_dream] == mask[~on_dream]).all()
+    assert (mask[on_dream] & ~mixed.imagined_rows[idx][on_dream]).any()  # some windows do reach into a prefix
+    assert batch["loss_mask"][on_dream].sum() < mask[on_dream].sum()
     out = tmp_path / "bc-dream"
     assert main(["train", "bc", "--dataset", str(data), "--imagined", str(imagined), "--out", str(out),
                  "--preset", "tiny", "--steps", "6"]) == 0

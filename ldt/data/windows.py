@@ -21,6 +21,8 @@ A batch holds, for B windows of K steps each (oldest first, the window's last st
 | `returns_to_go` | float32 (B, K, 1)  | the dataset's `return_to_go` column (never recomputed)     |
 | `timesteps`     | int64   (B, K)     | `frame_index` (step within the episode)                    |
 | `mask`          | bool    (B, K)     | False on left padding: steps before the episode's start    |
+| `loss_mask`     | bool    (B, K)     | only with imagined data: the steps whose action is learned |
+|                 |                    | (a dreamt window's real prefix is context, not a target)   |
 
 `ldt train` calls `LatentEpisodes.sample` in its loop (a gather costs well under a training step,
 so no worker processes are needed); `WindowDataset` wraps the same sampler for a DataLoader.
@@ -230,6 +232,11 @@ class LatentEpisodes:
             rtg[pb, pk] = 0.0
             timesteps[pb, pk] = 0
         batch = {"states": states, "actions": actions, "returns_to_go": rtg, "timesteps": timesteps, "mask": mask_t}
+        if self.imagined_rows is not None:
+            # a window ending on a dreamt frame reads its real prefix as context but learns only the dreamt
+            # actions: the prefix's actions are those of whichever behaviour policy drove that real episode
+            dreamt = self.imagined_rows[idx]
+            batch["loss_mask"] = torch.from_numpy(mask & (dreamt | ~self.imagined_rows[ends][:, None]))
         if not as_torch:
             batch = {k_: v.numpy() for k_, v in batch.items()}
         return batch

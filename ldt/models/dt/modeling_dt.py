@@ -163,7 +163,7 @@ class LatentPolicyModel(nn.Module):
 
     def compute_loss(self, out, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
         """(loss to minimise, named parts to log) from forward's output; by default the action loss alone."""
-        loss = self.head.loss(out, batch["actions"], batch["mask"])
+        loss = self.head.loss(out, batch["actions"], batch.get("loss_mask", batch["mask"]))
         return loss, {}
 
     def loss(self, batch: dict) -> torch.Tensor:

@@ -83,7 +83,7 @@ class Reinformer(TokenSequenceModel, PyTorchModelHubMixin, **HUB_KWARGS):
 
     def compute_loss(self, out, batch: dict) -> tuple[torch.Tensor, dict[str, float]]:
         actions, returns = out
-        action_loss = self.head.loss(actions, batch["actions"], batch["mask"])
+        action_loss = self.head.loss(actions, batch["actions"], batch.get("loss_mask", batch["mask"]))
         target = batch["returns_to_go"][..., 0] / self.config.return_scale                 # (B, K)
         return_loss = expectile_loss(returns, target, self.config.expectile, batch["mask"])
         loss = action_loss + self.config.return_loss_weight * return_loss
