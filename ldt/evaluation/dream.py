@@ -177,8 +177,10 @@ def _dream_data(repo_id: str) -> Transitions:
 
 
 def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed: int = 0,
-                   max_steps: int = 1000, target_return: float | None = None) -> dict:
-    """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes."""
+                   max_steps: int = 1000, target_return: float | None = None,
+                   stop_uncertainty: float | None = None) -> dict:
+    """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes
+    (`stop_uncertainty`: the model's own threshold by default; inf dreams on to termination or `max_steps`)."""
     wm, root = load_world_model(world_model)
     policy = dreaming_policy(policy_spec, wm, target_return)
     hold = wm.config.holdout_episodes or []
@@ -190,7 +192,7 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
     if not long_enough:
         raise ContractError(f"{world_model}: no held-out episode is longer than the {PREFIX}-step real prefix")
     chosen = [int(e) for e in rng.choice(long_enough, size=episodes, replace=True)]
-    dreams = DreamBatch(wm, data, chosen, max_steps=max_steps)
+    dreams = DreamBatch(wm, data, chosen, max_steps=max_steps, stop_uncertainty=stop_uncertainty)
     dreams.prime(policy)
     while not dreams.done.all():
         live = np.flatnonzero(~dreams.done)
