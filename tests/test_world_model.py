@@ -166,6 +166,41 @@ def test_a_dreaming_policy_starts_from_the_real_prefix_and_ended_dreams_cost_not
     assert dreams.steps[0] == prefix[0] + 1 and (dreams.steps <= prefix + np.array([1, 5, 9])).all()
 
 
+def test_a_world_model_dreams_without_its_dataset_from_the_starts_it_keeps(world, tmp_path):
+    import shutil
+
+    from ldt.evaluation.dream import _dream_data, dream_evaluate
+    from ldt.evaluation.dream_starts import STARTS_FILE, load_starts
+
+    data_dir, out = world
+    dt = tmp_path / "dt"
+    assert main(["train", "dt", "--dataset", str(data_dir), "--out", str(dt), "--preset", "tiny", "--steps", "4"]) == 0
+    starts = load_starts(out)
+    hold = json.loads((out / "config.json").read_text())["holdout_episodes"]
+    assert set(np.unique(starts.episode)) <= set(hold) and len(starts.z) == 21 * len(np.unique(starts.episode))
+    assert (out / STARTS_FILE).stat().st_size < 100_000
+    kept = dream_evaluate(str(dt), str(out), episodes=5, max_steps=45, seed=4)
+    # the same dreams read from the dataset: the stored rows are those rows
+    moved = tmp_path / "wm-no-starts"
+    shutil.copytree(out, moved)
+    (moved / STARTS_FILE).unlink()
+    _dream_data.cache_clear()
+    from_data = dream_evaluate(str(dt), str(moved), episodes=5, max_steps=45, seed=4)
+    assert kept["dream_episodes"] == from_data["dream_episodes"]
+    np.testing.assert_allclose(kept["returns"], from_data["returns"], rtol=1e-5, atol=1e-5)
+    # and with the dataset gone, the checkpoint alone still dreams
+    alone = tmp_path / "wm-alone"
+    shutil.copytree(out, alone)
+    cfg = json.loads((alone / "config.json").read_text())
+    cfg["dataset"]["repo_id"] = str(tmp_path / "nowhere")
+    (alone / "config.json").write_text(json.dumps(cfg))
+    np.testing.assert_allclose(dream_evaluate(str(dt), str(alone), episodes=5, max_steps=45, seed=4)["returns"],
+                               kept["returns"], rtol=1e-5, atol=1e-5)
+    (alone / STARTS_FILE).write_bytes(b"not safetensors")
+    with pytest.raises(Exception, match="corrupt dream starts"):
+        dream_evaluate(str(dt), str(alone), episodes=2, max_steps=30)
+
+
 def test_a_latent_policy_is_evaluated_in_the_dream(world, tmp_path, capsys):
     data_dir, out = world
     dt = tmp_path / "dt"

@@ -186,9 +186,12 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
     hold = wm.config.holdout_episodes or []
     if not hold:
         raise ContractError(f"{world_model}: records no held-out episodes to start dreams from")
-    data = _dream_data(str(wm.config.dataset["repo_id"]))
+    from ldt.evaluation.dream_starts import load_starts
+
+    data = load_starts(root) or _dream_data(str(wm.config.dataset["repo_id"]))  # (a checkpoint older than its file)
     rng = np.random.default_rng(seed)
-    long_enough = [e for e in hold if data.end[data.rows_of([e])[0]] - data.rows_of([e])[0] > PREFIX]
+    firsts = {e: data.rows_of([e]) for e in hold}
+    long_enough = [e for e, rows in firsts.items() if len(rows) and data.end[rows[0]] - rows[0] > PREFIX]
     if not long_enough:
         raise ContractError(f"{world_model}: no held-out episode is longer than the {PREFIX}-step real prefix")
     chosen = [int(e) for e in rng.choice(long_enough, size=episodes, replace=True)]
