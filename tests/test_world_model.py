@@ -101,6 +101,43 @@ def test_a_replayed_return_tracks_the_real_one_where_the_model_knows_the_dynamic
     assert got[15]["correlation"] > 0.8 and got[15]["predicted"] == pytest.approx(got[15]["real"], rel=0.15), got
 
 
+def test_a_dream_without_its_uncertainty_stop_stays_in_the_datas_box(world):
+    from ldt.data.contracts import read_columns
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+    from ldt.evaluation.dream import DreamBatch, load_world_model
+
+    data_dir, out = world
+    wm, _ = load_world_model(str(out))
+    c = wm.config
+    cols = read_columns(data_dir, ["next.reward", "observation.latent"])
+    assert cols["next.reward"].min() <= c.reward_min < c.reward_max <= cols["next.reward"].max()
+    assert 1.0 < c.latent_clip < 20.0
+    data = Transitions.from_episodes(LatentEpisodes.load(str(data_dir)))
+    lo, hi = wm.z_mean - c.latent_clip * wm.z_std, wm.z_mean + c.latent_clip * wm.z_std
+    r_lo, r_hi = c.reward_min, c.reward_max
+
+    def outside() -> tuple[int, int]:
+        """Steps with a latent, and rewards, outside the box, over dreams driven by actions far beyond the data's."""
+        dreams = DreamBatch(wm, data, c.holdout_episodes, prefix=5, max_steps=400, stop_uncertainty=float("inf"))
+        rng, n_z, n_r = np.random.default_rng(0), 0, 0
+        while not dreams.done.all():
+            live = ~dreams.done
+            res = dreams.step(rng.uniform(-30, 30, (len(live), 3)).astype(np.float32))
+            n_z += int(((dreams.z[live, -1] < lo - 1e-5) | (dreams.z[live, -1] > hi + 1e-5)).any(1).sum())
+            n_r += int(((res["reward"][live] < r_lo - 1e-5) | (res["reward"][live] > r_hi + 1e-5)).sum())
+        return n_z, n_r
+
+    assert outside() == (0, 0)
+    box = (c.latent_clip, c.reward_min)
+    c.latent_clip, c.reward_min = None, None  # a checkpoint from before the box: its dreams leave it
+    try:
+        n_z, n_r = outside()
+    finally:
+        c.latent_clip, c.reward_min = box
+    assert n_z > 0 and n_r > 0
+
+
 def test_the_dream_is_a_gymnasium_env(world):
     from gymnasium.utils.env_checker import check_env
 

@@ -36,6 +36,14 @@ def _stats(data: Transitions, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return z[rows].mean(0), z[rows].std(0), dz.std(0), float(max(np.abs(data.r.numpy()[rows]).std(), 1e-3))
 
 
+def data_box(data: Transitions, rows: np.ndarray, z_mean, z_std) -> tuple[float, float, float]:
+    """(lowest reward, highest reward, largest |latent - mean| / spread) over the training rows: the box a
+    dream is kept in."""
+    r = data.r.numpy()[rows]
+    zn = np.abs((data.z.numpy()[rows] - z_mean) / np.maximum(z_std, 1e-6))
+    return float(r.min()), float(r.max()), float(zn.max())
+
+
 def open_loop_loss(model: WorldModel, data: Transitions, t: np.ndarray) -> tuple[torch.Tensor, dict]:
     """Loss of windows ending at rows `t` (E, B), rolled `horizon` steps open-loop; the logs' parts."""
     c = model.config
@@ -112,6 +120,7 @@ def _setup(episodes, data: Transitions, out: Path, config: WorldModelConfig, res
     if not resumed:
         *stats, scale = _stats(data, rows)
         config.reward_scale = scale
+        config.reward_min, config.reward_max, config.latent_clip = data_box(data, rows, stats[0], stats[1])
     model = model_cls(config)
     if not resumed:
         model.set_stats(*stats)

@@ -33,6 +33,12 @@ class WorldModelConfig:
     dataset: dict | None = None    # {repo_id, revision} of the training data
     encoder: dict | None = None    # the latents' encoder, as the dataset records it
     reward_scale: float = 1.0      # set from the data: rewards are learned divided by it
+    # the data's box, set from it: a dream's reward stays in [reward_min, reward_max] and each latent dimension
+    # within latent_clip of its spreads from its mean (open loop far from the data, an MLP extrapolates without
+    # bound: returns of 1e12 within 500 steps); None (a checkpoint older than these) leaves the dream unclamped
+    reward_min: float | None = None
+    reward_max: float | None = None
+    latent_clip: float | None = None
     stop_uncertainty: float | None = None  # set on holdout: a dream ends where the members disagree more
     holdout_episodes: list | None = None   # episode_index of the held-out episodes: where dreams start
 

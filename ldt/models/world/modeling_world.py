@@ -85,8 +85,14 @@ class WorldModel(nn.Module, PyTorchModelHubMixin, **HUB_KWARGS):
         out = self.members(z, a, r, mask)
         spread = (out["z"].std(dim=0) / self.z_std).mean(dim=-1) if self.config.ensemble > 1 else \
             torch.zeros(out["z"].shape[1])
-        return {"z": out["z"].mean(0), "reward": out["reward"].mean(0),
-                "term": torch.sigmoid(out["term"]).mean(0), "uncertainty": spread}
+        z_next, reward = out["z"].mean(0), out["reward"].mean(0)
+        c = self.config
+        if c.latent_clip is not None:  # the dream stays in the data's box (configuration_world says why)
+            lo, hi = self.z_mean - c.latent_clip * self.z_std, self.z_mean + c.latent_clip * self.z_std
+            z_next = torch.maximum(torch.minimum(z_next, hi), lo)
+        if c.reward_min is not None and c.reward_max is not None:
+            reward = reward.clamp(c.reward_min, c.reward_max)
+        return {"z": z_next, "reward": reward, "term": torch.sigmoid(out["term"]).mean(0), "uncertainty": spread}
 
 
 __all__ = ["EnsembleLinear", "WorldModel"]
