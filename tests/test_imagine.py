@@ -68,6 +68,24 @@ def test_kept_dreams_are_tagged_and_promise_more_than_what_really_happened(dream
         assert dreamt > real_r[n_real:n_real + span].sum() - 1e-4
 
 
+def test_dreams_start_only_in_the_best_episodes_with_top_percent(dreams):
+    base, data, wm, bc = dreams
+    out = base / "imagined-top"
+    assert main(["imagine", "--world-model", str(wm), "--policy", str(bc), "--segments", "12", "--horizon", "10",
+                 "--keep-all", "--top-percent", "25", "--out", str(out)]) == 0
+    hold = set(json.loads((wm / "config.json").read_text())["holdout_episodes"])
+    real = read_columns(data, ["seed", "episode_index", "return_to_go", "frame_index"])
+    first = real["frame_index"] == 0
+    returns = {int(s): float(g) for s, g, e in zip(real["seed"][first], real["return_to_go"][first],
+                                                   real["episode_index"][first]) if int(e) not in hold}
+    best = sorted(returns, key=returns.get, reverse=True)[:int(np.ceil(0.25 * len(returns)))]
+    cols, eps = _episodes(out)
+    started_in = {int(cols["seed"][rows][0]) for rows in eps}
+    assert len(eps) == 12 and started_in <= set(best) and len(started_in) > 1, (started_in, best)
+    record = json.loads((out / "meta" / "ldt.json").read_text())["imagined"]
+    assert record["top_percent"] == 25 and record["start_episodes"] == len(best)
+
+
 def test_the_ablations_keep_every_dream_and_dream_on_past_the_uncertainty_stop(dreams):
     base, data, wm, bc = dreams
     out = base / "all"

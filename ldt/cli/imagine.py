@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from ldt.core.argtypes import nonneg_float, nonneg_int, positive_int
+from ldt.core.argtypes import nonneg_float, nonneg_int, positive_float, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="dream on where the ensemble disagrees (the uncertainty stop's ablation)")
     parser.add_argument("--target-return", type=float, default=None, help="a DT's target return (default its own)")
     parser.add_argument("--noise", type=nonneg_float, default=0.0, help="Gaussian noise on the actions (std)")
+    parser.add_argument("--top-percent", type=positive_float, default=None,
+                        help="start dreams only in the best X%% of the training episodes by return (as train's "
+                             "--top-percent filters real data)")
     parser.add_argument("--seed", type=nonneg_int, default=0, help="draws the starts and the noise")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
 
@@ -43,7 +46,8 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     res = imagine(args.world_model, args.policy, args.out, segments=args.segments, horizon=args.horizon,
                   seed=args.seed, keep_all=args.keep_all, uncertainty_stop=not args.no_uncertainty_stop,
-                  pessimism=args.pessimism, target_return=args.target_return, noise=args.noise)
+                  pessimism=args.pessimism, target_return=args.target_return, noise=args.noise,
+                  top_percent=args.top_percent)
     gain = "–" if res["mean_gain"] is None else f"{res['mean_gain']:+.1f}"
     print(f"ldt imagine: kept {res['kept']} of {res['tried']} dreams (mean pessimistic gain over the real "
           f"continuation {gain}); {res['episodes']} episodes, {res['imagined_frames']} of {res['frames']} frames "

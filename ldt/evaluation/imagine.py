@@ -71,7 +71,7 @@ def _segment(data, episode: int, offset: int, steps: list, terminated: bool, pol
 
 def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64, horizon: int = 100,
             seed: int = 0, keep_all: bool = False, uncertainty_stop: bool = True, pessimism: float = 1.0,
-            target_return: float | None = None, noise: float = 0.0) -> dict:
+            target_return: float | None = None, noise: float = 0.0, top_percent: float | None = None) -> dict:
     """Imagined segments from `segments` dreams (shared round-robin among `policies`) written to `out`."""
     from ldt.data.transitions import Transitions
     from ldt.data.windows import LatentEpisodes
@@ -90,6 +90,12 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
     episodes = LatentEpisodes.load(wm.config.dataset["repo_id"])
     data = Transitions.from_episodes(episodes)
     train_eps = sorted(set(np.unique(episodes.episode_index).tolist()) - set(wm.config.holdout_episodes or []))
+    if top_percent is not None:  # the best episodes of those, by return (ldt.data.windows.top_episodes)
+        from ldt.data.windows import top_episodes
+
+        keep = np.isin(episodes.episode_index, train_eps)
+        train_eps = sorted(int(e) for e in top_episodes(episodes.episode_index[keep], episodes.returns_to_go[keep],
+                                                         top_percent))
     rng = np.random.default_rng(seed)
     r_scale = float(data.r.std()) or 1.0
     kept, tried, gains = [], 0, []
@@ -113,6 +119,7 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
     record = {"world_model": {"repo_id": str(world_model), "path": str(wm_root)}, "policies": list(policies),
               "filter": not keep_all, "pessimism": pessimism, "uncertainty_stop": uncertainty_stop,
               "horizon": horizon, "noise": noise, "target_return": target_return, "seed": seed,
+              "top_percent": top_percent, "start_episodes": len(train_eps),
               "tried": tried, "kept": len(kept)}
     meta = {"imagined": record, "encoder": dict(episodes.meta.get("encoder") or {}),
             "source": {"repo_id": episodes.repo_id, "revision": episodes.revision},

@@ -1,0 +1,31 @@
+#!/bin/bash
+# Exploratory pilot 2 for issue 38 (not pre-registered), after fixing three things the first pilot exposed: dreaming
+# policies now start from the real prefix (their context, true timesteps), an imagined window learns only its dreamt
+# actions (its real prefix was a behaviour policy's), and a world model trained 3x longer with a cosine learning rate
+# (wm2). Same data, same bc-10% baseline (pilot/bc10, seed 0) and the same 30 fresh test tracks (2026122299).
+# Each step is skipped when its output exists (resumable); CPU-seconds per step go to cpu.log.
+set -u
+cd /work/runs/pilot2
+export HF_HUB_OFFLINE=1 PYTHONPATH=${CODE:-/work/wt2}
+L=/work/runs/paper-claim/data/latent
+P=/work/runs/pilot
+LDT=/work/main/.venv/bin/ldt
+TEST=2026122299
+step() {  # name, output, command...
+  local name=$1 out=$2; shift 2
+  [ -e "$out" ] && { echo "skip $name"; return; }
+  local t0=$(date +%s)
+  /usr/bin/time -f "$name %U user %S sys %e wall" -a -o cpu.log "$@" > "logs/$name.log" 2>&1 || { echo "FAILED $name"; return 1; }
+  echo "done $name in $(( $(date +%s) - t0 )) s"
+}
+mkdir -p logs
+v1() {  # imagination with horizon 50 (where the replayed return still tracks the real one), filter on
+  step imagine-h50 img-h50/meta/info.json $LDT imagine --world-model wm2 --policy $P/dt/selected --policy $P/bc10/selected --segments 1024 --horizon 50 --seed 0 --threads 1 --out img-h50
+  step bc10-img-h50 bc10-img-h50/config.json $LDT train bc --dataset $L --imagined img-h50 --imagined-fraction 0.25 --out bc10-img-h50 --preset cpu --steps 3000 --batch-size 64 --seed 0 --snapshots 5 --threads 1 --top-percent 10
+  step bc10-img-h50-real bc10-img-h50/validation.json $LDT select-checkpoint --policy bc10-img-h50 --episodes 10 --renderer fast
+  step test-bc10-img-h50 test_bc10_img_h50.json $LDT eval --policy bc10-img-h50/selected --episodes 30 --seed $TEST --out test_bc10_img_h50.json
+}
+case "${1:-v1}" in
+  v1) v1 ;;
+esac
+echo pilot2 $1 finished
