@@ -25,7 +25,14 @@ v1() {  # imagination with horizon 50 (where the replayed return still tracks th
   step bc10-img-h50-real bc10-img-h50/validation.json $LDT select-checkpoint --policy bc10-img-h50 --episodes 10 --renderer fast
   step test-bc10-img-h50 test_bc10_img_h50.json $LDT eval --policy bc10-img-h50/selected --episodes 30 --seed $TEST --out test_bc10_img_h50.json
 }
+v2() {  # the same, but dreams only bc-10% (not the whole-mixture DT) and start only in the top 10% of episodes
+  step imagine-top10 img-top10/meta/info.json $LDT imagine --world-model wm2 --policy $P/bc10/selected --top-percent 10 --segments 1024 --horizon 50 --seed 0 --threads 1 --out img-top10
+  step bc10-img-top10 bc10-img-top10/config.json $LDT train bc --dataset $L --imagined img-top10 --imagined-fraction 0.25 --out bc10-img-top10 --preset cpu --steps 3000 --batch-size 64 --seed 0 --snapshots 5 --threads 1 --top-percent 10
+  step bc10-img-top10-real bc10-img-top10/validation.json $LDT select-checkpoint --policy bc10-img-top10 --episodes 10 --renderer fast
+  step test-bc10-img-top10 test_bc10_img_top10.json $LDT eval --policy bc10-img-top10/selected --episodes 30 --seed $TEST --out test_bc10_img_top10.json
+}
 case "${1:-v1}" in
   v1) v1 ;;
+  v2) v2 ;;
 esac
 echo pilot2 $1 finished
