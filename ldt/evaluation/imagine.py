@@ -69,6 +69,18 @@ def _segment(data, episode: int, offset: int, steps: list, terminated: bool, pol
                    real=offset, terminated=bool(terminated), seed=seed, policy_index=policy_index)
 
 
+def _start_episodes(episodes, holdout: list[int], top_percent: float | None) -> list[int]:
+    """The world model's training episodes (its held-out ones judge it), or the best `top_percent`% of them by
+    return (ldt.data.windows.top_episodes, as `ldt train --top-percent` picks)."""
+    from ldt.data.windows import top_episodes
+
+    train_eps = sorted(set(np.unique(episodes.episode_index).tolist()) - set(holdout))
+    if top_percent is None:
+        return train_eps
+    keep = np.isin(episodes.episode_index, train_eps)
+    return sorted(int(e) for e in top_episodes(episodes.episode_index[keep], episodes.returns_to_go[keep], top_percent))
+
+
 def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64, horizon: int = 100,
             seed: int = 0, keep_all: bool = False, uncertainty_stop: bool = True, pessimism: float = 1.0,
             target_return: float | None = None, noise: float = 0.0, top_percent: float | None = None) -> dict:
@@ -89,13 +101,7 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
     wm, wm_root = load_world_model(world_model)
     episodes = LatentEpisodes.load(wm.config.dataset["repo_id"])
     data = Transitions.from_episodes(episodes)
-    train_eps = sorted(set(np.unique(episodes.episode_index).tolist()) - set(wm.config.holdout_episodes or []))
-    if top_percent is not None:  # the best episodes of those, by return (ldt.data.windows.top_episodes)
-        from ldt.data.windows import top_episodes
-
-        keep = np.isin(episodes.episode_index, train_eps)
-        train_eps = sorted(int(e) for e in top_episodes(episodes.episode_index[keep], episodes.returns_to_go[keep],
-                                                         top_percent))
+    train_eps = _start_episodes(episodes, wm.config.holdout_episodes or [], top_percent)
     rng = np.random.default_rng(seed)
     r_scale = float(data.r.std()) or 1.0
     kept, tried, gains = [], 0, []
