@@ -31,8 +31,25 @@ v2() {  # the same, but dreams only bc-10% (not the whole-mixture DT) and start 
   step bc10-img-top10-real bc10-img-top10/validation.json $LDT select-checkpoint --policy bc10-img-top10 --episodes 10 --renderer fast
   step test-bc10-img-top10 test_bc10_img_top10.json $LDT eval --policy bc10-img-top10/selected --episodes 30 --seed $TEST --out test_bc10_img_top10.json
 }
+chain() {  # name, extra train flags...: train bc-10% (seed and data in the flags), choose on 10 real episodes, test
+  local name=$1; shift
+  step $name $name/config.json $LDT train bc --dataset $L --out $name --preset cpu --steps 3000 --batch-size 64 --snapshots 5 --threads 1 --top-percent 10 "$@"
+  step $name-real $name/validation.json $LDT select-checkpoint --policy $name --episodes 10 --renderer fast
+  step test-$name test_$name.json $LDT eval --policy $name/selected --episodes 30 --seed $TEST --out test_$name.json
+}
+v3() {  # a second training seed of bc-10% alone and of v2 (the same imagined data)
+  chain bc10-s1 --seed 1 &
+  chain bc10-img-top10-s1 --seed 1 --imagined img-top10 --imagined-fraction 0.25 &
+  wait
+}
+v4() {  # v2's ablation: the same dreams, every continuation kept (no filter)
+  step imagine-top10-all img-top10-all/meta/info.json $LDT imagine --world-model wm2 --policy $P/bc10/selected --top-percent 10 --segments 1024 --horizon 50 --seed 0 --threads 1 --keep-all --out img-top10-all
+  chain bc10-img-top10-all --seed 0 --imagined img-top10-all --imagined-fraction 0.25
+}
 case "${1:-v1}" in
   v1) v1 ;;
   v2) v2 ;;
+  v3) v3 ;;
+  v4) v4 ;;
 esac
 echo pilot2 $1 finished
