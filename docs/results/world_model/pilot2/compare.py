@@ -8,9 +8,9 @@ from ldt.benchmark.contrasts import contrast
 def row(*files):
     got = [json.load(open(f)) for f in files if Path(f).is_file()]
     return got
-base = row("/work/runs/pilot/test_bc10.json", "test_bc10-s1.json")
+base = row("/work/runs/pilot/test_bc10.json", "test_bc10-s1.json", "test_bc10-s2.json")
 variants = {"v1 (dt + bc-10% dreams, every start)": row("test_bc10_img_h50.json"),
-            "v2 (bc-10% dreams, top-10% starts)": row("test_bc10_img_top10.json", "test_bc10-img-top10-s1.json"),
+            "v2 (bc-10% dreams, top-10% starts)": row("test_bc10_img_top10.json", "test_bc10-img-top10-s1.json", "test_bc10-img-top10-s2.json"),
             "v2 without the filter (--keep-all)": row("test_bc10-img-top10-all.json")}
 seeds = base[0]["seeds"]
 b = np.array([r["returns"] for r in base])

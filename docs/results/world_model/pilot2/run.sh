@@ -46,10 +46,16 @@ v4() {  # v2's ablation: the same dreams, every continuation kept (no filter)
   step imagine-top10-all img-top10-all/meta/info.json $LDT imagine --world-model wm2 --policy $P/bc10/selected --top-percent 10 --segments 1024 --horizon 50 --seed 0 --threads 1 --keep-all --out img-top10-all
   chain bc10-img-top10-all --seed 0 --imagined img-top10-all --imagined-fraction 0.25
 }
+v5() {  # a third training seed of bc-10% alone and of v2
+  chain bc10-s2 --seed 2 &
+  chain bc10-img-top10-s2 --seed 2 --imagined img-top10 --imagined-fraction 0.25 &
+  wait
+}
 case "${1:-v1}" in
   v1) v1 ;;
   v2) v2 ;;
   v3) v3 ;;
   v4) v4 ;;
+  v5) v5 ;;
 esac
 echo pilot2 $1 finished
