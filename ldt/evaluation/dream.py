@@ -92,8 +92,10 @@ class DreamBatch:
         idx = self.now[:, None] - k + np.arange(k)                                     # (B, K), newest last
         mask = idx >= self.firsts[:, None]
         idx = np.where(mask, idx, self.now[:, None] - 1)
-        cum = np.concatenate([[0.0], np.cumsum(self.data.r.numpy(), dtype=np.float64)])  # earned before row j
-        earned = (cum[idx] - cum[self.firsts][:, None]) * mask
+        # earned before row j of each episode: a cumulative sum over the prefixes only, not the whole dataset
+        r = self.data.r.numpy()
+        earned = np.stack([np.concatenate([[0.0], np.cumsum(r[f:n], dtype=np.float64)])[i - f]
+                           for f, n, i in zip(self.firsts, self.now, idx)]) * mask
         z, a = self.data.z[idx].numpy() * mask[..., None], self.data.a[idx].numpy() * mask[..., None]
         policy.start_batch(len(self.now))
         policy.prime_batch(np.arange(len(self.now)), z, a, earned, idx - self.firsts[:, None], mask,
@@ -190,8 +192,8 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
 
     data = load_starts(root) or _dream_data(str(wm.config.dataset["repo_id"]))  # (a checkpoint older than its file)
     rng = np.random.default_rng(seed)
-    firsts = {e: data.rows_of([e]) for e in hold}
-    long_enough = [e for e, rows in firsts.items() if len(rows) and data.end[rows[0]] - rows[0] > PREFIX]
+    rows_of = {e: data.rows_of([e]) for e in hold}  # (stored starts hold only the episodes longer than PREFIX)
+    long_enough = [e for e, rows in rows_of.items() if len(rows) and data.end[rows[0]] - rows[0] > PREFIX]
     if not long_enough:
         raise ContractError(f"{world_model}: no held-out episode is longer than the {PREFIX}-step real prefix")
     chosen = [int(e) for e in rng.choice(long_enough, size=episodes, replace=True)]
