@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ldt.benchmark.cells import Cell, cell_slug
+from ldt.benchmark.imagination import (StudyImagination, check_imaginations, imagination_cells, imagination_estimates,
+                                      imagined_flags)
 from ldt.benchmark.presets import PRESETS
 from ldt.core.errors import ConfigError, UsageError
 
@@ -49,6 +51,8 @@ class StudyMethod:
     side: bool = False           # a one-seed side question: runs after the table and the data-scaling points
     more_tests: bool = False     # also tested on the study's `more_test_episodes` (a headline row: a tighter CI)
     curve_tests: bool = False    # every snapshot also tested on the first `curve_test_episodes` test seeds
+    imagined: str = ""           # also learns from this imagination's dreams (ldt.benchmark.imagination)
+    imagined_fraction: float = 0.25  # of each batch's windows
 
 
 @dataclass
@@ -76,6 +80,8 @@ class StudyPreset:
     test_seed: int | None = None  # the test draw's seed base (default: `ldt benchmark --test-seed`)
     curve_test_episodes: int = 0  # a `curve_tests` row's every snapshot on this many of the test seeds (reported only)
     preregistration: str = ""     # a file beside the preset (ldt.benchmark.preregistration): the confirmatory contrasts
+    world_model_flags: tuple[str, ...] = ()  # `ldt train-world-model`'s, for the imaginations' world model
+    imaginations: list[StudyImagination] = field(default_factory=list)
 
     def more_tests_at(self, m: StudyMethod, size: int) -> bool:
         """Whether the (method, size) runs are also tested on the second draw (the full size's headline rows)."""
@@ -93,7 +99,7 @@ class StudyPreset:
 
 # ---- a study's file ------------------------------------------------------------------------------
 CHOICES = {"val_renderer": ("exact", "fast"), "trainer": ("ldt", "lerobot")}
-MAY_BE_ZERO = {"more_test_episodes", "curve_test_episodes"}  # every other count is at least 1
+MAY_BE_ZERO = {"more_test_episodes", "curve_test_episodes", "seed"}  # every other count is at least 1
 _KINDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
 
@@ -124,22 +130,28 @@ def load_study(path: Path) -> StudyPreset:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not TOML ({err})") from None
     methods = table.pop("methods", None)
+    dreams = table.pop("imaginations", [])
+    if not isinstance(dreams, list) or not all(isinstance(d, dict) for d in dreams):
+        raise ConfigError(f"{path}: imaginations: expected [[imaginations]] tables")
     if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
         raise ConfigError(f"{path}: methods: expected one or more [[methods]] tables")
     rows = []
     for i, m in enumerate(methods):
         where = f"{path}: methods[{i}]" + (f" ({m['name']})" if isinstance(m.get("name"), str) else "") + "."
         rows.append(StudyMethod(**_fields(StudyMethod, m, where)))
-    study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows)
+    imaginations = [StudyImagination(**_fields(StudyImagination, d, f"{path}: imaginations[{i}].", skip=()))
+                    for i, d in enumerate(dreams)]
+    study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows, imaginations=imaginations)
     if study.preregistration:  # named beside the preset file; kept absolute so the study finds it from anywhere
         study.preregistration = str((Path(path).parent / study.preregistration).resolve())
     _check_study(study, path)
     return study
 
 
-def _fields(cls, table: dict, where: str) -> dict:
-    """`table`'s keys as `cls`'s fields, each checked against its annotation; `where` prefixes every error."""
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "methods"}
+def _fields(cls, table: dict, where: str, skip=("methods", "imaginations")) -> dict:
+    """`table`'s keys as `cls`'s fields (but `skip`'s tables), each checked against its annotation; `where`
+    prefixes every error."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
     for key in table:
         if key not in fields:
             raise ConfigError(f"{where}{key}: unknown key (known: {', '.join(fields)})")
@@ -186,6 +198,7 @@ def _check_study(study: StudyPreset, path: Path) -> None:
     if study.curve_test_episodes > study.test_episodes:
         raise ConfigError(f"{path}: curve_test_episodes: {study.curve_test_episodes} exceeds test_episodes = "
                           f"{study.test_episodes} (a snapshot's tests are the first of the row's test seeds)")
+    check_imaginations(study, path)
     if study.preregistration:
         from ldt.benchmark.preregistration import check_study, load_preregistration
 
@@ -258,6 +271,8 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     deps = tuple(d for d in ((f"relabel/e{size}",) if m.relabelled else ())
                  + ((f"subset/e{size}",) if size != study.episodes and not m.relabelled else ()))
     flags = study.train_flags if m.model in ("dt", "bc", "bc-mlp") else ()
+    dream_flags, dream_deps = imagined_flags(out, m)
+    deps += dream_deps
     cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
     lerobot = m.trainer == "lerobot"
     if m.side and m.more_tests:  # the `more/` chunk runs before the side questions' chains
@@ -267,7 +282,7 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     verb, data = (["train-lerobot", m.model], Path(facts["raw"])) if lerobot else (["train", m.model], data)
     train = Cell(f"train/{tag}", [*verb, "--dataset", str(data), "--out", str(run), "--preset", study.train_preset,
                                   "--steps", str(m.steps), "--batch-size", str(m.batch_size), "--seed", str(seed),
-                                  "--snapshots", str(study.snapshots), "--threads", "1", *flags, *m.flags],
+                                  "--snapshots", str(study.snapshots), "--threads", "1", *flags, *m.flags, *dream_flags],
                  deps=deps, output=run, resume_flag=True, weight=float(m.steps * m.batch_size))
     select = Cell(f"select/{tag}", ["select-checkpoint", "--policy", str(run), "--episodes", str(study.val_episodes),
                                     "--renderer", study.val_renderer, *cut], deps=(train.id,), weight=0.5)
@@ -310,6 +325,8 @@ def _curve_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed:
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
     """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
     cells = _data_prep_cells(out, study, latent)
+    cells += imagination_cells(out, study, latent, lambda m: f"{'target' if m.conditioned else 'select'}/{m.name}/"
+                                                              f"e{study.episodes}/seed0")
     for spec in facts["behaviour"]:
         dest = behaviour_path(out, spec)
         cells.append(_eval_cell(f"eval/behaviour/{spec}", spec, study.test_episodes, test_seed, dest, study,
@@ -369,6 +386,7 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
                 if m.curve_tests and size == study.episodes:
                     for step in range(min(study.snapshots, m.steps)):
                         out[f"curve/{tag}/{step}"] = study.curve_test_episodes * _length(study) * per_step["dt-exact"]
+    out.update(imagination_estimates(study, costs))
     for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
         out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]
         if study.more_test_episodes:
@@ -386,6 +404,9 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/") and "/behaviour/" not in c)
              for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"),
                           ("more tests", "more"), ("snapshot tests", "curve"))}
+    if study.imaginations:
+        parts["world model"] = cells["world"]
+        parts["dreams"] = sum(v for c, v in cells.items() if c.startswith("imagine/"))
     parts["behaviour"] = sum(v for c, v in cells.items() if "/behaviour/" in c)
     parts["data"] = float(costs.get("data_cpu_s", 0.0))
     runs = sum(1 for c in cells if c.startswith("train/"))

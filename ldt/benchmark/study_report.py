@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.benchmark.imagination import imagination_lines
 from ldt.benchmark.study import StudyPreset, behaviour_path, eval_path, more_path, run_dir
 from ldt.benchmark.figures import axes as _axes
 from ldt.benchmark.figures import save as _save
@@ -331,8 +332,8 @@ def cpu_lines(ledger_cpu: dict[str, float], estimates: dict[str, float]) -> list
     """Per stage: the finished cells' recorded CPU-seconds beside what the estimate said for those same cells."""
     lines = ["| stage | cells finished | estimated CPU-h (those cells) | actual CPU-h | actual / estimated |",
              "|---|---|---|---|---|"]
-    for stage in ("train", "select", "target", "eval", "eval/behaviour", "more", "more/behaviour", "subset",
-                  "relabel", "data"):
+    for stage in ("train", "select", "target", "eval", "eval/behaviour", "more", "more/behaviour", "curve", "subset",
+                  "relabel", "world", "imagine", "data"):
         done = [c for c in ledger_cpu if c.startswith(stage + "/") or c == stage]
         if stage in ("eval", "more"):
             done = [c for c in done if not c.startswith(f"{stage}/behaviour/")]
@@ -378,6 +379,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              "## Learning curves (validation)", "", "![learning curves](figures/learning_curves.png)", "",
              *selection_lines(full, study.val_episodes), "",
              *curve_test_lines(out, study, figs / "test_curves.png")]
+    lines += imagination_lines(out, study)
     if history := history_lines(full):
         lines += ["## What the history changes (K = 1 vs K latents)", "", *history, ""]
     spent = sum(ledger_cpu.values()) / 3600

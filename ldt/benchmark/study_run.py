@@ -177,16 +177,20 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
     at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
     then the headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the
     smaller sizes of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
-    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel") or c.id.startswith("eval/behaviour/")]
+    prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel", "world")
+            or c.id.startswith("eval/behaviour/")]
+    dreams = {c.id: c for c in cells if c.id.startswith("imagine/")}  # in the chunk of the first row they feed
     more = [c for c in cells if c.id.startswith("more/")]
     curve = [c for c in cells if c.id.startswith("curve/")]  # every snapshot on the test draw: reported, last
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
 
-    skip = {c.id for c in (*prep, *more, *curve)}
+    skip = {c.id for c in (*prep, *more, *curve, *dreams.values())}
 
     def chunk(chains: list) -> list:
         tags = [f"/{m.name}/e{size}/" for m, size in chains]
-        return [c for c in cells if c.id not in skip and any(t in f"/{c.id}/" for t in tags)]
+        group = [c for c in cells if c.id not in skip and any(t in f"/{c.id}/" for t in tags)]
+        fed = [dreams.pop(d) for c in group for d in c.deps if d in dreams]
+        return group + fed
 
     def by_two(chains: list) -> list[list]:
         return [chunk(chains[i:i + 2]) for i in range(0, len(chains), 2)]

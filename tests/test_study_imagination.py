@@ -1,0 +1,138 @@
+"""Issue 38 (imagination in a study): a study's imagined-data rows plan one world model, dreams from a real row's
+chosen checkpoint, and rows that learn from both, and they run, resume and report like every other row."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+from latent_data import pinned_latent
+
+from ldt.benchmark.study import cell_estimates, estimate, load_study, plan_study
+from ldt.benchmark.study_run import _chunks
+from ldt.cli.main import build_verb_parser, main
+from ldt.core.errors import ConfigError
+
+TINY = """
+name = "tiny-imagination"
+data_preset = "tiny"
+episodes = 8
+train_preset = "tiny"
+train_flags = []
+snapshots = 2
+val_episodes = 1
+val_renderer = "fast"
+select_fractions = [1.0]
+test_episodes = 2
+scaling_test_episodes = 2
+max_steps = 30
+world_model_flags = ["--preset", "tiny", "--steps", "60", "--hidden-size", "32", "--horizon", "3"]
+
+[[imaginations]]
+name = "top"
+policy = "bc-top"
+flags = ["--top-percent", "50", "--segments", "6", "--horizon", "8", "--keep-all"]  # (a tiny model's dreams)
+
+[[methods]]
+name = "bc-top"
+model = "bc"
+flags = ["--top-percent", "50"]
+batch_size = 16
+steps = 6
+seeds = 1
+
+[[methods]]
+name = "bc-top+img"
+model = "bc"
+flags = ["--top-percent", "50"]
+imagined = "top"
+imagined_fraction = 0.5
+batch_size = 16
+steps = 6
+seeds = 1
+"""
+FACTS = {"frames": 300, "seeds": list(range(8)), "best_return": 50.0, "behaviour": ["random"]}
+
+
+def _study(tmp_path, text=TINY):
+    path = tmp_path / "preset.toml"
+    path.write_text(text)
+    return load_study(path)
+
+
+def test_the_plan_trains_one_world_model_dreams_with_the_real_row_then_trains_the_imagined_one(tmp_path):
+    study = _study(tmp_path)
+    out, latent = tmp_path / "out", tmp_path / "latent"
+    cells = {c.id: c for c in plan_study(out, study, FACTS, latent, 123)}
+    world, dream, train = cells["world"], cells["imagine/top"], cells["train/bc-top+img/e8/seed0"]
+    assert world.argv[:5] == ["train-world-model", "--dataset", str(latent), "--out", str(out / "world")]
+    assert world.resume_flag and "--steps" in world.argv
+    # the dreams wait for the world model and for the real row's seed 0 to choose its checkpoint
+    assert dream.deps == ("world", "select/bc-top/e8/seed0")
+    assert dream.argv[dream.argv.index("--policy") + 1] == str(out / "runs" / "e8" / "bc-top" / "seed0" / "selected")
+    assert dream.argv[dream.argv.index("--out") + 1] == str(out / "imagined" / "top")
+    assert train.argv[-4:] == ["--imagined", str(out / "imagined" / "top"), "--imagined-fraction", "0.5"]
+    assert train.deps == ("imagine/top",) and "--imagined" not in cells["train/bc-top/e8/seed0"].argv
+    for cell in cells.values():  # every planned command parses as the verb's own flags
+        parser, _ = build_verb_parser(cell.argv[0])
+        parser.parse_args(cell.argv[1:])
+    prep, *chains = _chunks(study, list(cells.values()))
+    assert "world" in [c.id for c in prep]
+    assert [c.id for c in chains[0]].count("imagine/top") == 1  # with the rows it feeds, after its dreamer's select
+
+
+def test_the_estimate_counts_the_world_model_and_the_dreams(tmp_path):
+    study = _study(tmp_path)
+    costs = {"train_cpu_s_per_update": {"bc": 0.1}, "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005},
+             "world_cpu_s_per_step": 0.2, "imagine_cpu_s_per_segment": 0.5}
+    cells = cell_estimates(study, costs)
+    assert cells["world"] == pytest.approx(60 * 0.2) and cells["imagine/top"] == pytest.approx(6 * 0.5)
+    parts = estimate(study, costs, behaviour=0)["cpu_s"]
+    assert parts["world model"] == 12 and parts["dreams"] == 3
+
+
+@pytest.mark.parametrize("change, error", [
+    (('imagined = "top"', 'imagined = "nope"'), "'nope' is not an imagination"),
+    (("imagined_fraction = 0.5", "imagined_fraction = 0.75"), "at most half a batch"),
+    (('policy = "bc-top"', 'policy = "bc-top+img"'), "trained on real data"),
+    (('policy = "bc-top"', 'policy = "dt"'), "'dt' is not a row"),
+])
+def test_a_bad_imagination_is_refused_naming_the_key(tmp_path, change, error):
+    with pytest.raises(ConfigError, match=error):
+        _study(tmp_path, TINY.replace(*change))
+
+
+def test_an_imagined_row_listed_before_its_dreamer_is_refused(tmp_path):
+    first, second = TINY.split("[[methods]]")[1:]
+    with pytest.raises(ConfigError, match="must be listed before it"):
+        _study(tmp_path, TINY.split("[[methods]]")[0] + "[[methods]]" + second + "[[methods]]" + first)
+
+
+@pytest.mark.slow
+def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, capsys):
+    latent = pinned_latent(tmp_path / "data", [40, 30, 50, 25, 35, 45, 30, 40])
+    (tmp_path / "preset.toml").write_text(TINY)
+    out = tmp_path / "study"
+    argv = ["benchmark", "--preset", str(tmp_path / "preset.toml"), "--dataset", str(latent), "--out", str(out),
+            "--workers", "2"]
+    assert main(argv) == 0
+    meta = json.loads((out / "imagined" / "top" / "meta" / "ldt.json").read_text())["imagined"]
+    assert meta["tried"] == meta["kept"] == 6 and meta["top_percent"] == 50.0 and meta["filter"] is False
+    assert meta["policies"] == [str(out / "runs" / "e8" / "bc-top" / "seed0" / "selected")]
+    trained = json.loads((out / "runs" / "e8" / "bc-top+img" / "seed0" / "config.json").read_text())["dataset"]
+    assert trained["imagined"]["fraction"] == 0.5 and trained["imagined"]["repo_id"] == str(out / "imagined" / "top")
+    assert "imagined" not in json.loads((out / "runs" / "e8" / "bc-top" / "seed0" / "config.json").read_text())["dataset"]
+    ev = json.loads((out / "eval" / "e8" / "bc-top+img" / "seed0.json").read_text())
+    assert ev["episodes"] == 2
+    results = (out / "results.md").read_text()
+    assert "| bc-top+img |" in results and "## Imagined data" in results
+    assert f"| top | bc-top seed 0 | `--top-percent 50 --segments 6 --horizon 8 --keep-all` | 6 / 6 |" in results
+    assert "| world | 1 |" in results and "| imagine | 1 |" in results  # their CPU, each a stage of its own
+    records = {p.stem: json.loads(p.read_text()) for p in (out / "cells").glob("*.json")}
+    assert records["world"]["cpu_seconds"] > 0 and records["imagine__top"]["cpu_seconds"] > 0
+
+    shutil.rmtree(out / "logs")  # the same command again: nothing reruns
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert not list(out.glob("logs/*.log")) and (out / "results.md").read_text() == results
