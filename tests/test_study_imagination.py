@@ -82,6 +82,25 @@ def test_the_plan_trains_one_world_model_dreams_with_the_real_row_then_trains_th
     assert [c.id for c in chains[0]].count("imagine/top") == 1  # with the rows it feeds, after its dreamer's select
 
 
+def test_per_seed_dreams_give_each_training_seed_the_dreams_of_its_own_dreamer_seed(tmp_path):
+    text = TINY.replace('"--keep-all"]', '"--keep-all"]\nper_seed = true').replace("seeds = 1", "seeds = 2")
+    study = _study(tmp_path, text)
+    out = tmp_path / "out"
+    cells = {c.id: c for c in plan_study(out, study, FACTS, tmp_path / "latent", 123)}
+    assert "imagine/top" not in cells
+    for seed in (0, 1):
+        dream = cells[f"imagine/top/seed{seed}"]
+        assert dream.deps == ("world", f"select/bc-top/e8/seed{seed}")
+        assert dream.argv[dream.argv.index("--seed") + 1] == str(seed)
+        assert dream.argv[dream.argv.index("--policy") + 1].endswith(f"bc-top/seed{seed}/selected")
+        train = cells[f"train/bc-top+img/e8/seed{seed}"]
+        assert train.deps == (f"imagine/top/seed{seed}",)
+        assert train.argv[train.argv.index("--imagined") + 1] == str(out / "imagined" / "top" / f"seed{seed}")
+    with pytest.raises(ConfigError, match="its per-seed dreams come from bc-top's 2 training seeds"):
+        _study(tmp_path, text.replace("imagined_fraction = 0.5\nbatch_size = 16\nsteps = 6\nseeds = 2",
+                                      "imagined_fraction = 0.5\nbatch_size = 16\nsteps = 6\nseeds = 3"))
+
+
 def test_the_estimate_counts_the_world_model_and_the_dreams(tmp_path):
     study = _study(tmp_path)
     costs = {"train_cpu_s_per_update": {"bc": 0.1}, "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005},
@@ -127,7 +146,7 @@ def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, ca
     assert ev["episodes"] == 2
     results = (out / "results.md").read_text()
     assert "| bc-top+img |" in results and "## Imagined data" in results
-    assert f"| top | bc-top seed 0 | `--top-percent 50 --segments 6 --horizon 8 --keep-all` | 6 / 6 |" in results
+    assert "| top | bc-top seed 0 | `--top-percent 50 --segments 6 --horizon 8 --keep-all` | 6 / 6 |" in results
     assert "| world | 1 |" in results and "| imagine | 1 |" in results  # their CPU, each a stage of its own
     records = {p.stem: json.loads(p.read_text()) for p in (out / "cells").glob("*.json")}
     assert records["world"]["cpu_seconds"] > 0 and records["imagine__top"]["cpu_seconds"] > 0

@@ -35,14 +35,29 @@ class StudyImagination:
     policy: str                   # a row of the study (full size) whose seed-0 chosen checkpoint dreams
     flags: tuple[str, ...] = ()   # `ldt imagine`'s own: --top-percent, --segments, --horizon, --keep-all, ...
     seed: int = 0                 # draws the dreams' starts (and any action noise)
+    # one imagined dataset per training seed: seed s of a row learns from the dreams of the dreaming row's seed s
+    # (at --seed seed + s), so each training seed replicates the whole chain but the world model
+    per_seed: bool = False
 
 
 def world_dir(out: Path) -> Path:
     return Path(out) / "world"
 
 
-def imagined_dir(out: Path, name: str) -> Path:
-    return Path(out) / "imagined" / name
+def imagined_dir(out: Path, name: str, seed: int | None = None) -> Path:
+    """OUT/imagined/NAME, or OUT/imagined/NAME/seedS for a `per_seed` imagination's seed S."""
+    return Path(out) / "imagined" / name / ("" if seed is None else f"seed{seed}")
+
+
+def dream_cell(name: str, seed: int | None = None) -> str:
+    return f"imagine/{name}" + ("" if seed is None else f"/seed{seed}")
+
+
+def dream_seeds(study, im: StudyImagination) -> list[int | None]:
+    """The seeds an imagination dreams for: [None] (one dataset), or every training seed of the rows using it."""
+    if not im.per_seed:
+        return [None]
+    return list(range(max([m.seeds for m in study.methods if m.imagined == im.name], default=0)))
 
 
 def check_imaginations(study, path: Path) -> None:
@@ -68,6 +83,10 @@ def check_imaginations(study, path: Path) -> None:
         if not 0 < m.imagined_fraction <= 0.5:
             raise ConfigError(f"{path}: methods[{i}] ({m.name}).imagined_fraction: {m.imagined_fraction} is not "
                               "in (0, 0.5] (at most half a batch is imagined)")
+        dreamer = study.methods[names.index(known[m.imagined].policy)]
+        if known[m.imagined].per_seed and m.seeds > dreamer.seeds:
+            raise ConfigError(f"{path}: methods[{i}] ({m.name}).seeds: {m.seeds}, but its per-seed dreams come from "
+                              f"{dreamer.name}'s {dreamer.seeds} training seeds")
         if names.index(known[m.imagined].policy) >= i:  # chunks run in the listed order
             raise ConfigError(f"{path}: methods[{i}] ({m.name}): its dreams' row {known[m.imagined].policy!r} must "
                               "be listed before it")
@@ -76,11 +95,11 @@ def check_imaginations(study, path: Path) -> None:
                               "full size on the plain latent data")
 
 
-def imagination_cells(out: Path, study, latent: Path, ready_cell) -> list:
-    """The world-model cell and one `imagine/NAME` cell per imagination (none without imaginations).
-    `ready_cell(method)`: the id of the cell after which that row's seed-0 `selected` checkpoint is final."""
+def imagination_cells(out: Path, study, latent: Path, chosen) -> list:
+    """The world-model cell and one `imagine/NAME` cell per imagination, or `imagine/NAME/seedS` per seed (none
+    without imaginations). `chosen(method, seed)`: that row's chosen checkpoint (RUN/selected) and the id of the
+    cell after which it is final."""
     from ldt.benchmark.cells import Cell
-    from ldt.benchmark.study import run_dir
 
     if not study.imaginations:
         return []
@@ -91,33 +110,41 @@ def imagination_cells(out: Path, study, latent: Path, ready_cell) -> list:
     rows = {m.name: m for m in study.methods}
     for im in study.imaginations:
         dreamer = rows[im.policy]
-        policy = run_dir(out, dreamer, study.episodes, 0) / "selected"
-        cells.append(Cell(f"imagine/{im.name}", ["imagine", "--world-model", str(world), "--policy", str(policy),
-                                                 "--out", str(imagined_dir(out, im.name)), "--seed", str(im.seed),
-                                                 "--threads", "1", *im.flags],
-                          deps=(WORLD, ready_cell(dreamer)), output=imagined_dir(out, im.name),
-                          weight=float("inf")))
+        for seed in dream_seeds(study, im):
+            policy, ready = chosen(dreamer, seed or 0)
+            dest = imagined_dir(out, im.name, seed)
+            cells.append(Cell(dream_cell(im.name, seed), ["imagine", "--world-model", str(world), "--policy",
+                                                          str(policy), "--out", str(dest), "--seed",
+                                                          str(im.seed + (seed or 0)), "--threads", "1", *im.flags],
+                              deps=(WORLD, ready), output=dest, weight=float("inf")))
     return cells
 
 
-def imagined_flags(out: Path, m) -> tuple[list[str], tuple[str, ...]]:
-    """An imagined row's extra `ldt train` flags and the cell they wait for (nothing for a real-data row)."""
+def imagined_flags(out: Path, study, m, seed: int) -> tuple[list[str], tuple[str, ...]]:
+    """Training seed `seed` of row `m`: its extra `ldt train` flags and the cell they wait for (nothing for a
+    real-data row)."""
     if not m.imagined:
         return [], ()
-    return (["--imagined", str(imagined_dir(out, m.imagined)), "--imagined-fraction", f"{m.imagined_fraction:g}"],
-            (f"imagine/{m.imagined}",))
+    im = next(im for im in study.imaginations if im.name == m.imagined)
+    which = seed if im.per_seed else None
+    return (["--imagined", str(imagined_dir(out, im.name, which)), "--imagined-fraction",
+             f"{m.imagined_fraction:g}"], (dream_cell(im.name, which),))
 
 
 def imagination_estimates(study, costs: dict) -> dict[str, float]:
     """The world model's and the dreams' CPU-seconds from `costs` (`world_cpu_s_per_step` at the flags' --steps,
-    `imagine_cpu_s_per_segment` at their --segments); 0 where the costs do not measure them."""
+    `imagine_cpu_s_per_segment`, or `imagine_keep_all_cpu_s_per_segment` for --keep-all, at their --segments); 0
+    where the costs do not measure them."""
     if not study.imaginations:
         return {}
     steps = _flag(study.world_model_flags, "--steps", 0)
     out = {WORLD: steps * float(costs.get("world_cpu_s_per_step", 0.0))}
     for im in study.imaginations:
-        out[f"imagine/{im.name}"] = _flag(im.flags, "--segments", 64) * float(costs.get("imagine_cpu_s_per_segment",
-                                                                                          0.0))
+        # every dream kept writes ~3x the frames (pilot 2: 0.86 vs 0.27 CPU-s a segment)
+        key = "imagine_keep_all_cpu_s_per_segment" if "--keep-all" in im.flags else "imagine_cpu_s_per_segment"
+        per_segment = float(costs.get(key, costs.get("imagine_cpu_s_per_segment", 0.0)))
+        for seed in dream_seeds(study, im):
+            out[dream_cell(im.name, seed)] = _flag(im.flags, "--segments", 64) * per_segment
     return out
 
 
@@ -131,12 +158,15 @@ def imagination_lines(out: Path, study) -> list[str]:
     lines = ["## Imagined data", "", "| imagination | dreams of | flags | kept / tried | rows learning from it |",
              "|---|---|---|---|---|"]
     for im in study.imaginations:
-        meta = imagined_dir(out, im.name) / "meta" / "ldt.json"
-        rec = json.loads(meta.read_text()).get("imagined", {}) if meta.is_file() else {}
-        kept = f"{rec['kept']} / {rec['tried']}" if "kept" in rec else "not yet"
+        seeds = dream_seeds(study, im)
+        metas = [imagined_dir(out, im.name, s) / "meta" / "ldt.json" for s in seeds]
+        recs = [json.loads(p.read_text()).get("imagined", {}) for p in metas if p.is_file()]
+        kept = (f"{sum(r['kept'] for r in recs)} / {sum(r['tried'] for r in recs)}"
+                + (f" ({len(recs)} of {len(seeds)} seeds)" if im.per_seed else "") if recs else "not yet")
         users = ", ".join(f"{m.name} ({m.imagined_fraction:g} of each batch)" for m in study.methods
                           if m.imagined == im.name)
-        lines.append(f"| {im.name} | {im.policy} seed 0 | `{' '.join(im.flags)}` | {kept} | {users} |")
+        who = f"{im.policy} seed {'s (each seed its own)' if im.per_seed else 0}"
+        lines.append(f"| {im.name} | {who} | `{' '.join(im.flags)}` | {kept} | {users} |")
     return [*lines, "", f"World model: `ldt train-world-model {' '.join(study.world_model_flags)}` "
                         f"({world_dir(out) / 'README.md'}: its holdout metrics).", ""]
 
@@ -145,5 +175,5 @@ def _flag(flags: tuple[str, ...], name: str, default: int) -> int:
     return int(flags[flags.index(name) + 1]) if name in flags else default
 
 
-__all__ = ["StudyImagination", "WORLD", "world_dir", "imagined_dir", "check_imaginations", "imagination_cells",
+__all__ = ["StudyImagination", "WORLD", "world_dir", "imagined_dir", "dream_cell", "dream_seeds", "check_imaginations", "imagination_cells",
            "imagined_flags", "imagination_estimates", "imagination_lines"]

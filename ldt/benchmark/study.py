@@ -271,7 +271,7 @@ def _method_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed
     deps = tuple(d for d in ((f"relabel/e{size}",) if m.relabelled else ())
                  + ((f"subset/e{size}",) if size != study.episodes and not m.relabelled else ()))
     flags = study.train_flags if m.model in ("dt", "bc", "bc-mlp") else ()
-    dream_flags, dream_deps = imagined_flags(out, m)
+    dream_flags, dream_deps = imagined_flags(out, study, m, seed)
     deps += dream_deps
     cut = ["--max-steps", str(study.max_steps)] if study.max_steps else []
     lerobot = m.trainer == "lerobot"
@@ -325,8 +325,9 @@ def _curve_cells(out: Path, study: StudyPreset, m: StudyMethod, size: int, seed:
 def plan_study(out: Path, study: StudyPreset, facts: dict, latent: Path, test_seed: int) -> list:
     """Every cell after the data: subsets, relabellings, behaviour evals, and each method's chain."""
     cells = _data_prep_cells(out, study, latent)
-    cells += imagination_cells(out, study, latent, lambda m: f"{'target' if m.conditioned else 'select'}/{m.name}/"
-                                                              f"e{study.episodes}/seed0")
+    cells += imagination_cells(out, study, latent, lambda m, seed: (
+        run_dir(out, m, study.episodes, seed) / "selected",
+        f"{'target' if m.conditioned else 'select'}/{m.name}/e{study.episodes}/seed{seed}"))
     for spec in facts["behaviour"]:
         dest = behaviour_path(out, spec)
         cells.append(_eval_cell(f"eval/behaviour/{spec}", spec, study.test_episodes, test_seed, dest, study,

@@ -241,8 +241,8 @@ def print_estimate(study: StudyPreset, costs_path: Path, name: str | None = None
     est = estimate(study, costs)
     print(f"{name or study.name}: {est['runs']} training runs; estimated CPU-hours by stage:")
     for k, v in est["cpu_s"].items():
-        print(f"  {k:10s} {v / 3600:6.2f}")
-    print(f"  {'total':10s} {est['total_cpu_h']:6.2f}")
+        print(f"  {k:14s} {v / 3600:6.2f}")
+    print(f"  {'total':14s} {est['total_cpu_h']:6.2f}")
     measured, here = costs.get("cpu"), cpu_kernels()
     if measured and measured.get("isa") != here["isa"]:
         print(f"note: {costs_path} was measured on a CPU with {describe_cpu(measured)}; this one has "
