@@ -345,3 +345,37 @@ def test_a_registered_world_model_type_trains_and_dreams_through_the_verbs(world
 
     with pytest.raises(ContractError, match="model_type 'world-model-long', not one of world-model"):
         load_world_model(str(out))  # unregistered again: named, not a KeyError
+
+
+@pytest.mark.slow
+def test_kill_9_mid_run_then_resume_gives_the_uninterrupted_weights(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from safetensors.torch import load_file
+
+    data = linear_world(tmp_path / "lat", episodes=8, length=30)
+    flags = ["--dataset", str(data), "--preset", "tiny", "--steps", "600", "--hidden-size", "32", "--batch-size",
+             "32", "--horizon", "3", "--threads", "1"]
+    assert main(["train-world-model", *flags, "--out", str(tmp_path / "straight")]) == 0
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "ldt", "train-world-model", *flags, "--out", str(killed)],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    state = killed / "training_state" / "world_state.pt"
+    deadline = time.time() + 300
+    while time.time() < deadline and not state.is_file() and proc.poll() is None:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)  # the process and anything it started, mid-run
+    assert proc.wait() == -signal.SIGKILL and state.is_file() and not (killed / "model.safetensors").is_file()
+    step = torch.load(state, weights_only=False)["step"]
+    assert 0 < step < 600
+    assert main(["train-world-model", *flags, "--out", str(killed), "--resume"]) == 0
+    a, b = load_file(tmp_path / "straight" / "model.safetensors"), load_file(killed / "model.safetensors")
+    assert a.keys() == b.keys()
+    for k in a:  # the saved optimizer, window sampler and torch RNG states: the same run, bit for bit
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    assert json.loads((killed / "metrics.json").read_text())["steps"] == 600
