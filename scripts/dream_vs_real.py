@@ -4,8 +4,10 @@ model's dream, beside its real validation mean and its test-set mean (the study'
     python scripts/dream_vs_real.py runs/paper-claim --world-model runs/wm --episodes 50 [--out dream_vs_real.json]
 
 Prints, over every (row, training seed, snapshot): the Spearman of dream against test means; per run, the test
-return lost (regret) by choosing the snapshot in the dream, on real validation (the study's own choice) and by the
-test oracle; and CPU-seconds per dream episode against a real test episode (the curve cells' CPU / episodes).
+return lost (regret) against the test oracle by choosing the snapshot in the dream, on real validation (the study's
+own choice, all its episodes) and on its first 4 validation episodes (paper-data's protocol); and CPU-seconds per
+dream episode against a real validation episode (the select cells' CPU / episodes) and a real test episode (the
+curve cells'), with what one run's choice costs each way.
 """
 
 from __future__ import annotations
@@ -24,14 +26,16 @@ def summarise(runs: list[dict]) -> dict:
 
     dream = np.concatenate([r["dream"] for r in runs])
     test = np.concatenate([r["test"] for r in runs])
-    regret = {"dream": [], "validation": []}
+    regret = {"dream": [], "validation": [], "validation-4": []}
     for r in runs:
         best = max(r["test"])
         regret["dream"].append(best - r["test"][int(np.argmax(r["dream"]))])
         regret["validation"].append(best - r["test"][int(np.argmax(r["val"]))])
+        if "val4" in r:  # (a run whose validation kept no per-episode returns has none)
+            regret["validation-4"].append(best - r["test"][int(np.argmax(r["val4"]))])
     return {"snapshots": int(len(dream)), "spearman_dream_test": float(spearmanr(dream, test)[0]),
             "spearman_validation_test": float(spearmanr(np.concatenate([r["val"] for r in runs]), test)[0]),
-            "regret": {k: float(np.mean(v)) for k, v in regret.items()}, "runs": len(runs)}
+            "regret": {k: float(np.mean(v)) for k, v in regret.items() if v}, "runs": len(runs)}
 
 
 def _runs(out: Path, study, world_model: str, episodes: int) -> tuple[list[dict], float]:
@@ -54,6 +58,8 @@ def _runs(out: Path, study, world_model: str, episodes: int) -> tuple[list[dict]
             runs.append({"name": f"{m.name}/seed{seed}", "steps": steps, "dream": dream,
                          "val": [val[str(s)]["mean"] for s in steps],
                          "test": [float(np.mean(json.loads(p.read_text())["returns"])) for p in tests]})
+            if all(len(val[str(s)].get("returns", [])) >= 4 for s in steps):
+                runs[-1]["val4"] = [float(np.mean(val[str(s)]["returns"][:4])) for s in steps]
     return runs, cpu
 
 
@@ -75,9 +81,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     res = summarise(runs)
     records = Ledger(args.out).records()
-    real = [(r.get("cpu_seconds", 0.0), study.curve_test_episodes) for c, r in records.items() if c.startswith("curve/")]
     res["cpu_s_per_dream_episode"] = cpu / (res["snapshots"] * args.episodes)
-    res["cpu_s_per_real_episode"] = sum(c for c, _ in real) / max(1, sum(n for _, n in real)) if real else None
+    for kind, episodes in (("curve", study.curve_test_episodes), ("select", study.val_episodes * study.snapshots)):
+        real = [r.get("cpu_seconds", 0.0) for c, r in records.items() if c.startswith(f"{kind}/")]
+        res[f"cpu_s_per_real_{'test' if kind == 'curve' else 'validation'}_episode"] = (
+            sum(real) / (len(real) * episodes) if real else None)
+    per_run = len(runs[0]["steps"])  # snapshots per run: what one choice costs, in the dream and on 4 real episodes
+    res["cpu_s_per_choice"] = {"dream": res["cpu_s_per_dream_episode"] * args.episodes * per_run}
+    if res["cpu_s_per_real_validation_episode"] is not None:
+        res["cpu_s_per_choice"]["validation-4"] = res["cpu_s_per_real_validation_episode"] * 4 * per_run
     print(json.dumps(res, indent=2))
     if args.out_json:
         args.out_json.write_text(json.dumps({"summary": res, "runs": runs}, indent=2) + "\n")

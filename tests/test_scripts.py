@@ -151,11 +151,15 @@ def test_track_failures_splits_the_tracks_by_where_the_named_rows_fail(tmp_path,
 
 def test_dream_vs_real_regret_is_the_test_return_lost_by_each_choice():
     summarise = load_script("dream_vs_real").summarise
-    runs = [{"name": "a", "steps": [1, 2, 3], "dream": [1, 3, 2], "val": [3, 1, 2], "test": [10.0, 30.0, 20.0]},
-            {"name": "b", "steps": [1, 2, 3], "dream": [2, 1, 0], "val": [0, 1, 2], "test": [5.0, 6.0, 7.0]}]
+    runs = [{"name": "a", "steps": [1, 2, 3], "dream": [1, 3, 2], "val": [3, 1, 2], "val4": [1, 2, 3],
+             "test": [10.0, 30.0, 20.0]},
+            {"name": "b", "steps": [1, 2, 3], "dream": [2, 1, 0], "val": [0, 1, 2], "val4": [0, 2, 1],
+             "test": [5.0, 6.0, 7.0]}]
     res = summarise(runs)
-    # a: the dream picks 30 (the best), validation 10 (20 lost); b: the dream picks 5 (2 lost), validation 7
-    assert res["regret"] == {"dream": 1.0, "validation": 10.0} and res["snapshots"] == 6 and res["runs"] == 2
+    # a: the dream picks 30 (the best), validation 10 (20 lost), its first 4 episodes 20 (10 lost); b: the dream
+    # picks 5 (2 lost), validation 7 (0), the first 4 episodes 6 (1)
+    assert res["regret"] == {"dream": 1.0, "validation": 10.0, "validation-4": 5.5}
+    assert res["snapshots"] == 6 and res["runs"] == 2
     # dream (1,3,2,2,1,0) ranks 2.5,6,4.5,4.5,2.5,1; test (10,30,20,5,6,7) ranks 4,6,5,1,2,3: the Pearson of the
     # ranks is 7.5 / sqrt(16.5 x 17.5)
     assert abs(res["spearman_dream_test"] - 7.5 / (16.5 * 17.5) ** 0.5) < 1e-9

@@ -27,6 +27,7 @@ select_fractions = [1.0]
 test_episodes = 2
 scaling_test_episodes = 2
 max_steps = 30
+curve_test_episodes = 1
 world_model_flags = ["--preset", "tiny", "--steps", "60", "--hidden-size", "32", "--horizon", "3"]
 
 [[imaginations]]
@@ -41,6 +42,7 @@ flags = ["--top-percent", "50"]
 batch_size = 16
 steps = 6
 seeds = 1
+curve_tests = true
 
 [[methods]]
 name = "bc-top+img"
@@ -150,6 +152,21 @@ def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, ca
     assert "| world | 1 |" in results and "| imagine | 1 |" in results  # their CPU, each a stage of its own
     records = {p.stem: json.loads(p.read_text()) for p in (out / "cells").glob("*.json")}
     assert records["world"]["cpu_seconds"] > 0 and records["imagine__top"]["cpu_seconds"] > 0
+
+    # the dream as a judge of the real row's snapshots (scripts/dream_vs_real.py), in the study's own world model
+    from clirun import load_script
+
+    summary = tmp_path / "dream_vs_real.json"
+    assert load_script("dream_vs_real").main([str(out), "--preset", str(tmp_path / "preset.toml"), "--world-model",
+                                              str(out / "world"), "--episodes", "2", "--out-json", str(summary)]) == 0
+    res = json.loads(summary.read_text())
+    (run,) = res["runs"]
+    assert run["name"] == "bc-top/seed0" and run["steps"] == [3, 6] and len(run["dream"]) == 2
+    curve = [json.loads((out / "eval-curve" / "e8" / "bc-top" / "seed0" / f"step{s}.json").read_text())["returns"]
+             for s in (3, 6)]
+    assert run["test"] == [sum(c) / len(c) for c in curve]
+    assert res["summary"]["snapshots"] == 2 and res["summary"]["cpu_s_per_dream_episode"] > 0
+    assert set(res["summary"]["regret"]) == {"dream", "validation"}  # 1 validation episode: no 4-episode choice
 
     shutil.rmtree(out / "logs")  # the same command again: nothing reruns
     capsys.readouterr()
