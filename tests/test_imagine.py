@@ -134,4 +134,4 @@ def test_imagined_data_is_refused_where_real_data_is_needed_and_mixed_in_at_the_
     assert main(["train", "bc", "--dataset", str(data), "--imagined", str(imagined), "--out", str(out),
                  "--preset", "tiny", "--steps", "6"]) == 0
     recorded = json.loads((out / "config.json").read_text())["dataset"]["imagined"]
-    assert recorded == {"repo_id": str(imagined), "revision": None, "fraction": 0.25}
+    assert recorded == {"repo_id": str(imagined.resolve()), "revision": None, "local": True, "fraction": 0.25}

@@ -63,3 +63,25 @@ def test_a_mistyped_local_path_is_not_sent_to_the_hub(tmp_path, monkeypatch, cap
     assert main(["eval", "--policy", "mine/nonexist", "--episodes", "1"]) == 2
     err = capsys.readouterr().err
     assert f"no local folder {tmp_path / 'mine' / 'nonexist'}" in err and "not in the local Hub cache" in err, err
+
+
+def test_a_world_model_trained_from_a_relative_path_dreams_and_imagines_from_another_folder(tmp_path, monkeypatch,
+                                                                                            capsys):
+    mine = _project(tmp_path / "proj", monkeypatch)  # (cwd: proj; the dt trained on `mine/latent`)
+    assert main(["train-world-model", "--dataset", "mine/latent", "--out", "mine/wm", "--preset", "tiny", "--steps",
+                 "20", "--hidden-size", "16", "--threads", "1"]) == 0
+    latent = str((mine / "latent").resolve())
+    for run in ("dt", "wm"):  # the training data by its absolute path, never `mine/latent` (which reads as a Hub id)
+        assert json.loads((mine / run / "config.json").read_text())["dataset"] == {
+            "repo_id": latent, "revision": None, "local": True}, run
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # `ldt imagine` re-reads the world model's dataset by its recorded path
+    assert main(["imagine", "--world-model", str(mine / "wm"), "--policy", str(mine / "dt"), "--segments", "2",
+                 "--horizon", "3", "--keep-all", "--out", "img"]) == 0, capsys.readouterr().err
+    meta = json.loads((elsewhere / "img" / "meta" / "ldt.json").read_text())
+    assert meta["source"]["repo_id"] == latent and meta["imagined"]["tried"] == 2
+    assert main(["train", "bc", "--dataset", latent, "--imagined", "img", "--out", "bc", "--preset", "tiny",
+                 "--steps", "2", "--hidden-size", "16", "--n-layer", "1"]) == 0
+    imagined = json.loads((elsewhere / "bc" / "config.json").read_text())["dataset"]["imagined"]
+    assert imagined["repo_id"] == str((elsewhere / "img").resolve()) and imagined["local"] is True

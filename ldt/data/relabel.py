@@ -156,8 +156,7 @@ def relabel_dataset(dataset: str, out: str | Path, column: str = DEFAULT_COLUMN,
         if not np.array_equal(back.astype(np.float32), relabelled):
             raise RuntimeError("the written column does not read back equal to the relabelled returns")
         meta = {**src_meta,
-                "parent": {"repo_id": episodes.repo_id, "revision": episodes.revision,
-                           "content_hash": dataset_hash(root)},
+                "parent": {**episodes.record(), "content_hash": dataset_hash(root)},
                 "relabel": {"method": "qdt", "column": column,
                             "formula": "R_T = r_T; R_t = r_t + max(R_{t+1}, V(s_{t+1}))", "value": value_meta}}
         write_ldt_meta(tmp, meta)

@@ -167,6 +167,14 @@ class LatentEpisodes:
                    all_seeds=all_seeds, telemetry_dim=telemetry_dim)
 
     # ---- facts the trainer records ---------------------------------------------------------
+    def record(self) -> dict:
+        """This dataset's provenance record: a Hub id with its commit, or a local folder by its absolute path
+        (`local: true`, as ldt.hub.ids.Resolved.record), so a checkpoint trained from `mine/latent` names a folder
+        that is found from any directory (a world model re-reads its dataset to dream) and never reads as a Hub id."""
+        if self.revision is None and self.root is not None:
+            return {"repo_id": str(Path(self.root).resolve()), "revision": None, "local": True}
+        return {"repo_id": str(self.repo_id), "revision": self.revision}
+
     @property
     def latent_dim(self) -> int:
         return int(self.states.shape[1]) - int(self.telemetry_dim)
@@ -279,8 +287,7 @@ class LatentEpisodes:
         cols["policy_index"] = np.concatenate([self.policy_index, other.policy_index + len(self.meta["policies"])])
         return replace(self, **cols, imagined_rows=np.concatenate([np.zeros(self.num_frames, bool), dreamt]),
                        imagined_fraction=float(fraction),
-                       imagined_source={"repo_id": str(other.repo_id), "revision": other.revision,
-                                        "fraction": float(fraction)})
+                       imagined_source={**other.record(), "fraction": float(fraction)})
 
     def sample(self, rng: np.random.Generator, batch_size: int, context: int, as_torch: bool = False) -> dict:
         if context < 1 or batch_size < 1:  # a config bug, not user input: the CLI refuses 0 at parse time

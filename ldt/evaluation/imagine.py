@@ -128,7 +128,7 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
               "top_percent": top_percent, "start_episodes": len(train_eps),
               "tried": tried, "kept": len(kept)}
     meta = {"imagined": record, "encoder": dict(episodes.meta.get("encoder") or {}),
-            "source": {"repo_id": episodes.repo_id, "revision": episodes.revision},
+            "source": episodes.record(),
             "policies": [{"index": i, "spec": p} for i, p in enumerate(policies)],
             "fps": int(episodes.meta.get("fps") or episodes.info.get("fps") or 50)}
     with atomic_dir(out, create=False) as tmp:  # a kill never leaves half a dataset

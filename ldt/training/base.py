@@ -32,10 +32,10 @@ def latent_inputs(episodes) -> dict[str, dict]:
 
     data_hash = dataset_hash(episodes.root)  # (a latent dataset has no videos: the same value as before them)
     encoder = dict(episodes.meta.get("encoder") or {})
-    inputs = {"dataset": {"repo_id": str(episodes.repo_id), "revision": episodes.revision, "hash": data_hash},
+    inputs = {"dataset": {**episodes.record(), "hash": data_hash},
               "encoder": {"repo_id": str(encoder.get("repo_id")), "hash": str(encoder.get("hash"))}}
     if (dreamt := getattr(episodes, "imagined_source", None)) is not None:
-        inputs["imagined"] = {"repo_id": dreamt["repo_id"], "revision": dreamt["revision"],
+        inputs["imagined"] = {**{k: v for k, v in dreamt.items() if k not in ("root", "fraction")},
                               "hash": dataset_hash(dreamt["root"])}
     return inputs
 

@@ -68,7 +68,7 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
     config = replace(config, warmup_steps=config.resolved_warmup())
     return replace(
         config, model_type=model_type, state_dim=episodes.input_dim, use_state=bool(episodes.telemetry_dim),
-        dataset={"repo_id": episodes.repo_id, "revision": episodes.revision},
+        dataset=episodes.record(),
         encoder=dict(meta.get("encoder", {})), transform=dict(meta.get("transform", {})),
         # default conditioning: the best return seen in the training data (the DT paper's choice)
         target_return=float(target_return if target_return is not None else returns.max()),

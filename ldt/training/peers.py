@@ -62,7 +62,7 @@ def build_config(model_type: str, episodes, preset: str = "paper", overrides: di
         config = replace(config, steps=max(1, math.ceil(float(epochs) * episodes.num_frames / config.batch_size)))
     mean, std = episodes.state_stats()
     meta = episodes.meta
-    dataset = {"repo_id": episodes.repo_id, "revision": episodes.revision, "episodes": episodes.num_episodes}
+    dataset = {**episodes.record(), "episodes": episodes.num_episodes}
     if top_percent is not None:
         dataset["top_percent"] = float(top_percent)
     d3rlpy = quiet_d3rlpy()

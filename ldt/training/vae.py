@@ -110,9 +110,8 @@ def run_training(dataset: str, out: Path, preset: str, overrides: dict, resume: 
         except FileNotFoundError as err:
             raise UsageError(str(err)) from None
         key = _image_key(resolved, image_key, config if run.resumed else None)
-        config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision, "image_key": key}
-        pin_inputs(run, {"dataset": {"repo_id": str(resolved.repo_id), "revision": resolved.revision,
-                                     "hash": dataset_hash(resolved.root)}})
+        config.dataset = {**resolved.record(), "image_key": key}  # a local folder by its absolute path
+        pin_inputs(run, {"dataset": resolved.record(dataset_hash(resolved.root))})
         return train_vae(resolved, out, config, resume=run.resumed, device=device, frame_stride=frame_stride,
                          time_limit_s=60 * time_limit_min if time_limit_min else None, precision=precision)
     except LdtError:
@@ -176,7 +175,7 @@ def _setup(resolved, out: Path, config: VAEGANConfig, resume: bool, device: str 
 
     source = EpisodeFrames(resolved.root, key=(config.dataset or {}).get("image_key"))
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-    config.dataset = {"repo_id": resolved.repo_id, "revision": resolved.revision, "image_key": source.key}
+    config.dataset = {**resolved.record(), "image_key": source.key}
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
 

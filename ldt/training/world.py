@@ -204,7 +204,7 @@ def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overri
     require_real(episodes.meta, str(dataset), "a world model")  # dreams of dreams would learn their own errors
     pin_inputs(run_dir, latent_inputs(episodes))
     config.latent_dim = episodes.latent_dim
-    config.dataset = {"repo_id": str(episodes.repo_id), "revision": episodes.revision}
+    config.dataset = episodes.record()
     config.encoder = dict(episodes.meta.get("encoder") or {})
     from ldt.core.devices import default_device
 
