@@ -59,7 +59,7 @@ def test_checkpoint_records_the_contract(dataset, tmp_path):
     meta = json.loads((dataset / "meta" / "ldt.json").read_text())
     ep = LatentEpisodes.load(str(dataset))
     assert config["model_type"] == "bc"
-    assert config["dataset"] == {"repo_id": str(dataset), "revision": None}
+    assert config["dataset"] == {"repo_id": str(dataset.resolve()), "revision": None, "local": True}
     assert config["encoder"] == meta["encoder"] and config["transform"] == meta["transform"]
     assert config["target_return"] == pytest.approx(float(ep.episode_returns().max()))
     assert config["train_seeds"] == [1000, 1001, 1002, 1003]

@@ -440,6 +440,25 @@ def test_a_save_cut_between_its_two_renames_is_put_back_by_the_next_claim(tmp_pa
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "training_state"]
 
 
+def test_a_kill_while_the_run_marker_was_written_leaves_a_folder_the_next_run_claims(tmp_path):
+    """Seen in the benchmark's kill -9 test: the folder held only the marker's temporary file, and the rerun
+    refused it as "not made by ldt"."""
+    from ldt.core import runs
+
+    out = tmp_path / "run"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / f".{MARKER}.tmp-{dead.pid}-1").write_text('{"kind": "tr')  # cut mid-write by the kill
+    run = runs.claim(out, "train dt", resume=False)
+    assert not run.resumed and sorted(p.name for p in out.iterdir()) == [MARKER]
+    other = tmp_path / "theirs"  # a folder with someone else's file is still refused
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(runs.OutputFolderError, match="not made by ldt"):
+        runs.claim(other, "train dt", resume=False)
+
+
 def _run_until_save_hangs(argv: list, n: int, signal_file: Path) -> None:
     """Run ldt with its n-th torch.save hanging half-written (tests/bad_inputs.py), then kill -9 it there."""
     proc = start_hung(argv, signal_file, n)

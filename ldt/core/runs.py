@@ -161,6 +161,8 @@ def claim(out: Path, kind: str, resume: bool, *, flag: str = "--out",
     remove_stale_tmp_siblings(out)
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{flag} {out}: exists and is a file, not a folder")
+    if out.is_dir():  # a kill while the marker was being written leaves only its temporary file: not a foreign folder
+        remove_stale_tmp_siblings(out / MARKER)
     existing = out.is_dir() and any(out.iterdir())
     if not existing:
         if resume:
