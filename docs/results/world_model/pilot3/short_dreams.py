@@ -38,24 +38,33 @@ for name, (run, val) in runs.items():
         dreams = DreamBatch(wm, data, eps, prefix=offsets, max_steps=offsets + horizon)
         before = dreams.returns.copy()
         dreams.prime(policy)
+        unc = np.zeros(len(eps))
         while not dreams.done.all():
             live = np.flatnonzero(~dreams.done)
             step = dreams.step(dreams.act(policy))
             policy.observe_batch(live, step["reward"][live])
+            unc[live] += step["uncertainty"][live]
         dreamt = dreams.returns - before
+        lengths = np.maximum(dreams.steps - offsets, 1)
         step_no = int(snap.name.split("-")[1])
         res[f"{name}/{snap.name}"] = {"dream": float(dreamt.mean()), "real_validation": real[str(step_no)]["mean"],
                                       "mean_dreamt_steps": float((dreams.steps - offsets).mean()),
+                                      "mean_uncertainty": float((unc / lengths).mean()),
+                                      "stopped_unsure": float(np.mean(dreams.ended_by == "uncertainty")),
                                       "cpu_s": round(time.process_time() - t, 2)}
         print(name, snap.name, res[f"{name}/{snap.name}"], flush=True)
 keys = sorted(res)
 
 
-def rho(ks):
-    return round(float(spearmanr([res[k]["dream"] for k in ks], [res[k]["real_validation"] for k in ks])[0]), 3)
+def rho(ks, score=lambda x: x["dream"]):
+    return round(float(spearmanr([score(res[k]) for k in ks], [res[k]["real_validation"] for k in ks])[0]), 3)
 
 
-summary = {"pooled": rho(keys), "within_run": {r: rho([k for k in keys if k.startswith(r + "/")]) for r in runs}}
+# added after the first run's scores were seen (exploratory): does the ensemble's disagreement mark the checkpoints
+# that leave the data (and the track)?
+summary = {"pooled": rho(keys), "within_run": {r: rho([k for k in keys if k.startswith(r + "/")]) for r in runs},
+           "pooled_minus_uncertainty": rho(keys, lambda x: -x["mean_uncertainty"]),
+           "pooled_minus_stopped_unsure": rho(keys, lambda x: -x["stopped_unsure"])}
 print(json.dumps(summary, indent=1))
 out.write_text(json.dumps({"starts": n, "horizon": horizon, "world_model": wm_dir, "summary": summary, "snapshots": res},
                           indent=1) + "\n")
