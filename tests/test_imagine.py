@@ -122,6 +122,11 @@ def test_imagined_data_is_refused_where_real_data_is_needed_and_mixed_in_at_the_
     mixed = LatentEpisodes.load(str(data)).with_imagined(LatentEpisodes.load(str(imagined)), 0.25)
     ends = mixed.sample_ends(np.random.default_rng(0), 64)
     assert mixed.imagined_rows[ends].sum() == 16  # exactly a quarter of the windows end on dreamt frames
+    # the rest end on the real dataset's own frames, never on an imagined episode's copied real prefix
+    real_data = LatentEpisodes.load(str(data))
+    assert (ends[~mixed.imagined_rows[ends]] < real_data.num_frames).all()
+    prefixes = np.flatnonzero(~mixed.imagined_rows[real_data.num_frames:]) + real_data.num_frames
+    assert len(prefixes) and not np.isin(mixed.sample_ends(np.random.default_rng(1), 4096), prefixes).any()
     batch = mixed.windows(ends, 8)
     idx, mask = mixed.window_indices(ends, 8)
     on_dream = mixed.imagined_rows[ends]

@@ -73,6 +73,7 @@ class LatentEpisodes:
     imagined_rows: np.ndarray | None = None  # (N,) bool: frames a world model dreamt (`with_imagined`)
     imagined_fraction: float = 0.0           # the share of each batch's windows that end on such a frame
     imagined_source: dict | None = None      # the imagined dataset's identity, which the trainer records
+    real_frames: int | None = None           # with imagined episodes appended: the rows of the real data before them
 
     def __post_init__(self):
         self.states = np.require(self.states, np.float32, ["C"])
@@ -261,8 +262,12 @@ class LatentEpisodes:
 
     @functools.cached_property
     def _split_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """(real rows, dreamt rows), found once: sample_ends runs on every training step."""
-        return np.flatnonzero(~self.imagined_rows), np.flatnonzero(self.imagined_rows)
+        """(real rows, dreamt rows), found once: sample_ends runs on every training step. The real ends are the real
+        dataset's own rows only: an imagined episode's real prefix (a copy of a real episode's start, up to where its
+        dream began) is context for its dreamt windows, never an end of its own, else the real share of a batch
+        would be reweighted towards those episodes' starts (pilot 2's imagined data: 82-94% of its "real" ends)."""
+        real = np.arange(self.real_frames if self.real_frames is not None else self.num_frames)
+        return real[~self.imagined_rows[real]], np.flatnonzero(self.imagined_rows)
 
     def with_imagined(self, other: "LatentEpisodes", fraction: float) -> "LatentEpisodes":
         """These real episodes and `other`'s imagined ones (ldt.data.imagined) in one table, renumbered after
@@ -286,7 +291,7 @@ class LatentEpisodes:
         cols["episode_index"] = np.concatenate([self.episode_index, other.episode_index + self.episode_index.max() + 1])
         cols["policy_index"] = np.concatenate([self.policy_index, other.policy_index + len(self.meta["policies"])])
         return replace(self, **cols, imagined_rows=np.concatenate([np.zeros(self.num_frames, bool), dreamt]),
-                       imagined_fraction=float(fraction),
+                       imagined_fraction=float(fraction), real_frames=self.num_frames,
                        imagined_source={**other.record(), "fraction": float(fraction)})
 
     def sample(self, rng: np.random.Generator, batch_size: int, context: int, as_torch: bool = False) -> dict:
