@@ -8,7 +8,8 @@ session keeps no files but the repository's. `save` copies what a finished chain
 eval of one method, size and training seed) leaves that the report reads — its cell records with their CPU-seconds,
 eval.json (and its second draw, eval-more/), validation.json, the selected checkpoint's config.json (a LeRobot
 row's ldt_selection.json) — the CPU-seconds of attempts killed at the session's end (engine/attempts/: they
-still count when the cell finishes), and the data's content hash; no dataset or
+still count when the cell finishes), the data's content hash, the preregistration's pin, and an imagined
+dataset's meta/ldt.json (its world model and dreams rerun only for rows still to finish); no dataset or
 checkpoint (they are regenerated: the benchmark's data cell repeats itself bit for bit on one machine). `restore`
 puts them back into an empty --out, so the same `ldt benchmark` command skips those chains, remakes the data
 (refused if its hash differs: OUT/data_hash.json, which also names the stage that differs) and runs the rest. A
@@ -25,8 +26,10 @@ import sys
 from pathlib import Path
 
 CHAIN_KINDS = ("train", "select", "target", "eval", "more")  # more: a finished row's second draw of tests
+# preregistration.json: the registration's pin, written before the first cell ran (without it a restored study's
+# contrasts would read as registered after its cells); world_hash.json: the imaginations' world model's pin
 KEPT = (".ldt_run.json", "data_hash.json", "benchmark.json", "results.md", "figures/data_scaling.png", "figures/learning_curves.png",
-        "figures/returns.png")
+        "figures/returns.png", "preregistration.json", "world_hash.json")
 
 
 def _records(out: Path) -> dict[str, Path]:
@@ -51,7 +54,8 @@ def save(out: Path, dest: Path) -> int:
     n = 0
     for cid, path in records.items():
         kind, _, tag = cid.partition("/")
-        if kind in CHAIN_KINDS and tag in done:
+        # a snapshot's test (curve/METHOD/eSIZE/seedS/stepN) is a result of its own, kept once it ran
+        if (kind in CHAIN_KINDS and tag in done) or kind == "curve":
             (dest / "cells").mkdir(exist_ok=True)
             shutil.copy2(path, dest / "cells" / path.name)
             n += 1
@@ -60,7 +64,9 @@ def save(out: Path, dest: Path) -> int:
     runs += list(out.glob("runs/*/*/*/selected/ldt_selection.json"))  # a LeRobot row's choice (ldt select-checkpoint)
     tag_of = lambda p: "/".join(p.relative_to(out / "runs").parts[:3])  # noqa: E731  eSIZE/METHOD/seedS
     files = [p for p in out.glob("eval/**/*.json")] + [p for p in out.glob("eval-more/**/*.json")]
+    files += list(out.glob("eval-curve/**/*.json"))
     files += list(out.glob("engine/attempts/*.json"))  # CPU of attempts killed at a session's end: still counted
+    files += list(out.glob("imagined/**/meta/ldt.json"))  # what results.md says of each imagined dataset (kept / tried)
     files += [out / k for k in KEPT if (out / k).is_file()]
     files += [p for p in runs if _chain_tag(tag_of(p)) in done]
     for p in files:

@@ -452,6 +452,13 @@ def test_a_kill_while_the_run_marker_was_written_leaves_a_folder_the_next_run_cl
     (out / f".{MARKER}.tmp-{dead.pid}-1").write_text('{"kind": "tr')  # cut mid-write by the kill
     run = runs.claim(out, "train dt", resume=False)
     assert not run.resumed and sorted(p.name for p in out.iterdir()) == [MARKER]
+    again = tmp_path / "again"  # the same, rerun with --resume (as `ldt benchmark` reruns a cell whose folder exists)
+    again.mkdir()
+    (again / f".{MARKER}.tmp-{dead.pid}-1").write_text('{"kind": "tr')
+    run = runs.claim(again, "train dt", resume=True)
+    assert not run.resumed and sorted(p.name for p in again.iterdir()) == [MARKER]
+    with pytest.raises(runs.OutputFolderError, match="no run to resume"):  # nothing there at all: still refused
+        runs.claim(tmp_path / "never", "train dt", resume=True)
     other = tmp_path / "theirs"  # a folder with someone else's file is still refused
     other.mkdir()
     (other / "notes.txt").write_text("mine")

@@ -172,3 +172,36 @@ def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, ca
     capsys.readouterr()
     assert main(argv) == 0
     assert not list(out.glob("logs/*.log")) and (out / "results.md").read_text() == results
+    assert (out / "world_hash.json").is_file()
+
+    # the next machine session (scripts/study_state.py: results only, no weights, no imagined data). Every chain
+    # finished: nothing reruns, not the world model nor the dreams
+    state = load_script("study_state")
+    assert state.save(out, tmp_path / "state") == 0
+    assert (tmp_path / "state" / "world_hash.json").is_file()
+    assert (tmp_path / "state" / "imagined" / "top" / "meta" / "ldt.json").is_file()
+    assert list((tmp_path / "state" / "eval-curve").rglob("step*.json"))  # the snapshot tests travel too
+    fresh = tmp_path / "fresh"
+    assert state.restore(tmp_path / "state", fresh) == 0
+    assert main([*argv[:-4], "--out", str(fresh), "--workers", "2"]) == 0
+    assert not list(fresh.glob("logs/*.log"))
+    assert (fresh / "results.md").read_text().split("## CPU time")[0] == results.split("## CPU time")[0]
+
+    # the imagined row's test as if it had not run when the state was saved: on restore its chain reruns whole, and
+    # so do the world model and the dreams it learns from, and the dreaming row's chain (its weights did not travel,
+    # its test stays recorded); the world model is the pinned one (the same machine trains it bit for bit)
+    from ldt.benchmark.cells import Ledger
+
+    for p in (Ledger(out).path("eval/bc-top+img/e8/seed0"), out / "eval" / "e8" / "bc-top+img" / "seed0.json"):
+        p.unlink()
+    shutil.rmtree(tmp_path / "state")
+    assert state.save(out, tmp_path / "state") == 0
+    again = tmp_path / "again"
+    assert state.restore(tmp_path / "state", again) == 0
+    capsys.readouterr()
+    assert main([*argv[:-4], "--out", str(again), "--workers", "2"]) == 0
+    ran = sorted(p.stem for p in again.glob("logs/*.log"))
+    assert ran == ["eval__bc-top_img__e8__seed0", "imagine__top", "select__bc-top__e8__seed0",
+                   "select__bc-top_img__e8__seed0", "train__bc-top__e8__seed0", "train__bc-top_img__e8__seed0",
+                   "world"], ran
+    assert json.loads((again / "eval" / "e8" / "bc-top+img" / "seed0.json").read_text())["returns"] == ev["returns"]

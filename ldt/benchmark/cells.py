@@ -129,6 +129,8 @@ def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float, list[float]]:
     import shutil
 
     argv = list(cell.argv)
+    if cell.output is not None and cell.output.is_dir() and not any(cell.output.iterdir()):
+        cell.output.rmdir()  # killed between its mkdir and its first file: nothing to resume
     if cell.output is not None and cell.output.exists():
         if cell.resume_flag:
             argv.append("--resume")

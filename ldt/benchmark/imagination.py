@@ -131,6 +131,40 @@ def imagined_flags(out: Path, study, m, seed: int) -> tuple[list[str], tuple[str
              f"{m.imagined_fraction:g}"], (dream_cell(im.name, which),))
 
 
+def needed(cells: list, ledger) -> list:
+    """The cells without the world model and dreams that no unfinished cell still needs: a study restored on the
+    next machine (scripts/study_state.py: results only) does not retrain its world model or dream again for rows
+    that are finished."""
+    todo = {c.id for c in cells if not ledger.done(c.id)}
+    prereq = {c.id for c in cells if c.id == WORLD or c.id.startswith("imagine/")}
+    drop = set()
+    for cid in sorted(prereq, key=lambda c: c == WORLD):  # the dreams first: the world model serves only them
+        users = [c.id for c in cells if cid in c.deps and c.id not in drop]
+        if cid in todo and not any(u in todo for u in users):
+            drop.add(cid)
+    return [c for c in cells if c.id not in drop]
+
+
+def check_same_world(out: Path) -> None:
+    """OUT/world_hash.json pins the world model every dream of the study came from; one retrained for the rows
+    still to finish (after a restore) must be the same, else the rows would compare dreams of two models."""
+    import json
+
+    from ldt.core.errors import UsageError
+    from ldt.data.contracts import folder_hash
+
+    model = world_dir(out) / "model.safetensors"
+    if not model.is_file():
+        return
+    path, current = Path(out) / "world_hash.json", folder_hash(world_dir(out), patterns=("model.safetensors",))
+    if not path.is_file():
+        path.write_text(json.dumps({"model": current}, indent=2) + "\n")
+    elif json.loads(path.read_text())["model"] != current:
+        raise UsageError(f"{world_dir(out)}: this world model ({current[:12]}…) differs from the one the study's "
+                         f"dreams came from ({json.loads(path.read_text())['model'][:12]}…; another CPU kind "
+                         "rounds its training differently); finish the study on a CPU like the first")
+
+
 def imagination_estimates(study, costs: dict) -> dict[str, float]:
     """The world model's and the dreams' CPU-seconds from `costs` (`world_cpu_s_per_step` at the flags' --steps,
     `imagine_cpu_s_per_segment`, or `imagine_keep_all_cpu_s_per_segment` for --keep-all, at their --segments); 0
@@ -168,12 +202,12 @@ def imagination_lines(out: Path, study) -> list[str]:
         who = f"{im.policy} seed {'s (each seed its own)' if im.per_seed else 0}"
         lines.append(f"| {im.name} | {who} | `{' '.join(im.flags)}` | {kept} | {users} |")
     return [*lines, "", f"World model: `ldt train-world-model {' '.join(study.world_model_flags)}` "
-                        f"({world_dir(out) / 'README.md'}: its holdout metrics).", ""]
+                        f"(OUT/world/README.md: its holdout metrics).", ""]
 
 
 def _flag(flags: tuple[str, ...], name: str, default: int) -> int:
     return int(flags[flags.index(name) + 1]) if name in flags else default
 
 
-__all__ = ["StudyImagination", "WORLD", "world_dir", "imagined_dir", "dream_cell", "dream_seeds", "check_imaginations", "imagination_cells",
+__all__ = ["StudyImagination", "WORLD", "needed", "check_same_world", "world_dir", "imagined_dir", "dream_cell", "dream_seeds", "check_imaginations", "imagination_cells",
            "imagined_flags", "imagination_estimates", "imagination_lines"]

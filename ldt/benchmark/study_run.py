@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 from ldt.benchmark.data import study_data
+from ldt.benchmark.imagination import WORLD, check_same_world, needed
 from ldt.benchmark.state import open_benchmark
 from ldt.benchmark.study import StudyPreset, data_cells, estimate, find_study, more_test_seed, plan_study
 from ldt.benchmark.study_report import write_study_results
@@ -42,12 +43,14 @@ def run_study(args) -> int:
     check_same_data(out, latent)
     # the cells train from the id at its commit, so their checkpoints record where the data lives on the Hub
     facts, cells = _planned(out, study, latent, test_seed, Path(data) if data else latent)
+    cells = needed(cells, ledger)  # no world model or dreams for rows already finished (a restored study)
     for tag in reopen_unweighted(out, cells, ledger):
         print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
               "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
+        check_same_world(out)  # (once the world model is made: before a dream reads it)
         write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates,
                             registered=registered)
     print(f"[benchmark] results: {out / 'results.md'}")
@@ -133,15 +136,21 @@ def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:
     """
     import shutil
 
-    by_id, reopened = {c.id: c for c in cells}, []
+    reopened = []
     for c in cells:
-        # only a cell whose dependencies are all recorded: one still waiting on its chain's select is not stuck
-        if ledger.done(c.id) or "--policy" not in c.argv or not all(ledger.done(d) for d in c.deps):
+        # only a cell whose dependencies are all recorded (but the world model, which a restore remakes): one still
+        # waiting on its chain's select is not stuck
+        if ledger.done(c.id) or "--policy" not in c.argv or not all(ledger.done(d) for d in c.deps if d != WORLD):
             continue
         policy = Path(c.argv[c.argv.index("--policy") + 1].removeprefix("lerobot:"))
-        tag = c.id.split("/", 1)[1]
-        train = by_id.get(f"train/{tag}")
-        if (train is None or not ledger.done(train.id) or policy.name != "selected"
+        # the chain whose checkpoint it reads: its own, or (a dream) the dreaming row's
+        snapshot = policy.parent.name == "snapshots"  # a `curve/` cell tests RUN/snapshots/step-N
+        run = policy.parent.parent if snapshot else policy.parent
+        train = next((t for t in cells if t.id.startswith("train/") and t.output == run), None)
+        tag = train.id.split("/", 1)[1] if train is not None else ""
+        if tag in reopened:
+            continue
+        if (train is None or not ledger.done(train.id) or not (policy.name == "selected" or snapshot)
                 or (policy / "model.safetensors").is_file()
                 or (train.output is not None and (train.output / "snapshots").is_dir())):  # weights are here
             continue

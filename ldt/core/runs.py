@@ -161,11 +161,12 @@ def claim(out: Path, kind: str, resume: bool, *, flag: str = "--out",
     remove_stale_tmp_siblings(out)
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{flag} {out}: exists and is a file, not a folder")
-    if out.is_dir():  # a kill while the marker was being written leaves only its temporary file: not a foreign folder
-        remove_stale_tmp_siblings(out / MARKER)
+    # a kill while the marker was being written leaves only its temporary file: not a foreign folder, and a start
+    # that died there has nothing to resume (so it begins again, with or without --resume)
+    died_unmarked = out.is_dir() and bool(remove_stale_tmp_siblings(out / MARKER))
     existing = out.is_dir() and any(out.iterdir())
     if not existing:
-        if resume:
+        if resume and not died_unmarked:
             raise OutputFolderError(f"{flag} {out}: --resume given but there is no run to resume there")
         created = not out.exists()
         if create:
