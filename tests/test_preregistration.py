@@ -71,9 +71,20 @@ def test_results_lead_with_the_registered_contrasts_and_call_the_rest_explorator
     text = "\n".join(registered_lines(CLAIM, rows, best, (reg, standing)))
     assert "**confirmatory**" in text and "Every other comparison below is exploratory" in text
     dt_bc = next(line for line in text.splitlines() if line.startswith("| DT − BC (dt − bc)"))
-    assert "| 5 vs 5 | 100 |" in dt_bc and "confirmed: > 0" in dt_bc
+    # a row not yet run: no number, and no verdict for any contrast (Holm is over the whole family)
+    assert "| 5 vs 5 | 100 |" in dt_bc and dt_bc.endswith("| – | – | interim |") and "Interim:" in text
     assert "| DT − best behaviour (dt − pursuit:skill=0.7) | 5 vs 1 | 100 |" in text
-    assert "| DT-10% − BC-10% | – | – | pending |" in text  # a row not yet run: no number, no verdict
+    assert "| DT-10% − BC-10% | – | – | pending |" in text
+    rng = np.random.default_rng(4)
+    partial = {"name": "bc-10%", "returns": (690 + rng.normal(0, 60, (3, 100))).tolist(),
+               "seeds_list": [draw_seeds(CLAIM.test_seed, 100)] * 3}
+    text = "\n".join(registered_lines(CLAIM, [*rows, partial], best, (reg, standing)))
+    assert "confirmed" not in text and text.count("| interim |") == 3  # 3 of bc-10%'s 5 seeds: still interim
+    full = {**partial, "returns": (690 + rng.normal(0, 60, (5, 100))).tolist(), "seeds_list": partial["seeds_list"] * 2}
+    full["seeds_list"] = full["seeds_list"][:5]
+    text = "\n".join(registered_lines(CLAIM, [*rows, full], best, (reg, standing)))
+    dt_bc = next(line for line in text.splitlines() if line.startswith("| DT − BC (dt − bc)"))
+    assert "confirmed: > 0" in dt_bc and "interim" not in text and "pending" not in text
 
     # the file edited after the first cell ran: the same numbers, every verdict exploratory
     edited = replace(reg, sha256="0" * 64)

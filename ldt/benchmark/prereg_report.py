@@ -39,15 +39,20 @@ def registered_lines(study, rows: list[dict], best: dict | None, registered) -> 
         return []
     reg, standing = registered
     by_name = {r["name"]: r for r in rows}
-    pairs, pending = {}, []
+    seeds = {m.name: m.seeds for m in study.methods}
+    pairs, pending, complete = {}, [], True
     for name, a, b in reg.contrasts:
         ma, mb = _side(a, by_name, best, reg.test_episodes), _side(b, by_name, best, reg.test_episodes)
         common = sorted(set(ma or {}) & set(mb or {}))
         if len(common) < 2:
             pending.append(name)
             continue
+        # every registered training seed of both rows, on every registered track: else an interim look
+        complete &= len(common) == reg.test_episodes and all(
+            side == BEST or len(by_name[side]["returns"]) == seeds[side] for side in (a, b))
         label = f"{name} ({a} − {b if b != BEST else best['name']})"
         pairs[label] = (np.array([ma[s] for s in common]).T, np.array([mb[s] for s in common]).T)
+    complete &= not pending
     kind = "confirmatory" if standing["confirmatory"] else "exploratory"
     lines = ["## Pre-registered contrasts", "",
              f"[{reg.path.name}]({reg.path.name}): {standing['why']}, so these are **{kind}**. Each Δ is a mean over "
@@ -57,12 +62,20 @@ def registered_lines(study, rows: list[dict], best: dict | None, registered) -> 
              "| contrast | training seeds | test seeds | Δ | 95% CI (two-level) | Holm CI | p (Holm) | verdict |",
              "|---|---|---|---|---|---|---|---|"]
     for c in holm_family(pairs):
+        if not complete:  # Holm over the finished part of the family would test each at too lenient a level
+            lines.append(f"| {c.name} | {c.seeds[0]} vs {c.seeds[1]} | {c.test_seeds} | {c.estimate:+.1f} | "
+                         f"[{c.ci[0]:+.1f}, {c.ci[1]:+.1f}] | – | – | interim |")
+            continue
         verdict = ("exploratory" if not standing["confirmatory"] else
                    (f"confirmed: {'>' if c.estimate > 0 else '<'} 0" if c.confirmed else "not confirmed"))
         lines.append(f"| {c.name} | {c.seeds[0]} vs {c.seeds[1]} | {c.test_seeds} | {c.estimate:+.1f} | "
                      f"[{c.ci[0]:+.1f}, {c.ci[1]:+.1f}] | [{c.ci_holm[0]:+.1f}, {c.ci_holm[1]:+.1f}] | "
                      f"{c.p_holm:.3f} | {verdict} |")
     lines += [f"| {name} | – | – | pending | | | | |" for name in pending]
+    if not complete:
+        lines += ["", "Interim: not every registered row has all its training seeds on every registered track yet, "
+                      "so no contrast has a verdict or a Holm interval (they are computed over the whole family, "
+                      "once it is complete)."]
     return [*lines, "", "Every other comparison below is exploratory (not pre-registered).", ""]
 
 
