@@ -132,3 +132,27 @@ def test_the_claim_study_tests_on_its_registered_fresh_draw_and_every_snapshot_l
     assert snap[snap.index("--policy") + 1].endswith("runs/e303/dt/seed0/snapshots/step-0001500")
     assert snap[snap.index("--episodes") + 1] == "20" and not any(c.startswith("curve/dt-10%") for c in ids)
     assert {c.id.split("/")[0] for c in _chunks(CLAIM, cells)[-1]} == {"curve"}  # tested after everything else
+
+
+def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_exploratory_and_the_data_is_checked(tmp_path):
+    from dataclasses import replace as changed
+
+    from ldt.benchmark.preregistration import check_registered_data, study_sha256
+
+    reg = load_preregistration(EXPERIMENTS / "paper_claim" / "preregistration.md")
+    first = study_sha256(CLAIM)
+    assert pin(tmp_path, reg, 0, first)["confirmatory"]
+    assert pin(tmp_path, reg, 0, study_sha256(find_study("paper-claim")))["confirmatory"]  # read again: the same
+    fewer = changed(CLAIM, methods=[changed(CLAIM.methods[0], seeds=3), *CLAIM.methods[1:]])
+    standing = pin(tmp_path, reg, 0, study_sha256(fewer))
+    assert not standing["confirmatory"] and "the study's settings changed after the first cell ran" in standing["why"]
+    # a registered data hash: other data is refused in one line naming both
+    text = (EXPERIMENTS / "paper_claim" / "preregistration.md").read_text()
+    (tmp_path / "p.md").write_text(text.replace("val_episodes = 10\n", f'val_episodes = 10\nlatent_sha256 = "{"a" * 64}"\n'))
+    hashed = load_preregistration(tmp_path / "p.md")
+    check_registered_data(hashed, "a" * 64)
+    with pytest.raises(ConfigError, match="registers latent_sha256 aaaaaaaaaaaa…, but the study's data is bbbbbb"):
+        check_registered_data(hashed, "b" * 64)
+    (tmp_path / "q.md").write_text(text.replace("val_episodes = 10\n", 'val_episodes = 10\nlatent_sha256 = "9c30"\n'))
+    with pytest.raises(ConfigError, match="latent_sha256: expected 64 hex digits"):
+        load_preregistration(tmp_path / "q.md")

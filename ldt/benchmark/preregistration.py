@@ -41,6 +41,7 @@ class Preregistration:
     test_episodes: int
     val_episodes: int
     contrasts: tuple[tuple[str, str, str], ...]  # (name, a, b)
+    latent_sha256: str | None = None  # the registered data's content hash (OUT/data_hash.json's "latent"), if given
 
 
 def load_preregistration(path: Path) -> Preregistration:
@@ -66,8 +67,29 @@ def load_preregistration(path: Path) -> Preregistration:
         contrasts.append((c["name"], c["a"], c["b"]))
     if not contrasts:
         raise ConfigError(f"{path}: no [[contrast]]: a preregistration names what it sets out to confirm")
+    latent = table.get("latent_sha256")
+    if latent is not None and not (isinstance(latent, str) and re.fullmatch(r"[0-9a-f]{64}", latent)):
+        raise ConfigError(f"{path}: latent_sha256: expected 64 hex digits (OUT/data_hash.json's latent), got {latent!r}")
     return Preregistration(Path(path), hashlib.sha256(text.encode()).hexdigest(), table["test_seed"],
-                           table["test_episodes"], table["val_episodes"], tuple(contrasts))
+                           table["test_episodes"], table["val_episodes"], tuple(contrasts), latent)
+
+
+def study_sha256(study) -> str:
+    """The study's settings as read from its preset (every key, every row and imagination; not where its files lie):
+    a change to them after the first cell ran turns the contrasts exploratory, as an edit of the preregistration
+    does. Comments and key order are not settings."""
+    import dataclasses
+
+    settings = dataclasses.asdict(study)
+    settings.pop("preregistration", None)  # an absolute path: the same study from another checkout
+    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def check_registered_data(reg: Preregistration, latent_sha256: str) -> None:
+    """The study's data (OUT/data_hash.json) must be the registered one where the preregistration names it."""
+    if reg.latent_sha256 and reg.latent_sha256 != latent_sha256:
+        raise ConfigError(f"{reg.path}: registers latent_sha256 {reg.latent_sha256[:12]}…, but the study's data is "
+                          f"{latent_sha256[:12]}…; run it on the registered data (--dataset)")
 
 
 def check_study(reg: Preregistration, study) -> None:
@@ -84,20 +106,28 @@ def check_study(reg: Preregistration, study) -> None:
                                   f"({', '.join(sorted(rows))}) nor {BEST!r}")
 
 
-def pin(out: Path, reg: Preregistration, cells_done: int) -> dict:
-    """OUT/preregistration.json, written the first time (with the cells that had run before it); the standing of
-    the contrasts now: {"confirmatory": bool, "why": str}."""
+def pin(out: Path, reg: Preregistration, cells_done: int, preset_sha256: str | None = None) -> dict:
+    """OUT/preregistration.json, written the first time (with the cells that had run before it, and the study's
+    settings: `study_sha256`); the standing of the contrasts now: {"confirmatory": bool, "why": str}. A record
+    from before settings were pinned gets them on its next run (`preset_pinned_late`)."""
     path = Path(out) / RECORD
     if not path.is_file():
-        path.write_text(json.dumps({"file": str(reg.path), "sha256": reg.sha256, "cells_done_before": cells_done},
-                                   indent=2) + "\n")
+        path.write_text(json.dumps({"file": str(reg.path), "sha256": reg.sha256, "cells_done_before": cells_done,
+                                    "preset_sha256": preset_sha256}, indent=2) + "\n")
     rec = json.loads(path.read_text())
+    if preset_sha256 and not rec.get("preset_sha256"):
+        rec.update(preset_sha256=preset_sha256, preset_pinned_late=True)
+        path.write_text(json.dumps(rec, indent=2) + "\n")
     if rec["cells_done_before"]:
         return {"confirmatory": False, "why": f"registered after {rec['cells_done_before']} cells had run"}
     if rec["sha256"] != reg.sha256:
         return {"confirmatory": False, "why": f"{reg.path.name} changed after the first cell ran (sha256 "
                                               f"{rec['sha256'][:12]}… then, {reg.sha256[:12]}… now)"}
+    if preset_sha256 and rec["preset_sha256"] != preset_sha256:
+        return {"confirmatory": False, "why": f"the study's settings changed after the first cell ran (sha256 "
+                                              f"{rec['preset_sha256'][:12]}… then, {preset_sha256[:12]}… now)"}
     return {"confirmatory": True, "why": f"registered before any cell ran (sha256 {reg.sha256[:12]}…)"}
 
 
-__all__ = ["BEST", "Preregistration", "load_preregistration", "check_study", "pin"]
+__all__ = ["BEST", "Preregistration", "load_preregistration", "check_study", "pin", "study_sha256",
+           "check_registered_data"]

@@ -41,6 +41,10 @@ def run_study(args) -> int:
         check_failed(out, failed)
     latent = out / "data" / "latent" if given is None else given
     check_same_data(out, latent)
+    if registered is not None:
+        from ldt.benchmark.preregistration import check_registered_data
+
+        check_registered_data(registered[0], json.loads((out / "data_hash.json").read_text())["latent"])
     # the cells train from the id at its commit, so their checkpoints record where the data lives on the Hub
     facts, cells = _planned(out, study, latent, test_seed, Path(data) if data else latent)
     cells = needed(cells, ledger)  # no world model or dreams for rows already finished (a restored study)
@@ -74,11 +78,11 @@ def _registered(out: Path, study: StudyPreset, ledger):
     """(the preregistration, its standing) for a study that names one, else None; pinned on the first run."""
     if not study.preregistration:
         return None
-    from ldt.benchmark.preregistration import load_preregistration, pin
+    from ldt.benchmark.preregistration import load_preregistration, pin, study_sha256
 
     reg = load_preregistration(Path(study.preregistration))
     ran = [c for c in ledger.records() if c.split("/")[0] not in ("data", "subset", "relabel")]
-    return reg, pin(out, reg, len(ran))
+    return reg, pin(out, reg, len(ran), study_sha256(study))
 
 
 def check_same_data(out: Path, latent: Path) -> None:
