@@ -111,6 +111,12 @@ def test_the_estimate_counts_the_world_model_and_the_dreams(tmp_path):
     assert cells["world"] == pytest.approx(60 * 0.2) and cells["imagine/top"] == pytest.approx(6 * 0.5)
     parts = estimate(study, costs, behaviour=0)["cpu_s"]
     assert parts["world model"] == 12 and parts["dreams"] == 3
+    # the snapshot tests are costed under the ids their cells have; no --steps: the world preset's own
+    assert cells["curve/bc-top/e8/seed0/step3"] == cells["curve/bc-top/e8/seed0/step6"] == pytest.approx(1 * 30 * 0.01)
+    from ldt.models.world.configuration_world import PRESETS
+
+    default = _study(tmp_path, TINY.replace('"--steps", "60", ', ""))
+    assert cell_estimates(default, costs)["world"] == pytest.approx(PRESETS["tiny"]["steps"] * 0.2)
 
 
 @pytest.mark.parametrize("change, error", [
@@ -118,6 +124,10 @@ def test_the_estimate_counts_the_world_model_and_the_dreams(tmp_path):
     (("imagined_fraction = 0.5", "imagined_fraction = 0.75"), "at most half a batch"),
     (('policy = "bc-top"', 'policy = "bc-top+img"'), "trained on real data"),
     (('policy = "bc-top"', 'policy = "dt"'), "'dt' is not a row"),
+    (('name = "top"', 'name = "a/b"'), r"imaginations\[0\] \(a/b\).name: 'a/b' names a folder"),
+    (('imagined = "top"\n', ""), r"imaginations\[0\] \(top\): no row learns from it"),
+    (('name = "bc-top+img"\nmodel = "bc"', 'name = "bc-top+img"\nmodel = "iql"'), "iql trains with its own sampler"),
+    (("seeds = 1\ncurve_tests = true", "seeds = 1\ncurve_tests = true\nside = true"), "is a side question"),
 ])
 def test_a_bad_imagination_is_refused_naming_the_key(tmp_path, change, error):
     with pytest.raises(ConfigError, match=error):

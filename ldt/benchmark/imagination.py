@@ -62,18 +62,25 @@ def dream_seeds(study, im: StudyImagination) -> list[int | None]:
 
 def check_imaginations(study, path: Path) -> None:
     """Each imagination dreams with an earlier, real-data row; each imagined row names an imagination."""
+    from ldt.models.registry import model_trainer
+
     names = [m.name for m in study.methods]
     known = {im.name: im for im in study.imaginations}
     if len(known) != len(study.imaginations):
         raise ConfigError(f"{path}: imaginations: a name is given twice ({', '.join(im.name for im in study.imaginations)})")
-    for im in study.imaginations:
+    for j, im in enumerate(study.imaginations):
+        where = f"{path}: imaginations[{j}] ({im.name})"
+        if not im.name or im.name != im.name.strip() or any(c in im.name for c in "/\\") or im.name in (".", ".."):
+            raise ConfigError(f"{where}.name: {im.name!r} names a folder (OUT/imagined/NAME): no '/', not empty")
         if im.policy not in names:
-            raise ConfigError(f"{path}: imaginations ({im.name}).policy: {im.policy!r} is not a row of the study "
-                              f"({', '.join(names)})")
+            raise ConfigError(f"{where}.policy: {im.policy!r} is not a row of the study ({', '.join(names)})")
         dreamer = study.methods[names.index(im.policy)]
         if dreamer.imagined or dreamer.trainer != "ldt" or dreamer.sizes not in ((), (study.episodes,)):
-            raise ConfigError(f"{path}: imaginations ({im.name}).policy: {im.policy!r} must be a latent row "
-                              f"trained on real data at the full size (its checkpoint acts in the dream)")
+            raise ConfigError(f"{where}.policy: {im.policy!r} must be a latent row trained on real data at the full "
+                              "size (its checkpoint acts in the dream)")
+        users = [m for m in study.methods if m.imagined == im.name]
+        if dreamer.side and not all(m.side for m in users):  # the side questions' chunks run last
+            raise ConfigError(f"{where}.policy: {im.policy!r} is a side question; a table row cannot wait for it")
     for i, m in enumerate(study.methods):
         if not m.imagined:
             continue
@@ -93,6 +100,17 @@ def check_imaginations(study, path: Path) -> None:
         if m.trainer != "ldt" or m.relabelled or m.sizes not in ((), (study.episodes,)):
             raise ConfigError(f"{path}: methods[{i}] ({m.name}): an imagined row is an `ldt train` row at the "
                               "full size on the plain latent data")
+        if model_trainer(m.model) is not None:  # (as `ldt train --imagined` refuses it, but before any cell runs)
+            raise ConfigError(f"{path}: methods[{i}] ({m.name}).model: {m.model} trains with its own sampler; "
+                              "dt, bc and reinformer learn from imagined data")
+    _check_used(study, path)
+
+
+def _check_used(study, path: Path) -> None:
+    for j, im in enumerate(study.imaginations):
+        if not any(m.imagined == im.name for m in study.methods):  # its dreams would be planned, and never run
+            raise ConfigError(f"{path}: imaginations[{j}] ({im.name}): no row learns from it (a row's "
+                              f"`imagined = {im.name!r}`)")
 
 
 def imagination_cells(out: Path, study, latent: Path, chosen) -> list:
@@ -171,7 +189,11 @@ def imagination_estimates(study, costs: dict) -> dict[str, float]:
     where the costs do not measure them."""
     if not study.imaginations:
         return {}
-    steps = _flag(study.world_model_flags, "--steps", 0)
+    from ldt.models.world.configuration_world import PRESETS  # no --steps: the --preset's (cpu unless given)
+
+    preset = study.world_model_flags[study.world_model_flags.index("--preset") + 1] \
+        if "--preset" in study.world_model_flags else "cpu"
+    steps = _flag(study.world_model_flags, "--steps", int(PRESETS.get(preset, {}).get("steps", 0)))
     out = {WORLD: steps * float(costs.get("world_cpu_s_per_step", 0.0))}
     for im in study.imaginations:
         # every dream kept writes ~3x the frames (pilot 2: 0.86 vs 0.27 CPU-s a segment)

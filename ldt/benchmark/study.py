@@ -384,9 +384,12 @@ def cell_estimates(study: StudyPreset, costs: dict, behaviour: list[str] = ()) -
                 out[f"eval/{tag}"] = episodes * _length(study) * per_step["dt-exact"]
                 if study.more_tests_at(m, size):
                     out[f"more/{tag}"] = study.more_test_episodes * _length(study) * per_step["dt-exact"]
-                if m.curve_tests and size == study.episodes:
-                    for step in range(min(study.snapshots, m.steps)):
-                        out[f"curve/{tag}/{step}"] = study.curve_test_episodes * _length(study) * per_step["dt-exact"]
+                if m.curve_tests and size == study.episodes and study.curve_test_episodes:
+                    from ldt.training.snapshots import snapshot_steps
+
+                    for step in snapshot_steps(m.steps, study.snapshots):  # the ids the curve cells have
+                        out[f"curve/{tag}/step{step}"] = (study.curve_test_episodes * _length(study)
+                                                          * per_step["dt-exact"])
     out.update(imagination_estimates(study, costs))
     for spec in behaviour:  # the behaviour rows: the same test episodes (a scripted driver costs less than a DT)
         out[f"eval/behaviour/{spec}"] = study.test_episodes * _length(study) * per_step["dt-exact"]

@@ -240,8 +240,11 @@ def read_costs(path: Path, study: StudyPreset) -> dict:
         if bad or missing:
             raise DataError(f"{path}: field {name!r}: " + (f"{bad[0]!r} is not a CPU-seconds number"
                                                            if bad else f"no {missing[0]!r} entry"))
-    if not isinstance(costs.get("data_cpu_s", 0.0), (int, float)):
-        raise DataError(f"{path}: field 'data_cpu_s' is not a number")
+    for name in ("data_cpu_s", "world_cpu_s_per_step", "imagine_cpu_s_per_segment",
+                 "imagine_keep_all_cpu_s_per_segment"):  # optional: 0 where not measured
+        value = costs.get(name, 0.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise DataError(f"{path}: field {name!r} is not a CPU-seconds number")
     return costs
 
 
