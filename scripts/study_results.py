@@ -15,7 +15,7 @@ from ldt.benchmark.cells import Ledger
 from ldt.benchmark.data import dataset_facts
 from ldt.benchmark.study import find_study
 from ldt.benchmark.study_report import write_study_results
-from ldt.benchmark.study_run import _estimates, cpu_seconds
+from ldt.benchmark.study_run import _estimates, _registered, cpu_seconds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,8 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     study, out = find_study(args.preset), args.out.resolve()
     facts = dataset_facts(args.dataset or out / "data" / "latent")
-    path = write_study_results(out, study, facts, cpu_seconds(Ledger(out)), name=study.name,
-                               estimates=_estimates(study, args, facts["behaviour"]))
+    ledger = Ledger(out)
+    # a registered study's contrasts, standing as OUT/preregistration.json pinned them (the section it leads with)
+    path = write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name,
+                               estimates=_estimates(study, args, facts["behaviour"]),
+                               registered=_registered(out, study, ledger))
     print(f"wrote {path}")
     return 0
 

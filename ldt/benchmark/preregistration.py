@@ -75,14 +75,10 @@ def load_preregistration(path: Path) -> Preregistration:
 
 
 def study_sha256(study) -> str:
-    """The study's settings as read from its preset (every key, every row and imagination; not where its files lie):
-    a change to them after the first cell ran turns the contrasts exploratory, as an edit of the preregistration
-    does. Comments and key order are not settings."""
-    import dataclasses
-
-    settings = dataclasses.asdict(study)
-    settings.pop("preregistration", None)  # an absolute path: the same study from another checkout
-    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()
+    """The study's settings as its preset file sets them (every key, every row and imagination; not comments, key
+    order, nor where the preregistration lies: ldt.benchmark.study.load_study): a change to them after the first
+    cell ran turns the contrasts exploratory, as an edit of the preregistration does."""
+    return study.settings_sha256
 
 
 def check_registered_data(reg: Preregistration, latent_sha256: str) -> None:

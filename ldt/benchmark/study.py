@@ -17,6 +17,8 @@ are the data's first episodes (`ldt split`), encoded by the full size's VAE-GAN.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import tomllib
 import types
 import typing
@@ -82,6 +84,7 @@ class StudyPreset:
     preregistration: str = ""     # a file beside the preset (ldt.benchmark.preregistration): the confirmatory contrasts
     world_model_flags: tuple[str, ...] = ()  # `ldt train-world-model`'s, for the imaginations' world model
     imaginations: list[StudyImagination] = field(default_factory=list)
+    settings_sha256: str = ""     # (not a key) the file's settings as parsed: what a preregistration pins
 
     def more_tests_at(self, m: StudyMethod, size: int) -> bool:
         """Whether the (method, size) runs are also tested on the second draw (the full size's headline rows)."""
@@ -129,6 +132,10 @@ def load_study(path: Path) -> StudyPreset:
         raise ConfigError(f"--preset {path}: cannot read it ({err})") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: not TOML ({err})") from None
+    # what the file sets, not how it is written (comments, order) nor the defaults of keys it leaves out, so a
+    # later ldt with more keys reads the same study as the same settings
+    settings = hashlib.sha256(json.dumps({k: v for k, v in table.items() if k != "preregistration"},
+                                         sort_keys=True).encode()).hexdigest()
     methods = table.pop("methods", None)
     dreams = table.pop("imaginations", [])
     if not isinstance(dreams, list) or not all(isinstance(d, dict) for d in dreams):
@@ -141,14 +148,15 @@ def load_study(path: Path) -> StudyPreset:
         rows.append(StudyMethod(**_fields(StudyMethod, m, where)))
     imaginations = [StudyImagination(**_fields(StudyImagination, d, f"{path}: imaginations[{i}].", skip=()))
                     for i, d in enumerate(dreams)]
-    study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows, imaginations=imaginations)
+    study = StudyPreset(**_fields(StudyPreset, table, f"{path}: "), methods=rows, imaginations=imaginations,
+                        settings_sha256=settings)
     if study.preregistration:  # named beside the preset file; kept absolute so the study finds it from anywhere
         study.preregistration = str((Path(path).parent / study.preregistration).resolve())
     _check_study(study, path)
     return study
 
 
-def _fields(cls, table: dict, where: str, skip=("methods", "imaginations")) -> dict:
+def _fields(cls, table: dict, where: str, skip=("methods", "imaginations", "settings_sha256")) -> dict:
     """`table`'s keys as `cls`'s fields (but `skip`'s tables), each checked against its annotation; `where`
     prefixes every error."""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in skip}
