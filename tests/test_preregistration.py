@@ -136,10 +136,10 @@ def test_the_claim_study_tests_on_its_registered_fresh_draw_and_every_snapshot_l
 
 
 def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_exploratory_and_the_data_is_checked(tmp_path):
-    from ldt.benchmark.preregistration import check_registered_data, study_sha256
+    from ldt.benchmark.preregistration import check_registered_data
 
     reg = load_preregistration(EXPERIMENTS / "paper_claim" / "preregistration.md")
-    first = study_sha256(CLAIM)
+    first = CLAIM.settings_sha256
     assert len(first) == 64 and pin(tmp_path, reg, 0, first)["confirmatory"]
     # the same settings written otherwise (a comment, another order of keys, from another folder): the same study
     src = (EXPERIMENTS / "paper_claim" / "preset.toml").read_text()
@@ -147,10 +147,10 @@ def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_explorato
     shutil.copy(EXPERIMENTS / "paper_claim" / "preregistration.md", tmp_path / "copy" / "preregistration.md")
     (tmp_path / "copy" / "preset.toml").write_text("# a note\n" + src.replace('name = "paper-claim"\n', "")
                                                    .replace("episodes = 303\n", 'episodes = 303\nname = "paper-claim"\n', 1))
-    assert study_sha256(find_study(str(tmp_path / "copy" / "preset.toml"))) == first
+    assert find_study(str(tmp_path / "copy" / "preset.toml")).settings_sha256 == first
     assert pin(tmp_path, reg, 0, first)["confirmatory"]
     (tmp_path / "copy" / "preset.toml").write_text(src.replace("seeds = 5", "seeds = 3", 1))  # a row's seeds
-    standing = pin(tmp_path, reg, 0, study_sha256(find_study(str(tmp_path / "copy" / "preset.toml"))))
+    standing = pin(tmp_path, reg, 0, find_study(str(tmp_path / "copy" / "preset.toml")).settings_sha256)
     assert not standing["confirmatory"] and "the study's settings changed after the first cell ran" in standing["why"]
     # a registered data hash: other data is refused in one line naming both
     text = (EXPERIMENTS / "paper_claim" / "preregistration.md").read_text()

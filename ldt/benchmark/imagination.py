@@ -177,10 +177,12 @@ def check_same_world(out: Path) -> None:
     path, current = Path(out) / "world_hash.json", folder_hash(world_dir(out), patterns=("model.safetensors",))
     if not path.is_file():
         path.write_text(json.dumps({"model": current}, indent=2) + "\n")
-    elif json.loads(path.read_text())["model"] != current:
+        return
+    pinned = json.loads(path.read_text())["model"]
+    if pinned != current:
         raise UsageError(f"{world_dir(out)}: this world model ({current[:12]}…) differs from the one the study's "
-                         f"dreams came from ({json.loads(path.read_text())['model'][:12]}…; another CPU kind "
-                         "rounds its training differently); finish the study on a CPU like the first")
+                         f"dreams came from ({pinned[:12]}…; another CPU kind rounds its training differently); "
+                         "finish the study on a CPU like the first")
 
 
 def imagination_estimates(study, costs: dict) -> dict[str, float]:
@@ -191,16 +193,15 @@ def imagination_estimates(study, costs: dict) -> dict[str, float]:
         return {}
     from ldt.models.world.configuration_world import PRESETS  # no --steps: the --preset's (cpu unless given)
 
-    preset = study.world_model_flags[study.world_model_flags.index("--preset") + 1] \
-        if "--preset" in study.world_model_flags else "cpu"
-    steps = _flag(study.world_model_flags, "--steps", int(PRESETS.get(preset, {}).get("steps", 0)))
+    preset = _flag(study.world_model_flags, "--preset", "cpu")
+    steps = int(_flag(study.world_model_flags, "--steps", PRESETS.get(preset, {}).get("steps", 0)))
     out = {WORLD: steps * float(costs.get("world_cpu_s_per_step", 0.0))}
     for im in study.imaginations:
         # every dream kept writes ~3x the frames (pilot 2: 0.86 vs 0.27 CPU-s a segment)
         key = "imagine_keep_all_cpu_s_per_segment" if "--keep-all" in im.flags else "imagine_cpu_s_per_segment"
         per_segment = float(costs.get(key, costs.get("imagine_cpu_s_per_segment", 0.0)))
         for seed in dream_seeds(study, im):
-            out[dream_cell(im.name, seed)] = _flag(im.flags, "--segments", 64) * per_segment
+            out[dream_cell(im.name, seed)] = int(_flag(im.flags, "--segments", 64)) * per_segment
     return out
 
 
@@ -227,9 +228,11 @@ def imagination_lines(out: Path, study) -> list[str]:
                         f"(OUT/world/README.md: its holdout metrics).", ""]
 
 
-def _flag(flags: tuple[str, ...], name: str, default: int) -> int:
-    return int(flags[flags.index(name) + 1]) if name in flags else default
+def _flag(flags: tuple[str, ...], name: str, default):
+    """The value after `name` in a command's flags, or `default`."""
+    return flags[flags.index(name) + 1] if name in flags else default
 
 
-__all__ = ["StudyImagination", "WORLD", "needed", "check_same_world", "world_dir", "imagined_dir", "dream_cell", "dream_seeds", "check_imaginations", "imagination_cells",
-           "imagined_flags", "imagination_estimates", "imagination_lines"]
+__all__ = ["StudyImagination", "WORLD", "needed", "check_same_world", "world_dir", "imagined_dir", "dream_cell",
+           "dream_seeds", "check_imaginations", "imagination_cells", "imagined_flags", "imagination_estimates",
+           "imagination_lines"]

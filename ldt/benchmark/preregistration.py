@@ -74,13 +74,6 @@ def load_preregistration(path: Path) -> Preregistration:
                            table["test_episodes"], table["val_episodes"], tuple(contrasts), latent)
 
 
-def study_sha256(study) -> str:
-    """The study's settings as its preset file sets them (every key, every row and imagination; not comments, key
-    order, nor where the preregistration lies: ldt.benchmark.study.load_study): a change to them after the first
-    cell ran turns the contrasts exploratory, as an edit of the preregistration does."""
-    return study.settings_sha256
-
-
 def check_registered_data(reg: Preregistration, latent_sha256: str) -> None:
     """The study's data (OUT/data_hash.json) must be the registered one where the preregistration names it."""
     if reg.latent_sha256 and reg.latent_sha256 != latent_sha256:
@@ -104,7 +97,7 @@ def check_study(reg: Preregistration, study) -> None:
 
 def pin(out: Path, reg: Preregistration, cells_done: int, preset_sha256: str | None = None) -> dict:
     """OUT/preregistration.json, written the first time (with the cells that had run before it, and the study's
-    settings: `study_sha256`); the standing of the contrasts now: {"confirmatory": bool, "why": str}. A record
+    settings: StudyPreset.settings_sha256, what its file sets); the standing of the contrasts now: {"confirmatory": bool, "why": str}. A record
     from before settings were pinned gets them on its next run (`preset_pinned_late`)."""
     path = Path(out) / RECORD
     if not path.is_file():
@@ -125,5 +118,4 @@ def pin(out: Path, reg: Preregistration, cells_done: int, preset_sha256: str | N
     return {"confirmatory": True, "why": f"registered before any cell ran (sha256 {reg.sha256[:12]}…)"}
 
 
-__all__ = ["BEST", "Preregistration", "load_preregistration", "check_study", "pin", "study_sha256",
-           "check_registered_data"]
+__all__ = ["BEST", "Preregistration", "load_preregistration", "check_study", "pin", "check_registered_data"]

@@ -78,11 +78,11 @@ def _registered(out: Path, study: StudyPreset, ledger):
     """(the preregistration, its standing) for a study that names one, else None; pinned on the first run."""
     if not study.preregistration:
         return None
-    from ldt.benchmark.preregistration import load_preregistration, pin, study_sha256
+    from ldt.benchmark.preregistration import load_preregistration, pin
 
     reg = load_preregistration(Path(study.preregistration))
     ran = [c for c in ledger.records() if c.split("/")[0] not in ("data", "subset", "relabel")]
-    return reg, pin(out, reg, len(ran), study_sha256(study))
+    return reg, pin(out, reg, len(ran), study.settings_sha256)
 
 
 def check_same_data(out: Path, latent: Path) -> None:

@@ -169,12 +169,13 @@ class LatentEpisodes:
 
     # ---- facts the trainer records ---------------------------------------------------------
     def record(self) -> dict:
-        """This dataset's provenance record: a Hub id with its commit, or a local folder by its absolute path
-        (`local: true`, as ldt.hub.ids.Resolved.record), so a checkpoint trained from `mine/latent` names a folder
-        that is found from any directory (a world model re-reads its dataset to dream) and never reads as a Hub id."""
-        if self.revision is None and self.root is not None:
-            return {"repo_id": str(Path(self.root).resolve()), "revision": None, "local": True}
-        return {"repo_id": str(self.repo_id), "revision": self.revision}
+        """This dataset's provenance record (ldt.hub.ids.Resolved.record): a Hub id with its commit, or a local
+        folder by its absolute path (`local: true`), so a checkpoint trained from `mine/latent` names a folder that
+        is found from any directory (a world model re-reads its dataset to dream) and never reads as a Hub id."""
+        from ldt.hub.ids import Resolved
+
+        local = self.revision is None  # a Hub copy always has its commit
+        return Resolved(str(self.repo_id), Path(self.root).resolve(), self.revision, local=local).record()
 
     @property
     def latent_dim(self) -> int:
@@ -266,8 +267,7 @@ class LatentEpisodes:
         dataset's own rows only: an imagined episode's real prefix (a copy of a real episode's start, up to where its
         dream began) is context for its dreamt windows, never an end of its own, else the real share of a batch
         would be reweighted towards those episodes' starts (pilot 2's imagined data: 82-94% of its "real" ends)."""
-        real = np.arange(self.real_frames if self.real_frames is not None else self.num_frames)
-        return real[~self.imagined_rows[real]], np.flatnonzero(self.imagined_rows)
+        return np.arange(self.real_frames), np.flatnonzero(self.imagined_rows)  # (real data holds no dreamt frame)
 
     def with_imagined(self, other: "LatentEpisodes", fraction: float) -> "LatentEpisodes":
         """These real episodes and `other`'s imagined ones (ldt.data.imagined) in one table, renumbered after
