@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ from datatrove.pipeline.base import PipelineStep
 
 from ldt.core.argtypes import positive_int, nonneg_int, positive_float
 from ldt.core.errors import LdtError, UsageError
+from ldt.core.leader_bound import bind_task, preload_in_forkserver
 
 EXECUTORS = ("local", "ray", "slurm")
 
@@ -137,13 +139,15 @@ class ShardStep(PipelineStep):
     name = "ldt shard"
     type = "ldt"
 
-    def __init__(self, job, errors: str):
+    def __init__(self, job, errors: str, leader: int | None = None):
         super().__init__()
-        self.job, self.errors = job, errors
+        self.job, self.errors, self.leader = job, errors, leader  # leader: the local executor's pid
 
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         err_file = Path(self.errors) / f"shard-{rank:05d}.txt"
         err_file.unlink(missing_ok=True)
+        if self.leader is not None:
+            bind_task(self.leader)  # a killed leader's rerun owns the shard now
         _log_where(rank)
         try:
             with self.track_time(unit="shard"):  # datatrove's stats then show each shard's real runtime
@@ -158,7 +162,6 @@ class ShardStep(PipelineStep):
 
 def _log_where(rank: int) -> None:
     """Name the machine (and the Ray node) that runs a shard in its task log under --logging-dir."""
-    import os
     import socket
 
     from datatrove.utils.logging import logger
@@ -183,6 +186,7 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
     if opts.executor == "local":
         from datatrove.executor import LocalPipelineExecutor
 
+        preload_in_forkserver()
         # spawn-like start: no forked torch / pygame state in the tasks
         return LocalPipelineExecutor(pipeline, tasks=tasks, workers=workers, logging_dir=logging_dir,
                                      depends=depends, start_method="forkserver", skip_completed=skip_completed)
@@ -213,8 +217,8 @@ def make_executor(opts: EngineOptions, pipeline: list, tasks: int, logging_dir: 
                                  sbatch_args={"gres": f"gpu:{opts.gpus_per_task}"} if opts.gpus_per_task else None)
 
 
-def shard_pipeline(job, errors: Path) -> list:
-    return [ShardStep(job, str(errors))]
+def shard_pipeline(job, errors: Path, local: bool = False) -> list:
+    return [ShardStep(job, str(errors), os.getpid() if local else None)]
 
 
 def run_shards(opts: EngineOptions, job, tasks: int, shards: Path, logging_dir: Path, job_name: str,
@@ -225,7 +229,7 @@ def run_shards(opts: EngineOptions, job, tasks: int, shards: Path, logging_dir: 
     shards' job array.
     """
     errors = shards / "errors"
-    executor = make_executor(opts, shard_pipeline(job, errors), tasks, logging_dir, job_name)
+    executor = make_executor(opts, shard_pipeline(job, errors, opts.executor == "local"), tasks, logging_dir, job_name)
     if opts.executor == "slurm" and not executor.get_incomplete_ranks(skip_completed=True):
         return True  # a rerun once the array is done: merge here
     if opts.executor == "slurm" and merge_job is None:

@@ -205,6 +205,65 @@ def test_missing_engine_is_one_line_error(tmp_path, capsys, monkeypatch):
     assert "--tasks 4 is more than the 3 episodes" in capsys.readouterr().err
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every live process under `pid`, from /proc's parent links."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        kids = [p for p, pp in parents.items() if pp in frontier]
+        found += kids
+        frontier = kids
+    return found
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+_BUSY_LEADER = """
+import sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+from busy_shard import BusyShard
+from ldt.engine import EngineOptions, run_shards
+if __name__ == "__main__":
+    out = Path(sys.argv[1])
+    run_shards(EngineOptions(tasks=2, workers=2), BusyShard(str(out)), 2, out / "shards", out / "logs", "busy")
+"""
+
+
+def test_a_task_busy_in_a_c_call_dies_with_its_killed_leader(tmp_path):
+    """CI, stop 43: a local executor's worker inside a long C call (a video write) cannot run the thread that
+    watches its leader (it needs the GIL); it finished its shard seconds after a kill -9, racing the rerun. The
+    kernel now kills it with the executor's forkserver, which exits with the leader."""
+    leader = subprocess.Popen([sys.executable, "-c", _BUSY_LEADER, str(tmp_path), str(Path(__file__).parent)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(tmp_path.glob("busy-*.pid"))) < 2:
+        time.sleep(0.2)
+    workers = [int(p.read_text()) for p in tmp_path.glob("busy-*.pid")]
+    assert len(workers) == 2, "the two busy tasks never started"
+    time.sleep(0.5)  # both inside the regex
+    os.kill(leader.pid, signal.SIGKILL)
+    leader.wait()
+    t0 = time.time()
+    while time.time() - t0 < 5 and any(_running(p) for p in workers):
+        time.sleep(0.1)
+    left = [p for p in workers if _running(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, "a busy task outlived its killed leader"
+
+
 @pytest.mark.slow
 def test_a_killed_sharded_collect_leaves_no_worker_holding_its_out(tmp_path):
     """Issue 39: `kill -9 <leader pid>` of a 3-task collect left a forked worker holding the --out lock for minutes.
@@ -227,9 +286,15 @@ def test_a_killed_sharded_collect_leaves_no_worker_holding_its_out(tmp_path):
     while time.time() < deadline and not any(shards.glob("shard-*")):
         time.sleep(0.2)
     assert any(shards.glob("shard-*")), "the collection never started a shard"
+    workers = _descendants(leader.pid)
+    assert workers, "the leader's task processes were not found"
     os.kill(leader.pid, signal.SIGKILL)
     leader.wait()
     t0 = time.time()
+    # CI, stop 43: a forkserver worker outlived the kill by seconds and finished a shard the rerun was writing
+    while time.time() - t0 < 10 and any(_running(p) for p in workers):
+        time.sleep(0.2)
+    assert not [p for p in workers if _running(p)], "a task process outlived its killed leader"
     rerun = argv[3:]
     assert main(rerun) == 0  # not refused: no worker kept the lock
     assert time.time() - t0 < 600

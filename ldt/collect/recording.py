@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.core.atomic import rename_once
 from ldt.data.contracts import COLLECT_FEATURES, RAW_IMAGE_KEY, ROBOT_TYPE, STATE_KEY, TASK, return_to_go
 from ldt.env.factory import FPS, Renderer, car_telemetry, make_env
 from ldt.policies import make_policy
@@ -171,7 +172,7 @@ def collect_one(task: tuple[int, int, int]) -> EpisodeResult:
     if tmp.exists():
         shutil.rmtree(tmp)
     write_episode_dataset(tmp, episode, seed, policy_index)
-    tmp.rename(final)  # atomic: the part exists whole or not at all
+    rename_once(tmp, final)  # atomic: the part exists whole or not at all
     return EpisodeResult(index, seed, policy_index, episode["return"], len(episode["action"]),
                          time.perf_counter() - t0)
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ldt.collect.parts import merge_parts
+from ldt.core.atomic import rename_once
 from ldt.engine import EngineOptions, pin_plan, run_shards, shard_range, task_count
 from ldt.core.errors import DataError
 from ldt.env.factory import Renderer
@@ -58,7 +59,7 @@ class CollectShard:
         shutil.rmtree(tmp, ignore_errors=True)
         aggregate_datasets(repo_ids=[f"ldt/{p.name}" for p in episodes], aggr_repo_id=f"ldt/{final.name}",
                            roots=episodes, aggr_root=tmp)
-        tmp.rename(final)  # the shard exists whole or not at all
+        rename_once(tmp, final)  # the shard exists whole or not at all
         shutil.rmtree(parts)
 
 

@@ -10,6 +10,7 @@ interrupted swap's previous copy back). A full disk is one line naming what was 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import time
@@ -133,6 +134,22 @@ def atomic_dir(path: Path, create: bool = True) -> Iterator[Path]:
         swap_in(tmp, path)
 
 
+def rename_once(tmp: Path, final: Path) -> bool:
+    """Rename the finished folder `tmp` to `final`; False (tmp dropped) when `final` is already there whole.
+
+    Two processes of the same deterministic plan can finish one shard (a worker of a killed run that had not yet
+    seen its leader go): the first rename wins and the second copy, the same data, is removed.
+    """
+    try:
+        tmp.rename(final)
+        return True
+    except OSError as err:
+        if not final.is_dir() or err.errno not in (errno.ENOTEMPTY, errno.EEXIST):  # a finished twin won
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+        return False
+
+
 def _kept(path: Path) -> str:
     return f"the previous {path.name} is kept" if path.exists() else f"nothing was written to {path}"
 
@@ -196,6 +213,6 @@ def _fsync_tree(root: Path) -> None:
                 os.fsync(fh.fileno())
 
 
-__all__ = ["TMP_TAG", "OLD_TAG", "remove_stale_tmp_siblings", "tidy", "tmp_sibling", "recover_dir",
+__all__ = ["TMP_TAG", "OLD_TAG", "remove_stale_tmp_siblings", "tidy", "tmp_sibling", "recover_dir", "rename_once",
            "atomic_write_text", "atomic_write", "atomic_dir", "staging_path", "swap_in", "atomic_files",
            "save_pretrained_atomic"]

@@ -265,7 +265,7 @@ def _after_fork_in_child() -> None:
     _scopes.clear()
     parent = os.getppid()
 
-    def watch() -> None:
+    def watch() -> None:  # a forkserver's worker: ldt.core.leader_bound
         while os.getppid() == parent:
             time.sleep(0.5)
         os._exit(1)  # the leader died: no cleanup to run in a half-done worker; the rerun redoes its shard
