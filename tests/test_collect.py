@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from processes import descendants, running
 
 from ldt.cli.main import main
 from ldt.env.factory import draw_seeds
@@ -201,6 +202,31 @@ def test_kill_9_mid_episode_then_resume(tmp_path):
     first = cols["frame_index"] == 0
     assert sorted(cols["seed"][first].tolist()) == sorted(draw_seeds(11, 4))  # none lost, none repeated
     assert not (out.parent / "raw.parts").exists()
+
+
+def test_kill_9_of_the_leader_alone_ends_its_pool_workers(tmp_path):
+    """kill -9 of an in-process `collect --workers 2`'s own pid (not its group): its spawned workers, which never
+    run the at-fork watch, went on writing episodes into its folder for half an hour. They now die with it."""
+    out = tmp_path / "raw"
+    cmd = [sys.executable, "-m", "ldt", "collect", "--behaviour", "pursuit:skill=0.5", "--episodes", "6",
+           "--max-steps", "400", "--seed", "11", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(descendants(proc.pid)) < 2:  # the two workers (and a resource tracker)
+        time.sleep(0.2)
+    time.sleep(3.0)  # both rolling out an episode
+    workers = descendants(proc.pid)
+    assert len(workers) >= 2
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    t0 = time.time()
+    while time.time() - t0 < 5 and any(running(p) for p in workers):
+        time.sleep(0.1)
+    left = [p for p in workers if running(p)]
+    if left:
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert not left, "a pool worker outlived its killed leader"
 
 
 def _snapshot(root: Path) -> dict[str, float]:

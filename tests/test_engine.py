@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from bad_inputs import truncate
+from processes import descendants, running
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from raw_data import write_raw_dataset
 
@@ -205,30 +206,6 @@ def test_missing_engine_is_one_line_error(tmp_path, capsys, monkeypatch):
     assert "--tasks 4 is more than the 3 episodes" in capsys.readouterr().err
 
 
-def _descendants(pid: int) -> list[int]:
-    """Every live process under `pid`, from /proc's parent links."""
-    parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents[int(stat.parent.name)] = int(fields[1])
-    found, frontier = [], [pid]
-    while frontier:
-        kids = [p for p, pp in parents.items() if pp in frontier]
-        found += kids
-        frontier = kids
-    return found
-
-
-def _running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 _BUSY_LEADER = """
 import sys
 from pathlib import Path
@@ -256,9 +233,9 @@ def test_a_task_busy_in_a_c_call_dies_with_its_killed_leader(tmp_path):
     os.kill(leader.pid, signal.SIGKILL)
     leader.wait()
     t0 = time.time()
-    while time.time() - t0 < 5 and any(_running(p) for p in workers):
+    while time.time() - t0 < 5 and any(running(p) for p in workers):
         time.sleep(0.1)
-    left = [p for p in workers if _running(p)]
+    left = [p for p in workers if running(p)]
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, "a busy task outlived its killed leader"
@@ -286,15 +263,15 @@ def test_a_killed_sharded_collect_leaves_no_worker_holding_its_out(tmp_path):
     while time.time() < deadline and not any(shards.glob("shard-*")):
         time.sleep(0.2)
     assert any(shards.glob("shard-*")), "the collection never started a shard"
-    workers = _descendants(leader.pid)
+    workers = descendants(leader.pid)
     assert workers, "the leader's task processes were not found"
     os.kill(leader.pid, signal.SIGKILL)
     leader.wait()
     t0 = time.time()
     # CI, stop 43: a forkserver worker outlived the kill by seconds and finished a shard the rerun was writing
-    while time.time() - t0 < 10 and any(_running(p) for p in workers):
+    while time.time() - t0 < 10 and any(running(p) for p in workers):
         time.sleep(0.2)
-    assert not [p for p in workers if _running(p)], "a task process outlived its killed leader"
+    assert not [p for p in workers if running(p)], "a task process outlived its killed leader"
     rerun = argv[3:]
     assert main(rerun) == 0  # not refused: no worker kept the lock
     assert time.time() - t0 < 600

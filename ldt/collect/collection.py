@@ -18,6 +18,7 @@ from ldt.collect.shards import collect_sharded
 from ldt.data.contracts import LDT_META, ContractError, base_meta, check_ldt_dataset
 from ldt.env.factory import renderer_from_args, renderer_of_meta
 from ldt.core.errors import UsageError
+from ldt.core import leader_bound
 from ldt.collect.recording import VIDEO_CODEC, EpisodeResult, collect_one, worker_init
 
 
@@ -139,7 +140,7 @@ def collect_episodes(todo, specs, args, out: Path, parts: Path, meta: dict, repo
     else:
         # spawn: no forked torch / pygame state in the workers; an executor (unlike mp.Pool) raises
         # BrokenProcessPool when a worker dies instead of waiting forever for its episode
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"), initializer=worker_init,
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"), initializer=leader_bound.initializer(worker_init),
                                  initargs=(specs, args.max_steps, renderer, str(parts))) as pool:
             for fut in as_completed([pool.submit(collect_one, t) for t in todo]):
                 on_result(fut.result())

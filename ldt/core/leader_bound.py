@@ -5,12 +5,14 @@ pipe, so after `kill -9 <leader>` the forkserver waits on its workers and a work
 (ldt.core.locks) never fires: a worker went on with its shard and finished it seconds later, racing the rerun for
 the same folder (CI, stop 43). So the kernel ends both: the forkserver, which imports this module as a preload,
 is killed when the leader exits, and each task (`bind_task`, from ldt.engine's shard step) is killed when the
-forkserver exits (PR_SET_PDEATHSIG: no GIL needed, so a task inside a long C call dies too).
+forkserver exits (PR_SET_PDEATHSIG: no GIL needed, so a task inside a long C call dies too). The in-process
+pools of collect and eval (spawned workers) bind theirs with `initializer`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 from pathlib import Path
@@ -53,12 +55,26 @@ def preload_in_forkserver() -> None:
 
 
 def bind_task(leader: int) -> None:
-    """In a task process: killed when its parent (the forkserver) exits; gone at once if the leader already is."""
+    """In a task process: killed when its parent (the forkserver, or the leader itself for a spawned pool) exits;
+    gone at once if the leader already is."""
     if leader == os.getpid():
         return
     _die_with_parent()
     if not alive(leader):
         os._exit(1)
+
+
+def initializer(init):
+    """`init` as a spawned pool's initializer (ProcessPoolExecutor) whose workers die with this process.
+
+    Spawned, not forked, they never run the at-fork watch: after a kill of the leader an in-process collect's two
+    workers went on rolling out episodes into its folder for half an hour."""
+    return functools.partial(_init_bound, os.getpid(), init)
+
+
+def _init_bound(leader: int, init, *args) -> None:
+    bind_task(leader)
+    init(*args)
 
 
 def _bind_forkserver() -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from ldt.engine import EngineOptions
 from ldt.env.factory import DEFAULT_RENDERER, Renderer, draw_seeds, make_env
 from ldt.core.errors import LdtError, UsageError
+from ldt.core import leader_bound
 from ldt.evaluation.shards import EvalShard, eval_sharded, shards_folder
 from ldt.env.lockstep import lockstep_capacity, run_lockstep
 from ldt.policies import PolicySpecError, make_policy
@@ -202,7 +203,8 @@ def _run_jobs(cfg: EvalConfig, policy, jobs: list, workers: int, per_worker: int
     chunks = _chunks(jobs, workers, per_worker)
     n_envs = max(len(c) for c in chunks)
     # an executor raises BrokenProcessPool if a worker dies, where mp.Pool would wait forever
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                               initializer=leader_bound.initializer(_worker_init),
                                initargs=(cfg.policy, policy_kwargs(cfg.target_return, cfg.encoder, cfg.precision, cfg.device),
                                          cfg.renderer, cfg.max_steps, n_envs))
     try:
