@@ -5,7 +5,6 @@ the estimate's costs were measured on."""
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 from latent_data import pinned_latent
@@ -38,54 +37,21 @@ def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_p
 
 def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
     import ldt.core.precision
-    from ldt.benchmark.study_run import check_same_data, match_pinned_kernels
+    from ldt.benchmark.study_run import check_same_cpu, check_same_data
     from ldt.core.errors import UsageError
 
     latent = pinned_latent(tmp_path, [12, 10])
     out = tmp_path / "out"
     out.mkdir()
-    match_pinned_kernels(out)  # nothing pinned yet: nothing to compare
+    check_same_cpu(out)  # nothing pinned yet: nothing to compare
     check_same_data(out, latent)
     pinned = json.loads((out / "data_hash.json").read_text())["cpu"]
     assert pinned == ldt.core.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.core.precision.KERNEL_ISA)
-    match_pinned_kernels(out)  # the same CPU passes
+    check_same_cpu(out)  # the same CPU passes
     other = {"model": "AMD EPYC", "isa": ["avx2"]} if pinned["isa"] != ["avx2"] else {"model": "X", "isa": []}
     monkeypatch.setattr(ldt.core.precision, "cpu_kernels", lambda: other)
     with pytest.raises(UsageError, match="its data was made on a CPU with .* this one has .*run it on a CPU like"):
-        match_pinned_kernels(out)
-    match_pinned_kernels(out, refuse=False)  # its data is made already: the cells run as they can
-
-
-def test_a_cpu_with_more_instruction_sets_runs_a_study_capped_at_the_pinned_ones(tmp_path, monkeypatch, capsys):
-    """Data made on an AVX2-only CPU, resumed on an AVX-512 one: the cells (which inherit this process's
-    environment) run torch's kernels at AVX2; the reverse has no cap and is refused."""
-    import subprocess
-    import sys
-
-    import ldt.core.precision as precision
-    from ldt.benchmark.study_run import match_pinned_kernels
-    from ldt.core.errors import UsageError
-
-    caps = precision.KERNEL_CAPS["avx2"]
-    for key in caps:
-        monkeypatch.delenv(key, raising=False)  # restored after the test
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "data_hash.json").write_text(json.dumps({"latent": "x", "cpu": {"model": "AMD EPYC", "isa": ["avx2"]}}))
-    monkeypatch.setattr(precision, "cpu_kernels",
-                        lambda: {"model": "AMD EPYC", "isa": ["avx2", "avx512f", "avx512_bf16"]})
-    match_pinned_kernels(out)
-    assert all(os.environ[k] == v for k, v in caps.items())
-    assert "its cells run capped at the first one's kernels (ATEN_CPU_CAPABILITY=avx2" in capsys.readouterr().out
-    probe = "import torch; print(torch.backends.cpu.get_cpu_capability())"
-    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                          check=True).stdout.strip() == "AVX2"  # what a cell's torch runs
-    (out / "data_hash.json").write_text(json.dumps({"latent": "x", "cpu": {"model": "X", "isa": ["avx2", "avx512f"]}}))
-    monkeypatch.setattr(precision, "cpu_kernels", lambda: {"model": "AMD EPYC", "isa": ["avx2"]})
-    with pytest.raises(UsageError, match="no cap gives this CPU the first one's"):
-        match_pinned_kernels(out)
-    assert precision.kernel_caps({"isa": ["avx2", "avx512f"]}, {"isa": ["avx2", "avx512f", "amx_bf16"]}) is None
-    assert precision.kernel_caps({"isa": ["avx2"]}, {"isa": ["avx2"]}) == {}
+        check_same_cpu(out)
 
 
 def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypatch):

@@ -100,24 +100,6 @@ def cpu_kernels() -> dict:
     return {"model": model, "isa": [flag for flag in KERNEL_ISA if flag in _cpu_flags()]}
 
 
-# What caps torch's CPU kernels at an instruction set: ATen's own (ATEN_CPU_CAPABILITY), oneDNN's convolutions
-# and MKL's matmuls. Under these a CPU with more sets remakes the data a CPU with only that set made (measured
-# for avx2 on an AVX-512 AMD EPYC: docs/results/README.md). Not MKL_CBWR=AVX2: MKL's reproducible branch is not the
-# one MKL picks on an AVX2-only AMD CPU, and a PPO trained under it came out different.
-KERNEL_CAPS = {"avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}}
-
-
-def kernel_caps(pinned: dict, here: dict) -> dict[str, str] | None:
-    """The environment under which this CPU runs the kernels of `pinned`'s: {} when they are the same already,
-    None when no cap can (fewer instruction sets here, or a set whose cap is not measured)."""
-    want, have = pinned.get("isa") or [], here.get("isa") or []
-    if want == have:
-        return {}
-    if not want or not set(want) <= set(have):
-        return None
-    return KERNEL_CAPS.get(want[-1])  # the highest set (KERNEL_ISA's order)
-
-
 def describe_cpu(cpu: dict) -> str:
     """`avx2+avx512f (Model)`: a cpu_kernels() record as the refusals and notes name it."""
     return f"{'+'.join(cpu.get('isa') or []) or 'no AVX2 / AVX-512'} ({cpu.get('model', 'unknown')})"
