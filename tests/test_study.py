@@ -10,6 +10,7 @@ import shutil
 import numpy as np
 import pytest
 from latent_data import pinned_latent
+from results_text import without_cpu
 
 from ldt.benchmark.study import EXPERIMENTS, cell_estimates, estimate, find_study, plan_study
 from ldt.benchmark.study_report import paired_difference
@@ -204,16 +205,7 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
                    "train__dt__e8__seed0"], ran
     assert "its chain retrains" in capsys.readouterr().out
     # the same rows (the CPU total differs by the remade prefix's seconds, a retrained row's CPU-h by its retraining)
-    assert _without_cpu((fresh / "results.md").read_text()) == _without_cpu(results)
-
-
-def _without_cpu(results: str) -> str:
-    """results.md before its CPU section, each table's trailing CPU-h column dropped (a timing, not a result)."""
-    lines, in_cpu_table = [], False
-    for line in results.split("## CPU time")[0].splitlines():
-        in_cpu_table = line.endswith("| CPU-h |") or (in_cpu_table and line.startswith("|"))
-        lines.append(line.rsplit("|", 2)[0] if in_cpu_table else line)
-    return "\n".join(lines)
+    assert without_cpu((fresh / "results.md").read_text()) == without_cpu(results)
 
 
 def test_results_put_each_finished_stage_beside_its_estimate():

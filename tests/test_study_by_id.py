@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from results_text import without_cpu
 
 from ldt.cli.main import main
 
@@ -39,7 +40,7 @@ seeds = 1
 
 
 def _rows(out):
-    return (out / "results.md").read_text().split("## CPU time")[0]
+    return without_cpu((out / "results.md").read_text())  # a row's CPU-h is a timing, not a result
 
 
 @pytest.mark.slow
