@@ -41,7 +41,7 @@ def remove_stale_tmp_siblings(target: Path) -> list[Path]:
         if prefix is None:
             continue
         pid_text = p.name[len(prefix):].split("-")[0].split(".")[0]
-        if pid_text.isdigit() and _pid_alive(int(pid_text)):
+        if pid_text.isdigit() and pid_alive(int(pid_text)):
             continue
         shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
         removed.append(p)
@@ -60,7 +60,7 @@ def tidy(folder: Path) -> None:
         remove_stale_tmp_siblings(folder / name)
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     if pid == os.getpid():
         return True
     try:
@@ -213,6 +213,6 @@ def _fsync_tree(root: Path) -> None:
                 os.fsync(fh.fileno())
 
 
-__all__ = ["TMP_TAG", "OLD_TAG", "remove_stale_tmp_siblings", "tidy", "tmp_sibling", "recover_dir", "rename_once",
+__all__ = ["TMP_TAG", "OLD_TAG", "remove_stale_tmp_siblings", "tidy", "tmp_sibling", "recover_dir", "rename_once", "pid_alive",
            "atomic_write_text", "atomic_write", "atomic_dir", "staging_path", "swap_in", "atomic_files",
            "save_pretrained_atomic"]

@@ -17,6 +17,8 @@ import os
 import sys
 from pathlib import Path
 
+from ldt.core.atomic import pid_alive
+
 LEADER_ENV = "LDT_LEADER_PID"
 
 
@@ -35,14 +37,8 @@ def alive(pid: int) -> bool:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except FileNotFoundError:
         return False
-    except OSError:  # no procfs here: ask the kernel
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
+    except OSError:  # no procfs here: ask the kernel (a zombie then counts as alive)
+        return pid_alive(pid)
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
