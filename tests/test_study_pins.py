@@ -35,6 +35,29 @@ def test_remade_data_that_differs_is_refused_naming_the_stage_that_differs(tmp_p
             assert "differs (" not in str(err.value) and "VAE-GAN" not in str(err.value)
 
 
+def test_a_refusal_names_the_parts_of_the_raw_dataset_that_differ(tmp_path):
+    from latent_data import write_latent_dataset
+
+    from ldt.benchmark.study_run import check_same_data
+    from ldt.core.errors import UsageError
+
+    raw = write_latent_dataset(tmp_path / "raw", [9, 7])  # any LeRobotDataset stands for the raw one here
+    latent = pinned_latent(tmp_path, [12, 10])
+    meta_path = latent / "meta" / "ldt.json"
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, "source": {"repo_id": str(raw), "local": True, "content_hash": "0"}}))
+    out = tmp_path / "out"
+    out.mkdir()
+    check_same_data(out, latent)
+    pinned = json.loads((out / "data_hash.json").read_text())
+    assert sorted(pinned["raw_parts"]) == ["data/*/*.parquet", "meta/episodes/*/*.parquet", "meta/info.json"]
+    # a remake whose rows differ, its info and episode index the same
+    (out / "data_hash.json").write_text(json.dumps({
+        **pinned, "latent": "l" * 64, "raw": "r" * 64, "raw_parts": {**pinned["raw_parts"], "data/*/*.parquet": "x"}}))
+    with pytest.raises(UsageError, match=r"the raw dataset already differs \(data/\*/\*\.parquet, or the PPO"):
+        check_same_data(out, latent)
+
+
 def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
     import ldt.core.precision
     from ldt.benchmark.study_run import check_same_cpu, check_same_data

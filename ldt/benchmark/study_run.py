@@ -90,18 +90,22 @@ def check_same_data(out: Path, latent: Path) -> None:
     reads it. The data stage repeats itself for the same command on the same machine (its torch stages at the
     data cell's --threads 1: a thread count changes the floating-point sums), so a remade dataset normally passes.
     Beside the latent's hash the file keeps the raw dataset's and the VAE-GAN's (meta/ldt.json records both), so a
-    refusal says which stage made different data."""
+    refusal says which stage made different data, and the raw dataset's parts' (its rows, episode index, info,
+    videos), so that it says which files."""
     from ldt.data.contracts import dataset_hash, read_ldt_meta
     from ldt.core.precision import cpu_kernels
 
     path, current = out / "data_hash.json", dataset_hash(latent)
     meta = read_ldt_meta(latent)
     inputs = {"raw": (meta.get("source") or {}).get("content_hash"), "encoder": (meta.get("encoder") or {}).get("hash")}
+    parts = _raw_parts(meta)
     if path.is_file():
         pinned = json.loads(path.read_text())
         if pinned["latent"] != current:
             if pinned.get("raw") and pinned["raw"] != inputs["raw"]:
-                where = "; the raw dataset already differs (collect, or the PPO behaviour policy it drove)"
+                differ = [k for k, v in parts.items() if (pinned.get("raw_parts") or {}).get(k, v) != v]
+                where = (f"; the raw dataset already differs ({', '.join(differ) or 'collect'}, or the PPO behaviour "
+                         "policy it drove)")
             elif pinned.get("encoder") and pinned["encoder"] != inputs["encoder"]:
                 where = "; the raw dataset is the same, the VAE-GAN trained on it differs"
             else:
@@ -109,8 +113,16 @@ def check_same_data(out: Path, latent: Path) -> None:
             raise UsageError(f"{latent}: its content hash {current[:12]}… differs from the {pinned['latent'][:12]}… "
                              f"the recorded cells of {out} were trained and tested on{where}; use another --out")
     else:
-        path.write_text(json.dumps({"latent": current, **inputs, "path": str(latent), "cpu": cpu_kernels()},
-                                   indent=2) + "\n")
+        path.write_text(json.dumps({"latent": current, **inputs, "raw_parts": parts, "path": str(latent),
+                                    "cpu": cpu_kernels()}, indent=2) + "\n")
+
+
+def _raw_parts(meta: dict) -> dict[str, str]:
+    """The raw dataset's part hashes, where it is a folder at hand (a pulled one is pinned by its revision)."""
+    from ldt.data.contracts import dataset_part_hashes
+
+    root = Path((meta.get("source") or {}).get("repo_id") or "")
+    return dataset_part_hashes(root) if (root / "meta" / "info.json").is_file() else {}
 
 
 def check_same_cpu(out: Path) -> None:

@@ -19,7 +19,8 @@ from ldt.data.contracts import LDT_META, ContractError, base_meta, check_ldt_dat
 from ldt.env.factory import renderer_from_args, renderer_of_meta
 from ldt.core.errors import UsageError
 from ldt.core import leader_bound
-from ldt.collect.recording import VIDEO_CODEC, EpisodeResult, collect_one, worker_init
+from ldt.collect.encoder import VIDEO_CODEC
+from ldt.collect.recording import EpisodeResult, collect_one, worker_init
 
 
 

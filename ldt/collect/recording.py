@@ -16,21 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ldt.collect.encoder import video_encoder
 from ldt.core.atomic import rename_once
 from ldt.data.contracts import COLLECT_FEATURES, RAW_IMAGE_KEY, ROBOT_TYPE, STATE_KEY, TASK, return_to_go
 from ldt.env.factory import FPS, Renderer, car_telemetry, make_env
 from ldt.policies import make_policy
-
-# Chosen by scripts/video_fidelity.py: H.264 4:4:4 at crf 10 keeps the 64x64 grayscale model input at
-# ~49 dB (lerobot's default AV1 4:2:0 crf 30 gives ~41.5 dB there, 31.8 dB at 96x96 RGB) in fewer bytes.
-VIDEO_CODEC = {"vcodec": "h264", "pix_fmt": "yuv444p", "crf": 10, "g": 2, "preset": "medium"}
-
-
-def video_encoder():
-    from lerobot.configs.video import RGBEncoderConfig
-
-    return RGBEncoderConfig(**VIDEO_CODEC)
-
 
 @dataclass
 class EpisodeResult:
@@ -177,4 +167,4 @@ def collect_one(task: tuple[int, int, int]) -> EpisodeResult:
                          time.perf_counter() - t0)
 
 
-__all__ = ["VIDEO_CODEC", "EpisodeResult", "run_episode", "write_episode_dataset", "worker_init", "collect_one"]
+__all__ = ["EpisodeResult", "run_episode", "write_episode_dataset", "worker_init", "collect_one"]

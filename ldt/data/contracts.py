@@ -275,3 +275,8 @@ DATASET_HASH_PATTERNS = ("meta/info.json", "meta/episodes/*/*.parquet", "data/*/
 def dataset_hash(root: str | Path) -> str:
     """The content hash a dataset folder is pinned by wherever it is recorded as an input."""
     return folder_hash(root, DATASET_HASH_PATTERNS)
+
+
+def dataset_part_hashes(root: str | Path) -> dict[str, str]:
+    """dataset_hash's parts, one hash per pattern that matches a file: where two datasets differ, which part."""
+    return {pat: folder_hash(root, (pat,)) for pat in DATASET_HASH_PATTERNS if any(Path(root).glob(pat))}
