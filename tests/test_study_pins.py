@@ -5,6 +5,7 @@ the estimate's costs were measured on."""
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 from latent_data import pinned_latent
@@ -60,21 +61,55 @@ def test_a_refusal_names_the_parts_of_the_raw_dataset_that_differ(tmp_path):
 
 def test_a_pinned_study_refuses_to_remake_its_data_on_a_cpu_with_other_kernels(tmp_path, monkeypatch):
     import ldt.core.precision
-    from ldt.benchmark.study_run import check_same_cpu, check_same_data
+    from ldt.benchmark.study_run import check_same_data, match_pinned_kernels
     from ldt.core.errors import UsageError
 
     latent = pinned_latent(tmp_path, [12, 10])
     out = tmp_path / "out"
     out.mkdir()
-    check_same_cpu(out)  # nothing pinned yet: nothing to compare
+    match_pinned_kernels(out)  # nothing pinned yet: nothing to compare
     check_same_data(out, latent)
     pinned = json.loads((out / "data_hash.json").read_text())["cpu"]
     assert pinned == ldt.core.precision.cpu_kernels() and set(pinned["isa"]) <= set(ldt.core.precision.KERNEL_ISA)
-    check_same_cpu(out)  # the same CPU passes
+    match_pinned_kernels(out)  # the same CPU passes
     other = {"model": "AMD EPYC", "isa": ["avx2"]} if pinned["isa"] != ["avx2"] else {"model": "X", "isa": []}
     monkeypatch.setattr(ldt.core.precision, "cpu_kernels", lambda: other)
     with pytest.raises(UsageError, match="its data was made on a CPU with .* this one has .*run it on a CPU like"):
-        check_same_cpu(out)
+        match_pinned_kernels(out)
+    match_pinned_kernels(out, refuse=False)  # its data is made already: the cells run as they can
+
+
+def test_a_cpu_with_more_instruction_sets_runs_a_study_capped_at_the_pinned_ones(tmp_path, monkeypatch, capsys):
+    """Data made on an AVX2-only CPU, resumed on an AVX-512 one: the cells (which inherit this process's
+    environment) run torch's kernels at AVX2; the reverse has no cap and is refused."""
+    import subprocess
+    import sys
+
+    import ldt.core.precision as precision
+    from ldt.benchmark.study_run import match_pinned_kernels
+    from ldt.core.errors import UsageError
+
+    caps = precision.KERNEL_CAPS["avx2"]
+    for key in caps:  # set, then removed: monkeypatch undoes both, so the caps the test sets go with it
+        monkeypatch.setenv(key, "")
+        monkeypatch.delenv(key)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "data_hash.json").write_text(json.dumps({"latent": "x", "cpu": {"model": "AMD EPYC", "isa": ["avx2"]}}))
+    monkeypatch.setattr(precision, "cpu_kernels",
+                        lambda: {"model": "AMD EPYC", "isa": ["avx2", "avx512f", "avx512_bf16"]})
+    match_pinned_kernels(out)
+    assert all(os.environ[k] == v for k, v in caps.items())
+    assert "its cells run capped at the first one's kernels (ATEN_CPU_CAPABILITY=avx2" in capsys.readouterr().out
+    probe = "import torch; print(torch.backends.cpu.get_cpu_capability())"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True).stdout.strip() == "AVX2"  # what a cell's torch runs
+    (out / "data_hash.json").write_text(json.dumps({"latent": "x", "cpu": {"model": "X", "isa": ["avx2", "avx512f"]}}))
+    monkeypatch.setattr(precision, "cpu_kernels", lambda: {"model": "AMD EPYC", "isa": ["avx2"]})
+    with pytest.raises(UsageError, match="no cap gives this CPU the first one's"):
+        match_pinned_kernels(out)
+    assert precision.kernel_caps({"isa": ["avx2", "avx512f"]}, {"isa": ["avx2", "avx512f", "amx_bf16"]}) is None
+    assert precision.kernel_caps({"isa": ["avx2"]}, {"isa": ["avx2"]}) == {}
 
 
 def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypatch):
@@ -84,6 +119,23 @@ def test_bf16_asked_for_where_it_is_emulated_is_honoured_with_a_warning(monkeypa
     with pytest.warns(RuntimeWarning, match="emulated, slower than fp32"):
         assert ldt.core.precision.resolve_precision("bf16", "cpu") == "bf16"
     assert ldt.core.precision.resolve_precision("auto", "cpu") == "fp32"
+
+
+def test_auto_precision_is_fp32_under_a_kernel_cap_below_bf16_units(monkeypatch):
+    """A study capped at an AVX2 CPU's kernels trains its VAE-GAN and latent policies as that CPU did: auto's
+    bf16 would be emulated there (4.5 s a VAE-GAN step, against 0.5 in fp32) and give other weights."""
+    import ldt.core.precision as precision
+
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"avx2", "avx512f", "avx512_bf16"}))
+    for key in ("ONEDNN_MAX_CPU_ISA", "ATEN_CPU_CAPABILITY"):
+        monkeypatch.delenv(key, raising=False)
+    assert precision.resolve_precision("auto", "cpu") == "bf16"
+    for env, want in (({"ONEDNN_MAX_CPU_ISA": "AVX512_CORE_BF16"}, "bf16"), (precision.KERNEL_CAPS["avx2"], "fp32"),
+                      ({"ONEDNN_MAX_CPU_ISA": "avx2"}, "fp32"), ({"ATEN_CPU_CAPABILITY": "avx2"}, "fp32")):
+        with monkeypatch.context() as m:
+            for key, value in env.items():
+                m.setenv(key, value)
+            assert precision.resolve_precision("auto", "cpu") == want, env
 
 
 def test_the_estimate_says_when_its_costs_were_measured_on_another_kind_of_cpu(tmp_path, capsys):

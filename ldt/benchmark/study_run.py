@@ -33,8 +33,7 @@ def run_study(args) -> int:
     ledger = Ledger(out)
     registered = _registered(out, study, ledger)
     if args.dataset is None:
-        if not ledger.done("data"):
-            check_same_cpu(out)  # before an hour of data stage, not after it
+        match_pinned_kernels(out, refuse=not ledger.done("data"))  # before an hour of data stage, not after it
         if (failed := execute(data_cells(out, study, engine.workers), out, ledger, replace(engine, workers=1),
                               save_wall)) is None:
             return 0  # submitted to Slurm: rerun the same command once the data is made
@@ -125,21 +124,32 @@ def _raw_parts(meta: dict) -> dict[str, str]:
     return dataset_part_hashes(root) if (root / "meta" / "info.json").is_file() else {}
 
 
-def check_same_cpu(out: Path) -> None:
-    """Refuses to remake a pinned study's data on a CPU whose kernel instruction sets differ from the one that made
-    it: torch's fp32 kernels round differently there, so the PPO and the VAE-GAN, and every latent, would differ
-    (seen: paper-data's 303 episodes, made on an AMX CPU, came out different remade on an AVX2-only one, after
-    68 minutes of data stage)."""
-    from ldt.core.precision import cpu_kernels, describe_cpu
+def match_pinned_kernels(out: Path, refuse: bool = True) -> None:
+    """Runs this study's cells with the kernels of the CPU that made its data, or refuses to remake that data.
+
+    torch's fp32 kernels round differently on CPUs with other instruction sets, so the PPO, the VAE-GAN and every
+    latent would differ (seen: paper-data's 303 episodes, made on an AMX CPU, came out different remade on an
+    AVX2-only one, after 68 minutes of data stage). A CPU with more sets caps its kernels at the pinned ones
+    (ldt.core.precision.KERNEL_CAPS, in this process's environment, which every cell inherits); the data's
+    content hash is checked after its stage all the same. With fewer sets there is no cap: refused.
+    """
+    from ldt.core.precision import cpu_kernels, describe_cpu, kernel_caps
 
     path = out / "data_hash.json"
     pinned = json.loads(path.read_text()).get("cpu") if path.is_file() else None
     here = cpu_kernels()
-    if pinned and pinned.get("isa") != here["isa"]:
+    caps = kernel_caps(pinned, here) if pinned else {}
+    if caps:
+        os.environ.update(caps)
+        print(f"[benchmark] {out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
+              f"{describe_cpu(here)}: its cells run capped at the first one's kernels "
+              f"({' '.join(f'{k}={v}' for k, v in caps.items())})")
+    elif caps is None and refuse:
         raise UsageError(f"{out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
                          f"{describe_cpu(here)}. "
                          "Remade here, the data would differ from the one its recorded cells used (torch's kernels "
-                         "round differently): run it on a CPU like the first, or use another --out")
+                         "round differently, and no cap gives this CPU the first one's): run it on a CPU like the "
+                         "first, or use another --out")
 
 
 def reopen_unweighted(out: Path, cells: list, ledger) -> list[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import os
 import warnings
 from typing import TYPE_CHECKING, ContextManager
 
@@ -66,8 +67,21 @@ def native_bf16(device: torch.device | str) -> bool:
         index = device.index if device.index is not None else torch.cuda.current_device()
         return torch.cuda.get_device_capability(index) >= (8, 0)
     if device.type == "cpu":
-        return any(flag in _cpu_flags() for flag in _CPU_BF16_FLAGS)
+        return not bf16_capped() and any(flag in _cpu_flags() for flag in _CPU_BF16_FLAGS)
     return False
+
+
+# oneDNN's ISA names with bf16 units (its ONEDNN_MAX_CPU_ISA values; AVX10 and later all have them)
+_ONEDNN_BF16_ISA = ("AVX512_CORE_BF16", "AVX512_CORE_FP16", "AVX512_CORE_AMX", "AVX10", "ALL")
+
+
+def bf16_capped() -> bool:
+    """True where this process's kernels are capped below bf16 units (KERNEL_CAPS): bf16 is emulated there, and
+    `auto` must choose what the CPU whose kernels the cap reproduces chose, fp32 (seen: a study's VAE-GAN under
+    ONEDNN_MAX_CPU_ISA=AVX2 took bf16 on an AVX-512 BF16 CPU, 4.5 s a step, and would have made other weights)."""
+    onednn = os.environ.get("ONEDNN_MAX_CPU_ISA", "").upper()
+    return bool(onednn) and not onednn.startswith(_ONEDNN_BF16_ISA) \
+        or os.environ.get("ATEN_CPU_CAPABILITY", "").lower() in ("default", "avx2")
 
 
 def resolve_precision(name: str, device: torch.device | str) -> str:
@@ -98,6 +112,24 @@ def cpu_kernels() -> dict:
     except OSError:
         pass
     return {"model": model, "isa": [flag for flag in KERNEL_ISA if flag in _cpu_flags()]}
+
+
+# What caps torch's CPU kernels at an instruction set: ATen's own (ATEN_CPU_CAPABILITY), oneDNN's convolutions
+# and MKL's matmuls. Under these a CPU with more sets remakes the data a CPU with only that set made (measured
+# for avx2 on an AVX-512 AMD EPYC: docs/results/README.md). Not MKL_CBWR=AVX2: MKL's reproducible branch is not the
+# one MKL picks on an AVX2-only AMD CPU, and a PPO trained under it came out different.
+KERNEL_CAPS = {"avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}}
+
+
+def kernel_caps(pinned: dict, here: dict) -> dict[str, str] | None:
+    """The environment under which this CPU runs the kernels of `pinned`'s: {} when they are the same already,
+    None when no cap can (fewer instruction sets here, or a set whose cap is not measured)."""
+    want, have = pinned.get("isa") or [], here.get("isa") or []
+    if want == have:
+        return {}
+    if not want or not set(want) <= set(have):
+        return None
+    return KERNEL_CAPS.get(want[-1])  # the highest set (KERNEL_ISA's order)
 
 
 def describe_cpu(cpu: dict) -> str:
