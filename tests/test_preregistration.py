@@ -132,7 +132,12 @@ def test_the_claim_study_tests_on_its_registered_fresh_draw_and_every_snapshot_l
     snap = ids["curve/dt/e303/seed0/step1500"].argv
     assert snap[snap.index("--policy") + 1].endswith("runs/e303/dt/seed0/snapshots/step-0001500")
     assert snap[snap.index("--episodes") + 1] == "20" and not any(c.startswith("curve/dt-10%") for c in ids)
-    assert {c.id.split("/")[0] for c in _chunks(CLAIM, cells)[-1]} == {"curve"}  # tested after everything else
+    # a training seed at a time, dt's and bc's chains together, each with its snapshots' tests: a session that
+    # stops keeps whole chains (scripts/study_state.py carries finished chains only)
+    first = {c.id for c in _chunks(CLAIM, cells)[1]}
+    assert first == {f"{kind}/{m}/e303/seed0" for kind in ("train", "select", "eval") for m in ("dt", "bc")} | {
+        "target/dt/e303/seed0"} | {f"curve/{m}/e303/seed0/step{s}" for m in ("dt", "bc")
+                                   for s in (1500, 3000, 6000, 12000, 24000)}
 
 
 def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_exploratory_and_the_data_is_checked(tmp_path):

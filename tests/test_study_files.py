@@ -36,6 +36,16 @@ def _dump(study) -> dict:
 
 
 @pytest.mark.parametrize("name", sorted(PLANS))
+def test_each_cell_runs_once_and_after_what_it_reads(name):
+    study = load_study(EXPERIMENTS / name.replace("-", "_") / "preset.toml")
+    cells = plan_study(OUT, study, FACTS, OUT / "data" / "latent", TEST_SEED)
+    chunk_of = {c.id: i for i, g in enumerate(_chunks(study, cells)) for c in g}
+    assert sorted(chunk_of) == sorted(c.id for c in cells) and sum(map(len, _chunks(study, cells))) == len(cells)
+    for c in cells:
+        assert all(chunk_of[d] <= chunk_of[c.id] for d in c.deps if d in chunk_of), c.id
+
+
+@pytest.mark.parametrize("name", sorted(PLANS))
 def test_each_study_file_plans_exactly_the_cells_its_code_did(name):
     path = EXPERIMENTS / name.replace("-", "_") / "preset.toml"
     study = load_study(path)

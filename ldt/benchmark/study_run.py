@@ -208,34 +208,44 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int, cell_d
 
 
 def _chunks(study: StudyPreset, cells: list) -> list[list]:
-    """The cells in the order they run: the data preparation and behaviour rows, then the (method, size) chains two
-    at a time, so each chunk's rows are finished and reported before the next starts: the full-size table first,
-    then the headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the
-    smaller sizes of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
+    """The cells in the order they run: the data preparation and behaviour rows, then the full-size table a training
+    seed at a time (two methods' chains of one seed a chunk, each with its snapshots' tests: a session that stops
+    keeps every finished chain, and scripts/study_state.py carries finished chains, not finished cells), then the
+    headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the smaller sizes
+    of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel", "world")
             or c.id.startswith("eval/behaviour/")]
     dreams = {c.id: c for c in cells if c.id.startswith("imagine/")}  # in the chunk of the first row they feed
     more = [c for c in cells if c.id.startswith("more/")]
-    curve = [c for c in cells if c.id.startswith("curve/")]  # every snapshot on the test draw: reported, last
     pairs = [(m, s) for s in sorted(study.sizes(), reverse=True) for m in study.methods if s in study.sizes_of(m)]
 
-    skip = {c.id for c in (*prep, *more, *curve, *dreams.values())}
+    skip = {c.id for c in (*prep, *more, *dreams.values())}
 
-    def chunk(chains: list) -> list:
-        tags = [f"/{m.name}/e{size}/" for m, size in chains]
+    def chunk(tags: list[str]) -> list:
         group = [c for c in cells if c.id not in skip and any(t in f"/{c.id}/" for t in tags)]
+        skip.update(c.id for c in group)
         fed = [dreams.pop(d) for c in group for d in c.deps if d in dreams]
         return group + fed
 
+    def seeds(m, size) -> list[str]:
+        head = f"train/{m.name}/e{size}/"
+        return sorted({c.id[len(head):] for c in cells if c.id.startswith(head)}, key=lambda s: int(s[4:]))
+
+    def by_seed(two: list) -> list[list]:  # (method, size) chains two at a time, a seed at a time
+        rows = [[f"/{m.name}/e{size}/{seed}/" for seed in seeds(m, size)] for m, size in two]
+        return [chunk([r[i] for r in rows if i < len(r)]) for i in range(max(map(len, rows)))]
+
     def by_two(chains: list) -> list[list]:
-        return [chunk(chains[i:i + 2]) for i in range(0, len(chains), 2)]
+        return [chunk([f"/{m.name}/e{size}/" for m, size in chains[i:i + 2]]) for i in range(0, len(chains), 2)]
 
     full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
+    table = [g for i in range(0, len(full), 2) for g in by_seed(full[i:i + 2])]
     # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
     # curves for the rows listed first
     scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
-    return [prep, *by_two(full), *([more] if more else []), *(chunk(ps) for ps in scaling if ps),
-            *by_two([p for p in pairs if p[0].side]), *([curve] if curve else [])]
+    later = [*([more] if more else []), *(chunk([f"/{m.name}/e{s}/" for m, s in ps]) for ps in scaling if ps),
+             *by_two([p for p in pairs if p[0].side])]
+    return [g for g in (prep, *table, *later) if g]
 
 
 def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:
