@@ -51,14 +51,14 @@ def save(out: Path, dest: Path) -> int:
     records = _records(out)
     done = finished_chains(records)
     dest.mkdir(parents=True, exist_ok=True)
-    n = 0
+    kept: set[str] = set()
     for cid, path in records.items():
         kind, _, tag = cid.partition("/")
         # a snapshot's test (curve/METHOD/eSIZE/seedS/stepN) is a result of its own, kept once it ran
         if (kind in CHAIN_KINDS and tag in done) or kind == "curve":
             (dest / "cells").mkdir(exist_ok=True)
             shutil.copy2(path, dest / "cells" / path.name)
-            n += 1
+            kept.add(cid)
     # a run folder's files only for a finished chain: an unfinished one reruns whole, in a folder of its own
     runs = [p for p in out.glob("runs/*/*/*/validation.json")] + [p for p in out.glob("runs/*/*/*/selected/config.json")]
     runs += list(out.glob("runs/*/*/*/selected/ldt_selection.json"))  # a LeRobot row's choice (ldt select-checkpoint)
@@ -73,8 +73,27 @@ def save(out: Path, dest: Path) -> int:
         target = dest / p.relative_to(out)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(p, target)
-    print(f"saved {n} cell records of {len(done)} finished rows and {len(files)} result files into {dest}")
+    lost = _carry_unsaved_cpu(records, kept, dest)
+    print(f"saved {len(kept)} cell records of {len(done)} finished rows and {len(files)} result files into {dest}"
+          + (f"; the CPU of {lost} finished cells of unfinished rows (the data's too) as earlier attempts" if lost else ""))
     return 0
+
+
+def _carry_unsaved_cpu(records: dict[str, Path], kept: set[str], dest: Path) -> int:
+    """A finished cell whose record is not saved (the data cell, a train cell of a chain still to finish) runs again
+    on the next machine; its CPU so far goes with the state as an earlier attempt of that cell, so the rerun's
+    record counts every attempt since the first start (engine/attempts/CELL.json, read by ldt.benchmark.cells)."""
+    n = 0
+    for cid, path in records.items():
+        if cid in kept:
+            continue
+        cpu = json.loads(path.read_text()).get("cpu_seconds")
+        if cpu:
+            target = dest / "engine" / "attempts" / path.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(json.dumps({"earlier": [round(float(cpu), 2)]}) + "\n")
+            n += 1
+    return n
 
 
 def _refuse(message: str) -> None:

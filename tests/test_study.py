@@ -193,6 +193,10 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     (out / "eval-more" / "e8" / "dt" / "seed0.json").unlink()
     assert state.save(out, tmp_path / "state") == 0
     assert not list((tmp_path / "state").rglob("*.safetensors")) and not (tmp_path / "state" / "subsets").exists()
+    # a finished cell whose record stays behind (the prefix, remade next time) leaves its CPU as an earlier attempt
+    carried = json.loads((tmp_path / "state" / "engine" / "attempts" / "subset__e4.json").read_text())
+    assert carried == {"earlier": [json.loads((out / "cells" / "subset__e4.json").read_text())["cpu_seconds"]]}
+    assert carried["earlier"][0] > 0
     fresh = tmp_path / "fresh"
     assert state.restore(tmp_path / "state", fresh) == 0
     # named by its file this time: benchmark.json records the study's name, so the file resumes the name's folder
@@ -204,6 +208,9 @@ def test_study_tiny_runs_every_stage_and_a_rerun_redoes_nothing(tiny_latent, tmp
     assert ran == ["more__dt__e8__seed0", "select__dt__e8__seed0", "subset__e4", "target__dt__e8__seed0",
                    "train__dt__e8__seed0"], ran
     assert "its chain retrains" in capsys.readouterr().out
+    remade = json.loads((fresh / "cells" / "subset__e4.json").read_text())
+    assert remade["earlier_attempts_cpu_seconds"] == carried["earlier"]
+    assert remade["cpu_seconds"] > carried["earlier"][0]  # every attempt since the first start
     # the same rows (the CPU total differs by the remade prefix's seconds, a retrained row's CPU-h by its retraining)
     assert without_cpu((fresh / "results.md").read_text()) == without_cpu(results)
 
