@@ -75,7 +75,7 @@ def save(out: Path, dest: Path) -> int:
         shutil.copy2(p, target)
     lost = _carry_unsaved_cpu(records, kept, dest)
     print(f"saved {len(kept)} cell records of {len(done)} finished rows and {len(files)} result files into {dest}"
-          + (f"; the CPU of {lost} finished cells of unfinished rows (the data's too) as earlier attempts" if lost else ""))
+          + (f"; the CPU of {lost} finished cells whose records stay behind, as earlier attempts" if lost else ""))
     return 0
 
 
