@@ -54,12 +54,13 @@ def x264_cpu_mask() -> int | None:
     return int(detect()) & ~X264_CPU_AVX512
 
 
-def _encoder_class():
+@functools.cache
+def encoder_class() -> type:
+    """lerobot's RGBEncoderConfig whose codec options also hold x264 below AVX-512, made once: lerobot (seconds
+    to import) loads only when a collection writes its first episode."""
     from lerobot.configs.video import RGBEncoderConfig
 
     class X264Encoder(RGBEncoderConfig):
-        """lerobot's RGBEncoderConfig, whose codec options also hold x264 below AVX-512 (see the module)."""
-
         def get_codec_options(self, encoder_threads: int | None = None, as_strings: bool = False) -> dict:
             options = super().get_codec_options(encoder_threads, as_strings)
             mask = x264_cpu_mask() if self.vcodec in ("h264", "libx264") else None
@@ -67,16 +68,8 @@ def _encoder_class():
                 options["x264-params"] = f"asm={mask}"
             return options
 
+    X264Encoder.__qualname__ = "X264Encoder"  # pickled by name: the module's __getattr__ below finds it
     return X264Encoder
-
-
-@functools.cache
-def encoder_class() -> type:
-    """The class, made once: lerobot is imported only when a collection writes its first episode."""
-    cls = _encoder_class()
-    cls.__module__, cls.__qualname__ = __name__, "X264Encoder"
-    globals()["X264Encoder"] = cls  # where pickle looks it up (episodes are written in worker processes)
-    return cls
 
 
 def video_encoder():
