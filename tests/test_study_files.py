@@ -119,3 +119,15 @@ def test_a_missing_file_or_unknown_name_is_one_line(tmp_path, capsys, monkeypatc
     monkeypatch.setattr(ldt.benchmark.study, "EXPERIMENTS", tmp_path / "installed")  # no experiments/ at all
     with pytest.raises(UsageError, match="a study name \\(source checkout only\\)"):
         find_study("paper-data")
+
+
+def test_a_seed_of_four_full_size_rows_shares_a_chunk_so_the_short_chains_fill_the_core_the_long_one_holds():
+    study = load_study(EXPERIMENTS / "paper_claim" / "preset.toml")
+    cells = plan_study(OUT, study, FACTS, OUT / "data" / "latent", TEST_SEED)
+
+    def trains(width):
+        return [sorted(c.id for c in g if c.id.startswith("train/")) for g in _chunks(study, cells, width)[1:]]
+
+    assert trains(4)[0] == sorted(f"train/{m}/e303/seed0" for m in ("dt", "bc", "dt-10%", "bc-10%"))
+    assert len(trains(4)) == 5 and all(len(t) == 4 for t in trains(4))  # a seed a chunk, its four rows' chains
+    assert trains(2)[0] == ["train/bc/e303/seed0", "train/dt/e303/seed0"] and len(trains(2)) == 10

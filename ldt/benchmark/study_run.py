@@ -51,7 +51,7 @@ def run_study(args) -> int:
         print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
               "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
-    for group in _chunks(study, cells):
+    for group in _chunks(study, cells, width=max(2, 2 * engine.workers)):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
         check_same_world(out)  # (once the world model is made: before a dream reads it)
         write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates,
@@ -207,9 +207,9 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int, cell_d
     return facts, plan_study(out, study, facts, cell_data or latent, test_seed)
 
 
-def _chunks(study: StudyPreset, cells: list) -> list[list]:
+def _chunks(study: StudyPreset, cells: list, width: int = 4) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the full-size table a training
-    seed at a time (two methods' chains of one seed a chunk, each with its snapshots' tests: a session that stops
+    seed at a time (`width` methods' chains of one seed a chunk, each with its snapshots' tests: a session that stops
     keeps every finished chain, and scripts/study_state.py carries finished chains, not finished cells), then the
     headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the smaller sizes
     of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
@@ -231,15 +231,17 @@ def _chunks(study: StudyPreset, cells: list) -> list[list]:
         head = f"train/{m.name}/e{size}/"
         return sorted({c.id[len(head):] for c in cells if c.id.startswith(head)}, key=lambda s: int(s[4:]))
 
-    def by_seed(two: list) -> list[list]:  # (method, size) chains two at a time, a seed at a time
-        rows = [[f"/{m.name}/e{size}/{seed}/" for seed in seeds(m, size)] for m, size in two]
+    def by_seed(some: list) -> list[list]:  # (method, size) chains a seed at a time
+        rows = [[f"/{m.name}/e{size}/{seed}/" for seed in seeds(m, size)] for m, size in some]
         return [chunk([r[i] for r in rows if i < len(r)]) for i in range(max(map(len, rows)))]
 
     def by_two(chains: list) -> list[list]:
         return [chunk([f"/{m.name}/e{size}/" for m, size in chains[i:i + 2]]) for i in range(0, len(chains), 2)]
 
     full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
-    table = [g for i in range(0, len(full), 2) for g in by_seed(full[i:i + 2])]
+    # a chunk's waves wait for its longest cell: with twice as many chains as cores, the heaviest-first pool fills
+    # the cores the short chains free while the long one trains (dt's 24k updates beside bc's idled a core ~26 min)
+    table = [g for i in range(0, len(full), width) for g in by_seed(full[i:i + width])]
     # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
     # curves for the rows listed first
     scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
