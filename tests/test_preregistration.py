@@ -132,12 +132,14 @@ def test_the_claim_study_tests_on_its_registered_fresh_draw_and_every_snapshot_l
     snap = ids["curve/dt/e303/seed0/step1500"].argv
     assert snap[snap.index("--policy") + 1].endswith("runs/e303/dt/seed0/snapshots/step-0001500")
     assert snap[snap.index("--episodes") + 1] == "20" and not any(c.startswith("curve/dt-10%") for c in ids)
-    # a training seed at a time, dt's and bc's chains together, each with its snapshots' tests: a session that
-    # stops keeps whole chains (scripts/study_state.py carries finished chains only)
+    # a training seed at a time, the four rows' chains together (2 cores: the short ones fill the core the long
+    # one leaves), each with its snapshots' tests: a session that stops keeps whole chains
+    # (scripts/study_state.py carries finished chains only)
+    rows = ("dt", "bc", "dt-10%", "bc-10%")
     first = {c.id for c in _chunks(CLAIM, cells)[1]}
-    assert first == {f"{kind}/{m}/e303/seed0" for kind in ("train", "select", "eval") for m in ("dt", "bc")} | {
-        "target/dt/e303/seed0"} | {f"curve/{m}/e303/seed0/step{s}" for m in ("dt", "bc")
-                                   for s in (1500, 3000, 6000, 12000, 24000)}
+    assert first == {f"{kind}/{m}/e303/seed0" for kind in ("train", "select", "eval") for m in rows} | {
+        "target/dt/e303/seed0", "target/dt-10%/e303/seed0"} | {f"curve/{m}/e303/seed0/step{s}" for m in ("dt", "bc")
+                                                               for s in (1500, 3000, 6000, 12000, 24000)}
 
 
 def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_exploratory_and_the_data_is_checked(tmp_path):
@@ -167,3 +169,58 @@ def test_a_change_of_the_studys_settings_after_the_first_cell_turns_it_explorato
     (tmp_path / "q.md").write_text(text.replace("val_episodes = 10\n", 'val_episodes = 10\nlatent_sha256 = "9c30"\n'))
     with pytest.raises(ConfigError, match="latent_sha256: expected 64 hex digits"):
         load_preregistration(tmp_path / "q.md")
+
+
+def test_a_ratio_to_the_best_behaviour_policy_has_the_hand_computed_two_level_distribution():
+    from ldt.benchmark.contrasts import ratio, resampled_means
+
+    # a[i][j] = 4i + 2j as above: mean(a*) = 2 S + T; b = [1, 3] on the two tracks: mean(b*) = 1 + T, with the
+    # same T (the tracks are drawn once for both rows). ratio* = (2 S + T) / (1 + T): P(ratio* <= 1) = P(S = 0) = 1/4,
+    # E = 1.5833 (enumerated over S, T ~ Binomial(2, 1/2)); its 2.5% and 97.5% points sit in the masses at 0 and 4
+    a, b = [[0.0, 2.0], [4.0, 6.0]], [[1.0, 3.0]]
+    ma, mb = resampled_means(a, b, reps=40_000, seed=1)
+    draws = ma / mb
+    assert abs(np.mean(draws <= 1) - 0.25) < 0.01 and abs(draws.mean() - 1.5833) < 0.02
+    assert ratio(a, b, reps=40_000, seed=1) == (1.5, (0.0, 4.0))
+    assert np.array_equal(ma - mb, replicates(a, b, reps=40_000, seed=1))  # the same resampling as a difference
+    with pytest.raises(ValueError, match="positive mean"):
+        ratio(a, [[-1.0, -3.0]])
+
+
+def test_results_set_the_papers_table_3_beside_dt_and_bc_with_their_ratios(tmp_path):
+    from ldt.benchmark.paper_table import paper_lines
+    from ldt.benchmark.statistics import summarise
+
+    assert CLAIM.paper_table == ("dt", "bc", "dt-10%", "bc-10%")
+    rows, best = _rows()
+    best = {**best, "summary": summarise([best["returns"]])}
+    behaviour = [best, {"name": "random", "summary": summarise([[-30.0, -32.0]])}]
+    text = "\n".join(paper_lines(CLAIM, rows, behaviour, best, frames=303_000))
+    assert "| best behaviour policy | PPO-LSTM 1 (online) | 545.8 ± 127.4 | 1.00 | pursuit:skill=0.7 |" in text
+    dt = next(x for x in text.splitlines() if x.startswith("| DT, whole mixture |")).split(" | ")
+    assert dt[1:4] == ["Latent Decision Transformer", "433.0 ± 60.5", "0.79"] and dt[4] == "dt"
+    a = np.asarray(rows[0]["returns"])
+    want = a.mean() / np.mean(best["returns"])
+    got, lo, hi = (float(x) for x in dt[6].replace("[", "").replace("]", "").replace(",", "").rstrip(" |").split())
+    assert got == pytest.approx(want, abs=0.005) and lo < got < hi and dt[5].endswith("(5 × 100)")
+    assert "| BC, whole mixture | Behavioral Cloning | -52.7 ± 13.3 | -0.10 | bc |" in text
+    diff = next(x for x in text.splitlines() if x.startswith("| DT − BC |"))
+    assert "| +485.7 |" in diff and f"{a.mean() - np.mean(rows[1]['returns']):+.1f} [" in diff
+    assert "| filtered data (not in the paper) | – | – | – | dt-10% |" in text
+    assert "| filtered data (not in the paper) | – | – | – | – | pending | |" in text  # bc-10% has not run
+    assert "24,000 × 64 updates (5.1 passes over its 303,000 frames), 5 training seeds, 100 test tracks" in text
+    assert "(550." in text or "to -31.0 on this draw" in text
+
+
+def test_paper_table_names_rows_of_the_study_and_plans_nothing(tmp_path):
+    from ldt.benchmark.study import load_study
+
+    text = (EXPERIMENTS / "paper_claim" / "preset.toml").read_text()
+    without = tmp_path / "without.toml"
+    without.write_text(text.replace('paper_table = ["dt", "bc", "dt-10%", "bc-10%"]\n', ""))
+    (tmp_path / "preregistration.md").write_text((EXPERIMENTS / "paper_claim" / "preregistration.md").read_text())
+    assert load_study(without).settings_sha256 == CLAIM.settings_sha256 and load_study(without).paper_table == ()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('paper_table = ["dt", "bc",', 'paper_table = ["dt", "bcc",'))
+    with pytest.raises(ConfigError, match=r"bad.toml: paper_table: 'bcc' is not a row of the study"):
+        load_study(bad)

@@ -55,20 +55,37 @@ def _matrix(returns, name: str) -> np.ndarray:
     return x
 
 
-def replicates(a, b, reps: int = REPS, seed: int = SEED) -> np.ndarray:
-    """`reps` bootstrap differences mean(a*) − mean(b*): training seeds resampled per row, test seeds jointly."""
+def resampled_means(a, b, reps: int = REPS, seed: int = SEED) -> tuple[np.ndarray, np.ndarray]:
+    """`reps` bootstrap means (mean(a*), mean(b*)): training seeds resampled per row, test seeds jointly."""
     a, b = _matrix(a, "a"), _matrix(b, "b")
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"the two rows are not on the same test seeds ({a.shape[1]} vs {b.shape[1]} columns)")
     rng = np.random.default_rng(seed)
-    n_test, out = a.shape[1], []
+    n_test, ma, mb = a.shape[1], [], []
     for done in range(0, reps, CHUNK):  # (chunk, seeds, tracks) gathers: ~4 MB each for 5 seeds x 100 tracks
         k = min(CHUNK, reps - done)
         cols = rng.integers(0, n_test, (k, 1, n_test))
         ra = rng.integers(0, a.shape[0], (k, a.shape[0], 1))
         rb = rng.integers(0, b.shape[0], (k, b.shape[0], 1))
-        out.append(a[ra, cols].mean(axis=(1, 2)) - b[rb, cols].mean(axis=(1, 2)))
-    return np.concatenate(out)
+        ma.append(a[ra, cols].mean(axis=(1, 2)))
+        mb.append(b[rb, cols].mean(axis=(1, 2)))
+    return np.concatenate(ma), np.concatenate(mb)
+
+
+def replicates(a, b, reps: int = REPS, seed: int = SEED) -> np.ndarray:
+    """`reps` bootstrap differences mean(a*) − mean(b*): training seeds resampled per row, test seeds jointly."""
+    ma, mb = resampled_means(a, b, reps=reps, seed=seed)
+    return ma - mb
+
+
+def ratio(a, b, reps: int = REPS, seed: int = SEED) -> tuple[float, tuple[float, float]]:
+    """mean(a) / mean(b) (b: a reference with a positive mean, e.g. the best behaviour policy) and its two-level
+    percentile interval at 1 − ALPHA, from the same resampling as a difference."""
+    am, bm = _matrix(a, "a"), _matrix(b, "b")
+    if bm.mean() <= 0:
+        raise ValueError(f"a ratio needs a reference with a positive mean (got {bm.mean():.1f})")
+    ma, mb = resampled_means(am, bm, reps=reps, seed=seed)
+    return float(am.mean() / bm.mean()), _interval(ma / mb, 1 - ALPHA)
 
 
 def _interval(draws: np.ndarray, level: float) -> tuple[float, float]:
@@ -109,4 +126,4 @@ def holm_family(pairs: dict[str, tuple], reps: int = REPS, seed: int = SEED) -> 
     return out
 
 
-__all__ = ["Contrast", "contrast", "holm_family", "replicates", "ALPHA", "REPS"]
+__all__ = ["Contrast", "contrast", "holm_family", "ratio", "replicates", "resampled_means", "ALPHA", "REPS"]

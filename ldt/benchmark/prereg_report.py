@@ -15,7 +15,7 @@ from ldt.benchmark.study import curve_path
 from ldt.training.snapshots import snapshot_steps
 
 
-def _matrix(returns: list[list[float]], seeds_list: list[list[int]], n: int) -> dict[int, list[float]]:
+def on_draw(returns: list[list[float]], seeds_list: list[list[int]], n: int) -> dict[int, list[float]]:
     """{test seed: [return of each training seed]} over the first `n` test seeds of each training seed (the
     registered draw; a second draw, if any, is left out), only seeds every training seed ran."""
     by_seed: dict[int, list[float]] = {}
@@ -27,9 +27,9 @@ def _matrix(returns: list[list[float]], seeds_list: list[list[int]], n: int) -> 
 
 def _side(name: str, rows: dict[str, dict], best: dict | None, n: int) -> dict[int, list[float]] | None:
     if name == BEST:
-        return _matrix([best["returns"]], [best["seeds"]], n) if best else None
+        return on_draw([best["returns"]], [best["seeds"]], n) if best else None
     r = rows.get(name)
-    return _matrix(r["returns"], r["seeds_list"], n) if r else None
+    return on_draw(r["returns"], r["seeds_list"], n) if r else None
 
 
 def registered_lines(study, rows: list[dict], best: dict | None, registered) -> list[str]:
@@ -115,4 +115,4 @@ def curve_test_lines(out: Path, study, figure: Path) -> list[str]:
     return [*lines, "", f"![test-set learning curves](figures/{figure.name})", ""]
 
 
-__all__ = ["registered_lines", "curve_test_lines", "curve_rows"]
+__all__ = ["registered_lines", "curve_test_lines", "curve_rows", "on_draw"]

@@ -84,6 +84,8 @@ class StudyPreset:
     preregistration: str = ""     # a file beside the preset (ldt.benchmark.preregistration): the confirmatory contrasts
     world_model_flags: tuple[str, ...] = ()  # `ldt train-world-model`'s, for the imaginations' world model
     imaginations: list[StudyImagination] = field(default_factory=list)
+    # the seed paper's Table 3 beside these rows (ldt.benchmark.paper_table): its DT's, its BC's, then filtered rows
+    paper_table: tuple[str, ...] = ()
     settings_sha256: str = ""     # (not a key) the file's settings as parsed: what a preregistration pins
 
     def more_tests_at(self, m: StudyMethod, size: int) -> bool:
@@ -103,6 +105,8 @@ class StudyPreset:
 # ---- a study's file ------------------------------------------------------------------------------
 CHOICES = {"val_renderer": ("exact", "fast"), "trainer": ("ldt", "lerobot")}
 MAY_BE_ZERO = {"more_test_episodes", "curve_test_episodes", "seed"}  # every other count is at least 1
+# keys that plan no cell (a file beside the preset; a report's layout): adding one keeps a study's settings
+UNPINNED = ("preregistration", "paper_table")
 _KINDS = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
 
 
@@ -134,7 +138,7 @@ def load_study(path: Path) -> StudyPreset:
         raise ConfigError(f"{path}: not TOML ({err})") from None
     # what the file sets, not how it is written (comments, order) nor the defaults of keys it leaves out, so a
     # later ldt with more keys reads the same study as the same settings
-    settings = hashlib.sha256(json.dumps({k: v for k, v in table.items() if k != "preregistration"},
+    settings = hashlib.sha256(json.dumps({k: v for k, v in table.items() if k not in UNPINNED},
                                          sort_keys=True).encode()).hexdigest()
     methods = table.pop("methods", None)
     dreams = table.pop("imaginations", [])
@@ -200,9 +204,12 @@ def _check_study(study: StudyPreset, path: Path) -> None:
         if any(s > study.episodes for s in m.sizes):
             raise ConfigError(f"{path}: methods[{i}] ({m.name}).sizes: {list(m.sizes)} exceed episodes = "
                               f"{study.episodes}")
-    for name in study.versus:
-        if name not in names:
-            raise ConfigError(f"{path}: versus: {name!r} is not a row of the study ({', '.join(names)})")
+    for key in ("versus", "paper_table"):
+        for name in getattr(study, key):
+            if name not in names:
+                raise ConfigError(f"{path}: {key}: {name!r} is not a row of the study ({', '.join(names)})")
+    if len(study.paper_table) == 1:
+        raise ConfigError(f"{path}: paper_table: {list(study.paper_table)} names a DT row but no BC row")
     if study.curve_test_episodes > study.test_episodes:
         raise ConfigError(f"{path}: curve_test_episodes: {study.curve_test_episodes} exceeds test_episodes = "
                           f"{study.test_episodes} (a snapshot's tests are the first of the row's test seeds)")

@@ -12,6 +12,7 @@ from ldt.benchmark.imagination import imagination_lines
 from ldt.benchmark.study import StudyPreset, behaviour_path, eval_path, more_path, run_dir
 from ldt.benchmark.figures import axes as _axes
 from ldt.benchmark.figures import save as _save
+from ldt.benchmark.paper_table import paper_lines
 from ldt.benchmark.prereg_report import curve_test_lines, registered_lines
 from ldt.benchmark.statistics import summarise
 
@@ -371,6 +372,7 @@ def write_study_results(out: Path, study: StudyPreset, facts: dict, ledger_cpu: 
              + f"; checkpoints chosen on {study.val_episodes} validation episodes per snapshot "
              f"({study.val_renderer} renderer); ↑: the last snapshot was chosen (the curve still rises).", "",
              *registered_lines(study, full, best, registered),
+             *paper_lines(study, full, behaviour, best, facts.get("frames")),
              *headline_lines(full, behaviour, best), "",
              *versus_lines(full, (*study.versus, *(m.name for m in study.methods if m.trainer == "lerobot"))), "",
              f"## Return distributions ({study.episodes} episodes)", "",
