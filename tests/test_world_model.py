@@ -101,6 +101,19 @@ def test_a_replayed_return_tracks_the_real_one_where_the_model_knows_the_dynamic
     assert got[15]["correlation"] > 0.8 and got[15]["predicted"] == pytest.approx(got[15]["real"], rel=0.15), got
 
 
+def test_the_uncertainty_is_the_members_std_in_units_of_the_latents_spread(world):
+    from ldt.evaluation.dream import load_world_model
+
+    wm, _ = load_world_model(str(world[1]))
+    g = torch.Generator().manual_seed(0)
+    z, a = torch.randn(7, wm.config.history, D, generator=g), torch.rand(7, wm.config.history, 3, generator=g)
+    r, mask = torch.randn(7, wm.config.history, generator=g), torch.ones(7, wm.config.history)
+    got = wm.step(z, a, r, mask)["uncertainty"]
+    members = wm.members(z, a, r, mask)["z"]                                        # (5, 7, D)
+    want = (members.std(dim=0, unbiased=True) / wm.z_std).mean(-1)
+    assert got.shape == (7,) and torch.allclose(got, want, rtol=1e-5, atol=1e-7) and (got > 0).all()
+
+
 def test_a_dream_without_its_uncertainty_stop_stays_in_the_datas_box(world):
     from ldt.data.contracts import read_columns
     from ldt.data.transitions import Transitions

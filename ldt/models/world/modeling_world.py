@@ -83,9 +83,11 @@ class WorldModel(nn.Module, PyTorchModelHubMixin, **HUB_KWARGS):
         termination probability (B), and `uncertainty` (B): the members' disagreement, the standard deviation of
         their predicted latents in units of the latent's own spread, averaged over dimensions."""
         out = self.members(z, a, r, mask)
-        spread = (out["z"].std(dim=0) / self.z_std).mean(dim=-1) if self.config.ensemble > 1 else \
+        e, z_next, reward = out["z"].shape[0], out["z"].mean(0), out["reward"].mean(0)
+        # the members' (unbiased) std by hand: torch's std over the leading dim takes a slow CPU path, 0.9 ms for
+        # (5, 16, 256) against 34 us, a third of a dream step
+        spread = ((out["z"] - z_next).square().sum(0).div(e - 1).sqrt() / self.z_std).mean(dim=-1) if e > 1 else \
             torch.zeros(out["z"].shape[1])
-        z_next, reward = out["z"].mean(0), out["reward"].mean(0)
         c = self.config
         if c.latent_clip is not None:  # the dream stays in the data's box (configuration_world says why)
             lo, hi = self.z_mean - c.latent_clip * self.z_std, self.z_mean + c.latent_clip * self.z_std
