@@ -207,7 +207,9 @@ def test_results_set_the_papers_table_3_beside_dt_and_bc_with_their_ratios(tmp_p
     diff = next(x for x in text.splitlines() if x.startswith("| DT − BC |"))
     assert "| +485.7 |" in diff and f"{a.mean() - np.mean(rows[1]['returns']):+.1f} [" in diff
     assert "| filtered data (not in the paper) | – | – | – | dt-10% |" in text
-    assert "| filtered data (not in the paper) | – | – | – | – | pending | |" in text  # bc-10% has not run
+    assert "| filtered data (not in the paper) | – | – | – | bc-10% | pending | – |" in text  # not run yet
+    table = [x for x in text.splitlines() if x.startswith("|")]
+    assert len(table) == 8 and all(x.count("|") == 8 for x in table), table  # 7 columns on every row
     assert "24,000 × 64 updates (5.1 passes over its 303,000 frames), 5 training seeds, 100 test tracks" in text
     assert "(550." in text or "to -31.0 on this draw" in text
 

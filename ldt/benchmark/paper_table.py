@@ -14,7 +14,7 @@ from ldt.benchmark.prereg_report import on_draw
 PAPER_BEST = ("PPO-LSTM 1 (online)", 545.77, 127.44)
 PAPER_DT = ("Latent Decision Transformer", 432.97, 60.47)
 PAPER_BC = ("Behavioral Cloning", -52.69, 13.26)
-PAPER_MIXTURE = "PPO-LSTM 1 and 2, PPO 1 and 2 (545.8 to −93.7)"
+PAPER_MIXTURE = "PPO-LSTM 1 and 2, PPO 1 and 2 (545.8 to -93.7)"
 PAPER_BUDGET = "~10 epochs over its 303 episodes (4 hours on one GPU), one run"
 
 
@@ -25,25 +25,23 @@ def _on_best(row: dict, best: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array([mine[s] for s in common]).T, np.array([ref[s] for s in common]).T
 
 
-def _ldt_cells(row: dict | None, best: dict, n: int) -> str:
-    if row is None:
-        return "– | pending | |"
-    a, b = _on_best(row, best, n)
-    if a.shape[1] < 2:
-        return f"{row['name']} | pending | |"
-    r, (lo, hi) = ratio(a, b)
-    return (f"{row['name']} | {a.mean():.1f} ± {a.std(ddof=1):.1f} ({a.shape[0]} × {a.shape[1]}) | "
-            f"{r:.2f} [{lo:.2f}, {hi:.2f}]")
+def _ldt_cells(name: str, row: dict | None, best: dict, n: int) -> str:
+    """Three cells: the row's name, its return (training seeds × tracks), its ratio to `best` with a CI."""
+    a = _on_best(row, best, n)[0] if row is not None else None
+    if a is None or a.shape[1] < 2:
+        return f"{name} | pending | –"
+    r, (lo, hi) = ratio(a, _on_best(row, best, n)[1])
+    return f"{name} | {a.mean():.1f} ± {a.std(ddof=1):.1f} ({a.shape[0]} × {a.shape[1]}) | {r:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
 def _difference(dt: dict | None, bc: dict | None, best: dict, n: int) -> str:
     if dt is None or bc is None:
-        return "pending |"
+        return "pending | –"
     (a, _), (b, _) = _on_best(dt, best, n), _on_best(bc, best, n)
     if a.shape[1] != b.shape[1] or a.shape[1] < 2:
-        return "pending |"
+        return "pending | –"
     c, _ = contrast("DT − BC", a, b)
-    return f"{c.estimate:+.1f} [{c.ci[0]:+.1f}, {c.ci[1]:+.1f}] |"
+    return f"{c.estimate:+.1f} [{c.ci[0]:+.1f}, {c.ci[1]:+.1f}] (two-level) | –"
 
 
 def paper_lines(study, rows: list[dict], behaviour: list[dict], best: dict | None, frames: int | None) -> list[str]:
@@ -63,12 +61,12 @@ def paper_lines(study, rows: list[dict], behaviour: list[dict], best: dict | Non
              f"| best behaviour policy | {PAPER_BEST[0]} | {PAPER_BEST[1]:.1f} ± {PAPER_BEST[2]:.1f} | 1.00 | "
              f"{best['name']} | {s.mean:.1f} ± {s.std:.1f} (1 × {s.episodes}) | 1.00 |",
              f"| DT, whole mixture | {PAPER_DT[0]} | {PAPER_DT[1]:.1f} ± {PAPER_DT[2]:.1f} | "
-             f"{paper_ratio(PAPER_DT[1])} | {_ldt_cells(dt, best, n)} |",
+             f"{paper_ratio(PAPER_DT[1])} | {_ldt_cells(dt_name, dt, best, n)} |",
              f"| BC, whole mixture | {PAPER_BC[0]} | {PAPER_BC[1]:.1f} ± {PAPER_BC[2]:.1f} | "
-             f"{paper_ratio(PAPER_BC[1])} | {_ldt_cells(bc, best, n)} |",
+             f"{paper_ratio(PAPER_BC[1])} | {_ldt_cells(bc_name, bc, best, n)} |",
              f"| DT − BC | | {PAPER_DT[1] - PAPER_BC[1]:+.1f} | | {dt_name} − {bc_name} | "
              f"{_difference(dt, bc, best, n)} |"]
-    lines += [f"| filtered data (not in the paper) | – | – | – | {_ldt_cells(by_name.get(f), best, n)} |"
+    lines += [f"| filtered data (not in the paper) | – | – | – | {_ldt_cells(f, by_name.get(f), best, n)} |"
               for f in filtered]
     means = [b["summary"].mean for b in behaviour]
     m = next((m for m in study.methods if m.name == dt_name), None)
