@@ -125,9 +125,21 @@ def test_a_seed_of_four_full_size_rows_shares_a_chunk_so_the_short_chains_fill_t
     study = load_study(EXPERIMENTS / "paper_claim" / "preset.toml")
     cells = plan_study(OUT, study, FACTS, OUT / "data" / "latent", TEST_SEED)
 
-    def trains(width):
-        return [sorted(c.id for c in g if c.id.startswith("train/")) for g in _chunks(study, cells, width)[1:]]
+    def trains(workers):
+        return [sorted(c.id for c in g if c.id.startswith("train/")) for g in _chunks(study, cells, workers)[1:]]
 
-    assert trains(4)[0] == sorted(f"train/{m}/e303/seed0" for m in ("dt", "bc", "dt-10%", "bc-10%"))
-    assert len(trains(4)) == 5 and all(len(t) == 4 for t in trains(4))  # a seed a chunk, its four rows' chains
-    assert trains(2)[0] == ["train/bc/e303/seed0", "train/dt/e303/seed0"] and len(trains(2)) == 10
+    assert trains(2)[0] == sorted(f"train/{m}/e303/seed0" for m in ("dt", "bc", "dt-10%", "bc-10%"))
+    assert len(trains(2)) == 5 and all(len(t) == 4 for t in trains(2))  # a seed a chunk, its four rows' chains
+    assert trains(1)[0] == ["train/bc/e303/seed0", "train/dt/e303/seed0"] and len(trains(1)) == 10
+
+
+def test_a_seed_whose_rows_all_wait_on_one_dreamer_shares_its_chunk_with_the_next_seed():
+    study = load_study(EXPERIMENTS / "imagination" / "preset.toml")
+    cells = plan_study(OUT, study, FACTS, OUT / "data" / "latent", TEST_SEED)
+    chunks = _chunks(study, cells, workers=2)[1:]
+    seeds = [sorted({c.id.rsplit("/seed", 1)[1].split("/")[0] for c in g if c.id.startswith("train/")})
+             for g in chunks]
+    # seed s's three imagined rows learn from bc-10% seed s's dreams: one set of chains a seed, so two seeds a chunk
+    assert seeds == [["0", "1"], ["2", "3"], ["4"]], seeds
+    assert sum(c.id.startswith("imagine/") for c in chunks[0]) == 6  # both seeds' dreams, after their dreamers
+    assert len(_chunks(study, cells, workers=1)) == 1 + 2 * 5  # one core: two rows of one seed a chunk

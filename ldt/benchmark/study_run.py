@@ -51,7 +51,7 @@ def run_study(args) -> int:
         print(f"[benchmark] {tag}: its checkpoint is not here (a restored row: results only); its chain retrains "
               "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
-    for group in _chunks(study, cells, width=max(2, 2 * engine.workers)):
+    for group in _chunks(study, cells, workers=engine.workers):
         failed += list(execute(group, out, ledger, engine, save_wall) or [])
         check_same_world(out)  # (once the world model is made: before a dream reads it)
         write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates,
@@ -207,10 +207,11 @@ def _planned(out: Path, study: StudyPreset, latent: Path, test_seed: int, cell_d
     return facts, plan_study(out, study, facts, cell_data or latent, test_seed)
 
 
-def _chunks(study: StudyPreset, cells: list, width: int = 4) -> list[list]:
+def _chunks(study: StudyPreset, cells: list, workers: int = 2) -> list[list]:
     """The cells in the order they run: the data preparation and behaviour rows, then the full-size table a training
-    seed at a time (`width` methods' chains of one seed a chunk, each with its snapshots' tests: a session that stops
-    keeps every finished chain, and scripts/study_state.py carries finished chains, not finished cells), then the
+    seed at a time (2 × `workers` methods' chains of a seed a chunk, each with its snapshots' tests, and as many
+    seeds as give `workers` chains that wait on none of the others: a session that stops keeps every finished chain,
+    and scripts/study_state.py carries finished chains, not finished cells), then the
     headline rows' more test episodes (`more/`: while their checkpoints are on this machine), then the smaller sizes
     of the data-scaling curve (a method's sizes together), then the one-seed side questions (`side`)."""
     prep = [c for c in cells if c.id.split("/")[0] in ("subset", "relabel", "world")
@@ -241,13 +242,43 @@ def _chunks(study: StudyPreset, cells: list, width: int = 4) -> list[list]:
     full = [p for p in pairs if not p[0].side and p[1] == study.episodes]
     # a chunk's waves wait for its longest cell: with twice as many chains as cores, the heaviest-first pool fills
     # the cores the short chains free while the long one trains (dt's 24k updates beside bc's idled a core ~26 min)
-    table = [g for i in range(0, len(full), width) for g in by_seed(full[i:i + width])]
+    width = max(2, 2 * workers)
+    table = [g for i in range(0, len(full), width) for g in _independent(by_seed(full[i:i + width]), workers)]
     # the smaller sizes a method at a time (its 150 and 60 in one chunk): a study stopped part-way has whole
     # curves for the rows listed first
     scaling = [[p for p in pairs if p[0] is m and p[1] != study.episodes] for m in study.methods if not m.side]
     later = [*([more] if more else []), *(chunk([f"/{m.name}/e{s}/" for m, s in ps]) for ps in scaling if ps),
              *by_two([p for p in pairs if p[0].side])]
     return [g for g in (prep, *table, *later) if g]
+
+
+def _groups_apart(cells: list) -> int:
+    """How many sets of `cells` wait on no cell of another (dependencies among them linking a set)."""
+    root = {c.id: c.id for c in cells}
+
+    def find(x: str) -> str:
+        while root[x] != x:
+            x = root[x] = root[root[x]]
+        return x
+
+    for c in cells:
+        for d in c.deps:
+            if d in root:
+                root[find(c.id)] = find(d)
+    return len({find(c.id) for c in cells})
+
+
+def _independent(chunks: list[list], workers: int) -> list[list]:
+    """Consecutive seeds' chunks merged until each holds `workers` sets of chains that wait on none of the others:
+    a seed whose rows all learn from one dreamer's dreams is one such set, and alone it would leave cores idle
+    while its dreamer trains, then while its dreams are made."""
+    out: list[list] = []
+    for group in chunks:
+        if out and _groups_apart(out[-1]) < workers:
+            out[-1] = out[-1] + group
+        else:
+            out.append(group)
+    return out
 
 
 def _estimates(study: StudyPreset, args, behaviour: list[str]) -> dict[str, float] | None:
