@@ -150,3 +150,31 @@ def test_the_estimate_says_when_its_costs_were_measured_on_another_kind_of_cpu(t
         assert print_estimate(STUDY_TINY, path, "study-tiny") == 0
         printed = capsys.readouterr().out
         assert printed.startswith("study-tiny: 3 training runs") and ("was measured on a CPU with" in printed) == noted
+
+
+def test_a_study_on_given_data_pins_the_kernels_it_ran_with_and_a_resume_elsewhere_matches_them(tmp_path, monkeypatch,
+                                                                                                 capsys):
+    """`ldt benchmark --dataset ID`: no data stage, but its cells' arithmetic is the kernels'. Started under the
+    AVX2 caps on an AVX-512 CPU (to match a study run there, as paper-claim's), the pin says avx2, so a resume on
+    any AVX-512 CPU caps itself alike; on a CPU that cannot, it says so and runs on."""
+    import ldt.core.precision as precision
+    from ldt.benchmark.study_run import check_same_data, match_pinned_kernels
+
+    caps = precision.KERNEL_CAPS["avx2"]
+    wide = {"model": "AMD EPYC", "isa": ["avx2", "avx512f", "avx512_bf16"]}
+    monkeypatch.setattr(precision, "cpu_kernels", lambda: dict(wide))
+    for key, value in caps.items():
+        monkeypatch.setenv(key, value)
+    assert precision.kernels_in_use() == {"model": "AMD EPYC", "isa": ["avx2"]}
+    out = tmp_path / "out"
+    out.mkdir()
+    check_same_data(out, pinned_latent(tmp_path, [9, 11]))
+    assert json.loads((out / "data_hash.json").read_text())["cpu"]["isa"] == ["avx2"]
+    for key in caps:  # a later session on such a CPU, started without the caps
+        monkeypatch.delenv(key)
+    assert precision.kernels_in_use() == wide
+    match_pinned_kernels(out, refuse=False)
+    assert all(os.environ[k] == v for k, v in caps.items()) and "run capped" in capsys.readouterr().out
+    monkeypatch.setattr(precision, "cpu_kernels", lambda: {"model": "X", "isa": []})
+    match_pinned_kernels(out, refuse=False)
+    assert "no cap gives it those kernels: the cells still to run compute with this CPU's" in capsys.readouterr().out

@@ -38,6 +38,8 @@ def run_study(args) -> int:
                               save_wall)) is None:
             return 0  # submitted to Slurm: rerun the same command once the data is made
         check_failed(out, failed)
+    else:  # no data to remake: a resume on another CPU caps its kernels at the first run's where it can
+        match_pinned_kernels(out, refuse=False)
     latent = out / "data" / "latent" if given is None else given
     check_same_data(out, latent)
     if registered is not None:
@@ -92,7 +94,7 @@ def check_same_data(out: Path, latent: Path) -> None:
     refusal says which stage made different data, and the raw dataset's parts' (its rows, episode index, info,
     videos), so that it says which files."""
     from ldt.data.contracts import dataset_hash, read_ldt_meta
-    from ldt.core.precision import cpu_kernels
+    from ldt.core.precision import kernels_in_use
 
     path, current = out / "data_hash.json", dataset_hash(latent)
     meta = read_ldt_meta(latent)
@@ -113,7 +115,7 @@ def check_same_data(out: Path, latent: Path) -> None:
                              f"the recorded cells of {out} were trained and tested on{where}; use another --out")
     else:
         path.write_text(json.dumps({"latent": current, **inputs, "raw_parts": parts, "path": str(latent),
-                                    "cpu": cpu_kernels()}, indent=2) + "\n")
+                                    "cpu": kernels_in_use()}, indent=2) + "\n")
 
 
 def _raw_parts(meta: dict) -> dict[str, str]:
@@ -144,7 +146,11 @@ def match_pinned_kernels(out: Path, refuse: bool = True) -> None:
         print(f"[benchmark] {out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
               f"{describe_cpu(here)}: its cells run capped at the first one's kernels "
               f"({' '.join(f'{k}={v}' for k, v in caps.items())})")
-    elif caps is None and refuse:
+    elif caps is None and not refuse:
+        print(f"[benchmark] {out}: its cells so far ran on a CPU with {describe_cpu(pinned)}; this one has "
+              f"{describe_cpu(here)} and no cap gives it those kernels: the cells still to run compute with this "
+              "CPU's (the same commands, not the same floating-point sums)", flush=True)
+    elif caps is None:
         raise UsageError(f"{out}: its data was made on a CPU with {describe_cpu(pinned)}; this one has "
                          f"{describe_cpu(here)}. "
                          "Remade here, the data would differ from the one its recorded cells used (torch's kernels "

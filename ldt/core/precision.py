@@ -121,6 +121,16 @@ def cpu_kernels() -> dict:
 KERNEL_CAPS = {"avx2": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}}
 
 
+def kernels_in_use() -> dict:
+    """cpu_kernels(), but with the instruction sets above a KERNEL_CAPS cap left out when this process's
+    environment holds that cap: what torch's kernels (and so a cell's arithmetic) use here."""
+    here = cpu_kernels()
+    for isa, caps in KERNEL_CAPS.items():
+        if isa in here["isa"] and all(os.environ.get(k) == v for k, v in caps.items()):
+            return {**here, "isa": here["isa"][:here["isa"].index(isa) + 1]}
+    return here
+
+
 def kernel_caps(pinned: dict, here: dict) -> dict[str, str] | None:
     """The environment under which this CPU runs the kernels of `pinned`'s: {} when they are the same already,
     None when no cap can (fewer instruction sets here, or a set whose cap is not measured)."""
