@@ -22,15 +22,17 @@ def _on_best(row: dict, best: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(training seeds × tracks) of `row` and (1 × tracks) of `best` on the registered draw's tracks both ran."""
     mine, ref = on_draw(row["returns"], row["seeds_list"], n), on_draw([best["returns"]], [best["seeds"]], n)
     common = sorted(set(mine) & set(ref))
+    if not common:
+        return np.zeros((len(row["returns"]), 0)), np.zeros((1, 0))
     return np.array([mine[s] for s in common]).T, np.array([ref[s] for s in common]).T
 
 
 def _ldt_cells(name: str, row: dict | None, best: dict, n: int) -> str:
     """Three cells: the row's name, its return (training seeds × tracks), its ratio to `best` with a CI."""
-    a = _on_best(row, best, n)[0] if row is not None else None
+    a, b = _on_best(row, best, n) if row is not None else (None, None)
     if a is None or a.shape[1] < 2:
         return f"{name} | pending | –"
-    r, (lo, hi) = ratio(a, _on_best(row, best, n)[1])
+    r, (lo, hi) = ratio(a, b)
     return f"{name} | {a.mean():.1f} ± {a.std(ddof=1):.1f} ({a.shape[0]} × {a.shape[1]}) | {r:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
