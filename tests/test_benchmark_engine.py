@@ -33,10 +33,10 @@ def _cells(out: Path) -> list[Cell]:
             eval_cell(out, "e", 6, ("bad",)), eval_cell(out, "f", 7, ("e",))]
 
 
-def _wave_dirs(out: Path) -> dict[str, Path]:
-    """cell id -> the datatrove logging folder of the wave whose task ran it (from the executors' JSON)."""
+def _wave_dirs(out: Path, kind: str = "wave") -> dict[str, Path]:
+    """cell id -> the datatrove logging folder of the wave (or pool) whose task ran it (from the executors' JSON)."""
     found = {}
-    for d in sorted((out / "engine").glob("wave-*")):
+    for d in sorted((out / "engine").glob(f"{kind}-*")):
         for cell in json.loads((d / "executor.json").read_text())["pipeline"][0]["cells"]:
             found[cell["id"]] = d
     return found
@@ -75,8 +75,29 @@ def test_benchmark_engine_options_are_checked_before_anything_runs(tmp_path, cap
     assert not (tmp_path / "b").exists()
 
 
+def test_the_pool_order_is_a_list_schedule_long_chains_first_and_topological():
+    from ldt.benchmark.pool import pool_order
+
+    # two workers: dt's long training, bc's shorter one, two short filtered ones; each with an eval after it
+    cells = [Cell(f"train/{m}", ["train"], weight=w) for m, w in (("bc", 61), ("dt", 87), ("dt10", 22), ("bc10", 15))]
+    cells += [Cell(f"eval/{m}", ["eval"], deps=(f"train/{m}",), weight=7) for m in ("dt", "bc", "dt10", "bc10")]
+    order = [c.id for c in pool_order(cells, workers=2)]
+    # dt and bc start at 0; bc's core then takes dt10 (61), bc's eval waits behind it? no: the longest path first,
+    # so at 61 bc's core takes dt10 (22 + 7) before bc's eval (7); dt's core takes its eval at 87
+    assert order[:3] == ["train/dt", "train/bc", "train/dt10"], order
+    pos = {cid: i for i, cid in enumerate(order)}
+    assert all(pos[d] < pos[c.id] for c in cells for d in c.deps), order  # a topological order
+    assert sorted(order) == sorted(c.id for c in cells)
+    # costs (estimated CPU-seconds) override the weights; an infinite weight leads what waits on it
+    costs = {"train/bc": 200.0}
+    assert [c.id for c in pool_order(cells, workers=1, costs=costs)][0] == "train/bc"
+    first = [Cell("relabel", ["relabel"], weight=float("inf")), Cell("train/q", ["train"], deps=("relabel",),
+                                                                     weight=5), Cell("x", ["eval"], weight=50)]
+    assert [c.id for c in pool_order(first, workers=1)] == ["relabel", "x", "train/q"]
+
+
 @pytest.mark.slow
-def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys, monkeypatch):
+def test_cells_run_in_one_pool_on_two_workers_and_a_rerun_trusts_the_ledger(tmp_path, capsys, monkeypatch):
     import ldt.benchmark.cells
 
     monkeypatch.setattr(ldt.benchmark.cells, "SAVE_EVERY_S", 0.5)
@@ -84,21 +105,20 @@ def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledg
     cells, ledger, saves = _cells(out), Ledger(out), []
     failed = execute(cells, out, ledger, EngineOptions(workers=2), on_done=lambda: saves.append(1))
     assert failed == ["bad", "e", "f"]  # the failed cell and the two that waited on it, nothing else
-    assert len(saves) > 3  # once after each of the 3 waves, and while they ran
+    assert len(saves) > 1  # once after the pool, and while it ran
     recs = ledger.records()
     assert sorted(recs) == ["a", "b", "c", "d"]
     for cid, rec in recs.items():
         assert rec["argv"] == next(c.argv for c in cells if c.id == cid)
         assert 0 < rec["cpu_seconds"] <= 2 * rec["seconds"] + 1, rec  # the cell's own process tree, not its wave's
         assert json.loads((out / "eval" / f"{cid}.json").read_text())["episodes"] == 1
-    # one executor per wave, a task per cell; a wave started only after its dependencies were recorded
-    where = _wave_dirs(out)
-    assert {c: where[c].name[:8] for c in "a b bad c d e f".split()} == {
-        "a": "wave-w00", "b": "wave-w00", "bad": "wave-w00", "c": "wave-w01", "d": "wave-w01", "e": "wave-w01",
-        "f": "wave-w02"}
-    wave2_start = (where["c"] / "executor.json").stat().st_mtime_ns
-    assert all(ledger.path(d).stat().st_mtime_ns <= wave2_start for d in ("a", "b"))
-    assert sorted(p.name for p in (where["a"] / "completions").iterdir()) == ["00000", "00001", "00002"]
+    # one executor for all, a task per cell; a cell started only after its dependencies were recorded
+    where = _wave_dirs(out, "pool")
+    assert len(set(where.values())) == 1 and sorted(where) == sorted("a b bad c d e f".split())
+    for cid, deps in (("c", ("a",)), ("d", ("a", "b"))):
+        started = ledger.path(cid).stat().st_mtime - recs[cid]["seconds"]  # its record is written as it ends
+        assert all(ledger.path(d).stat().st_mtime <= started + 0.05 for d in deps), cid
+    assert len(list((where["a"] / "completions").iterdir())) == 7  # every task completed, the refused ones too
     # the failing cell ran and left its log; its dependents never started (no log)
     assert "--episodes 0" in log_path(out, "bad").read_text()
     assert not log_path(out, "e").exists() and not log_path(out, "f").exists()
@@ -116,8 +136,7 @@ def test_cells_run_as_datatrove_waves_on_two_workers_and_a_rerun_trusts_the_ledg
     # again; the others keep theirs (their markers removed, as a kill before datatrove wrote them would)
     mtimes = {c: ledger.path(c).stat().st_mtime_ns for c in "bcd"}
     ledger.path("a").unlink()
-    for d in {where["c"], where["f"]}:
-        shutil.rmtree(d / "completions")
+    shutil.rmtree(where["c"] / "completions")
     assert execute(cells, out, ledger, EngineOptions(workers=2)) == ["bad", "e", "f"]
     printed = capsys.readouterr().out
     assert sorted(re.findall(r"\[benchmark\] (\w+): done in an earlier run, skipped", printed)) == ["b", "c", "d"]

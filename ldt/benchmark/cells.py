@@ -1,4 +1,5 @@
-"""The cells of `ldt benchmark` as datatrove tasks: waves by dependency depth, run on `--executor local|ray|slurm`.
+"""The cells of `ldt benchmark` as datatrove tasks: waves by dependency depth, run on `--executor local|ray|slurm`
+(local: one pool instead, ldt.benchmark.pool).
 
 A cell is one `ldt` command (`python -m ldt ...`, one torch thread, its log in `OUT/logs/`). `execute` groups
 the cells still to do into waves by dependency depth (wave 0: no unfinished dependency; wave k: a dependency
@@ -155,14 +156,19 @@ def _run_cell(cell: Cell, out: Path) -> tuple[int, float, float, list[float]]:
     return proc.returncode, time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, earlier
 
 
-def run_one(cell: Cell, out: Path) -> None:
-    """What task `rank` does for its cell: skip it when recorded, refuse it when a dependency is not, else run it.
+def run_one(cell: Cell, out: Path, pool: frozenset[str] = frozenset()) -> None:
+    """What task `rank` does for its cell: skip it when recorded, refuse it when a dependency is not, else run it;
+    in a pool (ldt.benchmark.pool), first wait for the dependencies among `pool`'s cells.
 
     A failure is recorded, not raised: the task completes, so datatrove goes on with the other cells.
     """
     ledger, failed, attempts = Ledger(out), _failure_path(out, cell.id), _attempts_path(out, cell.id)
     if ledger.done(cell.id):
         return
+    if pool:
+        from ldt.benchmark.pool import wait_for
+
+        wait_for(cell, ledger, lambda d: _failure(out, d), pool)
     missing = [d for d in cell.deps if not ledger.done(d)]
     if missing:
         atomic_write_text(failed, json.dumps({"cell": cell.id, "blocked_by": missing}) + "\n")
@@ -189,9 +195,10 @@ class CellStep(PipelineStep):
     name = "ldt benchmark cell"
     type = "ldt"
 
-    def __init__(self, cells: list[Cell], out: str):
+    def __init__(self, cells: list[Cell], out: str, pool: bool = False):
         super().__init__()
         self.cells, self.out = cells, out
+        self.pool = frozenset(c.id for c in cells) if pool else frozenset()
 
     def run(self, data=None, rank: int = 0, world_size: int = 1):
         from datatrove.utils.logging import logger
@@ -199,7 +206,7 @@ class CellStep(PipelineStep):
         cell = self.cells[rank]
         logger.info(f"ldt benchmark cell {cell.id} runs on host {socket.gethostname()} pid {os.getpid()}")
         with self.track_time(unit="cell"):
-            run_one(cell, Path(self.out))
+            run_one(cell, Path(self.out), self.pool)
         return None
 
 
@@ -238,11 +245,21 @@ def _groups(wave: list[Cell], opts: EngineOptions) -> list[tuple[int, list[Cell]
     return sorted(by.items(), key=lambda kv: -kv[0])
 
 
-def _executors(cells: list[Cell], out: Path, ledger: Ledger,
-               opts: EngineOptions) -> list[tuple[list[Cell], object, Path]]:
-    """One datatrove executor per wave (and GPU group), each `depends=` on the one before it; with its logs."""
+def _executors(cells: list[Cell], out: Path, ledger: Ledger, opts: EngineOptions,
+               costs: dict[str, float] | None = None) -> list[tuple[list[Cell], object, Path]]:
+    """One datatrove executor per wave (and GPU group), each `depends=` on the one before it; with its logs.
+    Local: one executor, its ranks in a list schedule's order (ldt.benchmark.pool), no wave waiting for another."""
     root = opts.logging_dir or Path(out) / "engine"
     chain: list[tuple[list[Cell], object, Path]] = []
+    if opts.executor == "local":
+        from ldt.benchmark.pool import pool_order
+
+        group = pool_order([c for c in cells if not ledger.done(c.id)], opts.workers, costs)
+        key = hashlib.sha1("\n".join(c.id for c in group).encode()).hexdigest()[:8]
+        logs = root / f"pool-{key}"
+        ex = make_executor(opts, [CellStep(group, str(out), pool=True)], len(group), logs, "ldt-bench-pool",
+                           skip_completed=False) if group else None
+        return [(group, ex, logs)] if group else []
     for k, wave in enumerate(waves(cells, ledger)):
         for gpus, group in _groups(wave, opts):
             # a folder per set of cells: its ranks (and datatrove's markers) belong to exactly these cells
@@ -266,7 +283,7 @@ def _clear_markers(chain: list[tuple[list[Cell], object, Path]]) -> None:
 
 
 def execute(cells: list[Cell], out: Path, ledger: Ledger, engine: EngineOptions | None = None,
-            on_done=None) -> list[str] | None:
+            on_done=None, costs: dict[str, float] | None = None) -> list[str] | None:
     """Run the cells the ledger has not recorded on datatrove, a wave at a time; the failed cells' ids (a cell
     whose dependency failed among them), or None when they were submitted to Slurm (a rerun collects them)."""
     opts, out = engine or EngineOptions(), Path(out)
@@ -278,11 +295,13 @@ def execute(cells: list[Cell], out: Path, ledger: Ledger, engine: EngineOptions 
         return _submit_slurm(cells, todo, out, ledger, opts)
     for c in todo:  # an earlier run's failures are tried again
         _failure_path(out, c.id).unlink(missing_ok=True)
-    chain = _executors(cells, out, ledger, opts)
+    chain = _executors(cells, out, ledger, opts, costs)
     _clear_markers(chain)
     for k, (group, ex, logs) in enumerate(chain):
-        print(f"[benchmark] wave {k + 1} of {len(chain)}: {len(group)} cell(s) on {opts.executor} "
-              f"({min(opts.workers, len(group))} at once; logs: {logs})", flush=True)
+        what = ("one pool" if opts.executor == "local" else f"wave {k + 1} of {len(chain)}")
+        print(f"[benchmark] {what}: {len(group)} cell(s) on {opts.executor} ({min(opts.workers, len(group))} at "
+              f"once{', each once what it reads is done' if opts.executor == 'local' else ''}; logs: {logs})",
+              flush=True)
         with _every(SAVE_EVERY_S, on_done):  # the caller's bookkeeping (benchmark.json's wall) outlives a kill
             ex.run()
         _check_finished(group, out, ledger, logs)

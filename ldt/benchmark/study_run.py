@@ -54,7 +54,7 @@ def run_study(args) -> int:
               "for the cells still to test it", flush=True)
     failed, estimates = [], _estimates(study, args, facts["behaviour"])
     for group in _chunks(study, cells, workers=engine.workers):
-        failed += list(execute(group, out, ledger, engine, save_wall) or [])
+        failed += list(execute(group, out, ledger, engine, save_wall, costs=estimates) or [])
         check_same_world(out)  # (once the world model is made: before a dream reads it)
         write_study_results(out, study, facts, cpu_seconds(ledger), name=study.name, estimates=estimates,
                             registered=registered)
