@@ -82,8 +82,8 @@ def test_the_pool_order_is_a_list_schedule_long_chains_first_and_topological():
     cells = [Cell(f"train/{m}", ["train"], weight=w) for m, w in (("bc", 61), ("dt", 87), ("dt10", 22), ("bc10", 15))]
     cells += [Cell(f"eval/{m}", ["eval"], deps=(f"train/{m}",), weight=7) for m in ("dt", "bc", "dt10", "bc10")]
     order = [c.id for c in pool_order(cells, workers=2)]
-    # dt and bc start at 0; bc's core then takes dt10 (61), bc's eval waits behind it? no: the longest path first,
-    # so at 61 bc's core takes dt10 (22 + 7) before bc's eval (7); dt's core takes its eval at 87
+    # dt and bc start at 0; at 61 bc's core takes the ready cell with the longest path left: dt10 (22 + 7), not
+    # bc's eval (7)
     assert order[:3] == ["train/dt", "train/bc", "train/dt10"], order
     pos = {cid: i for i, cid in enumerate(order)}
     assert all(pos[d] < pos[c.id] for c in cells for d in c.deps), order  # a topological order

@@ -255,11 +255,11 @@ def _executors(cells: list[Cell], out: Path, ledger: Ledger, opts: EngineOptions
         from ldt.benchmark.pool import pool_order
 
         group = pool_order([c for c in cells if not ledger.done(c.id)], opts.workers, costs)
-        key = hashlib.sha1("\n".join(c.id for c in group).encode()).hexdigest()[:8]
-        logs = root / f"pool-{key}"
-        ex = make_executor(opts, [CellStep(group, str(out), pool=True)], len(group), logs, "ldt-bench-pool",
-                           skip_completed=False) if group else None
-        return [(group, ex, logs)] if group else []
+        if not group:
+            return []
+        logs = root / f"pool-{hashlib.sha1(chr(10).join(c.id for c in group).encode()).hexdigest()[:8]}"
+        return [(group, make_executor(opts, [CellStep(group, str(out), pool=True)], len(group), logs,
+                                      "ldt-bench-pool", skip_completed=False), logs)]
     for k, wave in enumerate(waves(cells, ledger)):
         for gpus, group in _groups(wave, opts):
             # a folder per set of cells: its ranks (and datatrove's markers) belong to exactly these cells
