@@ -471,6 +471,42 @@ def test_local_inputs_are_pushed_by_id_and_the_policy_runs_from_its_id_alone(loo
     assert (home / "hub" / f"models--{USER}--vae").is_dir()  # the encoder came by its id
 
 
+def test_a_mopo_checkpoint_pushes_its_world_model_as_an_input(loopback_hub, tmp_path, capsys):
+    """Issue 38: mopo's world model is an input like its dataset and encoder: `push --with-inputs` pushes it (and
+    its own inputs) and the pushed config.json names it by id, commit and the pushed copy's content hash."""
+    from ldt.data.contracts import folder_hash
+    from ldt.hub.provenance import MARKER
+    from ldt.models.vae import VAEGAN
+    from ldt.models.vae.configuration_vaegan import preset_config
+
+    torch.manual_seed(0)
+    work = tmp_path / "work"
+    raw, vae, latent = make_raw_dataset(work / "raw"), work / "vae", work / "latent"
+    wm, mopo = work / "wm", work / "mopo"
+    cfg = preset_config("tiny")
+    cfg.dataset = {"repo_id": str(raw), "revision": None}
+    VAEGAN(cfg).eval().save_pretrained(vae)
+    assert cli.main(["encode", "--dataset", str(raw), "--vae", str(vae), "--out", str(latent)]) == 0
+    assert cli.main(["train-world-model", "--dataset", str(latent), "--out", str(wm), "--preset", "tiny",
+                     "--steps", "10", "--threads", "1"]) == 0
+    assert cli.main(["train", "mopo", "--dataset", str(latent), "--world-model", str(wm), "--out", str(mopo),
+                     "--preset", "tiny", "--steps", "3"]) == 0
+    capsys.readouterr()
+    err = _cli_error(capsys, ["push", str(mopo), "--repo-id", f"{USER}/mopo"])  # a local input: refused first
+    assert "--with-inputs" in err and ("model", f"{USER}/mopo") not in loopback_hub.state.repos
+    assert cli.main(["push", str(vae), "--repo-id", f"{USER}/vae", "--with-inputs"]) == 0
+    assert cli.main(["push", str(mopo), "--repo-id", f"{USER}/mopo", "--with-inputs"]) == 0
+    head = loopback_hub.repo(f"{USER}/mopo").branches["main"]
+    pushed = json.loads(loopback_hub.repo(f"{USER}/mopo").commits[head].files["config.json"])
+    rec = pushed["world_model"]
+    assert rec["repo_id"] == f"{USER}/wm" and rec["revision"] == loopback_hub.repo(f"{USER}/wm").branches["main"]
+    # the pushed world model's own hash (its config names its dataset by id now), which its marker records
+    marker = json.loads((wm / MARKER).read_text())
+    assert rec["hash"] == marker["hash"] and marker["local_hash"] == folder_hash(wm) and "local" not in rec
+    wm_config = json.loads(loopback_hub.repo(f"{USER}/wm").commits[rec["revision"]].files["config.json"])
+    assert wm_config["dataset"]["repo_id"] == pushed["dataset"]["repo_id"] == f"{USER}/latent"
+
+
 def test_which_recorded_inputs_count_as_local(tmp_path):
     """A record with no revision, `local: true`, or a path is local; a Hub id with its commit is not."""
     from ldt.hub.ids import Resolved

@@ -32,8 +32,15 @@ def test_peer_trains_saves_loads_and_is_evaluated_by_ldt_eval(pinned, tmp_path, 
 
     base, lat = pinned
     ckpt = tmp_path / model_type
+    extra = []
+    if model_type == "mopo":  # its rollouts need a world model of these latents
+        wm = base / "wm"
+        if not wm.exists():
+            assert main(["train-world-model", "--dataset", str(lat), "--out", str(wm), "--preset", "tiny",
+                         "--steps", "20", "--threads", "1"]) == 0
+        extra = ["--world-model", str(wm)]
     assert main(["train", model_type, "--dataset", str(lat), "--out", str(ckpt), "--preset", "tiny",
-                 "--steps", "6", "--seed", "3"]) == 0
+                 "--steps", "6", "--seed", "3", *extra]) == 0
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["model_type"] == model_type and cfg["steps"] == 6 and cfg["seed"] == 3
     assert cfg["dataset"]["repo_id"] and cfg["encoder"]["hash"] == folder_hash(base / "vae")

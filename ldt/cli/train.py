@@ -14,13 +14,14 @@ from ldt.cli.renamed import add_renamed
 from ldt.core.devices import add_device_argument
 from ldt.core.precision import add_precision_argument
 from ldt.core.filenames import STATE_DIR
-from ldt.cli.imagined_flags import add_imagined_arguments, imagined_option
+from ldt.cli.imagined_flags import add_imagined_arguments, imagination_overrides
 from ldt.cli.target_flags import add_target_arguments, select_after_training, target_candidates
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("model", choices=MODEL_TYPES, help="dt (return-conditioned), bc (transformer), bc-mlp, "
-                        "reinformer (DT conditioned on its own max-return prediction)")
+                        "reinformer (DT conditioned on its own max-return prediction), d3rlpy's iql, cql, td3bc, "
+                        "d3rlpy-dt, and mopo (an actor-critic also on its rollouts in --world-model)")
     parser.add_argument("--dataset", required=True, metavar="ID_OR_DIR", help="latent dataset (Hub id or folder)")
     parser.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
     parser.add_argument("--preset", choices=("tiny", "cpu", "paper"), default="paper", help="number presets")
@@ -45,7 +46,7 @@ def add_arguments(parser) -> None:
                 help="train only on the episodes of these behaviour policies (their policy_index)")
     parser.add_argument("--top-percent", type=positive_float, metavar="X",
                         help="train only on the best X%% of episodes by return (filtered BC: CORL's 10%%-BC is 10)")
-    add_imagined_arguments(parser)  # --imagined, --imagined-fraction
+    add_imagined_arguments(parser)  # --imagined, --imagined-fraction; mopo's --world-model and rollout knobs
     parser.add_argument("--rtg-column", metavar="NAME",
                         help="dataset column the return tokens read (default return_to_go; e.g. one that "
                              "`ldt relabel` wrote)")
@@ -87,8 +88,7 @@ def run(args) -> int:
                  if getattr(args, k, None) is not None}
     if getattr(args, "use_state", False):
         overrides["use_state"] = True
-    if args.imagined:
-        overrides["imagined"] = imagined_option(args.model, args.imagined, args.imagined_fraction)
+    overrides.update(imagination_overrides(args))  # --imagined; mopo's --world-model and rollout knobs
     if args.eval_contexts:
         overrides["eval_contexts"] = comma_list(args.eval_contexts, "--eval-contexts", int)
     candidates = target_candidates(args)

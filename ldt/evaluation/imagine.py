@@ -17,20 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ldt.core.errors import ContractError, UsageError
+from ldt.core.errors import UsageError
 from ldt.data.imagined import Segment, write_imagined_dataset
 from ldt.env.factory import clip_action
-from ldt.evaluation.dream import DreamBatch, dreaming_policy, load_world_model
-
-
-def _starts(data, episodes: list[int], n: int, history: int, rng) -> tuple[list[int], np.ndarray]:
-    """n (episode, offset) draws: offsets leave the history before and at least two real steps after."""
-    lengths = {e: int(data.end[data.rows_of([e])[0]] - data.rows_of([e])[0]) for e in episodes}
-    usable = [e for e in episodes if lengths[e] > history + 2]
-    if not usable:
-        raise ContractError(f"no episode is longer than the world model's {history}-step history + 2")
-    eps = [int(e) for e in rng.choice(usable, size=n, replace=True)]
-    return eps, np.array([int(rng.integers(history, lengths[e] - 1)) for e in eps], np.int64)
+from ldt.evaluation.dream import dreaming_policy
+from ldt.models.world.dreaming import DreamBatch, branch_points
+from ldt.models.world.registry import load_world_model
 
 
 def _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng) -> tuple[list, np.ndarray]:
@@ -110,7 +102,7 @@ def imagine(world_model: str, policies: list[str], out: Path, segments: int = 64
         n = segments // len(policies) + (index < segments % len(policies))
         if n == 0:
             continue
-        eps, offsets = _starts(data, train_eps, n, int(wm.config.history), rng)
+        eps, offsets = branch_points(data, train_eps, n, int(wm.config.history), rng)
         policy = dreaming_policy(spec, wm, target_return)
         steps, terminated = _dream(wm, data, policy, eps, offsets, horizon, noise, uncertainty_stop, rng)
         for e, off, st, term in zip(eps, offsets, steps, terminated):

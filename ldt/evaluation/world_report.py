@@ -70,7 +70,7 @@ def replayed_returns(model, data: Transitions, hold_eps, horizons=RETURN_HORIZON
     """Does a dream's return mean anything? From the first PREFIX real steps of each held-out episode the model
     replays that episode's real actions open loop (no uncertainty stop); per horizon h: the predicted and the real
     return over those h steps, averaged over the episodes that last that long, and their correlation across them."""
-    from ldt.evaluation.dream import PREFIX, DreamBatch
+    from ldt.models.world.dreaming import PREFIX, DreamBatch
 
     lengths = {int(e): int(len(data.rows_of([e]))) for e in hold_eps}
     eps = [e for e, n in lengths.items() if n > PREFIX + min(horizons)]

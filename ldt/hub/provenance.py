@@ -83,6 +83,8 @@ def inputs_of(meta: dict, kind: str) -> Iterator[Input]:
             yield Input("training dataset", "dataset", meta["dataset"])
         if rec(meta.get("encoder")):
             yield Input("encoder", "model", meta["encoder"])
+        if rec(meta.get("world_model")):  # mopo's: its rollouts were dreamt in it
+            yield Input("world model", "model", meta["world_model"])
 
 
 def content_hash(root: Path, kind: str) -> str:

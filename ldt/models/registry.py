@@ -144,47 +144,14 @@ def _peer_trainer():
     return train
 
 
-for _name in ("iql", "cql", "td3bc", "d3rlpy-dt"):
+for _name in ("iql", "cql", "td3bc", "d3rlpy-dt", "mopo"):  # ldt.models.peers.PEER_TYPES (d3rlpy not imported here)
     register_model(_name, loader=_peer(_name), trainer=_peer_trainer)
 
 
-# ---- world models: latent dynamics (`ldt train-world-model --model TYPE`), not policies ------------------------------
-# name (its config's model_type) -> a zero-argument loader returning (model class, config class, presets). A new
-# dynamics model is one module (a config dataclass with `model_type`, to_dict / from_dict, and a PyTorchModelHubMixin
-# model with WorldModel's `predict`) plus one line here; the dream and the trainer look the type up, never a class.
-_WORLD: dict[str, Callable[[], tuple[Any, Any, dict]]] = {}
-
-
-def register_world_model(name: str, loader: Callable[[], tuple[Any, Any, dict]], *, replace: bool = False) -> None:
-    if name in _WORLD and not replace:
-        raise ValueError(f"world model type {name!r} is already registered")
-    _WORLD[name] = loader
-
-
-def unregister_world_model(name: str) -> None:
-    _WORLD.pop(name, None)
-
-
-def world_model_types() -> tuple[str, ...]:
-    return tuple(_WORLD)
-
-
-def world_model_entry(name: str) -> tuple[Any, Any, dict]:
-    """(model class, config class, presets) of a world model type; a ContractError names the registered ones."""
-    loader = _WORLD.get(name)
-    if loader is None:
-        raise ContractError(f"unknown world model type {name!r}; choose from {', '.join(_WORLD)} (a checkpoint of "
-                            "`ldt train-world-model`)")
-    return loader()
-
-
-def _world_ensemble():
-    from ldt.models.world import PRESETS, WorldModel, WorldModelConfig
-
-    return WorldModel, WorldModelConfig, PRESETS
-
-
-register_world_model("world-model", _world_ensemble)
+# ---- world models: latent dynamics (`ldt train-world-model --model TYPE`), not policies: their registry lives with
+# them (ldt.models.world.registry, so a trainer that dreams needs no policy registry); its calls are re-exported here
+from ldt.models.world.registry import (register_world_model, unregister_world_model, world_model_entry,  # noqa: E402
+                                       world_model_types)
 
 __all__ = ["register_model", "unregister_model", "model_entry", "model_trainer", "model_types", "MODEL_TYPES",
            "register_world_model", "unregister_world_model", "world_model_entry", "world_model_types"]

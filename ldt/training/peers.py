@@ -1,4 +1,5 @@
-"""`ldt train iql|cql|td3bc|d3rlpy-dt`: d3rlpy's offline-RL algorithms on a latent dataset, into an ldt checkpoint.
+"""`ldt train iql|cql|td3bc|d3rlpy-dt|mopo`: d3rlpy's offline-RL algorithms on a latent dataset, into an ldt checkpoint
+(mopo: d3rlpy's SAC also on its own penalised rollouts in a world model, ldt.training.mopo).
 
 The loop is ldt's, the updates are d3rlpy's (`algo.update(batch)` on `MDPDataset` mini-batches), so the run
 is bounded by steps, seeded (`d3rlpy.seed`: numpy, torch, python), and resumable from its last save
@@ -27,7 +28,7 @@ import torch
 
 from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError, sha256_file
-from ldt.core.errors import ConfigError, NonFiniteLossError
+from ldt.core.errors import ConfigError, NonFiniteLossError, UsageError
 from ldt.models.peers.data import load_transitions
 from ldt.models.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
@@ -91,22 +92,35 @@ def _resumable(out: Path) -> bool:
 
 def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper", overrides: dict | None = None,
           policies: list[int] | None = None, target_return: float | None = None, resume: bool = False,
-          progress: bool = True, top_percent: float | None = None, **_ignored) -> Path:
-    """Train a d3rlpy peer and write the checkpoint folder `out`; returns it."""
+          progress: bool = True, top_percent: float | None = None, world_model: str | None = None,
+          **_ignored) -> Path:
+    """Train a d3rlpy peer and write the checkpoint folder `out`; returns it (`world_model`: mopo's, an id or folder)."""
     out = Path(out)
+    overrides = dict(overrides or {})
+    world_model = overrides.pop("world_model", world_model)  # (`ldt train`'s flags arrive as overrides)
+    if world_model is not None and model_type != "mopo":
+        raise UsageError(f"--world-model: only mopo rolls its policy out in a world model, not {model_type}")
+    if world_model is None and model_type == "mopo" and not resume:
+        raise UsageError("mopo needs --world-model (an `ldt train-world-model` checkpoint of these latents)")
     run = claim(out, f"train {model_type}", resume, resumable=_resumable)
     with run.guard():
         config, episodes = _settle(model_type, dataset, out, run.resumed, preset, overrides, policies,
                                    target_return, top_percent)
-        pin_inputs(run, latent_inputs(episodes))  # a resume on other data or another encoder is refused here
+        config, rollouts, dreamer = _world(config, episodes, world_model)
+        inputs = latent_inputs(episodes)
+        if dreamer is not None:
+            inputs["world_model"] = dreamer
+        pin_inputs(run, inputs)  # a resume on other data, encoder or world model is refused here
         data = load_transitions(episodes).to_mdp_dataset(stack=1 if model_type == "d3rlpy-dt" else config.context)
         quiet_d3rlpy().seed(config.seed)
         algo, step, history = _start(out, config, data, run.resumed)
         if run.resumed:
             check_resume_length(out, step, (overrides or {}).get("steps"))
-        step = _loop(out, run, algo, config, data, episodes, step, history, progress)
+            if rollouts is not None:
+                rollouts.load(out / STATE_DIR)
+        step = _loop(out, run, algo, config, data, episodes, step, history, progress, rollouts)
         if not (out / "config.json").exists():  # a resumed run that was already at its last step
-            _save(out, algo, config, step, history, episodes)
+            _save(out, algo, config, step, history, episodes, rollouts)
     if progress:
         last = history[-1][1] if history else {}
         print(f"ldt train {model_type}: {step} steps, final losses "
@@ -136,6 +150,22 @@ def _settle(model_type, dataset, out: Path, resumed: bool, preset, overrides, po
     return config, episodes
 
 
+def _world(config: PeerConfig, episodes, spec: str | None):
+    """(config, mopo's rollouts, the record of the world model they dream in: `spec`, or a resumed run's recorded
+    one); (config, None, None) for the other peers."""
+    if config.model_type != "mopo":
+        return config, None, None
+    from ldt.training.mopo import ModelRollouts, world_model_input
+
+    if spec is None:  # resumed: the record's id (a Hub id at its commit, or the folder's absolute path)
+        rec = config.world_model
+        spec = rec["repo_id"] if rec.get("local") or not rec.get("revision") else f"{rec['repo_id']}@{rec['revision']}"
+    wm, record = world_model_input(spec)
+    if not config.world_model:  # a fresh run; a resumed one keeps its record (pin_inputs checks the content)
+        config = replace(config, world_model=record)
+    return config, ModelRollouts(config, wm, episodes), record
+
+
 def _start(out: Path, config: PeerConfig, data, resumed: bool):
     """(algorithm, step, loss history): a fresh one fitted to the data, or the saved one and its RNG state."""
     from d3rlpy.algos.utility import build_scalers_with_trajectory_slicer, build_scalers_with_transition_picker
@@ -158,8 +188,10 @@ def _start(out: Path, config: PeerConfig, data, resumed: bool):
     return algo, step, history
 
 
-def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, history: list, progress: bool) -> int:
-    """d3rlpy updates up to `config.steps`: the loss curve, resumable saves and the log-spaced snapshots."""
+def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, history: list, progress: bool,
+          rollouts=None) -> int:
+    """d3rlpy updates up to `config.steps`: the loss curve, resumable saves and the log-spaced snapshots; mopo's
+    model rollouts every `rollout_every` updates, and its batches mixed from real and dreamt transitions."""
     from ldt.core.progress import progress_bar
 
     snaps = set(snapshot_steps(config.steps, clip_snapshots(config.steps, config.snapshots)))
@@ -170,8 +202,14 @@ def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, h
     running: dict[str, list[float]] = {}
     t0, n0 = time.perf_counter(), step
     while step < config.steps:
-        batch = (data.sample_trajectory_batch(config.batch_size, length=config.context)
-                 if config.model_type == "d3rlpy-dt" else data.sample_transition_batch(config.batch_size))
+        if rollouts is not None and rollouts.due(step):
+            for k, v in rollouts.roll(algo).items():
+                running.setdefault(k, []).append(v)
+        if config.model_type == "d3rlpy-dt":
+            batch = data.sample_trajectory_batch(config.batch_size, length=config.context)
+        else:
+            batch = (data.sample_transition_batch(config.batch_size) if rollouts is None
+                     else rollouts.batch(data, config.batch_size))
         step += 1
         for k, v in algo.update(batch).items():
             running.setdefault(k, []).append(float(v))
@@ -185,7 +223,7 @@ def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, h
             running = {}
         bar.update(1)
         if step % config.save_every == 0 or step == config.steps or step in snaps:
-            _save(out, algo, config, step, history, episodes)
+            _save(out, algo, config, step, history, episodes, rollouts)
             run.mark_saved()
             if step in snaps:
                 take_snapshot(out, step)
@@ -193,8 +231,9 @@ def _loop(out: Path, run, algo, config: PeerConfig, data, episodes, step: int, h
     return step
 
 
-def _save(out: Path, algo, config: PeerConfig, step: int, history, episodes) -> None:
-    """model.d3, the RNG state and config.json, each atomically; config.json last (it pins model.d3's hash)."""
+def _save(out: Path, algo, config: PeerConfig, step: int, history, episodes, rollouts=None) -> None:
+    """model.d3, the RNG state (and mopo's model buffer) and config.json, each atomically; config.json last (it
+    pins model.d3's hash)."""
     from ldt.core.atomic import atomic_write
 
     from ldt.models.peers.modeling_peers import SAFETENSORS, PeerModel
@@ -202,6 +241,8 @@ def _save(out: Path, algo, config: PeerConfig, step: int, history, episodes) -> 
     atomic_write(out / WEIGHTS, lambda p: algo.save(str(p)))
     atomic_write(out / SAFETENSORS, lambda p: PeerModel(config, algo).save_networks(Path(p)))
     (out / STATE_DIR).mkdir(exist_ok=True)
+    if rollouts is not None:
+        rollouts.save(out / STATE_DIR)
     state = {"step": step, "history": history, "rng": _rng_state()}
     atomic_write(out / STATE_DIR / "state.pkl", lambda p: Path(p).write_bytes(pickle.dumps(state)))
     config = replace(config, weights_sha256=sha256_file(out / WEIGHTS))
@@ -232,7 +273,8 @@ def plot_curve(path: Path, history, title: str) -> None:
 
 
 _KIND = {"iql": "Implicit Q-Learning (Kostrikov et al. 2022)", "cql": "Conservative Q-Learning (Kumar et al. 2020)",
-         "td3bc": "TD3+BC (Fujimoto & Gu 2021)", "d3rlpy-dt": "Decision Transformer (d3rlpy's implementation)"}
+         "td3bc": "TD3+BC (Fujimoto & Gu 2021)", "d3rlpy-dt": "Decision Transformer (d3rlpy's implementation)",
+         "mopo": "MOPO (Yu et al. 2020), an actor-critic that also learns in a world model's dream,"}
 
 
 def write_card(out: Path, config: PeerConfig, episodes, history) -> None:
@@ -242,9 +284,16 @@ def write_card(out: Path, config: PeerConfig, episodes, history) -> None:
     hyper = ["model_type", "context", "hidden_size", "n_layer", "steps", "batch_size", "lr", "gamma", "tau",
              "reward_scale", "seed"]
     hyper += {"iql": ["expectile", "weight_temp"], "cql": ["conservative_weight"], "td3bc": ["alpha"],
-              "d3rlpy-dt": ["n_head", "dropout", "warmup_steps", "grad_clip", "weight_decay", "target_return"]}[
+              "d3rlpy-dt": ["n_head", "dropout", "warmup_steps", "grad_clip", "weight_decay", "target_return"],
+              "mopo": ["base", "rollouts", "rollout_horizon", "rollout_every", "retain", "real_ratio",
+                       "uncertainty_penalty", "world_model"]}[
         config.model_type]
-    rows = "\n".join(f"| {k} | {getattr(config, k)} |" for k in hyper)
+
+    def shown(k):
+        v = getattr(config, k)
+        return f"`{v.get('repo_id')}` (hash `{str(v.get('hash'))[:12]}…`)" if k == "world_model" else v
+
+    rows = "\n".join(f"| {k} | {shown(k)} |" for k in hyper)
     final = ", ".join(f"{k} {v:.4g}" for k, v in history[-1][1].items()) if history else "n/a"
     subset = f", the top {config.dataset['top_percent']:g}% of episodes by return" if "top_percent" in config.dataset else ""
     text = f"""---

@@ -221,7 +221,7 @@ def train_world_model(dataset: str, out: str | Path, preset: str = "cpu", overri
     from ldt.core.atomic import save_pretrained_atomic
 
     save_pretrained_atomic(run.model, out)  # each file renamed into place whole
-    from ldt.evaluation.dream import PREFIX
+    from ldt.models.world.dreaming import PREFIX
     from ldt.evaluation.dream_starts import save_starts
 
     save_starts(out, data, run.hold_eps, PREFIX)  # a dream needs these rows only, not the whole dataset

@@ -1,4 +1,4 @@
-"""Offline-RL peers from d3rlpy (IQL, CQL, TD3+BC, d3rlpy's Decision Transformer) on ldt's latent datasets."""
+"""Offline-RL peers from d3rlpy (IQL, CQL, TD3+BC, d3rlpy's Decision Transformer, and MOPO on d3rlpy's SAC) on ldt's latent datasets."""
 
 from ldt.models.peers.configuration_peers import PEER_TYPES, PRESETS, PeerConfig, preset_values
 

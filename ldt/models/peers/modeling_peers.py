@@ -1,6 +1,6 @@
 """A d3rlpy algorithm as an ldt latent model: built from a PeerConfig, saved as d3rlpy's own file, acting on windows.
 
-`PeerModel` is what `ldt.models.registry` registers for iql / cql / td3bc / d3rlpy-dt: `from_pretrained(folder)` and
+`PeerModel` is what `ldt.models.registry` registers for iql / cql / td3bc / d3rlpy-dt / mopo: `from_pretrained(folder)` and
 `act(batch)` are the two calls `ldt.policies.latent_policy` makes, so `ldt eval --policy DIR` drives a peer
 through the same online encoder, the same K-step context and the same seeds as ldt's DT and BC.
 """
@@ -29,7 +29,7 @@ MAX_TIMESTEP = 1024    # d3rlpy-dt's timestep table; CarRacing's limit is 1000 s
 def make_algo(config: PeerConfig):
     """The d3rlpy algorithm (not yet built) for a config, with ldt's latent normalisation and action box."""
     quiet_d3rlpy()
-    from d3rlpy.algos import CQLConfig, DecisionTransformerConfig, IQLConfig, TD3PlusBCConfig
+    from d3rlpy.algos import CQLConfig, DecisionTransformerConfig, IQLConfig, SACConfig, TD3PlusBCConfig
     from d3rlpy.models import VectorEncoderFactory
     from d3rlpy.optimizers import AdamWFactory, WarmupSchedulerFactory
     from d3rlpy.preprocessing import MinMaxActionScaler, MultiplyRewardScaler, StandardObservationScaler
@@ -48,6 +48,12 @@ def make_algo(config: PeerConfig):
     )
     mlp = VectorEncoderFactory(hidden_units=[config.hidden_size] * config.n_layer)
     t = config.model_type
+    if t == "mopo":  # MOPO's actor-critic; its model rollouts are ldt.training.mopo's
+        t = "td3bc" if config.base == "td3bc" else "sac"
+    if t == "sac":
+        return SACConfig(**scalers, actor_learning_rate=config.lr, critic_learning_rate=config.lr,
+                         temp_learning_rate=config.lr, actor_encoder_factory=mlp, critic_encoder_factory=mlp,
+                         batch_size=config.batch_size, gamma=config.gamma, tau=config.tau).create(device="cpu:0")
     if t == "iql":
         return IQLConfig(**scalers, actor_learning_rate=config.lr, critic_learning_rate=config.lr,
                          actor_encoder_factory=mlp, critic_encoder_factory=mlp, value_encoder_factory=mlp,

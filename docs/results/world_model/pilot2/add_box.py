@@ -1,6 +1,5 @@
 """Give a world model trained before the data's box existed its box (what train-world-model now sets), in place."""
 import json, sys
-from pathlib import Path
 import numpy as np
 from ldt.evaluation.dream import _dream_data, load_world_model
 from ldt.training.world import data_box
