@@ -151,6 +151,45 @@ def test_a_dream_without_its_uncertainty_stop_stays_in_the_datas_box(world):
     assert n_z > 0 and n_r > 0
 
 
+def test_a_dreams_expected_return_counts_the_terminations_the_model_expects(world):
+    """The linear world's episodes (random actions) terminate 74% of the time; the model gives a termination a
+    probability well below one half even where it happens, so the p > 0.5 call alone ends few dreams. The dream's
+    survival (the product of 1 - p) expects about as many terminations as the real episodes had, and its expected
+    return is the sum of the rewards each weighted by the survival before it (the plain return: unweighted)."""
+    from ldt.data.transitions import Transitions
+    from ldt.data.windows import LatentEpisodes
+    from ldt.evaluation.dream import DreamBatch, load_world_model
+
+    data_dir, out = world
+    wm, _ = load_world_model(str(out))
+    episodes = LatentEpisodes.load(str(data_dir))
+    data = Transitions.from_episodes(episodes)
+    firsts = {int(e): int(data.rows_of([int(e)])[0]) for e in np.unique(data.episode)}
+    eps = [e for e, f in firsts.items() if data.end[f] - f > 6]
+    real = float(np.mean([data.term.numpy()[data.end[firsts[e]] - 1] for e in eps]))
+    rng = np.random.default_rng(0)
+    called, expected = [], []
+    for _ in range(3):
+        dreams = DreamBatch(wm, data, eps, prefix=5, max_steps=60, stop_uncertainty=float("inf"))
+        plain, weighted, survival = dreams.returns.copy(), dreams.returns.copy(), np.ones(len(eps))
+        while not dreams.done.all():
+            live = ~dreams.done
+            a = np.stack([rng.uniform(-1, 1, len(eps)), rng.uniform(0, 1, len(eps)),
+                          0.3 * rng.uniform(0, 1, len(eps))], 1).astype(np.float32)
+            res = dreams.step(a)
+            plain[live] += res["reward"][live]
+            weighted[live] += survival[live] * res["reward"][live]  # the rule, by hand
+            survival[live] *= 1 - res["p_terminated"][live]
+            survival[res["terminated"]] = 0.0
+        np.testing.assert_allclose(dreams.returns, plain, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(dreams.expected, weighted, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(dreams.survival, survival, rtol=1e-6, atol=1e-9)
+        called.append(np.mean(dreams.ended_by == "termination"))
+        expected.append(1 - dreams.survival.mean())
+    assert real > 0.6
+    assert abs(np.mean(expected) - real) < 0.15 and np.mean(called) < real - 0.3, (real, called, expected)
+
+
 def test_the_dream_is_a_gymnasium_env(world):
     from gymnasium.utils.env_checker import check_env
 

@@ -63,7 +63,9 @@ def _dream(args) -> int:
                          max_steps=args.max_steps or 1000, target_return=args.target_return)
     ends = {k: res["ended_by"].count(k) for k in sorted(set(res["ended_by"]))}
     print(f"{res['policy']} in the dream of {args.world_model}: {res['mean']:.1f} ± {res['std']:.1f} over "
-          f"{res['episodes']} dreams (ended by {ends})" + (f" -> {args.out}" if args.out else ""))
+          f"{res['episodes']} dreams (ended by {ends}); weighted by the model's termination probability "
+          f"{res['expected_mean']:.1f}, {1 - sum(res['survival']) / len(res['survival']):.2f} of them expected "
+          "terminated" + (f" -> {args.out}" if args.out else ""))
     if args.out:
         args.out.write_text(json.dumps({"ldt_kind": "eval", "dream": True, **res}, indent=2) + "\n")
     return 0

@@ -45,7 +45,9 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
                    max_steps: int = 1000, target_return: float | None = None,
                    stop_uncertainty: float | None = None) -> dict:
     """Mean ± std return of a latent policy over `episodes` dreams from the world model's held-out episodes
-    (`stop_uncertainty`: the model's own threshold by default; inf dreams on to termination or `max_steps`)."""
+    (`stop_uncertainty`: the model's own threshold by default; inf dreams on to termination or `max_steps`); beside
+    them the expected returns, each dreamt reward weighted by the model's probability that the episode had not
+    terminated before it (`survival`, per dream; which to trust: ldt.models.world.dreaming)."""
     wm, root = load_world_model(world_model)
     policy = dreaming_policy(policy_spec, wm, target_return)
     hold = wm.config.holdout_episodes or []
@@ -69,7 +71,9 @@ def dream_evaluate(policy_spec: str, world_model: str, episodes: int = 10, seed:
     returns = dreams.returns
     return {"policy": str(policy_spec), "world_model": str(world_model), "episodes": len(chosen),
             "dream_episodes": chosen, "returns": [float(x) for x in returns], "lengths": dreams.steps.tolist(),
-            "ended_by": list(dreams.ended_by), "mean": float(returns.mean()), "std": float(returns.std())}
+            "ended_by": list(dreams.ended_by), "mean": float(returns.mean()), "std": float(returns.std()),
+            "survival": [float(x) for x in dreams.survival], "expected_returns": [float(x) for x in dreams.expected],
+            "expected_mean": float(dreams.expected.mean())}
 
 
 __all__ = ["PREFIX", "DreamBatch", "DreamEnv", "dream_evaluate", "dreaming_policy", "load_world_model"]

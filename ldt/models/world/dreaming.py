@@ -5,6 +5,15 @@ so far counts), then the policy acts on latents and the world model answers with
 whether the episode terminated. It ends on predicted termination (probability > 0.5), where the ensemble's members
 disagree beyond the model's `stop_uncertainty` (set on holdout), or at `max_steps` steps in all.
 
+A dream's `returns` sum its rewards up to where it ends (the p > 0.5 call included). `expected` is the return
+under the model's termination probability p instead: each dreamt reward counts with the probability that no
+termination came before it (`survival`, the product of 1 - p; Dreamer's continuation weights without the
+discount; a dream that ends on the call has survival 0). Which is right depends on how well the model's p is
+calibrated for a rare event: in the tests' linear world (real episodes terminate 74% of the time) the call alone
+ends 15-25% of dreams and the survival expects about as many terminations as really happened; at 303 CarRacing
+episodes (1 terminates) the call never fires and a world model's p still leaves a survival of ~0.9 after ~250
+dreamt steps, where the same policies' real episodes almost never terminate. So both are kept and reported.
+
 `DreamBatch` steps B dreams at once (one model call per step); `DreamEnv` is one dream as a gymnasium env;
 `branch_points` draws where dreams branch off real episodes (`ldt imagine`, `ldt train mopo`). They take a loaded
 world model and its data, and import no registry: a trainer that dreams (ldt.training.mopo) uses them as they are.
@@ -41,6 +50,8 @@ class DreamBatch:
         self.z, self.a, self.r, self.m = z, a, r, m                                       # (B, H, ...)
         self.a[:, -1] = 0.0  # the action at "now" is the policy's to choose
         self.returns = np.array([float(data.r[s:s + p].sum()) for s, p in zip(firsts, prefix)])  # the real prefix's
+        self.survival = np.ones(len(firsts))  # P(no termination yet) under the model; the real prefix's is 1
+        self.expected = self.returns.copy()    # the return weighted by it
         self.steps = prefix.copy()
         self.done = np.zeros(len(firsts), bool)
         self.ended_by = np.array([""] * len(firsts), dtype=object)
@@ -67,7 +78,10 @@ class DreamBatch:
         term[live] = p_term[live] > 0.5
         if self.stop is not None:
             unsure[live] = out["uncertainty"].numpy() > self.stop
-        self.returns += reward
+        self.returns += reward  # (0 for ended dreams)
+        self.expected += self.survival * reward
+        self.survival[live] *= 1.0 - p_term[live]
+        self.survival[term] = 0.0
         self.steps[live] += 1
         limit = np.zeros(n, bool)
         limit[live] = self.steps[live] >= self.max_steps[live]
