@@ -3,7 +3,8 @@ model's dream, beside its real validation mean and its test-set mean (the study'
 
     python scripts/dream_vs_real.py runs/paper-claim --world-model runs/wm --episodes 50 [--out dream_vs_real.json]
 
-Prints, over every (row, training seed, snapshot): the Spearman of dream against test means; per run, the test
+Prints, over every (row, training seed, snapshot): the Spearman of dream against test means (the dreams' plain
+returns, and their expected ones, weighted by the model's termination probability); per run, the test
 return lost (regret) against the test oracle by choosing the snapshot in the dream, on real validation (the study's
 own choice, all its episodes) and on its first 4 validation episodes (paper-data's protocol); and CPU-seconds per
 dream episode against a real validation episode (the select cells' CPU / episodes) and a real test episode (the
@@ -26,14 +27,19 @@ def summarise(runs: list[dict]) -> dict:
 
     dream = np.concatenate([r["dream"] for r in runs])
     test = np.concatenate([r["test"] for r in runs])
-    regret = {"dream": [], "validation": [], "validation-4": []}
+    regret = {"dream": [], "dream-expected": [], "validation": [], "validation-4": []}
     for r in runs:
         best = max(r["test"])
         regret["dream"].append(best - r["test"][int(np.argmax(r["dream"]))])
+        if "dream_expected" in r:
+            regret["dream-expected"].append(best - r["test"][int(np.argmax(r["dream_expected"]))])
         regret["validation"].append(best - r["test"][int(np.argmax(r["val"]))])
         if "val4" in r:  # (a run whose validation kept no per-episode returns has none)
             regret["validation-4"].append(best - r["test"][int(np.argmax(r["val4"]))])
-    return {"snapshots": int(len(dream)), "spearman_dream_test": float(spearmanr(dream, test)[0]),
+    expected = [r["dream_expected"] for r in runs if "dream_expected" in r]
+    extra = ({"spearman_dream_expected_test": float(spearmanr(np.concatenate(expected), test)[0])}
+             if len(expected) == len(runs) else {})
+    return {"snapshots": int(len(dream)), "spearman_dream_test": float(spearmanr(dream, test)[0]), **extra,
             "spearman_validation_test": float(spearmanr(np.concatenate([r["val"] for r in runs]), test)[0]),
             "regret": {k: float(np.mean(v)) for k, v in regret.items() if v}, "runs": len(runs)}
 
@@ -53,9 +59,10 @@ def _runs(out: Path, study, world_model: str, episodes: int) -> tuple[list[dict]
                 continue
             val = json.loads((run / "validation.json").read_text())["scores"]
             t0 = time.process_time()
-            dream = [dream_evaluate(str(snapshot_path(run, s)), world_model, episodes=episodes)["mean"] for s in steps]
+            dreams = [dream_evaluate(str(snapshot_path(run, s)), world_model, episodes=episodes) for s in steps]
             cpu += time.process_time() - t0
-            runs.append({"name": f"{m.name}/seed{seed}", "steps": steps, "dream": dream,
+            runs.append({"name": f"{m.name}/seed{seed}", "steps": steps, "dream": [d["mean"] for d in dreams],
+                         "dream_expected": [d["expected_mean"] for d in dreams],
                          "val": [val[str(s)]["mean"] for s in steps],
                          "test": [float(np.mean(json.loads(p.read_text())["returns"])) for p in tests]})
             if all(len(val[str(s)].get("returns", [])) >= 4 for s in steps):

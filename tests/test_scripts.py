@@ -22,6 +22,19 @@ def test_vae_seed_band_verdicts():
     assert not s["within_1db_of_mean"] and not s["never_1db_below_ae_phase"]
 
 
+def test_dream_vs_real_regret_and_ranks_for_plain_and_expected_dream_returns():
+    summarise = load_script("dream_vs_real").summarise
+    runs = [{"name": "a", "steps": [1, 2, 3], "dream": [1, 2, 3], "dream_expected": [3, 2, 1], "val": [1, 3, 2],
+             "test": [10, 20, 30]},
+            {"name": "b", "steps": [1, 2, 3], "dream": [3, 1, 2], "dream_expected": [1, 2, 3], "val": [1, 2, 3],
+             "test": [5, 6, 7]}]
+    s = summarise(runs)
+    # a: the plain dream picks the best snapshot (0 lost), the expected one the worst (20); b: 7 - 5 = 2, and 0
+    assert s["regret"]["dream"] == 1.0 and s["regret"]["dream-expected"] == 10.0
+    assert s["regret"]["validation"] == pytest.approx((10 + 0) / 2) and "validation-4" not in s["regret"]
+    assert s["snapshots"] == 6 and s["spearman_dream_expected_test"] == pytest.approx(0.0)
+
+
 def test_vae_seed_band_reports_the_probe_band():
     vs = load_script("vae_seeds")
     rows = [{"seed": k, "psnr": 32.0, "ssim": 0.95, "ae_phase_psnr": None, "step": 900, "last_psnr": 32.0,
