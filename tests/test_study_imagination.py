@@ -176,7 +176,8 @@ def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, ca
              for s in (3, 6)]
     assert run["test"] == [sum(c) / len(c) for c in curve]
     assert res["summary"]["snapshots"] == 2 and res["summary"]["cpu_s_per_dream_episode"] > 0
-    assert set(res["summary"]["regret"]) == {"dream", "validation"}  # 1 validation episode: no 4-episode choice
+    assert set(res["summary"]["regret"]) == {"dream", "dream-expected", "validation"}  # (1 validation episode: no
+    assert len(run["dream_expected"]) == 2                                            # 4-episode choice)
 
     shutil.rmtree(out / "logs")  # the same command again: nothing reruns
     capsys.readouterr()
@@ -215,3 +216,55 @@ def test_a_study_with_imagined_rows_runs_reports_and_redoes_nothing(tmp_path, ca
                    "select__bc-top_img__e8__seed0", "train__bc-top__e8__seed0", "train__bc-top_img__e8__seed0",
                    "world"], ran
     assert json.loads((again / "eval" / "e8" / "bc-top+img" / "seed0.json").read_text())["returns"] == ev["returns"]
+
+
+TINY_MOPO = TINY.split("[[imaginations]]")[0] + """
+[[methods]]
+name = "td3bc"
+model = "td3bc"
+batch_size = 16
+steps = 6
+seeds = 1
+
+[[methods]]
+name = "mopo"
+model = "mopo"
+flags = ["--base", "td3bc"]
+batch_size = 16
+steps = 6
+seeds = 1
+"""
+
+
+def test_a_mopo_row_plans_the_studys_world_model_and_waits_for_it(tmp_path):
+    """A study without imaginations still trains its world model when a row is mopo; the mopo row's training
+    waits for it and rolls out in it (`--world-model OUT/world`)."""
+    study = _study(tmp_path, TINY_MOPO)
+    cells = {c.id: c for c in plan_study(tmp_path / "out", study, FACTS, test_seed=7, latent=tmp_path / "lat")}
+    train = cells["train/mopo/e8/seed0"]
+    assert "world" in cells and "world" in train.deps and "world" not in cells["train/td3bc/e8/seed0"].deps
+    argv = train.argv
+    assert argv[argv.index("--world-model") + 1] == str(tmp_path / "out" / "world")
+    assert "--world-model" not in cells["train/td3bc/e8/seed0"].argv
+    costs = {"train_cpu_s_per_update": {"td3bc": 0.1}, "eval_cpu_s_per_step": {"dt-exact": 0.01, "dt-fast": 0.005},
+             "world_cpu_s_per_step": 0.2}
+    assert estimate(study, costs, behaviour=0)["cpu_s"]["world model"] == 12  # 60 steps x 0.2
+    with pytest.raises(ConfigError, match="a mopo row learns in the study's world model"):
+        _study(tmp_path, TINY_MOPO.replace('name = "mopo"\nmodel = "mopo"',
+                                           'name = "mopo"\nmodel = "mopo"\nsizes = [4, 8]'))
+
+
+@pytest.mark.slow
+def test_a_study_with_a_mopo_row_runs_and_reports_it(tmp_path):
+    latent = pinned_latent(tmp_path / "data", [40, 30, 50, 25, 35, 45, 30, 40])
+    (tmp_path / "preset.toml").write_text(TINY_MOPO)
+    out = tmp_path / "study"
+    assert main(["benchmark", "--preset", str(tmp_path / "preset.toml"), "--dataset", str(latent), "--out", str(out),
+                 "--workers", "2"]) == 0
+    config = json.loads((out / "runs" / "e8" / "mopo" / "seed0" / "config.json").read_text())
+    assert config["model_type"] == "mopo" and config["base"] == "td3bc"
+    assert config["world_model"]["repo_id"] == str((out / "world").resolve())
+    assert json.loads((out / "eval" / "e8" / "mopo" / "seed0.json").read_text())["episodes"] == 2
+    results = (out / "results.md").read_text()
+    assert "| mopo |" in results and "mopo learn in its dream (mopo)" in results
+    assert "## Imagined data" not in results

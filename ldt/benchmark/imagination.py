@@ -103,7 +103,17 @@ def check_imaginations(study, path: Path) -> None:
         if model_trainer(m.model) is not None:  # (as `ldt train --imagined` refuses it, but before any cell runs)
             raise ConfigError(f"{path}: methods[{i}] ({m.name}).model: {m.model} trains with its own sampler; "
                               "dt, bc and reinformer learn from imagined data")
+        # (an imagined mopo row is refused by the line above: mopo dreams its own transitions)
+    for i, m in enumerate(study.methods):
+        if m.model == "mopo" and (m.trainer != "ldt" or m.relabelled or m.sizes not in ((), (study.episodes,))):
+            raise ConfigError(f"{path}: methods[{i}] ({m.name}): a mopo row learns in the study's world model, "
+                              "trained on the full latent data: it runs at the full size on the plain latent data")
     _check_used(study, path)
+
+
+def uses_world(study) -> bool:
+    """Whether the study trains a world model: for its imaginations' dreams, or for its mopo rows to learn in."""
+    return bool(study.imaginations) or any(m.model == "mopo" for m in study.methods)
 
 
 def _check_used(study, path: Path) -> None:
@@ -119,7 +129,7 @@ def imagination_cells(out: Path, study, latent: Path, chosen) -> list:
     cell after which it is final."""
     from ldt.benchmark.cells import Cell
 
-    if not study.imaginations:
+    if not uses_world(study):
         return []
     world = world_dir(out)
     cells = [Cell(WORLD, ["train-world-model", "--dataset", str(latent), "--out", str(world), "--seed", "0",
@@ -141,6 +151,8 @@ def imagination_cells(out: Path, study, latent: Path, chosen) -> list:
 def imagined_flags(out: Path, study, m, seed: int) -> tuple[list[str], tuple[str, ...]]:
     """Training seed `seed` of row `m`: its extra `ldt train` flags and the cell they wait for (nothing for a
     real-data row)."""
+    if m.model == "mopo":  # it dreams its own rollouts in the study's world model while it trains
+        return ["--world-model", str(world_dir(out))], (WORLD,)
     if not m.imagined:
         return [], ()
     im = next(im for im in study.imaginations if im.name == m.imagined)
@@ -189,7 +201,7 @@ def imagination_estimates(study, costs: dict) -> dict[str, float]:
     """The world model's and the dreams' CPU-seconds from `costs` (`world_cpu_s_per_step` at the flags' --steps,
     `imagine_cpu_s_per_segment`, or `imagine_keep_all_cpu_s_per_segment` for --keep-all, at their --segments); 0
     where the costs do not measure them."""
-    if not study.imaginations:
+    if not uses_world(study):
         return {}
     from ldt.models.world.configuration_world import PRESETS  # no --steps: the --preset's (cpu unless given)
 
@@ -210,8 +222,14 @@ def imagination_lines(out: Path, study) -> list[str]:
     from it (an imagination not yet made: "not yet")."""
     import json
 
-    if not study.imaginations:
+    if not uses_world(study):
         return []
+    world_line = [f"World model: `ldt train-world-model {' '.join(study.world_model_flags)}` "
+                  f"(OUT/world/README.md: its holdout metrics)" + (
+                      f"; {', '.join(m.name for m in study.methods if m.model == 'mopo')} learn in its dream (mopo)"
+                      if any(m.model == "mopo" for m in study.methods) else "") + ".", ""]
+    if not study.imaginations:
+        return world_line
     lines = ["## Imagined data", "", "| imagination | dreams of | flags | kept / tried | rows learning from it |",
              "|---|---|---|---|---|"]
     for im in study.imaginations:
@@ -224,8 +242,7 @@ def imagination_lines(out: Path, study) -> list[str]:
                           if m.imagined == im.name)
         who = f"{im.policy} seed {'s (each seed its own)' if im.per_seed else 0}"
         lines.append(f"| {im.name} | {who} | `{' '.join(im.flags)}` | {kept} | {users} |")
-    return [*lines, "", f"World model: `ldt train-world-model {' '.join(study.world_model_flags)}` "
-                        f"(OUT/world/README.md: its holdout metrics).", ""]
+    return [*lines, "", *world_line]
 
 
 def _flag(flags: tuple[str, ...], name: str, default):
@@ -233,6 +250,6 @@ def _flag(flags: tuple[str, ...], name: str, default):
     return flags[flags.index(name) + 1] if name in flags else default
 
 
-__all__ = ["StudyImagination", "WORLD", "needed", "check_same_world", "world_dir", "imagined_dir", "dream_cell",
+__all__ = ["StudyImagination", "WORLD", "uses_world", "needed", "check_same_world", "world_dir", "imagined_dir", "dream_cell",
            "dream_seeds", "check_imaginations", "imagination_cells", "imagined_flags", "imagination_estimates",
            "imagination_lines"]

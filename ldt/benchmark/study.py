@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ldt.benchmark.cells import Cell, cell_slug
 from ldt.benchmark.imagination import (StudyImagination, check_imaginations, imagination_cells, imagination_estimates,
-                                      imagined_flags)
+                                      imagined_flags, uses_world)
 from ldt.benchmark.presets import PRESETS
 from ldt.core.errors import ConfigError, UsageError
 
@@ -82,7 +82,7 @@ class StudyPreset:
     test_seed: int | None = None  # the test draw's seed base (default: `ldt benchmark --test-seed`)
     curve_test_episodes: int = 0  # a `curve_tests` row's every snapshot on this many of the test seeds (reported only)
     preregistration: str = ""     # a file beside the preset (ldt.benchmark.preregistration): the confirmatory contrasts
-    world_model_flags: tuple[str, ...] = ()  # `ldt train-world-model`'s, for the imaginations' world model
+    world_model_flags: tuple[str, ...] = ()  # `ldt train-world-model`'s: the imaginations' and mopo rows' world model
     imaginations: list[StudyImagination] = field(default_factory=list)
     # the seed paper's Table 3 beside these rows (ldt.benchmark.paper_table): its DT's, its BC's, then filtered rows
     paper_table: tuple[str, ...] = ()
@@ -423,7 +423,7 @@ def estimate(study: StudyPreset, costs: dict, behaviour: int = 5) -> dict:
     parts = {k: sum(v for c, v in cells.items() if c.startswith(f"{p}/") and "/behaviour/" not in c)
              for k, p in (("train", "train"), ("select", "select"), ("target", "target"), ("test", "eval"),
                           ("more tests", "more"), ("snapshot tests", "curve"))}
-    if study.imaginations:
+    if uses_world(study):
         parts["world model"] = cells["world"]
         parts["dreams"] = sum(v for c, v in cells.items() if c.startswith("imagine/"))
     parts["behaviour"] = sum(v for c, v in cells.items() if "/behaviour/" in c)
