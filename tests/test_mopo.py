@@ -40,8 +40,8 @@ def test_mopo_trains_on_its_rollouts_records_the_world_model_and_acts_in_a_dream
     assert cfg["rollouts"] == 16 and cfg["rollout_horizon"] == 3 and cfg["rollout_every"] == 10
     # rounds at steps 0, 10 and 20; the buffer keeps the last `retain` (2): 16 dreams of at most 3 steps each
     with np.load(ck / "training_state" / "model_buffer.npz") as z:
-        rounds = sorted({name.split("_")[0] for name in z.files})
-        assert rounds == ["0", "1"]
+        rounds = sorted({name.split("_")[0] for name in z.files if name != "step"})
+        assert rounds == ["0", "1"] and int(z["step"]) == 30
         for r in rounds:
             n = len(z[f"{r}_obs"])
             assert 16 <= n <= 48 and z[f"{r}_next"].shape == (n, 4) and z[f"{r}_act"].shape == (n, 3)
@@ -105,6 +105,15 @@ def test_a_resumed_mopo_run_continues_exactly_where_it_stopped(world, tmp_path, 
     a, b = PeerModel.from_pretrained(straight), PeerModel.from_pretrained(split)
     for (name, p), (_, q) in zip(a.networks.state_dict().items(), b.networks.state_dict().items()):
         assert torch.equal(p, q), name
+    # a buffer from another step than the training state's (a kill between the two saves) is refused by name
+    buffer = split / "training_state" / "model_buffer.npz"
+    with np.load(buffer) as z:
+        arrays = {k: z[k] for k in z.files}
+    good = buffer.read_bytes()
+    np.savez(open(buffer, "wb"), **{**arrays, "step": np.int64(15)})
+    assert main(["train", "mopo", *common, "--out", str(split), "--resume", "--steps", "30"]) == 2
+    assert "saved at step 15, the training state at step 25" in capsys.readouterr().err
+    buffer.write_bytes(good)
     # given again, the same world model is accepted; another one (another training of it) is refused by name
     assert main(["train", "mopo", *common, "--out", str(split), "--resume", "--steps", "30"]) == 0
     other = tmp_path / "wm-other"

@@ -112,18 +112,24 @@ class ModelRollouts:
             dreamt = {k: np.concatenate([getattr(real, k), v]).astype(np.float32) for k, v in dreamt.items()}
         return TransitionMiniBatch(**dreamt, transitions=[])
 
-    def save(self, folder: Path) -> None:
+    def save(self, folder: Path, step: int) -> None:
         from ldt.core.atomic import atomic_write
 
         arrays = {f"{i}_{k}": v for i, r in enumerate(self.rounds) for k, v in r.items()}
-        atomic_write(Path(folder) / BUFFER, lambda p: np.savez(open(p, "wb"), **arrays))
+        atomic_write(Path(folder) / BUFFER, lambda p: np.savez(open(p, "wb"), step=np.int64(step), **arrays))
 
-    def load(self, folder: Path) -> None:
+    def load(self, folder: Path, step: int) -> None:
+        """The buffer saved at `step` (the training state's): one from another step (a kill between the two saves)
+        would resume on other dreams than the run had, so it is refused by name."""
         path = Path(folder) / BUFFER
         if not path.is_file():
             raise ContractError(f"{path}: missing; a mopo run resumes with its model buffer")
         with np.load(path) as z:
-            n = len({name.split("_")[0] for name in z.files})
+            saved = int(z["step"]) if "step" in z.files else -1
+            if saved != int(step):
+                raise ContractError(f"{path}: saved at step {saved}, the training state at step {step} (a kill "
+                                    "between the two saves?); this run cannot resume exactly: start it again")
+            n = len({name.split("_")[0] for name in z.files if name != "step"})
             self.rounds = [{k: z[f"{i}_{k}"] for k in _KEYS} for i in range(n)]
 
 

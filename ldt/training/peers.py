@@ -117,7 +117,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         if run.resumed:
             check_resume_length(out, step, (overrides or {}).get("steps"))
             if rollouts is not None:
-                rollouts.load(out / STATE_DIR)
+                rollouts.load(out / STATE_DIR, step)
         step = _loop(out, run, algo, config, data, episodes, step, history, progress, rollouts)
         if not (out / "config.json").exists():  # a resumed run that was already at its last step
             _save(out, algo, config, step, history, episodes, rollouts)
@@ -242,7 +242,7 @@ def _save(out: Path, algo, config: PeerConfig, step: int, history, episodes, rol
     atomic_write(out / SAFETENSORS, lambda p: PeerModel(config, algo).save_networks(Path(p)))
     (out / STATE_DIR).mkdir(exist_ok=True)
     if rollouts is not None:
-        rollouts.save(out / STATE_DIR)
+        rollouts.save(out / STATE_DIR, step)
     state = {"step": step, "history": history, "rng": _rng_state()}
     atomic_write(out / STATE_DIR / "state.pkl", lambda p: Path(p).write_bytes(pickle.dumps(state)))
     config = replace(config, weights_sha256=sha256_file(out / WEIGHTS))
