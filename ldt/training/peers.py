@@ -258,15 +258,16 @@ def plot_curve(path: Path, history, title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
-    if history:
-        steps = [s for s, _ in history]
-        for key in history[-1][1]:
-            ax.plot(steps, [p.get(key, np.nan) for _, p in history], label=key)
+    # every key any point has: mopo's dream_reward / dream_penalty are in the points whose window held a rollout
+    for key in dict.fromkeys(k for _, point in history for k in point):
+        xs, ys = zip(*[(s, point[key]) for s, point in history if key in point])
+        ax.plot(xs, ys, label=key)
     ax.set_xlabel("step")
-    ax.set_ylabel("loss")
+    ax.set_ylabel("loss (mopo: and per-step dream reward, penalty)")
     ax.set_yscale("symlog")
     ax.set_title(f"ldt train {title} (d3rlpy)")
-    ax.legend(fontsize=7)
+    if history:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
