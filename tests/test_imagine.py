@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from test_world_model import linear_world
+from test_world_model import linear_world, train_tiny_world_model
 
 from clirun import cli
 from ldt.cli.main import main
@@ -18,9 +18,7 @@ from ldt.data.contracts import read_columns
 def dreams(tmp_path_factory):
     base = tmp_path_factory.mktemp("imagine")
     data = linear_world(base / "lat")
-    wm, bc = base / "wm", base / "bc"
-    assert main(["train-world-model", "--dataset", str(data), "--out", str(wm), "--preset", "tiny", "--steps", "400",
-                 "--hidden-size", "64", "--batch-size", "64", "--horizon", "3", "--threads", "1"]) == 0
+    wm, bc = train_tiny_world_model(data, base / "wm", 400), base / "bc"
     assert main(["train", "bc", "--dataset", str(data), "--out", str(bc), "--preset", "tiny", "--steps", "20"]) == 0
     return base, data, wm, bc
 

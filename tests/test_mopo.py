@@ -9,7 +9,7 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from test_world_model import linear_world
+from test_world_model import linear_world, train_tiny_world_model
 
 from ldt.cli.main import main
 from ldt.data.contracts import folder_hash
@@ -19,10 +19,7 @@ from ldt.data.contracts import folder_hash
 def world(tmp_path_factory):
     base = tmp_path_factory.mktemp("mopo")
     data = linear_world(base / "lat")
-    wm = base / "wm"
-    assert main(["train-world-model", "--dataset", str(data), "--out", str(wm), "--preset", "tiny", "--steps", "400",
-                 "--hidden-size", "64", "--batch-size", "64", "--horizon", "3", "--threads", "1"]) == 0
-    return base, data, wm
+    return base, data, train_tiny_world_model(data, base / "wm", 400)
 
 
 def test_mopo_trains_on_its_rollouts_records_the_world_model_and_acts_in_a_dream(world, tmp_path):
@@ -148,7 +145,9 @@ def test_mopo_flags_are_refused_where_they_cannot_apply(world, tmp_path, capsys)
 @pytest.mark.slow
 def test_mopo_finds_the_rewards_lever_the_data_only_samples(world, tmp_path):
     """In the linear world the reward z0 + z1 rises with gas (B[1, 1] = 0.2), and the behaviour's gas is uniform on
-    [0, 1] (mean 0.5). Only a critic can see that; SAC on real and dreamt transitions ends with its gas near full.
+    [0, 1] (mean 0.5). Imitation stays at 0.5; a critic sees the lever, and SAC on real and dreamt transitions ends
+    with its gas near full. (SAC on the real data alone could find it too: this checks that mopo learns; the
+    penalty and buffer tests above check what its dreams are.)
     (Its steering also goes to full, which in the real dynamics ends episodes early: the tiny world model gives
     termination a probability of ~0.1, so the dream rewards what the env ends. A world model that misses an event
     teaches a learner in it to walk into it; the penalty only covers where its members disagree.)"""

@@ -54,14 +54,18 @@ def linear_world(root: Path, episodes: int = 40, length: int = 60, seed: int = 0
     return root
 
 
+def train_tiny_world_model(data: Path, out: Path, steps: int) -> Path:
+    """The tests' world model of a linear world (test_imagine's and test_mopo's too): `steps` updates, 64 wide."""
+    assert main(["train-world-model", "--dataset", str(data), "--out", str(out), "--preset", "tiny", "--steps",
+                 str(steps), "--hidden-size", "64", "--batch-size", "64", "--horizon", "3", "--threads", "1"]) == 0
+    return out
+
+
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     base = tmp_path_factory.mktemp("world")
     data = linear_world(base / "lat")
-    out = base / "wm"
-    assert main(["train-world-model", "--dataset", str(data), "--out", str(out), "--preset", "tiny", "--steps", "800",
-                 "--hidden-size", "64", "--batch-size", "64", "--horizon", "3", "--threads", "1"]) == 0
-    return data, out
+    return data, train_tiny_world_model(data, base / "wm", 800)
 
 
 def test_learns_a_linear_dynamics_to_near_its_noise_floor(world):

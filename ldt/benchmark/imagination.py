@@ -224,10 +224,10 @@ def imagination_lines(out: Path, study) -> list[str]:
 
     if not uses_world(study):
         return []
+    mopo = [m.name for m in study.methods if m.model == "mopo"]
+    learners = f"; {', '.join(mopo)} learn in its dream (mopo)" if mopo else ""
     world_line = [f"World model: `ldt train-world-model {' '.join(study.world_model_flags)}` "
-                  f"(OUT/world/README.md: its holdout metrics)" + (
-                      f"; {', '.join(m.name for m in study.methods if m.model == 'mopo')} learn in its dream (mopo)"
-                      if any(m.model == "mopo" for m in study.methods) else "") + ".", ""]
+                  f"(OUT/world/README.md: its holdout metrics){learners}.", ""]
     if not study.imaginations:
         return world_line
     lines = ["## Imagined data", "", "| imagination | dreams of | flags | kept / tried | rows learning from it |",

@@ -5,8 +5,7 @@ in a world model during training, ldt.training.mopo)."""
 from __future__ import annotations
 
 from ldt.core.errors import UsageError
-
-_MOPO = ("rollouts", "rollout_horizon", "rollout_every", "real_ratio", "uncertainty_penalty", "base")
+from ldt.models.peers.configuration_peers import MOPO_FIELDS  # (no d3rlpy import: the config module alone)
 
 
 def add_imagined_arguments(parser) -> None:
@@ -30,15 +29,13 @@ def imagination_overrides(args) -> dict:
     """The trainer's options from these flags; refused where they cannot apply."""
     from ldt.models.registry import model_trainer
 
-    out: dict = {}
-    knobs = {k: getattr(args, k) for k in _MOPO if getattr(args, k, None) is not None}
-    if args.model != "mopo" and (args.world_model or knobs):
-        flag = "--world-model" if args.world_model else "--" + next(iter(knobs)).replace("_", "-")
+    # mopo's flags on another model: refused here by flag name (dt and bc would only see unknown config fields);
+    # that mopo has its world model is the trainer's check (ldt.training.peers), for the library's callers too
+    out = {k: getattr(args, k) for k in MOPO_FIELDS if getattr(args, k, None) is not None}
+    if args.model != "mopo" and (args.world_model or out):
+        flag = "--world-model" if args.world_model else "--" + next(iter(out)).replace("_", "-")
         raise UsageError(f"{flag}: only mopo rolls its policy out in a world model while it trains "
                          f"(`ldt imagine` makes imagined data for {args.model})")
-    if args.model == "mopo" and not args.world_model and not args.resume:
-        raise UsageError("mopo needs --world-model (an `ldt train-world-model` checkpoint of these latents)")
-    out.update(knobs)
     if args.world_model:
         out["world_model"] = args.world_model
     if args.imagined:

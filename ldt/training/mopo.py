@@ -30,14 +30,14 @@ _KEYS = ("obs", "act", "rew", "next", "term")
 def world_model_input(spec: str) -> tuple[object, dict]:
     """(the world model, its provenance record {repo_id, revision, hash}) for `--world-model ID_OR_DIR`."""
     from ldt.data.contracts import folder_hash
-    from ldt.models.world.registry import load_world_model
     from ldt.hub import resolve_checkpoint
     from ldt.hub.ids import Resolved
+    from ldt.models.world.registry import load_world_model
 
-    wm, root = load_world_model(spec)
-    res = resolve_checkpoint(spec)
-    record = Resolved(res.repo_id, Path(root).resolve(), res.revision, local=res.local).record(folder_hash(root))
-    return wm, record
+    res = resolve_checkpoint(spec)  # once: the model then loads from the resolved folder
+    root = Path(res.root).resolve()
+    wm, _ = load_world_model(str(root))
+    return wm, Resolved(res.repo_id, root, res.revision, local=res.local).record(folder_hash(root))
 
 
 class ModelRollouts:
@@ -57,7 +57,7 @@ class ModelRollouts:
         self.r_scale = float(self.data.r.std()) or 1.0
         self.episodes = sorted(int(e) for e in np.unique(episodes.episode_index))
         self.rounds: list[dict[str, np.ndarray]] = []
-        self.last = {}  # the latest round's summary, for the loss curve
+        self.pool: dict[str, np.ndarray] = {}  # the rounds joined, made once a round, not once a batch
 
     def due(self, step: int) -> bool:
         return not self.rounds or step % int(self.config.rollout_every) == 0
@@ -86,13 +86,16 @@ class ModelRollouts:
             for k, v in zip(_KEYS, (obs, actions[live], res["reward"][live] - pen, dreams.latents()[live],
                                     res["p_terminated"][live])):
                 parts[k].append(np.asarray(v, np.float32))
-        self.rounds = (self.rounds + [{k: np.concatenate(v) for k, v in parts.items()}])[-int(c.retain):]
-        raw, penalty = np.concatenate(raw), np.concatenate(penalty)
-        self.last = {"dream_reward": float(raw.mean()), "dream_penalty": float(penalty.mean())}
-        return self.last
+        self._keep(self.rounds + [{k: np.concatenate(v) for k, v in parts.items()}])
+        return {"dream_reward": float(np.concatenate(raw).mean()),
+                "dream_penalty": float(np.concatenate(penalty).mean())}
+
+    def _keep(self, rounds: list[dict[str, np.ndarray]]) -> None:
+        self.rounds = rounds[-int(self.config.retain):]
+        self.pool = {k: np.concatenate([r[k] for r in self.rounds]) for k in _KEYS}
 
     def buffer(self) -> dict[str, np.ndarray]:
-        return {k: np.concatenate([r[k] for r in self.rounds]) for k in _KEYS}
+        return self.pool
 
     def batch(self, data, batch_size: int):
         """A d3rlpy TransitionMiniBatch: `real_ratio` of its rows from `data` (an MDPDataset), the rest dreamt."""
@@ -103,20 +106,25 @@ class ModelRollouts:
         n = batch_size - n_real
         if n == 0:
             return real
-        buf = self.buffer()
+        buf = self.pool
         pick = np.random.randint(0, len(buf["obs"]), size=n)
         dreamt = {"observations": buf["obs"][pick], "actions": buf["act"][pick], "rewards": buf["rew"][pick, None],
                   "next_observations": buf["next"][pick], "next_actions": np.zeros_like(buf["act"][pick]),
                   "terminals": buf["term"][pick, None], "intervals": np.ones((n, 1), np.float32)}
         if real is not None:
-            dreamt = {k: np.concatenate([getattr(real, k), v]).astype(np.float32) for k, v in dreamt.items()}
+            dreamt = {k: np.concatenate([getattr(real, k), v]) for k, v in dreamt.items()}  # (all float32)
         return TransitionMiniBatch(**dreamt, transitions=[])
 
     def save(self, folder: Path, step: int) -> None:
         from ldt.core.atomic import atomic_write
 
         arrays = {f"{i}_{k}": v for i, r in enumerate(self.rounds) for k, v in r.items()}
-        atomic_write(Path(folder) / BUFFER, lambda p: np.savez(open(p, "wb"), step=np.int64(step), **arrays))
+
+        def write(path: Path) -> None:  # through a file object: np.savez would add ".npz" to the temporary name
+            with open(path, "wb") as f:
+                np.savez(f, step=np.int64(step), **arrays)
+
+        atomic_write(Path(folder) / BUFFER, write)
 
     def load(self, folder: Path, step: int) -> None:
         """The buffer saved at `step` (the training state's): one from another step (a kill between the two saves)
@@ -130,7 +138,7 @@ class ModelRollouts:
                 raise ContractError(f"{path}: saved at step {saved}, the training state at step {step} (a kill "
                                     "between the two saves?); this run cannot resume exactly: start it again")
             n = len({name.split("_")[0] for name in z.files if name != "step"})
-            self.rounds = [{k: z[f"{i}_{k}"] for k in _KEYS} for i in range(n)]
+            self._keep([{k: z[f"{i}_{k}"] for k in _KEYS} for i in range(n)])
 
 
 __all__ = ["BUFFER", "ModelRollouts", "world_model_input"]

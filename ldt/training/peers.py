@@ -30,7 +30,7 @@ from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError, sha256_file
 from ldt.core.errors import ConfigError, NonFiniteLossError, UsageError
 from ldt.models.peers.data import load_transitions
-from ldt.models.peers.configuration_peers import PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
+from ldt.models.peers.configuration_peers import MOPO_FIELDS, PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
 from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
 from ldt.core.runs import claim
@@ -286,8 +286,7 @@ def write_card(out: Path, config: PeerConfig, episodes, history) -> None:
              "reward_scale", "seed"]
     hyper += {"iql": ["expectile", "weight_temp"], "cql": ["conservative_weight"], "td3bc": ["alpha"],
               "d3rlpy-dt": ["n_head", "dropout", "warmup_steps", "grad_clip", "weight_decay", "target_return"],
-              "mopo": ["base", "rollouts", "rollout_horizon", "rollout_every", "retain", "real_ratio",
-                       "uncertainty_penalty", "world_model"]}[
+              "mopo": [*MOPO_FIELDS, "world_model"]}[
         config.model_type]
 
     def shown(k):

@@ -8,6 +8,8 @@ from ldt.core.errors import ConfigError
 PEER_TYPES = ("iql", "cql", "td3bc", "d3rlpy-dt", "mopo")
 Q_LEARNING = ("iql", "cql", "td3bc", "mopo")  # MLP actor and critics on a stack of the last `context` latents
 MOPO_BASES = ("sac", "td3bc")  # the actor-critic MOPO's penalised rollouts feed: MOPO's own SAC, or TD3+BC
+# mopo's own knobs (PeerConfig fields the other peers leave at their defaults and never read)
+MOPO_FIELDS = ("base", "rollouts", "rollout_horizon", "rollout_every", "retain", "real_ratio", "uncertainty_penalty")
 
 
 @dataclass
@@ -169,9 +171,9 @@ def preset_values(model_type: str, preset: str) -> dict:
     else:
         values.pop("warmup_steps", None)
     if model_type != "mopo":  # the rollout knobs are mopo's alone (they would land unused in others' configs)
-        for name in ("rollouts", "rollout_every", "rollout_horizon", "retain"):
+        for name in MOPO_FIELDS:
             values.pop(name, None)
     return values
 
 
-__all__ = ["PeerConfig", "PEER_TYPES", "Q_LEARNING", "MOPO_BASES", "PRESETS", "TYPE_DEFAULTS", "preset_values"]
+__all__ = ["PeerConfig", "PEER_TYPES", "Q_LEARNING", "MOPO_BASES", "MOPO_FIELDS", "PRESETS", "TYPE_DEFAULTS", "preset_values"]
