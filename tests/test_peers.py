@@ -170,7 +170,7 @@ def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_
     """Actions that are a function of the latent 2 steps back: with `--context 3` (a stack of the last 3 latents)
     the actor predicts them, with the current latent alone it cannot; config.json records K, and the evaluation
     window (left-padded, masked, oldest first) gives d3rlpy exactly the stack its training picker built."""
-    from ldt.models.peers.data import load_transitions
+    from ldt.models.peers.data import mdp_columns
     from ldt.models.peers.modeling_peers import PeerModel
     from ldt.training.peers import train
 
@@ -190,7 +190,7 @@ def test_history_stacking_learns_what_one_latent_cannot_and_eval_feeds_the_same_
         pred = model.act(batch).numpy()
         mse[k] = float(((pred - want) ** 2).mean()) / float(((want - want.mean(0)) ** 2).mean())
         # the training picker's stack at one transition == what act() hands d3rlpy for the same step
-        data = load_transitions(episodes).to_mdp_dataset(stack=k)
+        data = mdp_columns(episodes).to_mdp_dataset(stack=k)
         t = data.transition_picker(data.episodes[0], 1)  # step 1: one padded slot when k = 3
         window = {"states": torch.from_numpy(np.stack([np.zeros(6, np.float32)] * (3 - 2)
                                                       + [episodes.states[0], episodes.states[1]])[None]),

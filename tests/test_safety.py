@@ -218,6 +218,17 @@ def test_6_non_finite_data_is_refused_naming_column_episode_and_frame(latent, tm
     assert cli(capsys, "train", "dt", "--dataset", latent, "--out", out, *DT_TINY, "--steps", "5")[0] == 0
 
 
+@pytest.mark.parametrize("verb", [["train-world-model", "--preset", "tiny", "--steps", "5", "--threads", "1"],
+                                  ["train", "td3bc", "--preset", "tiny", "--steps", "5"]])
+def test_6_a_non_finite_reward_is_refused_by_the_learners_that_read_rewards(latent, tmp_path, capsys, verb):
+    bad = copy_tree(latent, tmp_path / "bad")
+    set_latent_value(bad, "next.reward", row=40 + 3, value=float("nan"))
+    before = tree_hash(bad)
+    rc, err = cli(capsys, *verb, "--dataset", bad, "--out", tmp_path / "ck")
+    assert rc == 2 and "next.reward is not finite at row 43" in err, err
+    assert tree_hash(bad) == before
+
+
 def test_6_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(latent, tmp_path, capsys, monkeypatch):
     from ldt.models.dt import DecisionTransformer
 

@@ -13,7 +13,39 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ldt.data.contracts import read_columns
+from ldt.data.contracts import ContractError, read_columns
+
+
+@dataclass
+class StepColumns:
+    """The per-frame columns the window loader does not read: a transition's reward and how its episode ended."""
+
+    reward: np.ndarray     # (N,) float32, the reward for a_t
+    done: np.ndarray       # (N,) bool: the episode ended after a_t (terminated or truncated)
+    truncated: np.ndarray  # (N,) bool: ... because it was cut (time limit, --max-steps), not by the env
+
+    @property
+    def terminated(self) -> np.ndarray:
+        """Ended by the env (off the playfield, a finished lap), not cut."""
+        return self.done & ~self.truncated
+
+
+def step_columns(episodes) -> StepColumns:
+    """Rewards and end flags of the frames `episodes` (an `ldt.data.windows.LatentEpisodes`) kept, from its dataset.
+
+    The same parquet rows as the loader's latents, matched by episode index and checked to line up, so a policy
+    or top-% filter applies to both alike; one reader for the world model's and the peers' transitions.
+    """
+    cols = read_columns(episodes.root, ["episode_index", "next.reward", "next.done", "next.truncated"])
+    keep = np.isin(cols["episode_index"], np.unique(episodes.episode_index))
+    ep = cols["episode_index"][keep]
+    if len(ep) != episodes.num_frames or np.any(ep != episodes.episode_index):
+        raise ContractError(f"{episodes.repo_id}: reward rows do not line up with the latent rows")
+    reward = cols["next.reward"][keep].astype(np.float32)
+    if not np.all(np.isfinite(reward)):
+        bad = int(np.flatnonzero(~np.isfinite(reward))[0])
+        raise ContractError(f"{episodes.repo_id}: next.reward is not finite at row {bad}")
+    return StepColumns(reward, cols["next.done"][keep].astype(bool), cols["next.truncated"][keep].astype(bool))
 
 
 @dataclass
@@ -30,10 +62,8 @@ class Transitions:
     @classmethod
     def from_episodes(cls, episodes) -> "Transitions":
         """From an `ldt.data.windows.LatentEpisodes` (its rows are in `index` order, as read_columns returns)."""
-        cols = read_columns(episodes.root, ["next.reward", "next.done", "next.truncated", "episode_index"])
-        keep = np.isin(cols["episode_index"], np.unique(episodes.episode_index))
-        r = cols["next.reward"][keep].astype(np.float32)
-        term = (cols["next.done"][keep].astype(bool) & ~cols["next.truncated"][keep].astype(bool)).astype(np.float32)
+        cols = step_columns(episodes)
+        r, term = cols.reward, cols.terminated.astype(np.float32)
         start = episodes.row_episode_start
         end = np.repeat(episodes.episode_ends, episodes.episode_ends - episodes.episode_starts)
         prev = np.concatenate([[0.0], r[:-1]]).astype(np.float32)
@@ -60,4 +90,4 @@ class Transitions:
         return (self.z[idx] * m.unsqueeze(-1), self.a[idx] * m.unsqueeze(-1), self.prev_r[idx] * m, m)
 
 
-__all__ = ["Transitions"]
+__all__ = ["StepColumns", "Transitions", "step_columns"]

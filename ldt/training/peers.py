@@ -29,7 +29,7 @@ import torch
 from ldt.core.filenames import STATE_DIR
 from ldt.data.contracts import ContractError, sha256_file
 from ldt.core.errors import ConfigError, NonFiniteLossError, UsageError
-from ldt.models.peers.data import load_transitions
+from ldt.models.peers.data import mdp_columns
 from ldt.models.peers.configuration_peers import MOPO_FIELDS, PEER_TYPES, Q_LEARNING, PeerConfig, preset_values
 from ldt.models.peers.modeling_peers import WEIGHTS, load_algo, make_algo, read_config, write_config
 from ldt.training.base import check_resume_length, latent_inputs, pin_inputs
@@ -111,7 +111,7 @@ def train(model_type: str, dataset: str, out: str | Path, preset: str = "paper",
         if dreamer is not None:
             inputs["world_model"] = dreamer
         pin_inputs(run, inputs)  # a resume on other data, encoder or world model is refused here
-        data = load_transitions(episodes).to_mdp_dataset(stack=1 if model_type == "d3rlpy-dt" else config.context)
+        data = mdp_columns(episodes).to_mdp_dataset(stack=1 if model_type == "d3rlpy-dt" else config.context)
         quiet_d3rlpy().seed(config.seed)
         algo, step, history = _start(out, config, data, run.resumed)
         if run.resumed:

@@ -6,11 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ldt.data.contracts import ContractError, read_columns
+from ldt.data.transitions import step_columns
 
 
 @dataclass
-class Transitions:
+class MDPColumns:
     """The columns d3rlpy needs, rows in `index` order (episodes contiguous)."""
 
     observations: np.ndarray   # float32 (N, D)
@@ -39,32 +39,17 @@ class Transitions:
                           action_space=ActionSpace.CONTINUOUS, action_size=3, transition_picker=picker)
 
 
-def load_transitions(episodes) -> Transitions:
-    """Rewards and end flags of the frames `episodes` (an `ldt.data.windows.LatentEpisodes`) kept, from its dataset.
-
-    The latents and actions are the loader's own arrays (so a policy or top-% filter applies alike); the
-    reward and done/truncated columns, which the window loader does not read, come from the same parquet
-    rows, matched by episode index.
-    """
-    cols = read_columns(episodes.root, ["episode_index", "next.reward", "next.done", "next.truncated"])
-    keep = np.isin(cols["episode_index"], np.unique(episodes.episode_index))
-    ep = cols["episode_index"][keep]
-    if len(ep) != episodes.num_frames or np.any(ep != episodes.episode_index):
-        raise ContractError(f"{episodes.repo_id}: reward rows do not line up with the latent rows")
-    rewards = cols["next.reward"][keep].astype(np.float32)
-    if not np.all(np.isfinite(rewards)):
-        bad = int(np.flatnonzero(~np.isfinite(rewards))[0])
-        raise ContractError(f"{episodes.repo_id}: next.reward is not finite at row {bad}")
-    done = cols["next.done"][keep].astype(bool)
-    truncated = cols["next.truncated"][keep].astype(bool)
-    last = np.zeros(len(ep), bool)
+def mdp_columns(episodes) -> MDPColumns:
+    """d3rlpy's columns of the frames `episodes` (an `ldt.data.windows.LatentEpisodes`) kept."""
+    cols = step_columns(episodes)
+    last = np.zeros(len(cols.reward), bool)
     last[episodes.episode_ends - 1] = True
-    terminals = done & ~truncated & last
+    terminals = cols.terminated & last
     # every episode must end in exactly one of the two for d3rlpy's episode splitter; a last frame the env
     # did not terminate (a --max-steps cut) is a timeout, so its value is bootstrapped rather than zeroed
     timeouts = last & ~terminals
-    return Transitions(observations=episodes.states, actions=episodes.actions, rewards=rewards,
+    return MDPColumns(observations=episodes.states, actions=episodes.actions, rewards=cols.reward,
                        terminals=terminals.astype(np.float32), timeouts=timeouts.astype(np.float32))
 
 
-__all__ = ["Transitions", "load_transitions"]
+__all__ = ["MDPColumns", "mdp_columns"]
