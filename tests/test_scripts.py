@@ -217,3 +217,45 @@ def test_bench_dream_plays_the_same_policy_in_the_env_and_in_the_dream(tiny_chai
     assert r["real_cpu_per_episode"] > 0 and r["dream_cpu_per_episode"] > 0
     assert r["episode_ratio"] == pytest.approx(r["real_cpu_per_episode"] / r["dream_cpu_per_episode"])
     assert "real / dream CPU:" in capsys.readouterr().out
+
+
+def test_conditioning_probe_replays_the_expert_and_shifts_the_returns_as_a_target_would(tiny_chain, tmp_path, capsys):
+    import torch
+
+    from ldt.data.transitions import step_columns
+    from ldt.data.windows import LatentEpisodes
+    from ldt.env.factory import Renderer
+    from ldt.policies.latent_policy import load_latent_model
+
+    cp = load_script("conditioning_probe")
+    episodes = LatentEpisodes.load(str(tiny_chain.latent))
+    rows = np.arange(episodes.num_frames)
+    spec = cp.best_scripted({"policies": [{"index": 0, "spec": "pursuit:skill=1"},
+                                          {"index": 1, "spec": "pursuit:skill=0.3"}]}, episodes)
+    assert spec == "pursuit:skill=1"
+    labels = cp.expert_labels(episodes, rows, step_columns(episodes).reward, spec, Renderer.EXACT)
+    own = episodes.policy_index == 0
+    # pursuit:skill=1 has no noise nor lapses: its replayed intent is what it recorded; skill 0.3's is not
+    np.testing.assert_allclose(labels[own], episodes.actions[own], atol=1e-6)
+    assert ((labels[~own] - episodes.actions[~own]) ** 2).mean() > 1e-3
+    # a target equal to an episode's own return is the data's conditioning; another moves every valid slot alike
+    model, _ = load_latent_model(str(tiny_chain.dt))
+    first = np.arange(episodes.episode_starts[0], episodes.episode_ends[0])
+    ret = float(episodes.returns_to_go[first[0]])
+    np.testing.assert_array_equal(cp.conditioned_actions(model, episodes, first, ret),
+                                  cp.conditioned_actions(model, episodes, first, None))
+    seen = []
+    real_act = model.act
+    model.act = lambda w: (seen.append(w["returns_to_go"].clone()), real_act(w))[1]
+    cp.conditioned_actions(model, episodes, first[-3:], ret + 100.0)
+    plain = episodes.windows(first[-3:], int(model.config.window_length), as_torch=True)
+    delta = seen[0] - plain["returns_to_go"]
+    assert torch.allclose(delta[plain["mask"]], torch.tensor(100.0)) and bool((delta[~plain["mask"]] == 0).all())
+    model.act = real_act
+    # the script end to end: a row per behaviour policy, the figure and the json
+    assert cp.main(["--policy", str(tiny_chain.dt), "--episodes", "2", "--targets", "0,50", "--out",
+                    str(tmp_path / "probe")]) == 0
+    out = json.loads((tmp_path / "probe" / "probe.json").read_text())
+    assert set(out["summary"]) == {"pursuit:skill=1", "pursuit:skill=0.3"} and out["expert"] == spec
+    assert out["summary"]["pursuit:skill=1"]["expert_to_recorded"] < 1e-10
+    assert (tmp_path / "probe" / "probe.png").stat().st_size > 0 and "| pursuit:skill=0.3 |" in capsys.readouterr().out
