@@ -51,6 +51,38 @@ def test_holm_adjusts_the_family_and_its_intervals_widen_with_the_step():
         replicates(strong, base[:, :10])
 
 
+def test_holm_intervals_after_the_step_where_holm_stops_take_that_steps_level():
+    from ldt.benchmark.contrasts import _interval
+
+    # Δ = 0.3 on 50 tracks of ±1 around it: each contrast's p ≈ 0.03 < 0.05, but 3 × the smallest > 0.05, so Holm
+    # stops at its first step and keeps all three; the later two were never tested at a laxer level, so their
+    # intervals are the first step's (1 − α/3) too, and none excludes 0 (y's unadjusted 95% interval does)
+    z, b = np.tile([1.0, -1.0], 25)[None, :], np.zeros((1, 50))
+    pairs = {"x": (0.3 + z, b), "y": (0.3 + z, b), "w": (0.3 + z, b)}
+    family = holm_family(pairs, reps=4000)
+    ps = [c.p for c in family]
+    assert ps == [0.027, 0.0355, 0.0285]                     # the three bootstrap seeds (0, 1, 2)
+    assert all(c.p_holm == pytest.approx(3 * 0.027) and not c.confirmed for c in family)
+    for i, c in enumerate(family):
+        _, draws = contrast(c.name, *pairs[c.name], reps=4000, seed=i)
+        assert c.ci_holm == _interval(draws, 1 - 0.05 / 3) and c.ci_holm[0] < 0
+    assert family[1].ci[0] > 0                               # what its rank-3 level (95%) would have said
+    # a strong first contrast: Holm rejects it at α/3, then stops at the next (2 × 0.0285 > 0.05): level 1 − α/2
+    pairs["x"] = (3.0 + z, b)
+    x, y, w = holm_family(pairs, reps=4000)
+    assert x.confirmed and x.p_holm == pytest.approx(3 / 4000) and y.p_holm == w.p_holm == pytest.approx(2 * 0.0285)
+    for i, c in ((1, y), (2, w)):
+        _, draws = contrast(c.name, *pairs[c.name], reps=4000, seed=i)
+        assert c.ci_holm == _interval(draws, 1 - 0.05 / 2) and not c.confirmed
+
+
+def test_a_non_finite_return_is_refused_not_confirmed():
+    a, b = np.full((2, 5), 100.0), np.full((1, 5), 50.0)
+    a[0, 0] = np.nan  # before: Δ = nan, p = 1 / reps (every comparison with nan is False), "confirmed: < 0"
+    with pytest.raises(ValueError, match="1 returns are not finite"):
+        contrast("a − b", a, b, reps=200)
+
+
 def _rows():
     rng = np.random.default_rng(3)
     tracks = draw_seeds(CLAIM.test_seed, 100)

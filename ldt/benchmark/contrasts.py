@@ -10,7 +10,8 @@ neither rliable (strata held fixed) nor scipy.stats.bootstrap (one level) does i
 
 A family of pre-registered contrasts is corrected with Holm's step-down method (statsmodels' `multipletests`) on
 the bootstrap's two-sided p-values; each contrast also gets the interval at the level its Holm step tests it at
-(1 − α / (m − rank + 1)), so "the interval excludes 0" and "Holm rejects" say the same thing.
+(1 − α / (m − rank + 1)). Holm stops at the first contrast it keeps, so that one and every later one get the
+level of that step: "the interval excludes 0" and "Holm rejects" then say the same thing.
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ def _matrix(returns, name: str) -> np.ndarray:
         x = x[None, :]  # a behaviour policy: one row
     if x.ndim != 2 or x.size == 0:
         raise ValueError(f"{name}: expected (training seeds, test seeds) returns, got shape {x.shape}")
+    if not np.isfinite(x).all():  # a NaN fails every comparison: its p would sit at the floor, 1 / reps
+        raise ValueError(f"{name}: {int((~np.isfinite(x)).sum())} returns are not finite")
     return x
 
 
@@ -118,9 +121,13 @@ def holm_family(pairs: dict[str, tuple], reps: int = REPS, seed: int = SEED) -> 
     _, adjusted, _, _ = multipletests(ps, alpha=ALPHA, method="holm")
     order = np.argsort(ps, kind="stable")
     m = len(done)
+    # Holm tests the r-th smallest p (r from 0) at α / (m − r) and stops at the first it keeps (rank `stop`):
+    # the later ones are never tested, and get that step's level, so an interval of theirs cannot exclude 0
+    kept = [r for r, i in enumerate(order) if not adjusted[i] < ALPHA]
+    stop = kept[0] if kept else m
     out = []
     for rank_of, (c, draws) in zip(np.argsort(order, kind="stable"), done):
-        level = 1 - ALPHA / (m - int(rank_of))  # Holm tests the r-th smallest p (r from 0) at α / (m − r)
+        level = 1 - ALPHA / (m - min(int(rank_of), stop))
         out.append(Contrast(**{**c.__dict__, "p_holm": float(adjusted[len(out)]),
                                "ci_holm": _interval(draws, level)}))
     return out

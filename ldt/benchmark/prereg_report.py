@@ -58,7 +58,8 @@ def registered_lines(study, rows: list[dict], best: dict | None, registered) -> 
              f"[{reg.path.name}]({reg.path.name}): {standing['why']}, so these are **{kind}**. Each Δ is a mean over "
              f"every (training seed, test seed) cell of the registered draw ({reg.test_episodes} tracks); its CI "
              "resamples the training seeds of each row and the test seeds jointly (a two-level bootstrap); the Holm "
-             "CI is at the level Holm's step-down method tests that contrast at, over the whole family.", "",
+             "CI is at the level Holm's step-down method tests that contrast at, over the whole family (the level of the "
+             "step where it stops, for a contrast after that step).", "",
              "| contrast | training seeds | test seeds | Δ | 95% CI (two-level) | Holm CI | p (Holm) | verdict |",
              "|---|---|---|---|---|---|---|---|"]
     for c in holm_family(pairs):
