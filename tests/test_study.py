@@ -325,8 +325,9 @@ def test_the_scaling_curve_compares_every_size_on_the_test_seeds_they_share():
     assert curve[0]["summary"].mean == pytest.approx(220.0) and curve[1]["summary"].mean == pytest.approx(600.0)
     lines = scaling_lines(curve, [60, 303], best, seeds)
     assert "pursuit, the best behaviour policy: 700.0 on them" in lines[0]
-    # 60: seed means 210 and 230; Δ -480 on every seed; 303: -100 on each of the shared seeds
-    assert lines[-1].startswith("| dt | 220.0 ± 14.1 (2 seeds), Δ -480 [-480, -480] | 600.0 ± 0.0 (1 seed), Δ -100")
+    # 60: seed means 210 and 230, Δ -490 and -470 on every track: the two-level CI draws both seeds (1/4), one
+    # of each or the other twice, so it spans the seeds, [-490, -470]; 303: -100 on each of the shared seeds
+    assert lines[-1].startswith("| dt | 220.0 ± 14.1 (2 seeds), Δ -480 [-490, -470] | 600.0 ± 0.0 (1 seed), Δ -100")
 
 
 def test_the_selection_table_puts_validation_at_the_chosen_snapshot_beside_test():

@@ -1,8 +1,9 @@
 """Differences between two rows that count both sources of spread: which training seeds ran, and which test tracks.
 
 A row's returns are a (training seeds × test seeds) matrix on test seeds every row shares (a behaviour policy is
-one "training seed"). The paired bootstrap of ldt.benchmark.study_report resamples test seeds only, so it treats
-the training seeds as fixed: with 3 seeds it called +27.8 [−8, +61] what counting the seeds makes [−94, +120].
+one "training seed"). A bootstrap over test seeds alone treats the training seeds as fixed: with 3 seeds it called
++27.8 [−8, +61] what counting the seeds makes [−94, +120] (every paired table of ldt.benchmark.study_report uses
+this one).
 Here each replicate draws, with replacement, the training seeds of each row (independently: the two rows' seeds
 are unrelated runs) and then the test seeds (one draw for both rows: they are paired on the track), and takes the
 difference of the two means. That is the two-level (hierarchical) bootstrap of Davison & Hinkley (1997, §3.8);

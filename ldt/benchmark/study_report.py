@@ -16,8 +16,6 @@ from ldt.benchmark.paper_table import paper_lines
 from ldt.benchmark.prereg_report import curve_test_lines, registered_lines
 from ldt.benchmark.statistics import summarise
 
-CI_LEVEL = 0.95
-
 
 def by_test_seed(seeds_list: list[list[int]], returns: list[list[float]]) -> dict[int, list[float]]:
     """Each test seed's returns, one per training seed that ran it (rows list their seeds in any order)."""
@@ -29,24 +27,22 @@ def by_test_seed(seeds_list: list[list[int]], returns: list[list[float]]) -> dic
 
 
 def paired_difference(per_seed: list[list[float]], seeds_list: list[list[int]], ref: dict) -> dict:
-    """Mean over test seeds of (the method's return, averaged over its training seeds) - the reference's return
-    on the same test seed, with a 95% BCa bootstrap CI over test seeds (scipy.stats.bootstrap)."""
-    from scipy.stats import bootstrap
+    """Mean over the test seeds both ran of (the method's return, averaged over its training seeds) − the
+    reference's on the same seed, with a 95% two-level bootstrap CI (ldt.benchmark.contrasts: each row's training
+    seeds resampled, then the test seeds jointly), so a row's few training seeds are not read as fixed. `ref`: a
+    behaviour row (one return per test seed) or as_reference's method row (its training seeds in "per_seed")."""
+    from ldt.benchmark.contrasts import contrast
 
-    ref_by_seed = dict(zip(ref["seeds"], ref["returns"]))
-    mine = by_test_seed(seeds_list, per_seed)
-    common = [s for s in seeds_list[0] if s in ref_by_seed and len(mine[int(s)]) == len(per_seed)]
+    theirs = [dict(zip(map(int, ref["seeds"]), r)) for r in ref.get("per_seed") or [ref["returns"]]]
+    mine = [dict(zip(map(int, s), r)) for s, r in zip(seeds_list, per_seed)]
+    common = [int(s) for s in seeds_list[0] if int(s) in theirs[0] and all(int(s) in m for m in mine)]
     if len(common) < 3:
         return {"n": len(common), "mean": float("nan"), "ci": (float("nan"), float("nan")), "ref_mean": float("nan")}
-    d = np.array([np.mean(mine[int(s)]) - ref_by_seed[s] for s in common], float)
-    ref_mean = float(np.mean([ref_by_seed[s] for s in common]))  # the reference on the same seeds: a fair ratio
-    if np.ptp(d) == 0:  # every pair differs alike: no spread to resample (BCa is undefined there)
-        return {"n": len(common), "mean": float(d.mean()), "ci": (float(d.mean()), float(d.mean())),
-                "ref_mean": ref_mean}
-    res = bootstrap((d,), np.mean, confidence_level=CI_LEVEL, n_resamples=5000, method="BCa",
-                    random_state=np.random.default_rng(0))
-    lo, hi = res.confidence_interval
-    return {"n": len(common), "mean": float(d.mean()), "ci": (float(lo), float(hi)), "ref_mean": ref_mean}
+    a = [[m[s] for s in common] for m in mine]
+    b = [[t[s] for s in common] for t in theirs]
+    c, _ = contrast("paired", a, b)
+    # the reference on the same seeds: a fair ratio
+    return {"n": len(common), "mean": c.estimate, "ci": c.ci, "ref_mean": float(np.mean(b))}
 
 
 def _read(path: Path) -> dict | None:
@@ -230,7 +226,9 @@ def as_reference(row: dict) -> dict:
     """A method row as a paired reference: its return on each test seed, averaged over its training seeds."""
     by_seed = by_test_seed(row["seeds_list"], row["returns"])
     full = [s for s, v in by_seed.items() if len(v) == len(row["returns"])]
-    return {"name": row["name"], "seeds": full, "returns": [float(np.mean(by_seed[s])) for s in full]}
+    per = [dict(zip(map(int, s), r)) for s, r in zip(row["seeds_list"], row["returns"])]
+    return {"name": row["name"], "seeds": full, "returns": [float(np.mean(by_seed[s])) for s in full],
+            "per_seed": [[p[s] for s in full] for p in per]}  # its training seeds, for the two-level bootstrap
 
 
 def versus_lines(rows: list[dict], ref_names: tuple[str, ...] = ("bc-10%",)) -> list[str]:
@@ -242,7 +240,7 @@ def versus_lines(rows: list[dict], ref_names: tuple[str, ...] = ("bc-10%",)) -> 
     bases = [as_reference(r) for r in refs]
     names = ", ".join(f"`{r['name']}`" for r in refs)
     lines = [f"Paired against {names} (each test seed's mean over training seeds minus the reference's on the same "
-             "seed, 95% BCa CI; n: the test seeds both ran):", "",
+             "seed, 95% two-level CI; n: the test seeds both ran):", "",
              "| method | " + " | ".join(f"Δ vs {r['name']} [95% CI] (n)" for r in refs) + " |",
              "|---|" + "---|" * len(refs)]
     for r in rows:
