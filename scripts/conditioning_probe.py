@@ -117,7 +117,7 @@ def table(summary: dict, conditions: list[str]) -> list[str]:
         cells = [f"{row[c][OWN]:.3f} / {row[c][EXPERT]:.3f}" for c in conditions]
         lines.append(f"| {spec} | {row['frames']} | {row['expert_to_recorded']:.3f} | " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append("(each cell: the DT's mean squared action distance to the recorded actions / to the expert's)")
+    lines.append("(each cell: the policy's mean squared action distance to the recorded actions / to the expert's)")
     return lines
 
 
@@ -129,7 +129,9 @@ def figure(summary: dict, targets: list[float], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for spec, row in summary.items():
-        line, = ax.plot(targets, [row[f"{t:g}"][EXPERT] for t in targets], marker="o", label=spec)
+        kind, _, where = spec.partition(":")  # a checkpoint's spec names its folder: its last part is enough
+        label = f"{kind}: {Path(where).name}" if "/" in where else spec
+        line, = ax.plot(targets, [row[f"{t:g}"][EXPERT] for t in targets], marker="o", label=label)
         ax.axhline(row["data"][EXPERT], color=line.get_color(), linestyle=":", linewidth=1)
     ax.set_xlabel("target return G the DT is conditioned on")
     ax.set_ylabel("mean squared distance to the expert's action")
